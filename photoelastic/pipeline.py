@@ -1,0 +1,435 @@
+"""Per-frame stage graph: which stages a request and a frame need, and running them.
+
+``plan`` turns the requested outputs into the set of stages to run (each stage pulls
+in what it depends on); ``process_frame`` runs that plan on one frame, writes the
+frame's outputs atomically through a sink, and returns the frame's summary row. A
+stage that fails marks the frame failed with a one-line error naming the stage;
+what was already written stays. Stages that a frame cannot use (no load point, no
+fringe signal...) are skipped with the reason recorded in ``frame.json``.
+
+The science lives in the stage modules; this module only wires them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import logging
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from . import __version__, schema
+from .config import Config, config_to_dict
+from .sinks import FolderSink
+
+log = logging.getLogger(__name__)
+
+# stage -> stages it needs (order of this dict is the execution order)
+STAGES: dict[str, tuple[str, ...]] = {
+    "detect": (),
+    "walls": ("detect",),
+    "contacts": ("detect", "walls"),
+    "photo": ("detect", "contacts"),
+    "fabric": ("detect", "contacts", "walls"),
+    "loads": ("detect", "contacts", "walls"),
+    "trace": ("fabric", "loads"),
+    "chains": ("photo", "loads"),
+    "score": ("trace", "chains"),
+    "overlay": (),
+}
+
+# requested output -> the stage that produces it
+OUTPUT_STAGE = {
+    "disks": "detect",
+    "contacts": "contacts",
+    "fabric": "fabric",
+    "curves": "trace",
+    "chains": "chains",
+    "score": "score",
+    "overlay": "overlay",
+}
+ALL_OUTPUTS = tuple(OUTPUT_STAGE)
+
+
+def expand_outputs(outputs: list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """Requested outputs with 'all' expanded, in canonical order."""
+    req = set(outputs)
+    if "all" in req:
+        return ALL_OUTPUTS
+    return tuple(o for o in ALL_OUTPUTS if o in req)
+
+
+def plan(outputs: list[str] | tuple[str, ...]) -> list[str]:
+    """Stages needed for the requested outputs, in execution order.
+
+    >>> plan(["disks", "contacts"])
+    ['detect', 'walls', 'contacts']
+    """
+    need: set[str] = set()
+
+    def add(stage: str) -> None:
+        if stage in need:
+            return
+        need.add(stage)
+        for dep in STAGES[stage]:
+            add(dep)
+
+    for out in expand_outputs(outputs):
+        add(OUTPUT_STAGE[out])
+    return [s for s in STAGES if s in need]
+
+
+# ---------------------------------------------------------------------------------
+# resume keys
+# ---------------------------------------------------------------------------------
+
+def _config_for_key(cfg: Config) -> dict:
+    d = config_to_dict(cfg)
+    d.pop("run", None)           # jobs and scheduling never change a frame's result
+    d.get("output", {}).pop("outputs", None)  # outputs are checked separately
+    roi = cfg.run.roi
+    d["roi"] = roi
+    d["series"] = cfg.run.series
+    return d
+
+
+def frame_key(ref, cfg: Config) -> str:
+    """Content hash of the frame's input file(s), the config and the package version."""
+    h = hashlib.blake2b(digest_size=16)
+    for p in (ref.path, getattr(ref, "pair", None)):
+        if p is None:
+            continue
+        with open(p, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    h.update(f"page={ref.page}".encode())
+    from .sinks import dumps_json
+    h.update(dumps_json(_config_for_key(cfg)).encode())
+    h.update(__version__.encode())
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------------------------
+# the stages, each a thin call into its module
+# ---------------------------------------------------------------------------------
+
+class Skip(Exception):
+    """A stage the frame does not allow; the message is the reason."""
+
+
+@dataclasses.dataclass
+class FrameState:
+    frame: Any
+    cfg: Config
+    prior: pd.DataFrame | None = None
+    disks: pd.DataFrame | None = None
+    walls: list | None = None
+    contacts: pd.DataFrame | None = None
+    g2map: np.ndarray | None = None
+    fabric: pd.DataFrame | None = None
+    phase: dict | None = None
+    loads: pd.DataFrame | None = None
+    curves: pd.DataFrame | None = None
+    chains: pd.DataFrame | None = None
+    score: dict | None = None
+    overlay: np.ndarray | None = None
+    calibration: Any = None
+
+
+def radius_range(cfg: Config) -> tuple[float, float] | None:
+    d = cfg.detect
+    if d.radius_mm is not None:
+        if cfg.input.px_per_mm is None:
+            raise ValueError("detect.radius_mm needs input.px_per_mm")
+        return (d.radius_mm[0] * cfg.input.px_per_mm, d.radius_mm[1] * cfg.input.px_per_mm)
+    if d.radius_min is not None or d.radius_max is not None:
+        lo = d.radius_min if d.radius_min is not None else 0.5 * d.radius_max
+        hi = d.radius_max if d.radius_max is not None else 2.0 * d.radius_min
+        return (float(lo), float(hi))
+    return None
+
+
+def detection_image(st: FrameState) -> np.ndarray:
+    sig = st.cfg.detect.signal
+    if sig == "auto":
+        sig = "fringe" if st.cfg.input.layout == "single" else "particle"
+    return st.frame.fringe if sig == "fringe" else st.frame.particle
+
+
+def _stage_detect(st: FrameState) -> None:
+    from . import detect
+    st.disks = detect.disks(
+        detection_image(st), radius_range=radius_range(st.cfg), refine=st.cfg.detect.refine,
+        min_quality=st.cfg.detect.min_quality, roi=st.cfg.run.roi, prior=st.prior)
+    if st.prior is not None and len(st.prior) and schema.TRACK in st.prior:
+        from .tracking import link
+        st.disks[schema.TRACK] = link(st.prior, st.disks,
+                                      max_displacement=st.cfg.run.max_displacement)
+    elif len(st.disks):
+        st.disks[schema.TRACK] = st.disks[schema.ID].to_numpy()
+
+
+def _stage_walls(st: FrameState) -> None:
+    from .walls import walls_from_options
+    w = st.cfg.walls
+    st.walls = walls_from_options(mode=w.mode, left=w.left, right=w.right, top=w.top,
+                                  bottom=w.bottom, image=detection_image(st), disks=st.disks)
+
+
+def _g2(st: FrameState) -> np.ndarray:
+    if st.g2map is None:
+        from . import photo
+        fringe = st.frame.fringe
+        ref = st.cfg.photo.reference
+        if ref:
+            fringe = photo.reference_difference(fringe, _reference_fringe(ref, st.cfg))
+        st.g2map = photo.g2_map(fringe, stencil=st.cfg.photo.stencil)
+    return st.g2map
+
+
+def _reference_fringe(path: str, cfg: Config) -> np.ndarray:
+    from .frames import list_frames, load_frame
+    opts = dataclasses.asdict(cfg.input)
+    refs = list_frames([path], layout=cfg.input.layout, particle_token=cfg.input.particle_token,
+                       fringe_token=cfg.input.fringe_token)
+    return load_frame(refs[0], **opts).fringe
+
+
+def _stage_contacts(st: FrameState) -> None:
+    from .contacts import find_contacts
+    c = st.cfg.contacts
+    st.contacts = find_contacts(st.disks, st.frame.fringe, gap_tol=c.gap_tol, validate=c.validate,
+                                threshold=c.threshold, walls=st.walls,
+                                g2=_g2(st) if c.validate else None)
+
+
+def valid_contacts(contacts: pd.DataFrame) -> pd.DataFrame:
+    if contacts is None or schema.VALID not in contacts:
+        return contacts
+    return contacts[contacts[schema.VALID].astype(bool)].reset_index(drop=True)
+
+
+def _stage_photo(st: FrameState) -> None:
+    from . import photo
+    g2 = _g2(st)
+    st.disks[schema.G2] = photo.disk_g2(g2, st.disks, rim=st.cfg.photo.rim)
+    cal = None
+    if st.cfg.photo.f_sigma is not None and st.cfg.input.px_per_mm is not None and len(st.disks):
+        cal = photo.calibrate(f_sigma=st.cfg.photo.f_sigma,
+                              radius_px=float(np.median(st.disks[schema.R])),
+                              px_per_m=st.cfg.input.px_per_mm * 1000.0,
+                              stencil=st.cfg.photo.stencil, rim=st.cfg.photo.rim)
+        st.disks[schema.FORCE] = cal.force(st.disks[schema.G2].to_numpy())
+        st.disks[schema.SATURATED] = cal.saturated(st.disks[schema.G2].to_numpy())
+    st.calibration = cal
+
+
+def _stage_fabric(st: FrameState) -> None:
+    from . import fabric
+    f = st.cfg.fabric
+    vc = valid_contacts(st.contacts)
+    st.fabric = fabric.fabric_tensors(st.disks, vc, walls=st.walls, loop_centre=f.loop_centre,
+                                      degenerate_tol=f.degenerate_tol)
+    st.phase = fabric.phase_map(st.fabric, st.disks, vc)
+
+
+def _stage_loads(st: FrameState) -> None:
+    if not st.cfg.loads:
+        raise Skip("no load point in the config ([[loads]])")
+    from .characteristics import resolve_loads
+    st.loads = resolve_loads([dataclasses.asdict(ld) for ld in st.cfg.loads], st.disks,
+                             valid_contacts(st.contacts), walls=st.walls)
+    if st.loads is None or not len(st.loads):
+        raise Skip("no load point lies on a detected grain")
+
+
+def _stage_trace(st: FrameState) -> None:
+    from .characteristics import trace
+    t = st.cfg.trace
+    st.curves = trace(st.disks, valid_contacts(st.contacts), st.fabric, st.loads, walls=st.walls,
+                      field=t.field, elliptic=t.elliptic, max_steps=t.max_steps, step=t.step,
+                      smooth_width=st.cfg.fabric.smooth or 2.0)
+
+
+def _stage_chains(st: FrameState) -> None:
+    from . import chains
+    c = st.cfg.chains
+    if c.method == "ridge":
+        st.chains = chains.ridge_chains(_g2(st), st.loads,
+                                        disk_scale=float(np.median(st.disks[schema.R])))
+    else:
+        st.chains = chains.observed_chains(st.disks, valid_contacts(st.contacts), st.loads,
+                                           k=c.k, cone_deg=c.cone_deg, min_grains=c.min_grains)
+
+
+def _stage_score(st: FrameState) -> None:
+    from .score import score_frame
+    s = st.cfg.score
+    st.score = score_frame(st.curves, st.chains, st.disks, valid_contacts(st.contacts), st.loads,
+                           widths=tuple(s.widths), n_walks=s.null_walks, seed=s.seed,
+                           fabric=st.fabric)
+
+
+def _stage_overlay(st: FrameState) -> None:
+    from .overlay import draw_overlay
+    st.overlay = draw_overlay(st.frame, disks=st.disks, contacts=st.contacts, fabric=st.fabric,
+                              loads=st.loads, curves=st.curves, chains=st.chains, walls=st.walls)
+
+
+_RUNNERS = {
+    "detect": _stage_detect, "walls": _stage_walls, "contacts": _stage_contacts,
+    "photo": _stage_photo, "fabric": _stage_fabric, "loads": _stage_loads, "trace": _stage_trace,
+    "chains": _stage_chains, "score": _stage_score, "overlay": _stage_overlay,
+}
+
+# what each stage writes: (output name, file, attribute)
+_WRITES = {
+    "detect": [("disks", schema.DISKS_FILE, "disks")],
+    "contacts": [("contacts", schema.CONTACTS_FILE, "contacts")],
+    "fabric": [("fabric", schema.FABRIC_FILE, "fabric")],
+    "trace": [("curves", schema.CURVES_FILE, "curves")],
+    "chains": [("chains", schema.CHAINS_FILE, "chains")],
+    "score": [("score", schema.SCORE_FILE, "score")],
+    "overlay": [("overlay", schema.OVERLAY_FILE, "overlay")],
+    # photo adds columns to disks.csv and contacts.csv: rewritten after it
+    "photo": [("disks", schema.DISKS_FILE, "disks"), ("contacts", schema.CONTACTS_FILE, "contacts")],
+}
+
+
+def _write(sink: FolderSink, name: str, value: Any) -> str:
+    if isinstance(value, pd.DataFrame):
+        return sink.table(name, value)
+    if isinstance(value, np.ndarray):
+        return sink.image(name, value)
+    return sink.json(name, value)
+
+
+def summary_row(ref, st: FrameState | None, status: str, error: str | None,
+                seconds: float) -> dict:
+    row: dict[str, Any] = {"frame": ref.name, "path": str(ref.path), "page": ref.page,
+                           "status": status, "error": error or "", "seconds": round(seconds, 4)}
+    if st is None:
+        return row
+    if st.disks is not None:
+        row["n_disks"] = int(len(st.disks))
+    if st.contacts is not None:
+        vc = valid_contacts(st.contacts)
+        row["n_contacts"] = int(len(vc))
+        if vc is not None and schema.KIND in vc:
+            row["n_wall_contacts"] = int((vc[schema.KIND] == schema.KIND_WALL).sum())
+    if st.phase:
+        for k, v in st.phase.items():
+            if np.isscalar(v):
+                row[k] = v
+    if st.disks is not None and schema.G2 in st.disks and len(st.disks):
+        row["g2_mean"] = float(np.nanmean(st.disks[schema.G2]))
+    if st.score:
+        row.update(score_fields(st.score))
+    return row
+
+
+def score_fields(score: dict) -> dict:
+    """Flat scalars of a score.json for summary.csv (nested keys joined by '_')."""
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, v: Any) -> None:
+        if isinstance(v, dict):
+            for k, x in v.items():
+                walk(f"{prefix}_{k}" if prefix else str(k), x)
+        elif isinstance(v, (bool, int, float, np.integer, np.floating)) or v is None:
+            out[prefix] = v
+        elif isinstance(v, str) and len(v) < 200:
+            out[prefix] = v
+
+    walk("score", {k: v for k, v in score.items() if k not in ("pairs", "per_load", "rays")})
+    return out
+
+
+@dataclasses.dataclass
+class FrameResult:
+    row: dict
+    disks: pd.DataFrame | None = None   # kept only for time series (seeds the next frame)
+
+
+def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame | None = None,
+                  key: str | None = None) -> FrameResult:
+    """Run the planned stages on one frame and write its outputs to ``out_dir/<name>/``.
+
+    Returns the frame's summary row (also stored in ``frame.json``) and, for time series,
+    its disks. Never raises for a
+    bad frame: the error is recorded and the row has status "failed".
+    """
+    from .frames import load_frame
+
+    t_start = time.perf_counter()
+    folder = Path(out_dir) / ref.name
+    sink = FolderSink(folder, table_format=cfg.output.table_format)
+    outputs = expand_outputs(cfg.output.outputs)
+    stages = plan(outputs)
+    timings: dict[str, float] = {}
+    skipped: dict[str, str] = {}
+    written: list[str] = []
+    status, error, failed_stage = schema.STATUS_OK, None, None
+    st: FrameState | None = None
+    try:
+        t0 = time.perf_counter()
+        frame = load_frame(ref, **dataclasses.asdict(cfg.input))
+        timings["load"] = time.perf_counter() - t0
+        st = FrameState(frame=frame, cfg=cfg, prior=prior)
+        blocked: set[str] = set()
+        for stage in stages:
+            missing = [d for d in STAGES[stage] if d in blocked]
+            if missing:
+                skipped[stage] = f"needs {missing[0]}, which was skipped"
+                blocked.add(stage)
+                continue
+            t0 = time.perf_counter()
+            try:
+                _RUNNERS[stage](st)
+            except Skip as why:
+                skipped[stage] = str(why)
+                blocked.add(stage)
+                continue
+            except Exception as exc:
+                failed_stage = stage
+                raise exc
+            finally:
+                timings[stage] = time.perf_counter() - t0
+            for out, fname, attr in _WRITES.get(stage, []):
+                value = getattr(st, attr)
+                if out in outputs and value is not None:
+                    written.append(_write(sink, fname, value))
+        for stage in STAGES:
+            if stage not in stages and stage not in skipped:
+                skipped[stage] = "not needed for the requested outputs"
+    except Exception as exc:  # a bad frame fails alone, with a one-line reason
+        status = schema.STATUS_FAILED
+        msg = " ".join(str(exc).split()) or type(exc).__name__
+        error = f"{failed_stage}: {msg}" if failed_stage else msg
+        log.warning("frame %s failed: %s", ref.name, error)
+        log.debug("%s", traceback.format_exc())
+    seconds = time.perf_counter() - t_start
+    row = summary_row(ref, st, status, error, seconds)
+    info = {
+        "frame": ref.name, "path": str(ref.path), "page": ref.page,
+        "pair": str(ref.pair) if getattr(ref, "pair", None) else None,
+        "status": status, "error": error, "key": key, "version": __version__,
+        "outputs": sorted(set(written)), "requested": list(outputs),
+        "timings": {k: round(v, 5) for k, v in timings.items()},
+        "skipped": skipped, "summary": row,
+    }
+    if st is not None and st.calibration is not None and hasattr(st.calibration, "to_dict"):
+        info["calibration"] = st.calibration.to_dict()
+    if st is not None and st.curves is not None and "loads" in st.curves.attrs:
+        info["loads"] = st.curves.attrs["loads"]
+    try:
+        sink.json(schema.FRAME_FILE, info)
+    except OSError as exc:  # pragma: no cover - disk full etc.
+        row["status"], row["error"] = schema.STATUS_FAILED, f"cannot write frame.json: {exc}"
+    keep = st.disks if (st is not None and cfg.run.series and status == schema.STATUS_OK) else None
+    return FrameResult(row=row, disks=keep)

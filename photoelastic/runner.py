@@ -1,0 +1,228 @@
+"""Batch runner: frames -> executors -> per-frame outputs, resume, run records.
+
+No science here: it lists frames, skips those whose outputs are current (resume),
+hands the rest to an executor (in-process, a process pool, or dask.distributed),
+reports progress through a callback, and writes ``summary.csv``, ``run.json`` and
+the report. A frame that fails is recorded and the run goes on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as _dt
+import json
+import logging
+import os
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import pandas as pd
+
+from . import __version__, schema
+from .config import Config, config_to_dict
+from .pipeline import FrameResult, expand_outputs, frame_key, process_frame
+from .sinks import FolderSink
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[int, int, dict], None]
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
+
+
+@dataclasses.dataclass
+class RunResult:
+    rows: list[dict]
+    n_failed: int
+    n_skipped: int
+    seconds: float
+    out_dir: Path
+
+    @property
+    def exit_code(self) -> int:
+        return 1 if self.n_failed else 0
+
+
+def versions() -> dict:
+    import cv2
+    import numpy
+    import scipy
+    import skimage
+    return {"photoelastic": __version__, "python": sys.version.split()[0],
+            "numpy": numpy.__version__, "scipy": scipy.__version__, "opencv": cv2.__version__,
+            "scikit-image": skimage.__version__, "pandas": pd.__version__}
+
+
+def machine() -> dict:
+    return {"platform": platform.platform(), "machine": platform.machine(),
+            "processor": platform.processor(), "cpus": os.cpu_count(),
+            "python_implementation": platform.python_implementation()}
+
+
+def _worker_init() -> None:
+    import cv2
+    cv2.setNumThreads(1)
+    for var in _THREAD_VARS:
+        os.environ[var] = "1"
+
+
+def _work(ref, cfg: Config, out_dir: str, key: str) -> FrameResult:
+    _worker_init()
+    return process_frame(ref, cfg, out_dir, key=key)
+
+
+@contextlib.contextmanager
+def _single_threaded_env() -> Iterator[None]:
+    """Children inherit one-thread BLAS/OpenMP settings (set before they import numpy)."""
+    old = {v: os.environ.get(v) for v in _THREAD_VARS}
+    os.environ.update({v: "1" for v in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for v, val in old.items():
+            if val is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = val
+
+
+def _current(out_dir: Path, ref, key: str, requested: tuple[str, ...]) -> dict | None:
+    """The stored summary row when the frame's outputs are current, else None."""
+    path = out_dir / ref.name / schema.FRAME_FILE
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if info.get("key") != key or info.get("status") != schema.STATUS_OK:
+        return None
+    if not set(requested) <= set(info.get("requested", [])):
+        return None
+    for name in info.get("outputs", []):
+        if not (out_dir / ref.name / name).is_file():
+            return None
+    return info.get("summary")
+
+
+def _executor(jobs: int, scheduler: str | None):
+    """(submit, iterate-completed, close) for the chosen backend."""
+    if scheduler:
+        try:
+            from dask.distributed import Client, LocalCluster
+            from dask.distributed import as_completed as dask_completed
+        except ImportError as exc:
+            raise ValueError("--scheduler needs dask.distributed "
+                             "(pip install 'photoelastic[dask]')") from exc
+        if scheduler.startswith("local"):
+            n = int(scheduler.split(":", 1)[1]) if ":" in scheduler else jobs
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, host="127.0.0.1")
+            client = Client(cluster)
+        else:
+            cluster = None
+            client = Client(scheduler)
+
+        def close() -> None:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+        return (lambda *a: client.submit(_work, *a, pure=False),
+                lambda futs: (f.result() for f in dask_completed(futs)), close)
+    if jobs > 1:
+        with _single_threaded_env():
+            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
+                                       initializer=_worker_init)
+        return (pool.submit, lambda futs: (f.result() for f in as_completed(futs)),
+                lambda: pool.shutdown(wait=True, cancel_futures=True))
+    return None
+
+
+def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = False,
+        scheduler: str | None = None, progress: Progress | None = None,
+        command: list[str] | None = None, write_report: bool = True) -> RunResult:
+    """Run the pipeline over every frame of ``inputs`` and write the run's records.
+
+    Raises ``FrameError``/``ValueError`` before any work when an input matches nothing
+    or an option is unusable; a frame that fails later is recorded, not raised.
+    """
+    from .frames import list_frames
+
+    t_start = time.perf_counter()
+    started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    out = Path(out_dir)
+    refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
+                       fringe_token=cfg.input.fringe_token)
+    out.mkdir(parents=True, exist_ok=True)
+    requested = expand_outputs(cfg.output.outputs)
+    total = len(refs)
+    rows: dict[int, dict] = {}
+    pending = []
+    n_skipped = 0
+    for ref in refs:
+        key = frame_key(ref, cfg)
+        row = None if force else _current(out, ref, key, requested)
+        if row is not None:
+            rows[ref.index] = dict(row, resumed=True)
+            n_skipped += 1
+        else:
+            pending.append((ref, key))
+    done = len(rows)
+    if progress:
+        progress(done, total, {})
+
+    def finish(ref, res: FrameResult) -> None:
+        nonlocal done
+        rows[ref.index] = dict(res.row, resumed=False)
+        done += 1
+        if progress:
+            progress(done, total, res.row)
+
+    executor = None if cfg.run.series else _executor(cfg.run.jobs, scheduler)
+    if executor is None:
+        prior = None
+        for ref, key in pending:
+            res = process_frame(ref, cfg, out, prior=prior, key=key)
+            prior = res.disks if cfg.run.series else None
+            finish(ref, res)
+    else:
+        submit, completed, close = executor
+        try:
+            futs = {}
+            for ref, key in pending:
+                futs[submit(ref, cfg, str(out), key)] = ref
+            by_name = {r.name: r for r in futs.values()}
+            for res in completed(list(futs)):
+                finish(by_name[res.row["frame"]], res)
+        finally:
+            close()
+
+    ordered = [rows[r.index] for r in refs]
+    n_failed = sum(1 for r in ordered if r.get("status") == schema.STATUS_FAILED)
+    seconds = time.perf_counter() - t_start
+    sink = FolderSink(out)
+    sink.table(schema.SUMMARY_FILE, pd.DataFrame(ordered))
+    record = {
+        "photoelastic": __version__, "command": command, "inputs": [str(i) for i in inputs],
+        "started": started, "seconds": round(seconds, 4), "frames": total,
+        "failed": n_failed, "resumed": n_skipped, "scheduler": scheduler, "jobs": cfg.run.jobs,
+        "config": config_to_dict(cfg), "versions": versions(), "machine": machine(),
+        "frame_status": [{"frame": r.get("frame"), "status": r.get("status"),
+                          "error": r.get("error") or None} for r in ordered],
+    }
+    sink.json(schema.RUN_FILE, record)
+    if write_report:
+        from .report import build_report
+        try:
+            build_report(out)
+        except Exception as exc:  # the tables are the results; a report failure must not lose them
+            log.error("report.html could not be built: %s", exc)
+    return RunResult(rows=ordered, n_failed=n_failed, n_skipped=n_skipped, seconds=seconds,
+                     out_dir=out)
+

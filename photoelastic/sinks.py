@@ -1,0 +1,141 @@
+"""Output sinks: where a frame's tables, JSON and pictures go, written atomically.
+
+Every file is written under a temporary name in the same folder and renamed into
+place, so a killed run never leaves a half-written file: a reader sees the old
+file or the new one. Names are checked so nothing is ever written outside the
+sink's folder.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Protocol
+
+import cv2
+import numpy as np
+import pandas as pd
+
+
+class Sink(Protocol):
+    """The tiny interface a frame's outputs are written through."""
+
+    def table(self, name: str, df: pd.DataFrame) -> str: ...
+    def json(self, name: str, obj: Any) -> str: ...
+    def image(self, name: str, img: np.ndarray) -> str: ...
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return _clean_float(float(o))
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+def _clean_float(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def _clean(obj: Any) -> Any:
+    """Replace NaN/inf by None so the JSON is standard (no NaN tokens)."""
+    if isinstance(obj, float):
+        return _clean_float(obj)
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.floating):
+        return _clean_float(float(obj))
+    return obj
+
+
+def dumps_json(obj: Any) -> str:
+    """Standard JSON (NaN and inf become null), indented, UTF-8 safe."""
+    return json.dumps(_clean(obj), indent=2, default=_json_default, allow_nan=False)
+
+
+def write_atomic(path: str | Path, data: bytes) -> None:
+    """Write bytes to ``path`` via a temporary file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def table_bytes(df: pd.DataFrame, fmt: str = "csv") -> bytes:
+    if fmt == "csv":
+        return df.to_csv(index=False, float_format="%.6g", lineterminator="\n").encode()
+    if fmt == "parquet":
+        import io
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError as exc:  # pragma: no cover - depends on the install
+            raise ValueError("output.table_format = 'parquet' needs pyarrow "
+                             "(pip install 'photoelastic[parquet]')") from exc
+        buf = io.BytesIO()
+        df.to_parquet(buf, index=False)
+        return buf.getvalue()
+    raise ValueError(f"unknown table format {fmt!r}")
+
+
+def png_bytes(img: np.ndarray) -> bytes:
+    """PNG bytes of an RGB (H, W, 3) or grey uint8/uint16 image."""
+    arr = np.asarray(img)
+    if arr.ndim == 3 and arr.shape[2] == 3:
+        arr = arr[..., ::-1]  # OpenCV writes BGR
+    ok, buf = cv2.imencode(".png", arr)
+    if not ok:  # pragma: no cover - cv2 only fails on unsupported dtypes
+        raise ValueError(f"cannot encode a {arr.dtype} image of shape {arr.shape} as PNG")
+    return buf.tobytes()
+
+
+class FolderSink:
+    """Writes into one folder; file names must be plain names (no separators, no '..')."""
+
+    def __init__(self, folder: str | Path, *, table_format: str = "csv") -> None:
+        self.folder = Path(folder)
+        self.table_format = table_format
+
+    def _path(self, name: str) -> Path:
+        if not name or name in {".", ".."} or "/" in name or "\\" in name or "\x00" in name:
+            raise ValueError(f"refusing to write output named {name!r}")
+        return self.folder / name
+
+    def table(self, name: str, df: pd.DataFrame) -> str:
+        if self.table_format == "parquet" and name.endswith(".csv"):
+            name = name[:-4] + ".parquet"
+        write_atomic(self._path(name), table_bytes(df, self.table_format))
+        return name
+
+    def json(self, name: str, obj: Any) -> str:
+        write_atomic(self._path(name), dumps_json(obj).encode())
+        return name
+
+    def image(self, name: str, img: np.ndarray) -> str:
+        write_atomic(self._path(name), png_bytes(img))
+        return name
+
+    def text(self, name: str, text: str) -> str:
+        write_atomic(self._path(name), text.encode())
+        return name

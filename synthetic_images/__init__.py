@@ -1,0 +1,1 @@
+"""Synthetic photoelastic scenes with ground truth in photoelastic's output schema."""
