@@ -171,6 +171,10 @@ def build_report(out_dir: str | Path) -> Path:
         parts.append("<h2>Versions and machine</h2><pre>"
                      + escape(json.dumps({"versions": run.get("versions"),
                                           "machine": run.get("machine")}, indent=1)) + "</pre>")
+    # lets a headless browser (and a curious user) confirm that every embedded image decoded
+    parts.append("<script>window.addEventListener('load',function(){var i=document.images,n=0;"
+                 "for(var k=0;k<i.length;k++){if(i[k].complete&&i[k].naturalWidth>0)n++;}"
+                 "document.body.setAttribute('data-images',n+'/'+i.length);});</script>")
     parts.append("</body></html>")
     html_text = "\n".join(parts)
     FolderSink(out).text(schema.REPORT_FILE, html_text)

@@ -110,6 +110,15 @@ def _current(out_dir: Path, ref, key: str, requested: tuple[str, ...]) -> dict |
     return info.get("summary")
 
 
+def _remove_stale_parts(out: Path) -> None:
+    """Temporary files a killed run left behind (never under a final name)."""
+    for part in list(out.glob(".*.part")) + list(out.glob("*/.*.part")):
+        try:
+            part.unlink()
+        except OSError:
+            pass
+
+
 def _executor(jobs: int, scheduler: str | None):
     """(submit, iterate-completed, close) for the chosen backend."""
     if scheduler:
@@ -160,6 +169,7 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
                        fringe_token=cfg.input.fringe_token)
     out.mkdir(parents=True, exist_ok=True)
+    _remove_stale_parts(out)
     requested = expand_outputs(cfg.output.outputs)
     total = len(refs)
     rows: dict[int, dict] = {}
