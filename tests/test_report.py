@@ -1,0 +1,95 @@
+"""report.html: self-contained, escaped, rebuilt from files, and renders in a real browser."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from photoelastic import schema
+from photoelastic.report import build_report
+from photoelastic.sinks import FolderSink
+
+EVIL = "<img src=x onerror=alert(1)>"
+
+
+def _fake_run(out, names):
+    rows = []
+    for k, name in enumerate(names):
+        s = FolderSink(out / name)
+        img = np.zeros((60, 80, 3), np.uint8)
+        img[10:50, 10:70] = (200, 40, 40)
+        s.image(schema.OVERLAY_FILE, img)
+        s.table(schema.DISKS_FILE, pd.DataFrame({schema.ID: [0, 1], schema.X: [1.0, 2.0],
+                                                 schema.Y: [1.0, 2.0], schema.R: [3.0, 3.0],
+                                                 schema.G2: [0.1, 0.3]}))
+        s.table(schema.FABRIC_FILE, pd.DataFrame({schema.ID: [0, 1], schema.PXX: [1.0, np.nan],
+                                                  schema.PXY: [0.5, np.nan],
+                                                  schema.PYY: [-1.0, np.nan],
+                                                  schema.AREA: [2.0, np.nan],
+                                                  schema.REGIME: ["hyperbolic", "rattler"]}))
+        failed = k == len(names) - 1
+        s.json(schema.FRAME_FILE, {"frame": name, "status": "failed" if failed else "ok",
+                                   "timings": {"detect": 0.1, "contacts": 0.02},
+                                   "skipped": {"trace": f"no load point {EVIL}"}})
+        rows.append({"frame": name, "path": f"/data/{name}.png",
+                     "status": "failed" if failed else "ok",
+                     "error": f"cannot decode {EVIL}" if failed else "", "n_disks": 2,
+                     "n_contacts": 1, "z_mean": 3.1 + k, "frac_hyperbolic": 0.5,
+                     "score_f1_w1": 0.4, "score_skill_w1_straight": 0.2})
+    FolderSink(out).table(schema.SUMMARY_FILE, pd.DataFrame(rows))
+    FolderSink(out).json(schema.RUN_FILE, {"photoelastic": "0", "inputs": [f"{EVIL}.png"],
+                                           "config": {"note": EVIL}})
+
+
+def test_untrusted_strings_are_escaped(tmp_path):
+    _fake_run(tmp_path, ["ok_frame", EVIL])
+    html = build_report(tmp_path).read_text()
+    assert EVIL not in html                      # no raw markup from names, errors or config
+    assert "&lt;img src=x onerror=alert(1)&gt;" in html
+    assert len(re.findall(r"<img ", html)) == 2   # only our thumbnails are <img> elements
+
+
+def test_report_is_self_contained_and_lists_failures(tmp_path):
+    _fake_run(tmp_path, ["a", "b"])
+    html = build_report(tmp_path).read_text()
+    assert "data:image/jpeg;base64," in html and "http://" not in html.replace(
+        "http://www.w3.org/2000/svg", "")
+    assert "<h2>Failures</h2>" in html and "cannot decode" in html
+    assert "<svg" in html                        # plots are inline SVG
+    assert 'href="a/overlay.png"' in html        # thumbnails link to the full overlays
+
+
+def _chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        p = shutil.which(name)
+        if p:
+            return p
+    return None
+
+
+@pytest.mark.browser
+def test_report_renders_with_its_images_in_headless_chromium(tmp_path):
+    exe = _chromium()
+    if exe is None:
+        if os.environ.get("CI"):
+            pytest.fail("Chromium is required in CI (.ci/run installs it)")
+        pytest.skip("no Chromium on this machine")
+    _fake_run(tmp_path, ["a", "b", "c"])
+    page = build_report(tmp_path)
+    cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+           "--no-first-run", "--disable-background-networking", "--disable-component-update",
+           "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
+           "--virtual-time-budget=5000", "--dump-dom", page.as_uri()]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    m = re.search(r'data-images="(\d+)/(\d+)"', res.stdout)
+    assert m, "the page's load handler did not run"
+    assert int(m.group(2)) == 3 and m.group(1) == m.group(2)  # all three thumbnails decoded
+    assert "photoelastic run report" in res.stdout
