@@ -1,0 +1,49 @@
+"""Command line: usage errors exit 2 naming the key or flag, before any work starts."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from photoelastic.cli import main
+
+
+def test_bad_config_key_is_named_and_nothing_is_written(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[detect]\nradius_mim = 3\n")
+    out = tmp_path / "out"
+    assert main(["run", str(tmp_path), "-o", str(out), "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "detect.radius_mim" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--outputs", "disks,fabrik"], "--outputs"),
+    (["--jobs", "0"], "--jobs"),
+])
+def test_bad_flags_are_named(tmp_path, capsys, args, needle):
+    assert main(["run", str(tmp_path), "-o", str(tmp_path / "o"), *args]) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_missing_input_is_a_usage_error(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "nothing_here"), "-o", str(tmp_path / "o")]) == 2
+    assert "nothing_here" in capsys.readouterr().err
+
+
+def test_config_reference_and_check(tmp_path, capsys):
+    assert main(["config"]) == 0
+    assert "`detect.radius_min`" in capsys.readouterr().out
+    good = tmp_path / "g.toml"
+    good.write_text("[run]\njobs = 2\n")
+    assert main(["config", "--check", str(good)]) == 0
+    assert '"jobs": 2' in capsys.readouterr().out
+
+
+def test_python_dash_m_entry_point():
+    res = subprocess.run([sys.executable, "-m", "photoelastic", "--version"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.startswith("photoelastic ")
