@@ -1,0 +1,571 @@
+"""Characteristic directions of the fabric tensor, load splitting, and the tracer.
+
+Directions: the characteristics satisfy ``t^T adj(P) t = 0``. With the eigen-form
+``P = p1 e1 e1 + p2 e2 e2``, ``p1 > 0 > p2`` (hyperbolic), they make angles
+``+-theta`` with ``e1``, ``tan(theta) = sqrt(|p2| / p1)``; ``t+`` is ``e1`` turned by
+``+theta`` (towards increasing ``atan2`` angle of the coordinates as given). This form
+is rotation-equivariant and never divides by ``p_xx`` or ``S = sqrt(-det P)``. As lines
+and labels it equals the paper's ``(p_xx, p_xy +- S)`` form wherever that vector is not
+a small difference of large terms (which it is near ``p_xx = 0`` with ``p_xy < 0``,
+where it vanishes). A mirror image or ``P -> -P`` swaps the labels; the pair of lines is
+invariant.
+
+Tracing (grain by grain, the default): a ray starts at the load point along
+``t+`` or ``t-`` of the first hyperbolic grain next to the load, oriented into the
+packing, and advances in steps of ``step`` mean diameters. Each time it lands in a
+hyperbolic grain its direction becomes the characteristic of that grain most aligned
+with the previous direction (branch continuity). Elsewhere:
+
+* elliptic grain: ``elliptic="straight"`` carries on straight and flags the step
+  ``elliptic``; ``elliptic="stop"`` records the step and stops;
+* degenerate grain, rattler, void between grains: straight on, flagged;
+* boundary grain: straight on while the ray has not yet entered an interior grain (the
+  load grain is usually a boundary grain), a stop afterwards (packing boundary);
+* a wall (the last row is the point on the wall, flagged ``wall``), a gap between grains
+  that belongs to an unbounded face of the contact network (outside the packing), or
+  more than half a diameter from any grain: stop.
+
+With ``field="smooth"`` the ray integrates ``dx/ds = t(P(x))`` through the Gaussian
+smoothed field (RK4 with every stage aligned to the previous direction), with events
+where the field turns elliptic (located by bisection) or the ray leaves the packing.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+import pandas as pd
+from scipy.spatial import cKDTree
+
+from photoelastic import schema as S
+from photoelastic.fabric_field import smoothed_field
+from photoelastic.network import Network, build_network, infer_walls
+
+log = logging.getLogger(__name__)
+
+__all__ = ["directions", "split_load", "resolve_loads", "trace", "inward_normal",
+           "INWARD_X", "INWARD_Y", "A_PLUS", "A_MINUS", "TENSION", "FLAG"]
+
+# Extra columns (not yet in schema.py): inward unit normal of a load, per-load results.
+INWARD_X = "inx"
+INWARD_Y = "iny"
+A_PLUS = "A+"
+A_MINUS = "A-"
+TENSION = "tension"
+FLAG = "flag"
+ALONG = ("vector", "inward")
+
+
+def directions(pxx, pxy, pyy) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit characteristic directions of fabric tensors.
+
+    Parameters
+    ----------
+    pxx, pxy, pyy : array_like, broadcastable, px^2 (any scale: only ratios matter).
+
+    Returns
+    -------
+    t_plus, t_minus : (..., 2) arrays of unit vectors (NaN where not hyperbolic).
+    hyperbolic : (...,) bool array, det P < 0.
+    """
+    pxx, pxy, pyy = np.broadcast_arrays(*(np.asarray(v, float) for v in (pxx, pxy, pyy)))
+    m = 0.5 * (pxx + pyy)
+    rad = np.hypot(0.5 * (pxx - pyy), pxy)
+    det = pxx * pyy - pxy**2
+    # Eigenvalues without cancellation: the larger-magnitude one from m +- rad, the other
+    # as det / it, so that "hyperbolic" is exactly det P < 0 (as in fabric.classify).
+    hyp = (det < 0) & np.isfinite(det) & np.isfinite(m)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        big = np.where(m >= 0, m + rad, m - rad)
+        small = det / big
+        p1 = np.where(m >= 0, big, small)
+        p2 = np.where(m >= 0, small, big)
+        phi = 0.5 * np.arctan2(2.0 * pxy, pxx - pyy)  # angle of e1, the p1 eigenvector
+        theta = np.arctan2(np.sqrt(np.where(hyp, -p2, np.nan)), np.sqrt(np.where(hyp, p1, np.nan)))
+    tp = np.stack([np.cos(phi + theta), np.sin(phi + theta)], axis=-1)
+    tm = np.stack([np.cos(phi - theta), np.sin(phi - theta)], axis=-1)
+    return tp, tm, hyp
+
+
+def _directions1(pxx: float, pxy: float, pyy: float):
+    """Scalar :func:`directions` (same formulas, math module): (t+, t-) or None."""
+    det = pxx * pyy - pxy * pxy
+    if not det < 0:
+        return None
+    m = 0.5 * (pxx + pyy)
+    rad = math.hypot(0.5 * (pxx - pyy), pxy)
+    big = m + rad if m >= 0 else m - rad
+    p1, p2 = (big, det / big) if m >= 0 else (det / big, big)
+    phi = 0.5 * math.atan2(2.0 * pxy, pxx - pyy)
+    th = math.atan2(math.sqrt(-p2), math.sqrt(p1))
+    return (np.array([math.cos(phi + th), math.sin(phi + th)]),
+            np.array([math.cos(phi - th), math.sin(phi - th)]))
+
+
+def split_load(force, t_plus, t_minus) -> tuple[float, float, bool]:
+    """Decompose a load along the two characteristics: F = A+ t+ + A- t-.
+
+    Parameters
+    ----------
+    force, t_plus, t_minus : (2,) arrays; the rays as oriented (into the medium).
+
+    Returns
+    -------
+    a_plus, a_minus : float, in the units of ``force``.
+    tension : bool, one A < 0: the load lies outside the wedge of the two rays.
+    NaN and False when the rays are parallel or undefined.
+    """
+    F = np.asarray(force, float)
+    M = np.column_stack([np.asarray(t_plus, float), np.asarray(t_minus, float)])
+    det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    if not np.isfinite(det) or abs(det) < 1e-12 or not np.isfinite(F).all():
+        return float("nan"), float("nan"), False
+    ap = (F[0] * M[1, 1] - F[1] * M[0, 1]) / det
+    am = (M[0, 0] * F[1] - M[1, 0] * F[0]) / det
+    tol = 1e-12 * float(np.hypot(*F))  # a load exactly on a ray is not tension
+    return float(ap), float(am), bool(min(ap, am) < -tol)
+
+
+def inward_normal(x: float, y: float, disks: pd.DataFrame, *, walls=None,
+                  reach: float = 3.0) -> np.ndarray:
+    """Inward unit normal of the packing at a boundary point (px).
+
+    The inward normal of a wall within one mean diameter of the point, if any (the
+    nearest); otherwise the direction from the point to the centroid of the grain
+    centres within ``reach`` mean diameters (to the packing centroid if none).
+    """
+    xy = disks[[S.X, S.Y]].to_numpy(float)
+    d = 2.0 * float(disks[S.R].mean())
+    p = np.array([x, y], float)
+    best = None
+    for w in walls or []:
+        dist = abs(float(w.distance(x, y)))
+        if dist <= d and (best is None or dist < best[0]):
+            best = (dist, np.array([w.nx, w.ny]))
+    if best is not None:
+        return best[1]
+    near = np.hypot(*(xy - p).T) <= reach * d
+    c = xy[near].mean(axis=0) if near.any() else xy.mean(axis=0)
+    v = c - p
+    n = np.hypot(*v)
+    if not n > 0:
+        raise ValueError(f"cannot tell the inward direction at ({x}, {y}): it is the centroid")
+    return v / n
+
+
+def _containing(tree: cKDTree, r: np.ndarray, p: np.ndarray) -> tuple[int, float]:
+    """Row of the grain containing p (-1 if none) and p's distance to the nearest surface."""
+    k = min(6, len(r))
+    dist, idx = tree.query(p, k=k)
+    dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
+    gap = dist - r[idx]
+    inside = np.flatnonzero(gap <= 0)
+    g = int(idx[inside[0]]) if len(inside) else -1
+    return g, float(gap.min())
+
+
+def resolve_loads(loads_cfg, disks: pd.DataFrame, contacts: pd.DataFrame, *,
+                  walls=None) -> pd.DataFrame:
+    """Turn config loads into the loads table.
+
+    Parameters
+    ----------
+    loads_cfg : list of dict
+        Keys ``x, y`` (px), ``fx, fy`` (force), ``along`` in {None, "vector", "inward"}.
+        ``"vector"`` (or None) uses (fx, fy) as given. ``"inward"`` applies the force
+        along the inward normal of the packing at the point (see :func:`inward_normal`),
+        with magnitude ``f`` if given, else |(fx, fy)|, else 1.
+    disks, contacts : the frame's tables; walls : list of Wall, optional (inferred from
+        wall contacts when None).
+
+    Returns
+    -------
+    DataFrame ``load, x, y, fx, fy, disk, inx, iny``: ``load`` is the index in
+    ``loads_cfg``; ``disk`` the grain containing the point, else the one with the nearest
+    surface; (inx, iny) the inward normal. A load more than one mean diameter from every
+    grain surface lies on no grain: it is dropped with a warning.
+    """
+    if walls is None and len(contacts) and (contacts[S.J].to_numpy() < 0).any():
+        walls = infer_walls(disks, contacts)
+    xy = disks[[S.X, S.Y]].to_numpy(float)
+    r = disks[S.R].to_numpy(float)
+    ids = disks[S.ID].to_numpy(np.int64)
+    if len(xy) == 0:
+        raise ValueError("cannot place loads on an empty packing")
+    tree = cKDTree(xy)
+    dmean = 2.0 * float(r.mean())
+    rows = []
+    for k, cfg in enumerate(loads_cfg or []):
+        try:
+            x, y = float(cfg["x"]), float(cfg["y"])
+        except (KeyError, TypeError, ValueError):
+            raise ValueError(f"load {k}: needs numeric x and y (px), got {cfg!r}") from None
+        along = cfg.get("along") or "vector"
+        if along not in ALONG:
+            raise ValueError(f"load {k}: along must be one of {ALONG} or None, got {along!r}")
+        fx, fy = float(cfg.get("fx", 0.0) or 0.0), float(cfg.get("fy", 0.0) or 0.0)
+        n_in = inward_normal(x, y, disks, walls=walls)
+        if along == "inward":
+            mag = cfg.get("f")
+            mag = float(mag) if mag is not None else (float(np.hypot(fx, fy)) or 1.0)
+            fx, fy = mag * n_in
+        elif not (np.isfinite([fx, fy]).all() and np.hypot(fx, fy) > 0):
+            raise ValueError(f"load {k}: force (fx, fy) = ({fx}, {fy}) is not a direction; "
+                             "give one or use along='inward'")
+        g, gap = _containing(tree, r, np.array([x, y]))
+        if g < 0:
+            if gap > dmean:
+                log.warning("load %d at (%.1f, %.1f) is %.1f px from the nearest grain: "
+                            "dropped", k, x, y, gap)
+                continue
+            dist, idx = tree.query([x, y], k=min(8, len(r)))
+            idx = np.atleast_1d(idx)
+            g = int(idx[np.argmin(np.atleast_1d(dist) - r[idx])])
+        rows.append({S.LOAD: k, S.X: x, S.Y: y, S.FX: fx, S.FY: fy, S.DISK: int(ids[g]),
+                     INWARD_X: float(n_in[0]), INWARD_Y: float(n_in[1])})
+    cols = [S.LOAD, S.X, S.Y, S.FX, S.FY, S.DISK, INWARD_X, INWARD_Y]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def _align(d: np.ndarray, tp: np.ndarray, tm: np.ndarray) -> np.ndarray:
+    """The characteristic (with sign) most aligned with direction d."""
+    a, b = float(d @ tp), float(d @ tm)
+    t = tp if abs(a) >= abs(b) else tm
+    return t if float(d @ t) >= 0 else -t
+
+
+class _Tracer:
+    """Shared state for tracing one frame (grain mode or smoothed-field mode)."""
+
+    def __init__(self, disks, fabric, walls, network, *, field, elliptic, max_steps, step,
+                 smooth_width, degenerate_tol=1e-3):
+        self.net = network
+        self.active_rows = np.flatnonzero(np.diff(network.ring_ptr[:network.n_grains + 1]) > 0)
+        self.active_tree = cKDTree(network.xy[self.active_rows]) if len(self.active_rows) else None
+        self.xy = disks[[S.X, S.Y]].to_numpy(float)
+        self.r = disks[S.R].to_numpy(float)
+        self.ids = disks[S.ID].to_numpy(np.int64)
+        self.d = 2.0 * float(self.r.mean())
+        self.h = step * self.d
+        self.tree = cKDTree(self.xy)
+        # Safe radius: points closer to centre g than this lie in g and in no other disk
+        # (a lower bound using the k nearest centres, and r_max beyond them).
+        k = min(9, len(self.r))
+        if k > 1:
+            dist, idx = self.tree.query(self.xy, k=k)
+            reach = np.min(dist[:, 1:] - self.r[idx[:, 1:]], axis=1)
+            reach = np.minimum(reach, dist[:, -1] - self.r.max())
+            self.safe = np.minimum(self.r, reach)
+        else:
+            self.safe = self.r.copy()
+        self.regime = fabric[S.REGIME].to_numpy()
+        P = fabric[[S.PXX, S.PXY, S.PYY]].to_numpy(float)
+        self.tp, self.tm, _ = directions(P[:, 0], P[:, 1], P[:, 2])
+        self.walls = walls or []
+        self.field_mode = field
+        self.elliptic = elliptic
+        self.max_steps = max_steps
+        self.tol = degenerate_tol
+        if field == "smooth":
+            self.field = smoothed_field(disks, fabric, width=smooth_width)
+            f = self.field
+            self.fgrid = np.stack([f["pxx"], f["pxy"], f["pyy"]], axis=-1)
+            area = fabric[S.AREA].to_numpy(float)
+            self.pscale = float(np.nanmedian(np.abs(area))) if np.isfinite(area).any() else 1.0
+
+    def locate(self, p, hint: int = -1):
+        """Grain containing p (-1 if none) and the gap to the nearest surface (px).
+
+        ``hint``: a grain to test first (the previous step's). Within its "safe" radius
+        (inside it and inside no other disk) the answer is the same as the tree query's,
+        which a quarter-diameter step usually does not leave.
+        """
+        if hint >= 0:
+            dx, dy = p[0] - self.xy[hint, 0], p[1] - self.xy[hint, 1]
+            dist = math.sqrt(dx * dx + dy * dy)
+            if dist < self.safe[hint]:
+                return hint, dist - self.r[hint]
+        return _containing(self.tree, self.r, p)
+
+    def open_face(self, p) -> bool:
+        """Is a point between grains in an unbounded face (outside the packing)?"""
+        if self.active_tree is None:
+            return True
+        _, k = self.active_tree.query(p)
+        f = self.net.face_near(int(self.active_rows[k]), p[0], p[1])
+        return f < 0 or not bool(self.net.face_bounded[f])
+
+    def outside(self, p, gap, g=-1, entered=True, travelled=0.0):
+        """Why a ray must stop at p (None to go on)."""
+        if gap > 0.5 * self.d:
+            return "outside"
+        if g < 0:
+            # Before the ray has entered a grain it may cross the gap at the load point.
+            if entered and self.open_face(p):
+                return "outside"
+            if not entered and travelled > 1.5 * self.d:
+                return "outside"
+        for w in self.walls:
+            if float(w.distance(p[0], p[1])) < 0:
+                return "wall"
+        return None
+
+    def field_dir(self, p):
+        """Field characteristics at p: (tp, tm, regime); bilinear like sample_field."""
+        f, G = self.field, self.fgrid
+        cx = (p[0] - f["x"][0]) / f["step"]
+        cy = (p[1] - f["y"][0]) / f["step"]
+        ny, nx = G.shape[:2]
+        if not (0 <= cx <= nx - 1 and 0 <= cy <= ny - 1):
+            return None, None, "outside"
+        i, j = min(int(cx), nx - 2), min(int(cy), ny - 2)
+        ax, ay = cx - i, cy - j
+        v = ((1 - ay) * ((1 - ax) * G[j, i] + ax * G[j, i + 1])
+             + ay * ((1 - ax) * G[j + 1, i] + ax * G[j + 1, i + 1]))
+        pxx, pxy, pyy = float(v[0]), float(v[1]), float(v[2])
+        if not (math.isfinite(pxx) and math.isfinite(pxy) and math.isfinite(pyy)):
+            return None, None, "outside"
+        if math.sqrt(pxx**2 + 2 * pxy**2 + pyy**2) <= self.tol * self.pscale:
+            return None, None, S.DEGENERATE
+        t = _directions1(pxx, pxy, pyy)
+        return (t[0], t[1], S.HYPERBOLIC) if t is not None else (None, None, S.ELLIPTIC)
+
+    def start(self, p, n_in):
+        """Characteristics at the load: first hyperbolic grain (or field point) inwards."""
+        if self.field_mode == "smooth":
+            for k in range(int(3 * self.d / self.h) + 1):
+                q = p + k * self.h * n_in
+                tp, tm, reg = self.field_dir(q)
+                if reg == S.HYPERBOLIC:
+                    return tp, tm, self.locate(q)[0]
+            return None, None, -1
+        dist, idx = self.tree.query(p, k=min(12, len(self.r)))
+        for dd, g in zip(np.atleast_1d(dist), np.atleast_1d(idx)):
+            ok = self.regime[g] == S.HYPERBOLIC and np.isfinite(self.tp[g]).all()
+            if dd <= 3 * self.d and ok:
+                return self.tp[g], self.tm[g], int(g)
+        return None, None, -1
+
+    def wall_hit(self, p, q):
+        """Point where the segment p -> q first crosses a wall's face."""
+        best = 1.0
+        for w in self.walls:
+            a, b = float(w.distance(p[0], p[1])), float(w.distance(q[0], q[1]))
+            if b < 0 <= a and a - b > 0:
+                best = min(best, a / (a - b))
+        return p + best * (q - p)
+
+    def _row(self, step, p, g, regime, flag):
+        return (step, float(p[0]), float(p[1]), int(self.ids[g]) if g >= 0 else -1, regime, flag)
+
+    def run_grain(self, p0, d0):
+        rows, inside, crossings, stop = [], False, [], "max_steps"
+        p, d = p0.copy(), d0.copy()
+        g, _ = self.locate(p)
+        entered = g >= 0
+        reg0 = self.regime[g] if g >= 0 else ""
+        flag0 = "start" if reg0 in (S.HYPERBOLIC, "") else f"start|{reg0}"
+        rows.append(self._row(0, p, g, reg0, flag0))
+        for k in range(1, self.max_steps + 1):
+            q = p + self.h * d
+            g, gap = self.locate(q, g)
+            why = self.outside(q, gap, g, entered, k * self.h)
+            if why:
+                stop = why
+                if why == "wall":
+                    rows.append(self._row(k, self.wall_hit(p, q), -1, "", "wall"))
+                break
+            entered = entered or g >= 0
+            p = q
+            if g < 0:
+                rows.append(self._row(k, p, g, "", "void"))
+                continue
+            reg = self.regime[g]
+            flag = ""
+            if reg == S.HYPERBOLIC and np.isfinite(self.tp[g]).all():
+                inside = True
+                d = _align(d, self.tp[g], self.tm[g])
+            elif reg == S.ELLIPTIC:
+                inside = True
+                flag = "elliptic"
+                if not crossings or crossings[-1] != g:
+                    crossings.append(int(g))
+            elif reg == S.BOUNDARY:
+                flag = "boundary"
+                if inside:
+                    rows.append(self._row(k, p, g, reg, flag))
+                    stop = "boundary"
+                    break
+            else:
+                flag = reg  # degenerate or rattler: straight on
+                inside = inside or reg == S.DEGENERATE
+            rows.append(self._row(k, p, g, reg, flag))
+            if reg == S.ELLIPTIC and self.elliptic == "stop":
+                stop = "elliptic"
+                break
+        return rows, stop, crossings
+
+    def _rk4(self, p, d):
+        """One aligned RK4 step through the field; None if a stage leaves hyperbolic P."""
+        h = self.h
+        ks = []
+        prev = d
+        for c, base in ((0.0, None), (0.5, 0), (0.5, 1), (1.0, 2)):
+            q = p if base is None else p + c * h * ks[base]
+            tp, tm, reg = self.field_dir(q)
+            if reg != S.HYPERBOLIC:
+                return None
+            prev = _align(prev, tp, tm)
+            ks.append(prev)
+        v = (ks[0] + 2 * ks[1] + 2 * ks[2] + ks[3]) / 6.0
+        return p + h * v, v / np.hypot(*v)
+
+    def _bisect(self, p, d):
+        """Fraction of a straight step from p along d where the field stops being hyperbolic."""
+        lo, hi = 0.0, 1.0
+        for _ in range(20):
+            mid = 0.5 * (lo + hi)
+            if self.field_dir(p + mid * self.h * d)[2] == S.HYPERBOLIC:
+                lo = mid
+            else:
+                hi = mid
+        return hi
+
+    def run_field(self, p0, d0):
+        rows, crossings, stop = [], [], "max_steps"
+        p, d = p0.copy(), d0.copy()
+        g, _ = self.locate(p)
+        entered = g >= 0
+        reg0 = self.field_dir(p)[2]
+        flag0 = "start" if reg0 == S.HYPERBOLIC else f"start|{reg0}"
+        rows.append(self._row(0, p, g, reg0, flag0))
+        off = False  # currently in a non-hyperbolic stretch of the field
+        for k in range(1, self.max_steps + 1):
+            res = self._rk4(p, d)
+            if res is not None:
+                q, v = res
+                reg = S.HYPERBOLIC
+            else:
+                # Event on this step: stop at the crossing (bisection on the straight step)
+                # or, once past it, carry straight on.
+                q = p + (self.h if off else self._bisect(p, d) * self.h) * d
+                tp, tm, reg = self.field_dir(q)
+                v = _align(d, tp, tm) if reg == S.HYPERBOLIC else d
+            if reg == "outside":
+                stop = "outside"
+                break
+            g, gap = self.locate(q, g)
+            why = self.outside(q, gap, g, entered, k * self.h)
+            if why:
+                stop = why
+                if why == "wall":
+                    rows.append(self._row(k, self.wall_hit(p, q), -1, "", "wall"))
+                break
+            entered = entered or g >= 0
+            if reg == S.ELLIPTIC and not off:
+                crossings.append(k)
+            off = reg != S.HYPERBOLIC
+            p, d = q, v
+            rows.append(self._row(k, p, g, reg, "" if reg == S.HYPERBOLIC else reg))
+            if reg == S.ELLIPTIC and self.elliptic == "stop":
+                stop = "elliptic"
+                break
+        return rows, stop, crossings
+
+
+def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
+          loads: pd.DataFrame, *, walls=None, field: str = "grain", elliptic: str = "straight",
+          max_steps: int = 400, step: float = 0.25, smooth_width: float = 2.0,
+          network: Network | None = None) -> pd.DataFrame:
+    """Trace both characteristic branches from every load point.
+
+    Parameters
+    ----------
+    disks, contacts : the frame's tables (px).
+    fabric : DataFrame from :func:`photoelastic.fabric.fabric_tensors` (same disk order).
+    loads : DataFrame ``load, x, y, fx, fy`` (+ ``inx, iny`` inward normal, from
+        :func:`resolve_loads`; computed with :func:`inward_normal` when absent).
+    walls : list of Wall, optional; rays stop at walls (inferred from wall contacts
+        when None).
+    field : {"grain", "smooth"}
+        Per-grain P (default) or the Gaussian-smoothed field of width ``smooth_width``
+        mean diameters.
+    elliptic : {"straight", "stop"}
+        Policy in elliptic grains (see module docstring); every crossing is flagged.
+    max_steps : int; step : float, step length in mean disk diameters.
+    network : Network, optional
+        The frame's network (built from disks and contacts when None); it tells a void
+        inside the packing (a loop) from the outside (an unbounded face).
+
+    Returns
+    -------
+    DataFrame ``load, branch, step, x, y, disk, regime, flag`` (curves.csv); ``disk`` is
+    -1 between grains. Rays are oriented into the packing (t . n_in > 0). The rows of
+    a branch whose A < 0 (load outside the wedge) carry the flag ``tension`` too
+    (flags joined with "|"). ``DataFrame.attrs["loads"]`` holds one dict per load:
+    ``load, A+, A-, tension, start_disk, theta_deg`` (half-angle of the wedge),
+    ``stop_plus, stop_minus`` (why each branch ended) and ``elliptic_plus,
+    elliptic_minus`` (elliptic crossings: grain ids, or step numbers in field mode).
+    """
+    if field not in ("grain", "smooth"):
+        raise ValueError(f"field must be 'grain' or 'smooth', got {field!r}")
+    if elliptic not in ("straight", "stop"):
+        raise ValueError(f"elliptic policy must be 'straight' or 'stop', got {elliptic!r}")
+    if not step > 0 or max_steps < 0:
+        raise ValueError(f"need step > 0 diameters and max_steps >= 0, got {step}, {max_steps}")
+    if len(fabric) != len(disks):
+        raise ValueError("fabric and disks tables differ in length")
+    if walls is None and len(contacts) and (contacts[S.J].to_numpy() < 0).any():
+        walls = infer_walls(disks, contacts)
+    net = network if network is not None else build_network(disks, contacts, walls=walls)
+    if len(net.ids) != len(disks):
+        raise ValueError("network was built from a different disks table")
+    tr = _Tracer(disks, fabric, walls, net, field=field, elliptic=elliptic, max_steps=max_steps,
+                 step=step, smooth_width=smooth_width)
+    out, meta = [], []
+    for _, ld in loads.iterrows():
+        p0 = np.array([ld[S.X], ld[S.Y]], float)
+        F = np.array([ld[S.FX], ld[S.FY]], float)
+        if INWARD_X in ld and np.isfinite([ld[INWARD_X], ld[INWARD_Y]]).all():
+            n_in = np.array([ld[INWARD_X], ld[INWARD_Y]], float)
+        else:
+            n_in = inward_normal(p0[0], p0[1], disks, walls=walls)
+        tp, tm, g0 = tr.start(p0, n_in)
+        info = {S.LOAD: int(ld[S.LOAD]), A_PLUS: float("nan"), A_MINUS: float("nan"),
+                TENSION: False, "start_disk": int(tr.ids[g0]) if g0 >= 0 else -1,
+                "theta_deg": float("nan")}
+        if tp is None:
+            log.warning("load %s: no hyperbolic grain within 3 diameters; no trace",
+                        ld[S.LOAD])
+            for b in (S.BRANCH_PLUS, S.BRANCH_MINUS):
+                g, _ = tr.locate(p0)
+                out.append((int(ld[S.LOAD]), b) + tr._row(0, p0, g, "", "no_direction"))
+                info[f"stop_{'plus' if b == '+' else 'minus'}"] = "no_direction"
+                info[f"elliptic_{'plus' if b == '+' else 'minus'}"] = []
+            meta.append(info)
+            continue
+        tp = tp if tp @ n_in >= 0 else -tp
+        tm = tm if tm @ n_in >= 0 else -tm
+        ap, am, tension = split_load(F, tp, tm)
+        info.update({A_PLUS: ap, A_MINUS: am, TENSION: tension,
+                     "theta_deg": float(np.degrees(0.5 * np.arccos(np.clip(tp @ tm, -1, 1))))})
+        for b, t0, a in ((S.BRANCH_PLUS, tp, ap), (S.BRANCH_MINUS, tm, am)):
+            run = tr.run_field if field == "smooth" else tr.run_grain
+            rows, stop, cross = run(p0, np.asarray(t0, float))
+            tens = a < 0 and tension
+            for row in rows:
+                flag = row[5]
+                if tens:
+                    flag = f"{flag}|{TENSION}" if flag else TENSION
+                out.append((int(ld[S.LOAD]), b) + row[:5] + (flag,))
+            name = "plus" if b == S.BRANCH_PLUS else "minus"
+            info[f"stop_{name}"] = stop
+            info[f"elliptic_{name}"] = cross
+        meta.append(info)
+    cols = [S.LOAD, S.BRANCH, S.STEP, S.X, S.Y, S.DISK, S.REGIME, FLAG]
+    df = pd.DataFrame(out, columns=cols)
+    df = df.astype({S.LOAD: np.int64, S.STEP: np.int64, S.DISK: np.int64})
+    df.attrs["loads"] = meta
+    return df

@@ -1,0 +1,497 @@
+"""Characteristic directions, load splitting, load resolution, the tracer, half-plane solution."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial import cKDTree
+
+from photoelastic import schema as S
+from photoelastic import halfplane as hp
+from photoelastic.characteristics import (A_MINUS, A_PLUS, FLAG, INWARD_X, INWARD_Y, TENSION,
+                                          directions, inward_normal, resolve_loads, split_load,
+                                          trace)
+from photoelastic.fabric import fabric_tensors
+from photoelastic.network import contact_points
+from photoelastic.walls import box_walls
+
+
+def angle_deg(t):
+    return np.degrees(np.arctan2(t[..., 1], t[..., 0]))
+
+
+def line_angle(t):
+    """Orientation of a line, degrees in [0, 180)."""
+    return np.mod(angle_deg(t), 180.0)
+
+
+def adj_form(P, t):
+    pxx, pxy, pyy = P
+    return pyy * t[..., 0] ** 2 - 2 * pxy * t[..., 0] * t[..., 1] + pxx * t[..., 1] ** 2
+
+
+# --- directions --------------------------------------------------------------------
+@pytest.mark.parametrize("ratio, half", [(1 / 3, 30.0), (1.0, 45.0), (3.0, 60.0)])
+def test_anchor_angles(ratio, half):
+    tp, tm, hyp = directions(1.0, 0.0, -ratio)
+    assert bool(hyp)
+    assert angle_deg(tp) == pytest.approx(half, abs=1e-12)
+    assert angle_deg(tm) == pytest.approx(-half, abs=1e-12)
+
+
+def test_diag_1_minus_third_gives_30_degrees_about_the_positive_axis():
+    # Positive eigen-axis vertical: rays at +-30 deg about y.
+    tp, tm, _ = directions(-1 / 3, 0.0, 1.0)
+    assert sorted([line_angle(tp), line_angle(tm)]) == pytest.approx([60.0, 120.0], abs=1e-12)
+
+
+def test_matches_paper_form_where_well_conditioned():
+    g = np.random.default_rng(0)
+    pxx, pxy, pyy = g.normal(size=(3, 4000))
+    tp, tm, hyp = directions(pxx, pxy, pyy)
+    Smat = np.sqrt(np.clip(-(pxx * pyy - pxy**2), 0, None))
+    norm = np.sqrt(pxx**2 + 2 * pxy**2 + pyy**2)
+    for t, sgn in ((tp, 1), (tm, -1)):
+        v = np.stack([pxx, pxy + sgn * Smat], -1)
+        # Well-conditioned: the paper's vector is not a small difference of large terms.
+        ok = hyp & (np.hypot(*v.T) > 0.1 * norm)
+        assert ok.sum() > 1000 and (ok & (pxx < 0)).sum() > 300
+        # Same line, same label, on both sides of p_xx = 0 (sign of the vector free).
+        assert np.allclose(cross(t[ok], v[ok]) / np.hypot(*v[ok].T), 0, atol=1e-12)
+        assert np.allclose(adj_form((pxx, pxy, pyy), t)[hyp] / norm[hyp], 0, atol=1e-12)
+
+
+def cross(a, b):
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+@pytest.mark.parametrize("pxy, pyy", [(1.0, 0.0), (-1.0, 2.0), (0.3, -5.0), (1e-9, 1.0),
+                                      (-1e-7, -3.0)])
+def test_correct_at_pxx_zero(pxy, pyy):
+    tp, tm, hyp = directions(0.0, pxy, pyy)
+    assert bool(hyp)
+    for t in (tp, tm):
+        assert np.isfinite(t).all() and np.hypot(*t) == pytest.approx(1.0)
+        assert adj_form((0.0, pxy, pyy), t) == pytest.approx(0.0, abs=1e-12 * (abs(pxy) + abs(pyy)))
+    # p_xx = 0: t_x (p_yy t_x - 2 p_xy t_y) = 0, so the y axis is one characteristic.
+    assert min(abs(tp[0]), abs(tm[0])) < 1e-12
+    other = tp if abs(tp[0]) > abs(tm[0]) else tm
+    assert pyy * other[0] == pytest.approx(2 * pxy * other[1], abs=1e-12)
+
+
+def test_non_hyperbolic_is_nan_and_shapes_broadcast():
+    pxx = np.array([[1.0, 1.0, 0.0, np.nan]])
+    pyy = np.array([[-1.0], [1.0]])
+    tp, tm, hyp = directions(pxx, 0.0, pyy)
+    assert tp.shape == (2, 4, 2) and hyp.shape == (2, 4)
+    assert hyp[0, 0] and not hyp[1, 0] and not hyp[0, 3]
+    assert np.isnan(tp[~hyp]).all() and np.isnan(tm[~hyp]).all()
+    assert np.isfinite(tp[hyp]).all()
+
+
+@pytest.mark.parametrize("alpha", [0.4, 2.2, -1.3])
+def test_rotation_and_mirror_equivariance(alpha):
+    g = np.random.default_rng(1)
+    P = g.normal(size=(200, 3))
+    Q = np.array([[np.cos(alpha), -np.sin(alpha)], [np.sin(alpha), np.cos(alpha)]])
+    M = np.diag([1.0, -1.0])
+    tp, tm, hyp = directions(*P.T)
+    Pm = np.zeros((200, 2, 2))
+    Pm[:, 0, 0], Pm[:, 0, 1], Pm[:, 1, 0], Pm[:, 1, 1] = P[:, 0], P[:, 1], P[:, 1], P[:, 2]
+    for A, swap in ((Q, False), (M, True), (Q @ M, True)):
+        Pr = A @ Pm @ A.T
+        rp, rm, h2 = directions(Pr[:, 0, 0], Pr[:, 0, 1], Pr[:, 1, 1])
+        assert np.array_equal(hyp, h2)
+        ap, am = (tm, tp) if swap else (tp, tm)
+        # Same line (sign free): |cross| = 0.
+        assert np.allclose(cross(rp[hyp], ap[hyp] @ A.T), 0, atol=1e-9)
+        assert np.allclose(cross(rm[hyp], am[hyp] @ A.T), 0, atol=1e-9)
+    # Scale: c P for c > 0 keeps labels, -P swaps them; the pair of lines is unchanged.
+    sp, sm, _ = directions(*(7.5 * P.T))
+    assert np.allclose(cross(sp[hyp], tp[hyp]), 0, atol=1e-9)
+    np_, nm, _ = directions(*(-P.T))
+    assert np.allclose(cross(np_[hyp], tm[hyp]), 0, atol=1e-9)
+
+
+# --- load split --------------------------------------------------------------------
+def test_vertical_unit_load_between_30_degree_rays():
+    tp, tm, _ = directions(-1 / 3, 0.0, 1.0)
+    down = np.array([0.0, 1.0])
+    tp, tm = (t if t @ down > 0 else -t for t in (tp, tm))
+    ap, am, tension = split_load(down, tp, tm)
+    assert ap == pytest.approx(1 / np.sqrt(3), abs=1e-12)  # 0.5774
+    assert am == pytest.approx(1 / np.sqrt(3), abs=1e-12)
+    assert not tension
+    assert np.allclose(ap * tp + am * tm, down)
+
+
+def test_load_outside_the_wedge_is_tension():
+    t1 = np.array([np.sin(np.radians(30)), np.cos(np.radians(30))])
+    t2 = np.array([-t1[0], t1[1]])
+    f = np.array([np.sin(np.radians(60)), np.cos(np.radians(60))])
+    ap, am, tension = split_load(f, t1, t2)
+    assert tension and am < 0 < ap
+    assert np.allclose(ap * t1 + am * t2, f)
+    # A load exactly along a ray is not tension.
+    assert split_load(t1, t1, t2) == pytest.approx((1.0, 0.0, False), abs=1e-12)
+    # Parallel rays: undefined.
+    ap, am, tension = split_load(f, t1, t1)
+    assert np.isnan(ap) and not tension
+
+
+# --- fixtures for tracing --------------------------------------------------------------
+def square_packing(n=20, r=10.0):
+    xy = np.array([(2 * r * i, 2 * r * j) for j in range(n) for i in range(n)], float)
+    pairs = cKDTree(xy).query_pairs(2 * r * (1 + 1e-6), output_type="ndarray")
+    rr = np.full(len(pairs), r)
+    c = contact_points(xy[pairs[:, 0]], rr, xy[pairs[:, 1]], rr)
+    disks = pd.DataFrame({S.ID: np.arange(len(xy)), S.X: xy[:, 0], S.Y: xy[:, 1], S.R: r})
+    con = pd.DataFrame({S.I: pairs[:, 0], S.J: pairs[:, 1], S.X: c[:, 0], S.Y: c[:, 1],
+                        S.KIND: S.KIND_DISK})
+    return disks, con
+
+
+def uniform_fabric(disks, P=(-1 / 3, 0.0, 1.0), rim=True):
+    """Every grain the same hyperbolic P; the rim is 'boundary' like a real packing."""
+    fab = pd.DataFrame({S.ID: disks[S.ID], S.PXX: P[0], S.PXY: P[1], S.PYY: P[2],
+                        S.AREA: 400.0, S.REGIME: S.HYPERBOLIC})
+    if rim:
+        x, y = disks[S.X], disks[S.Y]
+        edge = (x == x.min()) | (x == x.max()) | (y == y.min()) | (y == y.max())
+        fab.loc[edge, S.REGIME] = S.BOUNDARY
+    return fab
+
+
+def ray_offsets(curve, p0, t):
+    """Distance of every curve point from the straight line through p0 along t."""
+    d = curve[[S.X, S.Y]].to_numpy() - p0
+    return np.abs(d[:, 0] * t[1] - d[:, 1] * t[0])
+
+
+# --- resolve_loads ----------------------------------------------------------------
+def test_resolve_loads_vector_and_inward():
+    disks, con = square_packing(10)
+    cfg = [{"x": 90.0, "y": -10.0, "fx": 0.0, "fy": 2.0},
+           {"x": 90.0, "y": -10.0, "along": "inward"},
+           {"x": -10.0, "y": 90.0, "along": "inward", "f": 3.0}]
+    L = resolve_loads(cfg, disks, con)
+    assert list(L.columns[:6]) == [S.LOAD, S.X, S.Y, S.FX, S.FY, S.DISK]
+    assert L[S.LOAD].tolist() == [0, 1, 2]
+    assert (L.loc[0, S.FX], L.loc[0, S.FY]) == (0.0, 2.0)
+    # Inward from the top surface points down (+y); from the left edge it points +x.
+    assert L.loc[1, S.FY] > 0.95 and np.hypot(L.loc[1, S.FX], L.loc[1, S.FY]) == pytest.approx(1.0)
+    assert (L.loc[1, INWARD_X], L.loc[1, INWARD_Y]) == (L.loc[1, S.FX], L.loc[1, S.FY])
+    assert L.loc[2, S.FX] > 0.95 * 3.0
+    assert L.loc[0, S.DISK] in (4, 5)  # the top-row grain under the point
+    assert L.loc[2, S.DISK] in (40, 50)
+
+
+def test_load_far_from_every_grain_is_dropped():
+    disks, con = square_packing(6)
+    L = resolve_loads([{"x": 50.0, "y": -10.0, "along": "inward"},
+                       {"x": 50.0, "y": -500.0, "along": "inward"}], disks, con)
+    assert L[S.LOAD].tolist() == [0]
+
+
+def test_inward_normal_uses_a_nearby_wall():
+    disks, con = square_packing(6)
+    walls = box_walls(top=-10.0)
+    n = inward_normal(50.0, -10.0, disks, walls=walls)
+    assert tuple(n) == (0.0, 1.0)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"x": 1.0}, "numeric x and y"),
+    ({"x": 1.0, "y": 1.0, "along": "sideways"}, "along"),
+    ({"x": 1.0, "y": 1.0, "fx": 0.0, "fy": 0.0}, "not a direction"),
+])
+def test_resolve_loads_errors(bad, match):
+    disks, con = square_packing(4)
+    with pytest.raises(ValueError, match=match):
+        resolve_loads([bad], disks, con)
+
+
+# --- tracing ------------------------------------------------------------------------
+@pytest.mark.parametrize("field", ["grain", "smooth"])
+def test_uniform_P_gives_straight_rays_into_the_packing(field):
+    disks, con = square_packing(24)
+    fab = uniform_fabric(disks)
+    loads = resolve_loads([{"x": 230.0, "y": -10.0, "along": "inward"}], disks, con)
+    cur = trace(disks, con, fab, loads, field=field, smooth_width=1.0)
+    assert list(cur.columns[:6]) == list(S.CURVE_COLUMNS)
+    info = cur.attrs["loads"][0]
+    assert info[A_PLUS] == pytest.approx(1 / np.sqrt(3), rel=1e-6)
+    assert info[A_MINUS] == pytest.approx(1 / np.sqrt(3), rel=1e-6)
+    assert not info[TENSION] and info["theta_deg"] == pytest.approx(30.0)
+    p0 = np.array([230.0, -10.0])
+    for b, sx in ((S.BRANCH_PLUS, None), (S.BRANCH_MINUS, None)):
+        c = cur[cur[S.BRANCH] == b].sort_values(S.STEP)
+        assert len(c) > 20
+        step = c[[S.X, S.Y]].to_numpy()[-1] - p0
+        t = step / np.hypot(*step)
+        # Straight to round-off, at 30 deg from the vertical, going down (into the packing).
+        assert ray_offsets(c, p0, t).max() < 1e-9
+        assert abs(t[0]) == pytest.approx(0.5, abs=1e-9) and t[1] > 0
+        assert c[S.STEP].tolist() == list(range(len(c)))
+    xs = [cur[cur[S.BRANCH] == b][S.X].iloc[-1] - 230.0 for b in (S.BRANCH_PLUS, S.BRANCH_MINUS)]
+    assert xs[0] * xs[1] < 0  # one ray each side
+    # The rays end at the packing's boundary, not by running out of steps.
+    assert {info["stop_plus"], info["stop_minus"]} <= {"boundary", "outside"}
+
+
+def test_tilted_load_outside_the_wedge_is_flagged():
+    disks, con = square_packing(16)
+    fab = uniform_fabric(disks)
+    load = pd.DataFrame({S.LOAD: [0], S.X: [150.0], S.Y: [-10.0], S.FX: [np.sin(np.radians(60))],
+                         S.FY: [np.cos(np.radians(60))], S.DISK: [7]})
+    cur = trace(disks, con, fab, load)
+    info = cur.attrs["loads"][0]
+    assert info[TENSION]
+    neg = S.BRANCH_PLUS if info[A_PLUS] < 0 else S.BRANCH_MINUS
+    assert cur[cur[S.BRANCH] == neg][FLAG].str.contains(TENSION).all()
+    assert not cur[cur[S.BRANCH] != neg][FLAG].str.contains(TENSION).any()
+
+
+def test_branch_follows_the_local_characteristic():
+    # Upper half: rays at +-30 deg from vertical; lower half: +-10 deg. The ray bends at
+    # the interface and keeps its side (continuity by alignment).
+    disks, con = square_packing(24)
+    fab = uniform_fabric(disks)
+    low = disks[S.Y] > 230
+    r10 = np.tan(np.radians(10)) ** 2
+    fab.loc[low & (fab[S.REGIME] != S.BOUNDARY), [S.PXX, S.PXY, S.PYY]] = [-r10, 0.0, 1.0]
+    loads = resolve_loads([{"x": 230.0, "y": -10.0, "along": "inward"}], disks, con)
+    cur = trace(disks, con, fab, loads)
+    for b in (S.BRANCH_PLUS, S.BRANCH_MINUS):
+        c = cur[cur[S.BRANCH] == b].sort_values(S.STEP)
+        xy = c[[S.X, S.Y]].to_numpy()
+        d = np.diff(xy, axis=0)
+        ang = np.degrees(np.arctan2(np.abs(d[:, 0]), d[:, 1]))
+        assert np.allclose(ang[(xy[1:, 1] < 200)], 30.0, atol=1e-9)
+        assert np.allclose(ang[(xy[:-1, 1] > 245)], 10.0, atol=1e-9)
+        assert np.all(d[:, 1] > 0)  # never turns back
+        side = np.sign(xy[1:, 0] - 230.0)
+        assert np.all(side == side[0])
+
+
+@pytest.mark.parametrize("policy", ["straight", "stop"])
+def test_elliptic_grain_policy(policy):
+    disks, con = square_packing(24)
+    fab = uniform_fabric(disks)
+    loads = resolve_loads([{"x": 230.0, "y": -10.0, "along": "inward"}], disks, con)
+    ref = trace(disks, con, fab, loads)
+    plus = ref[ref[S.BRANCH] == S.BRANCH_PLUS]
+    g = int(plus[S.DISK].iloc[len(plus) // 2])
+    fab.loc[fab[S.ID] == g, [S.PXX, S.PXY, S.PYY, S.REGIME]] = [1.0, 0.0, 1.0, S.ELLIPTIC]
+    cur = trace(disks, con, fab, loads, elliptic=policy)
+    c = cur[cur[S.BRANCH] == S.BRANCH_PLUS]
+    info = cur.attrs["loads"][0]
+    assert info["elliptic_plus"] == [g]
+    assert (c[FLAG] == "elliptic").sum() >= 1
+    assert (c.loc[c[FLAG] == "elliptic", S.DISK] == g).all()
+    if policy == "stop":
+        assert info["stop_plus"] == "elliptic" and c[S.DISK].iloc[-1] == g
+    else:  # straight through: identical to the uniform trace (same P after the grain)
+        assert len(c) == len(plus)
+        assert np.allclose(c[[S.X, S.Y]].to_numpy(), plus[[S.X, S.Y]].to_numpy())
+
+
+def test_rays_stop_at_walls():
+    disks, con = square_packing(12)
+    fab = uniform_fabric(disks, rim=False)
+    walls = box_walls(bottom=150.0)
+    loads = resolve_loads([{"x": 110.0, "y": -10.0, "along": "inward"}], disks, con)
+    cur = trace(disks, con, fab, loads, walls=walls)
+    assert cur[S.Y].max() <= 150.0
+    assert cur.attrs["loads"][0]["stop_plus"] == "wall"
+    for b in (S.BRANCH_PLUS, S.BRANCH_MINUS):
+        last = cur[cur[S.BRANCH] == b].iloc[-1]
+        assert last[FLAG] == "wall" and last[S.Y] == pytest.approx(150.0, abs=1e-9)
+
+
+def test_no_hyperbolic_grain_gives_a_flagged_stub():
+    disks, con = square_packing(8)
+    fab = fabric_tensors(disks, con)  # a perfect lattice: all degenerate or boundary
+    loads = resolve_loads([{"x": 70.0, "y": -10.0, "along": "inward"}], disks, con)
+    cur = trace(disks, con, fab, loads)
+    assert len(cur) == 2 and (cur[FLAG] == "no_direction").all()
+    assert np.isnan(cur.attrs["loads"][0][A_PLUS])
+
+
+def test_trace_option_errors():
+    disks, con = square_packing(4)
+    fab = uniform_fabric(disks)
+    loads = resolve_loads([{"x": 30.0, "y": -10.0, "along": "inward"}], disks, con)
+    with pytest.raises(ValueError, match="field"):
+        trace(disks, con, fab, loads, field="mean")
+    with pytest.raises(ValueError, match="elliptic"):
+        trace(disks, con, fab, loads, elliptic="bounce")
+
+
+def test_random_planar_trace_runs_and_flags(tmp_path):
+    g = np.random.default_rng(3)
+    xy = np.array([(20.0 * (i + 0.5 * j), 20.0 * j * np.sqrt(3) / 2) for j in range(20)
+                   for i in range(20)]) + g.normal(0, 1.5, (400, 2))
+    from scipy.spatial import Delaunay
+    tri = Delaunay(xy)
+    e = np.unique(np.sort(np.vstack([tri.simplices[:, [0, 1]], tri.simplices[:, [1, 2]],
+                                     tri.simplices[:, [0, 2]]]), axis=1), axis=0)
+    e = e[g.random(len(e)) > 0.35]
+    r = np.full(len(xy), 10.0)
+    c = contact_points(xy[e[:, 0]], r[e[:, 0]], xy[e[:, 1]], r[e[:, 1]])
+    disks = pd.DataFrame({S.ID: np.arange(len(xy)), S.X: xy[:, 0], S.Y: xy[:, 1], S.R: r})
+    con = pd.DataFrame({S.I: e[:, 0], S.J: e[:, 1], S.X: c[:, 0], S.Y: c[:, 1], S.KIND: "disk"})
+    fab = fabric_tensors(disks, con)
+    loads = resolve_loads([{"x": 200.0, "y": -12.0, "along": "inward"}], disks, con)
+    for field in ("grain", "smooth"):
+        cur = trace(disks, con, fab, loads, field=field, smooth_width=1.0)
+        assert set(cur[S.BRANCH]) == {S.BRANCH_PLUS, S.BRANCH_MINUS}
+        assert cur[S.DISK].isin(list(disks[S.ID]) + [-1]).all()
+        # Every elliptic step is flagged, and every recorded crossing is an elliptic step.
+        ell = cur[S.REGIME] == S.ELLIPTIC
+        assert (cur.loc[ell, FLAG].str.contains("elliptic")).all()
+        cur.to_csv(tmp_path / S.CURVES_FILE, index=False)
+        back = pd.read_csv(tmp_path / S.CURVES_FILE, keep_default_na=False)
+        assert len(back) == len(cur)
+
+
+# --- half-plane solution -------------------------------------------------------------
+TENSORS = [(1.0, 0.3, -0.5), (2.0, -0.7, -0.1), (-1.5, 0.4, 0.8)]
+
+
+def fd_residual(f, x, y, P, h):
+    """(p_xx d_xx + 2 p_xy d_xy + p_yy d_yy) f by central differences (error O(h^2))."""
+    a, b, c = hp.operator(*P)
+    fxx = (f(x + h, y) - 2 * f(x, y) + f(x - h, y)) / h**2
+    fyy = (f(x, y + h) - 2 * f(x, y) + f(x, y - h)) / h**2
+    fxy = (f(x + h, y + h) - f(x + h, y - h) - f(x - h, y + h) + f(x - h, y - h)) / (4 * h**2)
+    return a * fxx + b * fxy + c * fyy, np.abs(fxx) + np.abs(fyy) + np.abs(fxy)
+
+
+@pytest.mark.parametrize("P", TENSORS)
+def test_gaussian_halfplane_solves_pde_and_boundary_data(P):
+    d = 1.3
+    kw = dict(zip(("pxx", "pxy", "pyy"), P))
+    f = lambda x, y: hp.halfplane_gaussian(x, y, d=d, **kw)
+    g = np.random.default_rng(2)
+    x, y = g.uniform(0.2, 4.0, 300), g.uniform(-4.0, 4.0, 300)
+    res, size = fd_residual(f, x, y, P, 1e-3)
+    # FD truncation ~h^2 * 4th derivatives ~1e-6 of the second-derivative scale.
+    assert np.max(np.abs(res)) < 1e-4 * max(1.0, size.max())
+    yb = np.linspace(-5, 5, 101)
+    assert np.allclose(f(0.0, yb), np.exp(-yb**2 / (2 * d**2)), atol=1e-14)
+    h = 1e-5
+    assert np.allclose((f(h, yb) - f(-h, yb)) / (2 * h), 0.0, atol=1e-8)
+    # The general d'Alembert formula agrees with the closed form.
+    gen = hp.halfplane_cauchy(x, y, U=lambda t: np.exp(-t**2 / (2 * d**2)), **kw)
+    assert np.allclose(gen, f(x, y), atol=1e-13)
+
+
+@pytest.mark.parametrize("P", TENSORS)
+def test_cauchy_solution_with_normal_derivative(P):
+    kw = dict(zip(("pxx", "pxy", "pyy"), P))
+    U = lambda t: np.exp(-t**2) * np.cos(t)
+    V = lambda t: t * np.exp(-t**2 / 2)
+    f = lambda x, y: hp.halfplane_cauchy(x, y, U=U, V=V, **kw)
+    g = np.random.default_rng(3)
+    x, y = g.uniform(0.2, 3.0, 200), g.uniform(-3.0, 3.0, 200)
+    res, size = fd_residual(f, x, y, P, 1e-3)
+    assert np.max(np.abs(res)) < 1e-4 * max(1.0, size.max())
+    yb = np.linspace(-3, 3, 61)
+    assert np.allclose(f(0.0, yb), U(yb), atol=1e-13)
+    h = 1e-5  # central difference, error ~h^2 f''' ~ 1e-10
+    assert np.allclose((f(h, yb) - f(-h, yb)) / (2 * h), V(yb), atol=1e-7)
+
+
+def test_papers_printed_gaussian_fails_its_boundary_data():
+    P = dict(pxx=1.0, pxy=0.3, pyy=-0.5)
+    yb = np.linspace(-3, 3, 61)
+    paper = hp.halfplane_gaussian_paper(0.0, yb, d=1.0, **P)
+    assert np.max(np.abs(paper - np.exp(-yb**2 / 2))) > 0.1
+
+
+def _gauss_phi(x, y, a, b, w):
+    return np.exp(-((x - a) ** 2 + (y - b) ** 2) / (2 * w**2))
+
+
+def _L_phi(x, y, a, b, w, pxx, pxy, pyy):
+    X, Y = (x - a) / w**2, (y - b) / w**2
+    phi = _gauss_phi(x, y, a, b, w)
+    return phi * (pxx * (X**2 - 1 / w**2) + 2 * pxy * X * Y + pyy * (Y**2 - 1 / w**2))
+
+
+@pytest.mark.parametrize("P", TENSORS)
+def test_green_function_weak_form(P):
+    # int G L(phi) dx dy = phi(x0, y0) for a test function phi; L is self-adjoint.
+    pxx, pxy, pyy = P
+    S_ = np.sqrt(-(pxx * pyy - pxy**2))
+    a, b, w = 0.8, -0.3, 0.6
+    # Quadrature over the wedge u > |v| (u = x, v = (pxx y - pxy x)/S), Gauss-Legendre.
+    tu, wu = np.polynomial.legendre.leggauss(200)
+    tv, wv = np.polynomial.legendre.leggauss(200)
+    umax = 12.0
+    u = 0.5 * umax * (tu + 1)
+    U, T = np.meshgrid(u, tv, indexing="ij")
+    V = U * T
+    W = (0.5 * umax * wu)[:, None] * (U * wv[None, :])
+    x = U
+    y = (S_ * V + pxy * U) / pxx
+    jac = S_ / abs(pxx)  # dx dy = (S / |p_xx|) du dv
+    G = hp.green_xy(x, y, pxx=pxx, pxy=pxy, pyy=pyy)
+    assert np.allclose(G[:, 1:-1], np.sign(pxx) / (2 * S_))  # constant inside the wedge
+    val = np.sum(W * jac * G * _L_phi(x, y, a, b, w, pxx, pxy, pyy))
+    assert val == pytest.approx(_gauss_phi(0.0, 0.0, a, b, w), rel=1e-9)
+    # Outside the wedge (behind the source, or beside it) G = 0.
+    assert hp.green_xy(-1.0, 0.0, pxx=pxx, pxy=pxy, pyy=pyy) == 0.0
+
+
+def test_papers_green_function_is_a_homogeneous_solution():
+    # The paper's G = (H(eta) + H(zeta))/2 gives 0, not phi(0), in the weak form.
+    t, wq = np.polynomial.legendre.leggauss(200)
+    L = 10.0
+    s = L * t
+    ws = L * wq
+    a, b, w = 0.4, 0.2, 0.7
+
+    def box_phi(u, v):  # (d_uu - d_vv) phi for a Gaussian in (u, v)
+        X, Y = (u - a) / w**2, (v - b) / w**2
+        return np.exp(-((u - a) ** 2 + (v - b) ** 2) / (2 * w**2)) * (X**2 - Y**2)
+
+    # Integrate over eta > 0 and over zeta > 0 (u = (zeta - eta)/2, v = (zeta + eta)/2,
+    # du dv = d eta d zeta / 2) with Gauss-Legendre on [0, 2L] x [-L, L].
+    E, Z = np.meshgrid(L * (t + 1), s, indexing="ij")
+    W = np.outer(L * wq, ws) / 2
+    half1 = np.sum(W * box_phi((Z - E) / 2, (Z + E) / 2))   # eta > 0
+    half2 = np.sum(W * box_phi((E - Z) / 2, (E + Z) / 2))   # zeta > 0 (swap roles)
+    paper = 0.5 * (half1 + half2)
+    assert abs(paper) < 1e-9
+    # The causal Green function in (u, v) gives phi(0, 0) on the same test function.
+    U, T = np.meshgrid(L * (t + 1) / 2, t, indexing="ij")
+    V = U * T
+    Wc = (L / 2 * wq)[:, None] * (U * wq[None, :])
+    G = hp.green_uv(U, V)
+    assert np.allclose(G[:, 1:-1], 0.5)
+    causal = np.sum(Wc * 0.5 * box_phi(U, V))
+    assert causal == pytest.approx(np.exp(-(a**2 + b**2) / (2 * w**2)), rel=1e-8)
+    assert hp.green_uv_paper(np.array([0.3]), np.array([5.0]))[0] == 1.0
+
+
+def test_halfplane_rejects_bad_tensors():
+    with pytest.raises(ValueError, match="hyperbolic"):
+        hp.halfplane_gaussian(1.0, 1.0, pxx=1.0, pxy=0.0, pyy=1.0, d=1.0)
+    with pytest.raises(ValueError, match="p_xx = 0"):
+        hp.halfplane_gaussian(1.0, 1.0, pxx=0.0, pxy=1.0, pyy=1.0, d=1.0)
+
+
+def test_scalar_directions_used_by_the_tracer_match_the_vectorised_ones():
+    from photoelastic.characteristics import _directions1
+
+    g = np.random.default_rng(5)
+    P = g.normal(size=(500, 3)) * g.uniform(1e-3, 1e3, (500, 1))
+    tp, tm, hyp = directions(*P.T)
+    for k in range(len(P)):
+        t = _directions1(*P[k])
+        assert (t is not None) == bool(hyp[k])
+        if t is not None:
+            assert np.allclose(t[0], tp[k], atol=1e-12) and np.allclose(t[1], tm[k], atol=1e-12)
