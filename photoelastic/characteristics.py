@@ -48,13 +48,8 @@ log = logging.getLogger(__name__)
 __all__ = ["directions", "split_load", "resolve_loads", "trace", "inward_normal",
            "INWARD_X", "INWARD_Y", "A_PLUS", "A_MINUS", "TENSION", "FLAG"]
 
-# Extra columns (not yet in schema.py): inward unit normal of a load, per-load results.
-INWARD_X = "inx"
-INWARD_Y = "iny"
-A_PLUS = "A+"
-A_MINUS = "A-"
-TENSION = "tension"
-FLAG = "flag"
+INWARD_X, INWARD_Y = S.INWARD_X, S.INWARD_Y
+A_PLUS, A_MINUS, TENSION, FLAG = S.A_PLUS, S.A_MINUS, S.TENSION, S.FLAG
 ALONG = ("vector", "inward")
 
 

@@ -131,6 +131,7 @@ class FrameState:
     walls: list | None = None
     contacts: pd.DataFrame | None = None
     g2map: np.ndarray | None = None
+    network: Any = None
     fabric: pd.DataFrame | None = None
     phase: dict | None = None
     loads: pd.DataFrame | None = None
@@ -231,10 +232,12 @@ def _stage_photo(st: FrameState) -> None:
 
 def _stage_fabric(st: FrameState) -> None:
     from . import fabric
+    from .network import build_network
     f = st.cfg.fabric
     vc = valid_contacts(st.contacts)
+    st.network = build_network(st.disks, vc, walls=st.walls)
     st.fabric = fabric.fabric_tensors(st.disks, vc, walls=st.walls, loop_centre=f.loop_centre,
-                                      degenerate_tol=f.degenerate_tol)
+                                      degenerate_tol=f.degenerate_tol, network=st.network)
     st.phase = fabric.phase_map(st.fabric, st.disks, vc)
 
 
@@ -253,7 +256,7 @@ def _stage_trace(st: FrameState) -> None:
     t = st.cfg.trace
     st.curves = trace(st.disks, valid_contacts(st.contacts), st.fabric, st.loads, walls=st.walls,
                       field=t.field, elliptic=t.elliptic, max_steps=t.max_steps, step=t.step,
-                      smooth_width=st.cfg.fabric.smooth or 2.0)
+                      smooth_width=st.cfg.fabric.smooth or 2.0, network=st.network)
 
 
 def _stage_chains(st: FrameState) -> None:

@@ -81,7 +81,14 @@ DISK = "disk"        # int, grain visited (-1 when outside any grain)
 BRANCH_PLUS = "+"
 BRANCH_MINUS = "-"
 
+FLAG = "flag"        # why a step is special: "elliptic", "boundary", ...
+
 CURVE_COLUMNS = (LOAD, BRANCH, STEP, X, Y, DISK)
+
+# per-load results of the tracer (curves.attrs["loads"], frame.json "loads")
+A_PLUS = "A+"        # load component along t+ (compressive when > 0)
+A_MINUS = "A-"       # load component along t-
+TENSION = "tension"  # bool: the load lies outside the characteristic wedge
 
 # --- chains.csv (observed chains) ----------------------------------------------
 CHAIN = "chain"      # int, chain index
@@ -91,6 +98,8 @@ CHAIN_COLUMNS = (CHAIN, ORDER, DISK, X, Y)
 
 # --- loads (config and truth/loads.csv) -------------------------------------------
 # LOAD, X, Y, FX, FY, DISK: a point load at (x, y) px on grain DISK.
+INWARD_X = "inx"     # inward unit normal of the packing boundary at the load point
+INWARD_Y = "iny"
 
 # --- frame.json status ---------------------------------------------------------
 STATUS_OK = "ok"
