@@ -332,25 +332,9 @@ def summary_row(ref, st: FrameState | None, status: str, error: str | None,
     if st.disks is not None and schema.G2 in st.disks and len(st.disks):
         row["g2_mean"] = float(np.nanmean(st.disks[schema.G2]))
     if st.score:
-        row.update(score_fields(st.score))
+        from .score import flatten
+        row.update({f"score_{k}": v for k, v in flatten(st.score).items()})
     return row
-
-
-def score_fields(score: dict) -> dict:
-    """Flat scalars of a score.json for summary.csv (nested keys joined by '_')."""
-    out: dict[str, Any] = {}
-
-    def walk(prefix: str, v: Any) -> None:
-        if isinstance(v, dict):
-            for k, x in v.items():
-                walk(f"{prefix}_{k}" if prefix else str(k), x)
-        elif isinstance(v, (bool, int, float, np.integer, np.floating)) or v is None:
-            out[prefix] = v
-        elif isinstance(v, str) and len(v) < 200:
-            out[prefix] = v
-
-    walk("score", {k: v for k, v in score.items() if k not in ("pairs", "per_load", "rays")})
-    return out
 
 
 @dataclasses.dataclass

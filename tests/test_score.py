@@ -1,0 +1,601 @@
+"""Scoring: buffer F1, Frechet, direction, coherence, Jaccard, pairing, nulls, skill, score.json."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial import cKDTree
+
+from photoelastic import schema as S
+from photoelastic.score import (aggregate, buffer_scores, coherence_depth, compare, cut_to_reach,
+                                direction_error, flatten, frechet, jaccard, null_curves,
+                                polyline_length, resample, score_frame, skill, width_key)
+
+D = 20.0  # px per disk diameter in the synthetic scenes
+
+
+# --------------------------------------------------------------------------------
+# builders
+# --------------------------------------------------------------------------------
+
+def ray(origin, angle_deg, length, spacing=1.0):
+    """Points along a straight ray; angle measured from +y (down the image) towards +x."""
+    u = np.array([math.sin(math.radians(angle_deg)), math.cos(math.radians(angle_deg))])
+    s = np.append(np.arange(0.0, length, spacing), length)
+    return np.asarray(origin, float) + s[:, None] * u
+
+
+def curves_df(rays: dict, disks: pd.DataFrame | None = None, regime=S.HYPERBOLIC):
+    """Curves DataFrame from {(load, branch): (M, 2) points}."""
+    parts = []
+    tree = cKDTree(disks[[S.X, S.Y]].to_numpy()) if disks is not None else None
+    for (load, br), pts in rays.items():
+        if tree is not None:
+            dist, k = tree.query(pts)
+            disk = np.where(dist <= disks[S.R].to_numpy()[k], disks[S.ID].to_numpy()[k], -1)
+        else:
+            disk = np.full(len(pts), -1)
+        parts.append(pd.DataFrame({S.LOAD: load, S.BRANCH: br, S.STEP: np.arange(len(pts)),
+                                   S.X: pts[:, 0], S.Y: pts[:, 1], S.DISK: disk,
+                                   S.REGIME: regime}))
+    return pd.concat(parts, ignore_index=True)
+
+
+def chains_df(chains: dict, with_load=True):
+    """Chains DataFrame from {chain: (load, (N, 2) points, disks or None)}."""
+    parts = []
+    for cid, (load, pts, disk) in chains.items():
+        disk = np.arange(len(pts)) + 1000 * cid if disk is None else np.asarray(disk)
+        df = pd.DataFrame({S.CHAIN: cid, S.ORDER: np.arange(len(pts)), S.DISK: disk,
+                           S.X: pts[:, 0], S.Y: pts[:, 1]})
+        if with_load:
+            df[S.LOAD] = load
+        parts.append(df)
+    return pd.concat(parts, ignore_index=True)
+
+
+def lattice(d=D, nx=24, ny=16):
+    """Triangular packing of touching disks (diameter d) and its contacts."""
+    xy = np.array([(m * d + (d / 2 if k % 2 else 0.0), d / 2 + k * d * math.sqrt(3) / 2)
+                   for k in range(ny) for m in range(nx)])
+    disks = pd.DataFrame({S.ID: np.arange(len(xy)), S.X: xy[:, 0], S.Y: xy[:, 1], S.R: d / 2,
+                          S.QUALITY: 1.0, S.BORDER: False})
+    pairs = np.array(sorted(cKDTree(xy).query_pairs(d * 1.01)))
+    mid = (xy[pairs[:, 0]] + xy[pairs[:, 1]]) / 2
+    contacts = pd.DataFrame({S.I: pairs[:, 0], S.J: pairs[:, 1], S.X: mid[:, 0],
+                             S.Y: mid[:, 1], S.KIND: S.KIND_DISK})
+    return disks, contacts
+
+
+def planted_scene(theta=55.0, chain_theta=None, length=12.0, chain_reach=10.0):
+    """A load on the top row, rays at +-theta, chains of grains planted along +-chain_theta.
+
+    Chains are the grains whose centres lie within 0.45 d of the planted line, in
+    order along it: a zigzag of touching and nearly touching grains, as real
+    chains are, never the predicted polyline itself.
+    """
+    disks, contacts = lattice()
+    xy = disks[[S.X, S.Y]].to_numpy()
+    top = int(np.argmin(np.abs(xy[:, 0] - 240.0) + 1e3 * (xy[:, 1] > D)))
+    p = xy[top] - [0.0, D / 2]
+    loads = pd.DataFrame({S.LOAD: [0], S.X: [p[0]], S.Y: [p[1]], S.FX: [0.0], S.FY: [1.0],
+                          S.DISK: [top]})
+    curves = curves_df({(0, "+"): ray(p, theta, length * D, D / 2),
+                        (0, "-"): ray(p, -theta, length * D, D / 2)}, disks)
+    curves.attrs["loads"] = [{"load": 0, "A+": 0.5, "A-": 0.5, "tension": False}]
+    ct = theta if chain_theta is None else chain_theta
+    chains = {}
+    for cid, sign in enumerate((1.0, -1.0)):
+        u = np.array([math.sin(math.radians(sign * ct)), math.cos(math.radians(sign * ct))])
+        rel = xy - p
+        s = rel @ u
+        off = np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0])
+        sel = np.flatnonzero((off <= 0.45 * D) & (s > 0) & (s <= chain_reach * D))
+        sel = sel[np.argsort(s[sel])]
+        if top not in sel:
+            sel = np.concatenate([[top], sel])
+        chains[cid] = (0, xy[sel], sel)
+    return curves, chains_df(chains), disks, contacts, loads
+
+
+# --------------------------------------------------------------------------------
+# polylines
+# --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("step", [0.3, 1.0, 2.5])
+def test_resample_spacing_and_ends(step):
+    line = np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 10.0]])  # arc length 11
+    r = resample(line, step)
+    gaps = np.hypot(*np.diff(r, axis=0).T)
+    # points are on the arc, so chords across the corner are shorter than the step
+    assert np.all(gaps <= step + 1e-12)
+    assert np.array_equal(r[0], line[0]) and np.array_equal(r[-1], line[-1])
+    assert len(r) == math.ceil(11.0 / step - 1e-9) + 1
+
+
+def test_resample_degenerate_and_errors():
+    assert resample([[1.0, 2.0], [1.0, 2.0]], 0.5).tolist() == [[1.0, 2.0]]
+    with pytest.raises(ValueError, match="step"):
+        resample([[0, 0], [1, 0]], 0)
+    with pytest.raises(ValueError, match="non-finite"):
+        resample([[0, 0], [np.nan, 0]], 1.0)
+    with pytest.raises(ValueError, match=r"\(M, 2\)"):
+        resample(np.zeros((3, 3)), 1.0)
+
+
+def test_cut_to_reach_is_radial():
+    chain = np.array([[0.0, 0.0], [1.0, 3.0], [-1.0, 6.0], [0.0, 9.0]])  # zigzag, reach 9
+    long_ray = ray((0, 0), 0.0, 40.0)
+    cut = cut_to_reach(long_ray, chain, margin=2.0)
+    assert polyline_length(cut) == pytest.approx(11.0, abs=1e-12)
+    # a wrong ray is cut at the same radius: it keeps all the length it is judged on
+    wrong = ray((0, 0), 90.0, 40.0)
+    assert polyline_length(cut_to_reach(wrong, chain, margin=2.0)) == pytest.approx(11.0,
+                                                                                     abs=1e-12)
+    short = ray((0, 0), 0.0, 5.0)
+    assert np.array_equal(cut_to_reach(short, chain, margin=2.0), short)
+
+
+# --------------------------------------------------------------------------------
+# buffer scores
+# --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("theta", [20.0, 45.0, 70.0, 90.0])
+@pytest.mark.parametrize("width", [0.5, 1.0, 2.0])
+def test_buffer_two_rays_from_one_point(theta, width):
+    """Two rays of length L at angle theta: each is within w of the other up to w / sin(theta)."""
+    L = 10.0
+    a = ray((0, 0), 0.0, L)
+    b = ray((0, 0), theta, L)
+    r = buffer_scores(a, b, width=width)
+    expect = width / math.sin(math.radians(theta)) / L
+    assert r["precision"] == pytest.approx(expect, abs=1e-12)
+    assert r["recall"] == pytest.approx(expect, abs=1e-12)
+    assert r["f1"] == pytest.approx(expect, abs=1e-12)
+
+
+@pytest.mark.parametrize("angle", [0.0, 17.0, 90.0, 133.0])
+def test_shifted_line_scores_one_at_1d_and_zero_at_half_d(angle):
+    a = ray((5, 5), angle, 10 * D)
+    n = np.array([math.cos(math.radians(angle)), -math.sin(math.radians(angle))])
+    b = a + 0.75 * D * n
+    assert buffer_scores(b, a, width=1.0 * D)["f1"] == 1.0
+    assert buffer_scores(b, a, width=0.5 * D)["f1"] == 0.0
+
+
+def test_shifted_arc():
+    """Concentric arcs 0.75 d apart; 2000 vertices keep the chord sagitta < 1e-4 d."""
+    t = np.linspace(0.0, 2.0, 2000)
+    a = np.column_stack([np.cos(t), np.sin(t)]) * 6 * D
+    b = np.column_stack([np.cos(t), np.sin(t)]) * 6.75 * D
+    assert buffer_scores(b, a, width=1.0 * D)["f1"] == 1.0
+    r = buffer_scores(b, a, width=0.5 * D)
+    assert r["f1"] == 0.0 and r["precision"] == 0.0
+
+
+def test_buffer_partial_overlap_of_collinear_segments():
+    a = np.array([[0.0, 0.0], [10.0, 0.0]])
+    b = np.array([[6.0, 0.0], [20.0, 0.0]])
+    r = buffer_scores(a, b, width=1.0)
+    assert r["precision"] == pytest.approx(5.0 / 10.0, abs=1e-12)  # a's x in [5, 10]
+    assert r["recall"] == pytest.approx(5.0 / 14.0, abs=1e-12)     # b's x in [6, 11]
+
+
+def test_buffer_single_point_curves():
+    line = np.array([[0.0, 0.0], [10.0, 0.0]])
+    near = buffer_scores([[5.0, 0.5]], line, width=1.0)
+    # the point is matched; of the line, the chord of the unit disc about it is
+    assert near["precision"] == 1.0
+    assert near["recall"] == pytest.approx(2 * math.sqrt(1 - 0.5**2) / 10.0, abs=1e-12)
+    assert buffer_scores([[5.0, 3.0]], line, width=1.0)["precision"] == 0.0
+    assert buffer_scores([[1.0, 1.0]], [[1.0, 1.5]], width=1.0)["f1"] == 1.0
+
+
+def test_buffer_rejects_bad_width():
+    with pytest.raises(ValueError, match="width"):
+        buffer_scores([[0, 0], [1, 0]], [[0, 0], [1, 0]], width=0)
+
+
+# --------------------------------------------------------------------------------
+# coherence, Frechet, direction, Jaccard
+# --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("theta", [10.0, 30.0, 60.0])
+def test_coherence_depth_of_diverging_rays(theta):
+    a = ray((0, 0), 0.0, 50.0)
+    b = ray((0, 0), theta, 50.0)
+    assert coherence_depth(a, b, width=2.0) == pytest.approx(2.0 / math.sin(math.radians(theta)),
+                                                             abs=1e-9)
+
+
+def test_coherence_depth_catches_a_detour_of_either_curve():
+    obs = np.array([[0.0, 0.0], [10.0, 0.0]])
+    pred = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 3.0], [4.0, 3.0], [4.0, 0.0], [10.0, 0.0]])
+    # obs stays within 1 of pred everywhere, but pred leaves obs at (3, 1), arc length 4
+    assert coherence_depth(pred, obs, width=1.0) == pytest.approx(4.0, abs=1e-12)
+    assert coherence_depth(obs, pred, width=1.0) == pytest.approx(4.0, abs=1e-12)
+
+
+def test_coherence_depth_identical_and_far():
+    a = ray((0, 0), 30.0, 25.0)
+    assert coherence_depth(a, a, width=0.1) == pytest.approx(25.0, abs=1e-9)
+    assert coherence_depth(a, a + [5.0, 0.0], width=1.0) == 0.0
+
+
+def test_frechet_known_values():
+    p = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    q = np.array([[0.0, 1.0], [2.0, 1.0]])
+    # p's middle vertex must couple with a vertex of q: sqrt(2)
+    assert frechet(p, q) == pytest.approx(math.sqrt(2.0), abs=1e-15)
+    assert frechet(q, p) == frechet(p, q)
+    a = resample(ray((0, 0), 20.0, 30.0), 0.5)
+    assert frechet(a, a) == 0.0
+    assert frechet(a, a + [0.0, 0.75]) == pytest.approx(0.75, abs=1e-12)
+    # order matters, unlike Hausdorff: the reversed curve couples the two ends
+    assert frechet(a, a[::-1]) == pytest.approx(30.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("theta", [0.0, 12.5, 90.0, 150.0, 180.0])
+def test_direction_error_of_rays(theta):
+    assert direction_error(ray((3, 4), 0.0, 100.0), ray((3, 4), theta, 100.0),
+                           length=40.0) == pytest.approx(theta, abs=1e-9)
+
+
+def test_direction_error_uses_the_common_span():
+    # the prediction bends after 20 px; the chain is only 20 px long: they agree
+    bent = np.vstack([ray((0, 0), 0.0, 20.0), ray((0, 20.0), 80.0, 60.0)[1:]])
+    chain = ray((0, 0), 0.0, 20.0)
+    assert direction_error(bent, chain, length=80.0) == pytest.approx(0.0, abs=1e-9)
+    assert math.isnan(direction_error([[1, 1]], chain, length=10.0))
+
+
+def test_jaccard():
+    assert jaccard([1, 2, 3], [2, 3, 4]) == 0.5
+    assert jaccard([1, 2, -1], [1, 2, -5]) == 1.0  # outside-any-grain marks are ignored
+    assert jaccard([], [3]) == 0.0
+    assert math.isnan(jaccard([-1], []))
+
+
+def test_skill_identities():
+    assert skill(0.4, 0.4) == 0.0
+    assert skill(1.0, 0.3) == 1.0
+    assert skill(0.1, 0.4) == pytest.approx(-0.5)
+    assert skill(0.9, 1.0) is None and skill(None, 0.2) is None
+
+
+# --------------------------------------------------------------------------------
+# compare: pairing and aggregation
+# --------------------------------------------------------------------------------
+
+def two_ray_case(swap_chains=False, with_load=True):
+    p = np.array([100.0, 0.0])
+    rays = {(0, "+"): ray(p, 40.0, 10 * D, D / 4), (0, "-"): ray(p, -40.0, 10 * D, D / 4)}
+    chains = {0: (0, ray(p, -40.0, 8 * D, D)[1:], None), 1: (0, ray(p, 40.0, 8 * D, D)[1:], None)}
+    if swap_chains:
+        chains = {0: chains[1], 1: chains[0]}
+    return curves_df(rays), chains_df(chains, with_load=with_load)
+
+
+@pytest.mark.parametrize("swap", [False, True])
+@pytest.mark.parametrize("with_load", [True, False])
+def test_compare_pairs_by_assignment(swap, with_load):
+    curves, chains = two_ray_case(swap, with_load)
+    res = compare(curves, chains, diameter=D)
+    assert res["n_pairs"] == 2 and res["n_unmatched_rays"] == 0
+    want = {"+": 1 if not swap else 0, "-": 0 if not swap else 1}
+    for p in res["pairs"]:
+        assert p["chain"] == want[p["branch"]]
+    # the chains start one diameter out; prefixed with the load point (load column) or
+    # not, every metric must show a match: chain reach 8 d, cut ray 8.5 d
+    assert res["f1"]["1"] == pytest.approx(1.0, abs=1e-12)
+    assert res["frechet_d"] <= 1.0
+    assert res["direction_error_deg"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_compare_unmatched_items_count_as_zero():
+    curves, chains = two_ray_case()
+    one_chain = chains[chains[S.CHAIN] == 1]
+    res = compare(curves, one_chain, diameter=D)
+    assert res["n_pairs"] == 1 and res["unmatched_rays"] == [[0, "-"]]
+    assert res["f1"]["1"] == pytest.approx(0.5, abs=1e-12)  # (1 + 0) / 2 items
+    assert res["recall"]["1"] == pytest.approx(0.5, abs=1e-12)
+    one_ray = curves[curves[S.BRANCH] == "+"]
+    res = compare(one_ray, chains, diameter=D)
+    assert res["unmatched_chains"] == [0] and res["f1"]["1"] == pytest.approx(0.5, abs=1e-12)
+
+
+def test_compare_chain_of_an_unpredicted_load_is_unmatched():
+    curves, chains = two_ray_case()
+    extra = chains[chains[S.CHAIN] == 0].assign(**{S.CHAIN: 7, S.LOAD: 3})
+    res = compare(curves, pd.concat([chains, extra]), diameter=D)
+    assert res["n_pairs"] == 2 and res["unmatched_chains"] == [7]
+    assert res["f1"]["1"] == pytest.approx(2.0 / 3.0, abs=1e-12)
+
+
+def test_long_correct_ray_is_not_punished_but_a_wrong_one_is():
+    p = (0.0, 0.0)
+    chain = chains_df({0: (0, ray(p, 0.0, 4 * D, D), None)})
+    long_ok = curves_df({(0, "+"): ray(p, 0.0, 30 * D, D / 4)})
+    cut = compare(long_ok, chain, diameter=D)
+    uncut = compare(long_ok, chain, diameter=D, reach=None)
+    assert cut["f1"]["0.5"] == pytest.approx(1.0, abs=1e-12)
+    # uncut, precision counts the 26 d the chain never reached
+    assert uncut["precision"]["1"] == pytest.approx(5.0 / 30.0, abs=1e-12)
+    wrong = curves_df({(0, "+"): ray(p, 60.0, 30 * D, D / 4)})
+    res = compare(wrong, chain, diameter=D)
+    assert res["f1"]["1"] <= 0.3
+    assert res["direction_error_deg"] == pytest.approx(60.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("k", [0.5, 3.0])
+def test_compare_is_in_disk_diameters(k):
+    curves, chains = two_ray_case()
+    base = compare(curves, chains, diameter=D)
+    sc = compare(curves.assign(x=curves[S.X] * k, y=curves[S.Y] * k),
+                 chains.assign(x=chains[S.X] * k, y=chains[S.Y] * k), diameter=D * k)
+    for key in ("f1", "precision", "recall", "coherence_depth_d"):
+        for w in ("0.5", "1"):
+            assert sc[key][w] == pytest.approx(base[key][w], abs=1e-9)
+    assert sc["frechet_d"] == pytest.approx(base["frechet_d"], rel=1e-9)
+
+
+def test_compare_rejects_bad_input():
+    curves, chains = two_ray_case()
+    with pytest.raises(ValueError, match="diameter"):
+        compare(curves, chains, diameter=0)
+    with pytest.raises(ValueError, match="missing column 'step'"):
+        compare(curves.drop(columns=[S.STEP]), chains, diameter=D)
+
+
+def test_width_key():
+    assert [width_key(w) for w in (0.5, 1.0, 1.25)] == ["0.5", "1", "1.25"]
+
+
+# --------------------------------------------------------------------------------
+# nulls
+# --------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def scene():
+    return planted_scene()
+
+
+def test_null_straight_and_fixed30(scene):
+    _, _, disks, contacts, loads = scene
+    (st,) = null_curves("straight", loads, disks, contacts, diameter=D, length=8 * D)
+    assert set(st[S.BRANCH]) == {"+"}
+    pts = st[[S.X, S.Y]].to_numpy()
+    assert polyline_length(pts) == pytest.approx(8 * D, abs=1e-9)
+    assert np.allclose(pts[:, 0], loads[S.X].iloc[0], atol=1e-12)  # load points down (+y)
+    # every labelled point lies inside its grain
+    xy = disks.set_index(S.ID).loc[st[S.DISK][st[S.DISK] >= 0], [S.X, S.Y]].to_numpy()
+    inside = np.hypot(*(pts[st[S.DISK] >= 0] - xy).T)
+    assert np.all(inside[1:] <= D / 2 + 1e-9)
+    (fx,) = null_curves("fixed30", loads, disks, contacts, diameter=D, length=8 * D)
+    for br, sign in (("+", 1), ("-", -1)):
+        c = fx[fx[S.BRANCH] == br][[S.X, S.Y]].to_numpy()
+        v = c[-1] - c[0]
+        # "+" turns (0, 1) by +30 deg with [[c, -s], [s, c]]: towards -x
+        assert math.degrees(math.atan2(-v[0], v[1])) == pytest.approx(sign * 30.0, abs=1e-9)
+
+
+def test_null_random_walk_rules(scene):
+    _, _, disks, contacts, loads = scene
+    walks = null_curves("random_walk", loads, disks, contacts, diameter=D, length=8 * D,
+                        rng=3, n_walks=20, n_grains={(0, "+"): 6, (0, "-"): 9})
+    assert len(walks) == 20
+    again = null_curves("random_walk", loads, disks, contacts, diameter=D, length=8 * D,
+                        rng=3, n_walks=20, n_grains={(0, "+"): 6, (0, "-"): 9})
+    assert all(a.equals(b) for a, b in zip(walks, again))
+    edges = set(map(tuple, contacts[[S.I, S.J]].to_numpy())) | \
+        set(map(tuple, contacts[[S.J, S.I]].to_numpy()))
+    p = loads[[S.X, S.Y]].to_numpy()[0]
+    centres = disks.set_index(S.ID)[[S.X, S.Y]]
+    distinct = set()
+    for w in walks:
+        for br, n in (("+", 6), ("-", 9)):
+            g = w[w[S.BRANCH] == br][S.DISK].to_numpy()[1:]   # after the load point
+            # the ray's grain count (the lattice ahead has room), no grain twice
+            assert len(g) == n and len(set(g)) == n
+            assert all((a, b) in edges for a, b in zip(g[:-1], g[1:]))
+            assert g[0] == loads[S.DISK].iloc[0]
+            ahead = (centres.loc[g[1:]].to_numpy() - p) @ np.array([0.0, 1.0])
+            assert np.all(ahead > 0)
+            distinct.add(tuple(g))
+    assert len(distinct) > 10  # the walks are random, not one path repeated
+
+
+def test_null_walk_in_a_small_packing_is_as_long_as_it_can_be():
+    disks, contacts = lattice(nx=6, ny=3)
+    bottom = int(disks[S.Y].idxmax())
+    b = disks.loc[bottom]
+    loads = pd.DataFrame({S.LOAD: [0], S.X: [b[S.X]], S.Y: [b[S.Y] + D / 2], S.FX: [0.0],
+                          S.FY: [-1.0], S.DISK: [bottom]})
+    walks = null_curves("random_walk", loads, disks, contacts, diameter=D, length=30 * D,
+                        rng=0, n_walks=5)
+    for w in walks:
+        for _, br in w.groupby(S.BRANCH):
+            g = br[S.DISK].to_numpy()[1:]
+            assert len(set(g)) == len(g) <= len(disks)
+            # 31 grains asked of 18: backing up out of dead ends, the search finds
+            # paths through most of the packing (a plain walk traps itself early)
+            assert len(g) >= 15
+            assert (br[S.Y].to_numpy()[1:] <= b[S.Y] + 1e-9).all()
+
+
+def test_null_errors(scene):
+    _, _, disks, contacts, loads = scene
+    with pytest.raises(ValueError, match="unknown kind"):
+        null_curves("zigzag", loads, disks, contacts, diameter=D, length=D)
+    with pytest.raises(ValueError, match="no direction"):
+        null_curves("straight", loads.assign(fy=0.0), disks, contacts, diameter=D, length=D)
+
+
+# --------------------------------------------------------------------------------
+# score_frame
+# --------------------------------------------------------------------------------
+
+def _json(score):
+    return json.loads(json.dumps(score, allow_nan=False))
+
+
+@pytest.mark.parametrize("theta", [50.0, 65.0])
+def test_planted_along_characteristics_scores_high(theta):
+    score = score_frame(*planted_scene(theta), n_walks=20)
+    assert score["scored"] and score["reason"] is None
+    for w in ("0.5", "1"):
+        assert score["f1"][w] >= 0.9
+        for kind in ("straight", "fixed30", "random_walk"):
+            assert score["skill"][kind][w] >= 0.5
+    assert score["direction_error_deg"] <= 5.0   # chain zigzag within 0.45 d
+    assert score["frac_hyperbolic"] == 1.0 and score["tension"] is False
+    assert _json(score) == score
+
+
+@pytest.mark.parametrize("chain_theta", [0.0, 10.0, 20.0, 85.0])
+def test_planted_elsewhere_scores_low(chain_theta):
+    """Rays at +-55 deg; chains at 35-55 deg from them, or 30 deg off and far from straight."""
+    score = score_frame(*planted_scene(55.0, chain_theta), n_walks=20)
+    for w in ("0.5", "1"):
+        assert score["f1"][w] <= 0.3
+        assert score["skill_vs_best_null"][w] <= 0.1
+        if chain_theta <= 20.0:
+            for kind in ("straight", "fixed30", "random_walk"):
+                assert score["skill"][kind][w] <= 0.1
+    if chain_theta == 85.0:
+        # a ray 30 deg off the chains does beat one 85 deg off: skill is graded, not a veto
+        assert score["skill"]["straight"]["0.5"] > 0.1
+
+
+def test_prediction_equal_to_a_null_has_zero_skill(scene):
+    _, chains, disks, contacts, loads = scene
+    (st,) = null_curves("straight", loads, disks, contacts, diameter=D, length=12 * D)
+    score = score_frame(st, chains, disks, contacts, loads, n_walks=5)
+    for w in ("0.5", "1"):
+        assert score["skill"]["straight"][w] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_perfect_prediction_has_skill_one(scene):
+    curves, _, disks, contacts, loads = scene
+    chains = curves.rename(columns={S.STEP: S.ORDER}).assign(
+        **{S.CHAIN: (curves[S.BRANCH] == "-").astype(int)})
+    score = score_frame(curves, chains, disks, contacts, loads, n_walks=5)
+    assert score["frechet_d"] == 0.0
+    for w in ("0.5", "1"):
+        assert score["f1"][w] == 1.0
+        assert all(score["skill"][k][w] == 1.0 for k in score["skill"])
+
+
+@pytest.mark.parametrize("drop", ["loads", "curves", "chains", "disks"])
+def test_not_scored_says_why(scene, drop):
+    parts = dict(zip(["curves", "chains", "disks", "contacts", "loads"], scene))
+    parts[drop] = parts[drop].iloc[0:0]
+    score = score_frame(*parts.values(), n_walks=2)
+    assert score["scored"] is False
+    assert {"loads": "no load", "curves": "no predicted curve", "chains": "no observed chain",
+            "disks": "no disks"}[drop] in score["reason"]
+    assert _json(score) == score
+
+
+def test_regime_fraction_tension_and_dropping(scene):
+    curves, chains, disks, contacts, loads = scene
+    c = curves.copy()
+    grains = c[c[S.DISK] >= 0][S.DISK].unique()
+    c.loc[c[S.DISK].isin(grains[:3]), S.REGIME] = S.ELLIPTIC
+    c.attrs["loads"] = [{"load": 0, "A+": 1.2, "A-": -0.2, "tension": True}]
+    score = score_frame(c, chains, disks, contacts, loads, n_walks=2)
+    assert score["frac_hyperbolic"] == pytest.approx(1 - 3 / len(grains))
+    assert score["n_traced_grains"] == len(grains)
+    assert score["tension"] is True and score["load_split"][0]["A-"] == -0.2
+    # fall back on the fabric's regimes when the curves have none
+    fabric = pd.DataFrame({S.ID: disks[S.ID], S.REGIME: S.HYPERBOLIC})
+    fabric.loc[fabric[S.ID].isin(grains[:3]), S.REGIME] = S.ELLIPTIC
+    fb = score_frame(c.drop(columns=[S.REGIME]), chains, disks, contacts, loads, n_walks=2,
+                     fabric=fabric)
+    assert fb["frac_hyperbolic"] == score["frac_hyperbolic"]
+    dropped = score_frame(c, chains, disks, contacts, loads, n_walks=2, drop_tensile=True)
+    assert dropped["dropped_rays"] == [[0, "-"]] and dropped["n_rays"] == 1
+    assert dropped["f1"]["1"] == pytest.approx(0.5, abs=0.01)  # the "-" chain is unmatched
+    plain = c.copy()
+    plain.attrs = {}
+    none = score_frame(plain, chains, disks, contacts, loads, n_walks=2)
+    assert none["tension"] is None and any("tension" in n for n in none["notes"])
+
+
+def test_random_walk_null_is_seeded(scene):
+    a = score_frame(*scene, n_walks=8, seed=1)
+    b = score_frame(*scene, n_walks=8, seed=1)
+    c = score_frame(*scene, n_walks=8, seed=2)
+    assert a == b
+    assert a["nulls"]["random_walk"]["f1"] != c["nulls"]["random_walk"]["f1"]
+    assert a["nulls"]["random_walk"]["n_samples"] == 8
+
+
+def test_aggregate_and_flatten(scene):
+    good = score_frame(*scene, n_walks=4)
+    bad = score_frame(scene[0], scene[1].iloc[0:0], *scene[2:], n_walks=4)
+    row = flatten(good)
+    assert row["f1_w0.5"] == good["f1"]["0.5"]
+    assert row["skill_random_walk_w1"] == good["skill"]["random_walk"]["1"]
+    agg = aggregate([good, good, bad])
+    assert agg["n_frames"] == 3 and agg["n_scored"] == 2
+    assert agg["not_scored"] == "no observed chain: 1"
+    assert agg["f1_w1_mean"] == pytest.approx(good["f1"]["1"])
+    assert agg["f1_w1_median"] == pytest.approx(good["f1"]["1"])
+    assert agg["skill_pooled_straight_w1"] == pytest.approx(good["skill"]["straight"]["1"])
+    pd.DataFrame([agg])  # one summary.csv row
+
+
+def test_pruned_pairs_agree_with_all_pairs(monkeypatch):
+    """Long curves go through the k-d tree pruning; it must not change a single length."""
+    import photoelastic.score as score_mod
+
+    rng = np.random.default_rng(7)
+    a = np.cumsum(rng.normal(0.0, 1.0, (400, 2)), axis=0)
+    b = a[::-1] + rng.normal(0.0, 1.5, a.shape)
+    b[150:170] += 40.0  # a long excursion, so the two segment lengths differ a lot
+    assert 399 * 399 > score_mod._DENSE_PAIRS
+    pruned = [buffer_scores(a, b, width=w) for w in (0.7, 2.0)] + \
+        [coherence_depth(a, b[::-1], width=2.0)]
+    monkeypatch.setattr(score_mod, "_DENSE_PAIRS", 10**9)
+    dense = [buffer_scores(a, b, width=w) for w in (0.7, 2.0)] + \
+        [coherence_depth(a, b[::-1], width=2.0)]
+    for p, q in zip(pruned[:2], dense[:2]):
+        for k in ("precision", "recall", "f1"):
+            assert p[k] == pytest.approx(q[k], abs=1e-12)  # same intervals, summed in order
+    assert pruned[2] == pytest.approx(dense[2], abs=1e-9)
+    assert 0.0 < pruned[0]["f1"] < 1.0  # a case with partial coverage, not a trivial one
+
+
+def test_score_frame_without_optional_columns(scene):
+    """Chains without load, loads without disk, curves without regime still score."""
+    curves, chains, disks, contacts, loads = scene
+    full = score_frame(*scene, n_walks=4)
+    bare = score_frame(curves.drop(columns=[S.REGIME]), chains.drop(columns=[S.LOAD, S.BRANCH], errors="ignore"),
+                       disks, contacts.drop(columns=[S.KIND]), loads.drop(columns=[S.DISK]),
+                       n_walks=4)
+    assert bare["scored"] and bare["frac_hyperbolic"] is None
+    # unprefixed chains start at the load grain's centre, half a diameter in
+    for w in ("0.5", "1"):
+        assert bare["f1"][w] >= 0.9 and full["f1"][w] >= 0.9
+    assert bare["nulls"]["random_walk"]["n_samples"] == 4
+    assert _json(bare) == bare
+
+
+def test_single_point_rays_predict_nothing(scene):
+    curves, chains, disks, contacts, loads = scene
+    # the tracer's "no direction" output: one row per branch at the load point
+    stub = curves[curves[S.STEP] == 0]
+    res = compare(stub, chains, diameter=D)
+    assert res["empty_rays"] == [[0, "+"], [0, "-"]] and res["n_pairs"] == 0
+    assert res["f1"] == {"0.5": 0.0, "1": 0.0}  # both chains unmatched, not credited
+    score = score_frame(stub, chains, disks, contacts, loads, n_walks=2)
+    assert not score["scored"] and "single point" in score["reason"]
+    half = pd.concat([curves[curves[S.BRANCH] == "+"], stub[stub[S.BRANCH] == "-"]])
+    score = score_frame(half, chains, disks, contacts, loads, n_walks=2)
+    assert score["scored"] and score["empty_rays"] == [[0, "-"]] and score["n_rays"] == 1
+    assert score["f1"]["1"] == pytest.approx(0.5, abs=0.01)
