@@ -148,7 +148,7 @@ def _executor(jobs: int, scheduler: str | None):
         with _single_threaded_env():
             pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
                                        initializer=_worker_init)
-        return (pool.submit, lambda futs: (f.result() for f in as_completed(futs)),
+        return (lambda *a: pool.submit(_work, *a), lambda futs: (f.result() for f in as_completed(futs)),
                 lambda: pool.shutdown(wait=True, cancel_futures=True))
     return None
 

@@ -1,0 +1,200 @@
+"""The batch runner on real (small) synthetic folders: contract, failures, resume, subsets,
+parallel and dask execution, and a run killed midway."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from photoelastic import schema
+from photoelastic.config import load_config
+from photoelastic.runner import run
+from synthetic_images import scenes
+from synthetic_images.render import RenderOptions
+
+
+@pytest.fixture(scope="module")
+def scene_dir(tmp_path_factory) -> Path:
+    """Three small frames of one loaded jammed packing (a time series), with its config."""
+    folder = tmp_path_factory.mktemp("scene")
+    scenes.write_series(folder, frames=3, drift=0.3, rng=5, kind="jammed", n=40,
+                        radii=(14.0, 19.0), loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.3}],
+                        render=RenderOptions(layout="channels", noise=0.03))
+    return folder
+
+
+def _cfg(scene_dir: Path, **over):
+    cfg = load_config(scene_dir / "config.toml")
+    for sect, vals in over.items():
+        for k, v in vals.items():
+            setattr(getattr(cfg, sect), k, v)
+    return cfg
+
+
+def _frames(scene_dir):
+    return sorted(p for p in scene_dir.glob("*.png"))
+
+
+def test_full_run_writes_the_contract(scene_dir, tmp_path):
+    res = run([str(scene_dir)], _cfg(scene_dir), tmp_path / "out", write_report=True)
+    assert res.exit_code == 0 and len(res.rows) == 3
+    out = tmp_path / "out"
+    for f in (schema.SUMMARY_FILE, schema.RUN_FILE, schema.REPORT_FILE):
+        assert (out / f).is_file()
+    name = _frames(scene_dir)[0].stem
+    for f in (schema.DISKS_FILE, schema.CONTACTS_FILE, schema.FABRIC_FILE, schema.CURVES_FILE,
+              schema.CHAINS_FILE, schema.SCORE_FILE, schema.OVERLAY_FILE, schema.FRAME_FILE):
+        assert (out / name / f).is_file(), f
+    disks = pd.read_csv(out / name / schema.DISKS_FILE)
+    assert set(schema.DISK_COLUMNS) <= set(disks.columns) and schema.G2 in disks
+    contacts = pd.read_csv(out / name / schema.CONTACTS_FILE)
+    assert set(schema.CONTACT_COLUMNS) <= set(contacts.columns)
+    assert (contacts.loc[contacts[schema.KIND] == schema.KIND_WALL, schema.J] < 0).all()
+    fabric = pd.read_csv(out / name / schema.FABRIC_FILE)
+    assert set(schema.FABRIC_COLUMNS) <= set(fabric.columns)
+    assert set(fabric[schema.REGIME]) <= set(schema.REGIMES)
+    curves = pd.read_csv(out / name / schema.CURVES_FILE)
+    assert set(schema.CURVE_COLUMNS) <= set(curves.columns)
+    chains = pd.read_csv(out / name / schema.CHAINS_FILE)
+    assert set(schema.CHAIN_COLUMNS) <= set(chains.columns)
+    info = json.loads((out / name / schema.FRAME_FILE).read_text())
+    assert info["status"] == "ok" and set(info["timings"]) >= {"detect", "contacts", "fabric"}
+    record = json.loads((out / schema.RUN_FILE).read_text())
+    assert record["config"]["input"]["layout"] == "channels"
+    assert {"numpy", "opencv", "photoelastic"} <= set(record["versions"])
+    assert "platform" in record["machine"]
+
+
+def test_bad_frame_fails_alone(scene_dir, tmp_path):
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    good = _frames(scene_dir)[0]
+    shutil.copy(good, folder / good.name)
+    (folder / "broken.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\x00" * 40)
+    (folder / "empty.png").write_bytes(b"")
+    res = run([str(folder)], _cfg(scene_dir), tmp_path / "out", write_report=True)
+    assert res.exit_code == 1 and res.n_failed == 2
+    summary = pd.read_csv(tmp_path / "out" / schema.SUMMARY_FILE)
+    by = dict(zip(summary["frame"], summary["status"]))
+    assert by == {good.stem: "ok", "broken": "failed", "empty": "failed"}
+    for name in ("broken", "empty"):
+        info = json.loads((tmp_path / "out" / name / schema.FRAME_FILE).read_text())
+        assert info["status"] == "failed" and f"{name}.png" in info["error"]
+        assert "\n" not in info["error"]
+    assert "broken.png" in (tmp_path / "out" / schema.REPORT_FILE).read_text()
+
+
+def test_resume_skips_current_frames_and_redoes_changed_ones(scene_dir, tmp_path):
+    cfg = _cfg(scene_dir)
+    out = tmp_path / "out"
+    first = run([str(scene_dir)], cfg, out, write_report=False)
+    assert first.n_skipped == 0
+    again = run([str(scene_dir)], cfg, out, write_report=False)
+    assert again.n_skipped == 3 and again.exit_code == 0
+    cfg.chains.cone_deg = 30.0  # a science option changed: every frame is redone
+    changed = run([str(scene_dir)], cfg, out, write_report=False)
+    assert changed.n_skipped == 0
+    forced = run([str(scene_dir)], cfg, out, force=True, write_report=False)
+    assert forced.n_skipped == 0
+
+
+def test_disks_and_contacts_only_skip_the_rest_with_reasons(scene_dir, tmp_path):
+    cfg = _cfg(scene_dir, output={"outputs": ["disks", "contacts"]})
+    res = run([str(_frames(scene_dir)[0])], cfg, tmp_path / "out", write_report=False)
+    name = _frames(scene_dir)[0].stem
+    info = json.loads((tmp_path / "out" / name / schema.FRAME_FILE).read_text())
+    assert res.exit_code == 0
+    assert set(info["timings"]) == {"load", "detect", "walls", "contacts"}
+    for stage in ("photo", "fabric", "trace", "chains", "score", "overlay"):
+        assert "not needed" in info["skipped"][stage]
+    disks = pd.read_csv(tmp_path / "out" / name / schema.DISKS_FILE)
+    assert schema.G2 not in disks
+    assert not (tmp_path / "out" / name / schema.FABRIC_FILE).exists()
+
+
+def test_no_load_point_skips_tracing_and_scoring(scene_dir, tmp_path):
+    cfg = _cfg(scene_dir)
+    cfg.loads = []
+    run([str(_frames(scene_dir)[0])], cfg, tmp_path / "out", write_report=False)
+    info = json.loads((tmp_path / "out" / _frames(scene_dir)[0].stem / schema.FRAME_FILE)
+                      .read_text())
+    assert info["status"] == "ok"
+    assert "no load point" in info["skipped"]["loads"]
+    for stage in ("trace", "chains", "score"):
+        assert "skipped" in info["skipped"][stage]
+    assert "fabric" in info["timings"]
+
+
+def test_process_pool_gives_the_same_tables_as_one_process(scene_dir, tmp_path):
+    cfg = _cfg(scene_dir, output={"outputs": ["disks", "contacts", "fabric"]})
+    run([str(scene_dir)], cfg, tmp_path / "one", write_report=False)
+    cfg.run.jobs = 2
+    res = run([str(scene_dir)], cfg, tmp_path / "two", write_report=False)
+    assert res.exit_code == 0
+    for p in _frames(scene_dir):
+        for f in (schema.DISKS_FILE, schema.CONTACTS_FILE, schema.FABRIC_FILE):
+            a = (tmp_path / "one" / p.stem / f).read_bytes()
+            assert a == (tmp_path / "two" / p.stem / f).read_bytes()
+
+
+def test_dask_local_cluster_with_two_workers(scene_dir, tmp_path):
+    pytest.importorskip("dask.distributed", reason="dask is in the test extras")
+    cfg = _cfg(scene_dir, output={"outputs": ["disks", "contacts"]})
+    res = run([str(scene_dir)], cfg, tmp_path / "out", scheduler="local:2", write_report=False)
+    assert res.exit_code == 0 and len(res.rows) == 3
+    assert all(r["status"] == "ok" for r in res.rows)
+
+
+def test_time_series_keeps_track_ids(scene_dir, tmp_path):
+    cfg = _cfg(scene_dir, output={"outputs": ["disks"]})
+    cfg.run.series = True
+    run([str(scene_dir)], cfg, tmp_path / "out", write_report=False)
+    frames = [pd.read_csv(tmp_path / "out" / p.stem / schema.DISKS_FILE)
+              for p in _frames(scene_dir)]
+    from scipy.spatial import cKDTree
+    a, b = frames[0], frames[-1]
+    d, k = cKDTree(b[[schema.X, schema.Y]].to_numpy()).query(a[[schema.X, schema.Y]].to_numpy())
+    close = d < 3.0  # the series drifts by well under a pixel per frame
+    assert close.mean() > 0.95
+    assert (a[schema.TRACK].to_numpy()[close] == b[schema.TRACK].to_numpy()[k[close]]).all()
+
+
+def test_killed_run_leaves_no_half_written_file_and_resumes(scene_dir, tmp_path):
+    folder = tmp_path / "many"
+    folder.mkdir()
+    src = _frames(scene_dir)[0]
+    for k in range(12):
+        shutil.copy(src, folder / f"f_{k}.png")
+    out = tmp_path / "out"
+    cfg_path = scene_dir / "config.toml"
+    cmd = [sys.executable, "-m", "photoelastic", "run", str(folder), "-o", str(out),
+           "--config", str(cfg_path), "--no-report", "-q"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # kill once a few frames are done, mid-frame
+        done = list(out.glob("*/" + schema.FRAME_FILE)) if out.exists() else []
+        if len(done) >= 3:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    for f in out.rglob("*"):
+        if f.is_file() and not f.name.endswith(".part"):
+            if f.suffix == ".json":
+                json.loads(f.read_text())          # complete JSON, never truncated
+            elif f.suffix == ".csv":
+                pd.read_csv(f)                       # complete table
+    res = run([str(folder)], load_config(cfg_path), out, write_report=False)
+    assert res.exit_code == 0 and len(res.rows) == 12
+    assert res.n_skipped >= 3
+    assert not list(out.rglob("*.part"))
