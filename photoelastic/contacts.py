@@ -1,0 +1,478 @@
+"""Contacts: candidate pairs from geometry, confirmed by the photoelastic signal.
+
+Candidates are disk pairs (from a KD-tree) and disk-wall pairs whose surface gap is at
+most ``gap_tol`` mean diameters (overlaps always qualify). The contact point lies on the
+line of centres, splitting the gap or overlap in proportion to the radii; for a wall it
+is the foot of the perpendicular from the centre on the wall.
+
+Validation. A loaded contact is a stress singularity: the fringe order grows like 1/rho
+towards the contact point (capped only by the contact width), so the fringe image is
+never at its unloaded level there: a weak contact shows a bright spot, a strong one
+fringes too dense to resolve, which blur into grey (half the fringe range). The
+statistic is the brightness of a small *spot* in each disk (a disc of radius
+1 px + ``spot`` x the smaller radius, on the line of centres, its near edge
+``SPOT_CLEARANCE`` px from the contact point so the two spots of a pair do not see each
+other through the blur) above the frame's unloaded level,
+
+    contrast = min over the disks of the contact of (m - I_unloaded) / (SPOT_UNIT * range)
+
+with ``range`` = the frame's dark-to-bright fringe range (2nd and 98th percentiles of
+spot means inside the disks, floored at ``NOISE_FLOOR`` pixel-noise sigmas so a frame
+without fringes has no range to speak of), and ``I_unloaded`` = the dark level in dark
+field, the bright one in bright field (``polarity``). A candidate is valid when
+``contrast > threshold`` (default 1: a fifth of the range; an unresolved contact
+averages 2.5). Percentiles and ratios of one image: the statistic does not change with the
+image's gain or offset, and dark and bright field give the same value. A gap between
+two disks (or a disk and a wall) shows the unloaded background; a touching pair without
+force shows the disks' own fringe level there, so it is rejected where its disks are
+unloaded but not where a fringe of other contacts happens to pass through the point.
+
+G^2 in a probe disc just inside each disk at the contact point (``probe``, as in
+:func:`photoelastic.photo.contact_g2`) is reported in column g2 but does not decide:
+G^2 falls as fringes become unresolved near strong contacts, so it does not separate
+loaded from unloaded candidates in realistic jammed scenes (docs/contacts.md).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+from scipy.spatial import cKDTree
+
+from . import schema
+from .walls import Wall
+
+log = logging.getLogger(__name__)
+
+#: column of the validation statistic (excess probe G^2 over the local background,
+#: in background units; see the module docstring). Candidate for ``schema``.
+CONTRAST = "contrast"
+
+#: columns of :func:`find_contacts` output, in order.
+OUTPUT_COLUMNS = (schema.I, schema.J, schema.X, schema.Y, schema.KIND, schema.GAP,
+                  schema.VALID, schema.G2, CONTRAST)
+
+
+
+def _empty() -> pd.DataFrame:
+    return pd.DataFrame({
+        schema.I: pd.Series(dtype="int64"), schema.J: pd.Series(dtype="int64"),
+        schema.X: pd.Series(dtype="float64"), schema.Y: pd.Series(dtype="float64"),
+        schema.KIND: pd.Series(dtype="object"), schema.GAP: pd.Series(dtype="float64"),
+        schema.VALID: pd.Series(dtype="bool"), schema.G2: pd.Series(dtype="float64"),
+        CONTRAST: pd.Series(dtype="float64"),
+    })
+
+
+def _disk_arrays(disks: pd.DataFrame):
+    missing = [c for c in (schema.ID, schema.X, schema.Y, schema.R) if c not in disks.columns]
+    if missing:
+        raise ValueError(f"disks table lacks column(s) {', '.join(missing)}")
+    ids = disks[schema.ID].to_numpy(dtype=np.int64)
+    x = disks[schema.X].to_numpy(dtype=np.float64)
+    y = disks[schema.Y].to_numpy(dtype=np.float64)
+    r = disks[schema.R].to_numpy(dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(r) & (r > 0)
+    if not ok.all():
+        log.warning("ignoring %d disk(s) with a non-finite centre or a non-positive radius",
+                    int((~ok).sum()))
+    return ids[ok], x[ok], y[ok], r[ok]
+
+
+def disk_candidates(x, y, r, *, tol_px: float):
+    """Disk pairs whose surface gap is at most ``tol_px``.
+
+    Parameters
+    ----------
+    x, y, r : (N,) arrays, px.
+    tol_px : largest surface gap, px (overlaps always qualify).
+
+    Returns
+    -------
+    a, b : (M,) int arrays of row indices with a < b; gap : (M,) surface gap, px
+    (negative = overlap).
+    """
+    n = len(x)
+    if n < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    tree = cKDTree(np.column_stack([x, y]))
+    pairs = tree.query_pairs(2.0 * float(r.max()) + max(tol_px, 0.0), output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    a, b = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
+    d = np.hypot(x[b] - x[a], y[b] - y[a])
+    gap = d - r[a] - r[b]
+    keep = (gap <= tol_px) & (d > 0)
+    if (d == 0).any():
+        log.warning("ignoring %d pair(s) of disks with coincident centres", int((d == 0).sum()))
+    a, b, gap = a[keep], b[keep], gap[keep]
+    swap = a > b
+    a[swap], b[swap] = b[swap], a[swap].copy()
+    return a, b, gap
+
+
+def contact_points(xi, yi, ri, xj, yj, rj):
+    """Contact points on the line of centres, splitting gap/overlap in proportion to the radii.
+
+    The point lies at distance ``d * ri / (ri + rj)`` from centre i (``= ri`` for touching
+    disks). Arrays of equal shape in px; returns (xc, yc).
+    """
+    f = np.asarray(ri, dtype=np.float64) / (np.asarray(ri) + np.asarray(rj))
+    return xi + f * (np.asarray(xj) - xi), yi + f * (np.asarray(yj) - yi)
+
+
+def wall_candidates(x, y, r, walls: Sequence[Wall], *, tol_px: float):
+    """Disk-wall pairs within ``tol_px`` of a wall.
+
+    Returns
+    -------
+    a : (M,) disk row indices; wid : (M,) wall ids (< 0); gap : (M,) px (distance of the
+    disk surface from the wall's inner face, negative = overlap); xf, yf : (M,) foot of
+    the perpendicular from the centre on the wall, px.
+    """
+    out = [[], [], [], [], []]
+    for w in walls:
+        gap = np.asarray(w.distance(x, y), dtype=np.float64) - r
+        # a disk whose centre is behind the wall is not touching it from the inside
+        sel = np.flatnonzero((gap <= tol_px) & (gap > -r))
+        xf, yf = w.foot(x[sel], y[sel])
+        for lst, v in zip(out, (sel, np.full(len(sel), w.id), gap[sel], xf, yf)):
+            lst.append(np.asarray(v))
+    if not walls:
+        return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
+                np.zeros(0))
+    a, wid, gap, xf, yf = (np.concatenate(v) for v in out)
+    return a.astype(np.int64), wid.astype(np.int64), gap, xf, yf
+
+
+def _disc_offsets(rad: float, step: int = 1):
+    k = int(np.ceil(rad))
+    g = np.arange(-(k // step) * step, k + 1, step)
+    yy, xx = np.meshgrid(g, g, indexing="ij")
+    m = xx * xx + yy * yy <= rad * rad
+    return yy[m].astype(np.int64), xx[m].astype(np.int64)
+
+
+#: largest sub-grid step (px) of probe_means on wide probes
+MAX_SAMPLE_STEP = 3
+
+
+def _g2_at(img: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """G^2 of ``img`` at pixels (rows, cols), same stencil as photo.g2_map("central4")."""
+    h, w = img.shape
+    flat = img.ravel()
+
+    def at(dr, dc):
+        return flat[(rows + dr).clip(0, h - 1) * w + (cols + dc).clip(0, w - 1)]
+
+    gx = (at(0, 1) - at(0, -1)) * 0.5
+    gy = (at(1, 0) - at(-1, 0)) * 0.5
+    k = 1.0 / (2.0 * np.sqrt(2.0))
+    d1 = (at(1, 1) - at(-1, -1)) * k
+    d2 = (at(1, -1) - at(-1, 1)) * k
+    return (gx * gx + gy * gy + d1 * d1 + d2 * d2) * 0.25
+
+
+def probe_means(g2: np.ndarray, px, py, rad, *, from_image: bool = False) -> np.ndarray:
+    """Mean of ``g2`` over discs of radius ``rad`` (px, per point) centred at (px, py).
+
+    With ``from_image`` the array is the fringe image and G^2 is computed only at the
+    probe pixels (the "central4" stencil of :func:`photoelastic.photo.g2_map`), which
+    spares the full-frame map when only the probes are needed. Probes of radius >= 8 px
+    are sampled on a sub-grid of step ``floor(rad / 4)`` px (at most ``MAX_SAMPLE_STEP``):
+    50-80 pixels per probe estimate its mean well within the spread of G^2 between
+    probes, and keep the cost of 50 px disks near that of 20 px ones.
+
+    Sparse: only the probe pixels are read, so the cost grows with the number of probes,
+    not with the frame size. Centres are rounded to the nearest pixel and radii to
+    0.25 px (a probe is several px wide: the rounding changes its mean by a few per cent
+    of the local variation). Pixels outside the image are left out of the mean; a probe
+    with none inside gives NaN.
+    """
+    px = np.atleast_1d(np.asarray(px, dtype=np.float64))
+    py = np.atleast_1d(np.asarray(py, dtype=np.float64))
+    rad = np.broadcast_to(np.asarray(rad, dtype=np.float64), px.shape)
+    out = np.full(px.shape, np.nan)
+    if px.size == 0:
+        return out
+    h, w = g2.shape
+    g2 = np.ascontiguousarray(g2, dtype=np.float32)
+    if from_image:
+        g2 = np.where(np.isfinite(g2), g2, np.float32(0.0))
+    flat = g2.ravel()
+    fin = np.isfinite(px) & np.isfinite(py) & np.isfinite(rad)
+    rq = np.round(np.maximum(np.where(fin, rad, 0.5), 0.5) * 4.0) / 4.0
+    cx = np.rint(np.where(fin, px, -1e9)).clip(-1e9, 1e9).astype(np.int64)
+    cy = np.rint(np.where(fin, py, -1e9)).clip(-1e9, 1e9).astype(np.int64)
+    for rv in np.unique(rq[fin]):
+        sel = np.flatnonzero(fin & (rq == rv))
+        dy, dx = _disc_offsets(float(rv), int(min(max(rv // 4, 1), MAX_SAMPLE_STEP)))
+        rows = cy[sel, None] + dy[None, :]
+        cols = cx[sel, None] + dx[None, :]
+        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        if from_image:
+            vals = _g2_at(g2, rows.clip(0, h - 1), cols.clip(0, w - 1))
+        else:
+            vals = flat[(rows.clip(0, h - 1) * w + cols.clip(0, w - 1))]
+        vals = np.where(inside, vals, 0.0)
+        cnt = inside.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[sel] = np.where(cnt > 0, vals.sum(axis=1, dtype=np.float64) / cnt, np.nan)
+    return out
+
+
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``img`` at (x, y) px; points outside the image give NaN."""
+    h, w = img.shape
+    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
+    xs = np.where(inside, x, 0.0)
+    ys = np.where(inside, y, 0.0)
+    x0 = np.minimum(np.floor(xs).astype(np.int64), max(w - 2, 0))
+    y0 = np.minimum(np.floor(ys).astype(np.int64), max(h - 2, 0))
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    fx, fy = xs - x0, ys - y0
+    flat = img.ravel()
+    v = ((1 - fx) * (1 - fy) * flat[y0 * w + x0] + fx * (1 - fy) * flat[y0 * w + x1]
+         + (1 - fx) * fy * flat[y1 * w + x0] + fx * fy * flat[y1 * w + x1])
+    return np.where(inside, v, np.nan)
+
+
+def _disk_levels(img: np.ndarray, x, y, r, *, rad: float, margin: float = 2.0,
+                 npts: int = 4000):
+    """Unloaded and fully-bright fringe levels of a frame, and its pixel noise.
+
+    Spot means (discs of radius ``rad`` px, like the contact spots) are taken on a
+    regular grid of about ``npts`` points inside the disks (``margin`` px clear of the
+    rims); their 2nd and 98th percentiles, moved inwards by 2.05 noise sigmas of a spot
+    mean (where those percentiles of a noisy constant level fall), are the dark and
+    bright fringe levels. The pixel noise sigma is the MAD of horizontal pixel
+    differences at the same points (white noise assumed).
+    Returns (dark, bright, sigma) in image units.
+    """
+    h, w = img.shape
+    area = float(np.sum(np.pi * r * r))
+    step = max(np.sqrt(area / npts), 1.0)
+    x0, x1 = max(float((x - r).min()), 0.0), min(float((x + r).max()), w - 1.0)
+    y0, y1 = max(float((y - r).min()), 0.0), min(float((y + r).max()), h - 1.0)
+    gx, gy = np.meshgrid(np.arange(x0, x1 + 1e-9, step), np.arange(y0, y1 + 1e-9, step))
+    gx, gy = gx.ravel(), gy.ravel()
+    dist, k = cKDTree(np.column_stack([x, y])).query(np.column_stack([gx, gy]))
+    inside = dist <= r[k] - margin
+    gx, gy = gx[inside], gy[inside]
+    if gx.size < 10:
+        return np.nan, np.nan, np.nan
+    spots = probe_means(img, gx, gy, rad)
+    spots = spots[np.isfinite(spots)]
+    q_dark, q_bright = np.quantile(spots, [0.02, 0.98])
+    cx = np.clip(np.rint(gx).astype(np.int64), 0, w - 2)
+    cy = np.clip(np.rint(gy).astype(np.int64), 0, h - 1)
+    diff = img[cy, cx + 1].astype(np.float64) - img[cy, cx]
+    sigma = 1.4826 * np.median(np.abs(diff - np.median(diff))) / np.sqrt(2.0)
+    # the percentiles sit ~2 noise sigmas of a spot mean outside the levels themselves
+    dy, _ = _disc_offsets(rad)
+    s_spot = sigma / np.sqrt(len(dy))
+    dark = q_dark + 2.05 * s_spot
+    bright = max(q_bright - 2.05 * s_spot, dark)
+    return float(dark), float(bright), float(sigma)
+
+
+def _background_level(img: np.ndarray, x, y, r, *, margin: float = 3.0, npts: int = 2000):
+    """Median intensity between the disks (``margin`` px clear of every rim), or NaN."""
+    h, w = img.shape
+    x0, x1 = max(float((x - r).min()), 0.0), min(float((x + r).max()), w - 1.0)
+    y0, y1 = max(float((y - r).min()), 0.0), min(float((y + r).max()), h - 1.0)
+    step = max(np.sqrt((x1 - x0 + 1) * (y1 - y0 + 1) / npts), 1.0)
+    gx, gy = np.meshgrid(np.arange(x0, x1 + 1e-9, step), np.arange(y0, y1 + 1e-9, step))
+    gx, gy = gx.ravel(), gy.ravel()
+    # nearest centres are not always the nearest rims for unequal radii: check a few
+    kk = min(len(x), 4)
+    dist, k = cKDTree(np.column_stack([x, y])).query(np.column_stack([gx, gy]), k=kk)
+    dist, k = dist.reshape(len(gx), kk), k.reshape(len(gx), kk)
+    out = np.all(dist - r[k] >= margin, axis=1)
+    if out.sum() < 10:
+        return np.nan
+    return float(np.median(img[np.rint(gy[out]).astype(int), np.rint(gx[out]).astype(int)]))
+
+
+def _unloaded_is_dark(img, x, y, r, dark, bright, polarity: str) -> bool:
+    if polarity == "dark":
+        return True
+    if polarity == "bright":
+        return False
+    if polarity != "auto":
+        raise ValueError(f"polarity must be 'auto', 'dark' or 'bright', got {polarity!r}")
+    # a circular polariscope shows the unstressed background at the unloaded level:
+    # dark in dark field, bright in bright field
+    bg = _background_level(img, x, y, r)
+    if not np.isfinite(bg):
+        return True
+    return abs(bg - dark) <= abs(bg - bright)
+
+
+#: brightness (fraction of the dark-to-bright fringe range) that is one unit of
+#: ``contrast``: an unresolved fringe region averages 0.5, i.e. contrast 2.5.
+SPOT_UNIT = 0.2
+#: noise floor of the fringe range, in pixel-noise standard deviations: keeps frames
+#: without fringes (range = noise) from turning every contact spot into a "fringe".
+NOISE_FLOOR = 4.0
+
+
+def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
+                  gap_tol: float = 0.03, validate: bool = True, threshold: float = 1.0,
+                  walls: Sequence[Wall] | None = None, probe: float = 0.2,
+                  g2: np.ndarray | None = None, spot: float = 0.05,
+                  polarity: str = "auto") -> pd.DataFrame:
+    """Contact candidates between disks (and walls), validated by the photoelastic signal.
+
+    Parameters
+    ----------
+    disks : DataFrame with columns id, x, y, r (px).
+    fringe : (H, W) float image of the fringe signal (intensities nominally in [0, 1]);
+        needed when ``validate``. Non-finite pixels are replaced by the image median.
+    gap_tol : largest surface gap of a candidate, in mean disk diameters (overlaps of any
+        size are candidates).
+    validate : mark candidates valid by the photoelastic statistic; when False every
+        candidate is marked valid (the signal columns are still filled when a fringe
+        image is given, else NaN).
+    threshold : a candidate is valid when ``contrast > threshold``. contrast is the
+        fringe brightness of the contact spot above the frame's unloaded level, in units
+        of ``SPOT_UNIT`` (a fifth) of the frame's unloaded-to-brightest-fringe range,
+        the smaller over the disks of the contact (module docstring). Scale-free: the
+        same for any gain and offset of the image and for either polarity.
+    walls : walls (:class:`photoelastic.walls.Wall`) to find disk-wall contacts with.
+    probe : radius of the G^2 probe disc (column g2) as a fraction of the smaller radius
+        of the pair (of the disk for a wall contact); the probe sits just inside each
+        disk at the contact point, as in :func:`photoelastic.photo.contact_g2`.
+    g2 : (H, W) precomputed G^2 map (:func:`photoelastic.photo.g2_map`) of the fringe
+        image for the g2 column (else G^2 is computed at the probe pixels only).
+    spot : contact spot radius = 1 px + ``spot`` x the smaller radius of the pair (the
+        1 px covers the blur, the term follows the contact width and fringe scale).
+    polarity : "dark" (unloaded = dark, dark-field polariscope), "bright" (bright field)
+        or "auto": the unloaded level is the fringe level nearer to the background
+        between the disks (dark if there is no background in view).
+
+    Returns
+    -------
+    DataFrame with columns i, j, x, y, kind, gap, valid, g2, contrast: one row per
+    candidate (every candidate, not only the valid ones: use :func:`valid_only`). Disk
+    rows have i < j (disk ids), kind "disk", and come first, sorted by (i, j); wall rows
+    have j = the wall id (< 0), kind "wall". x, y: contact point, px; gap: surface gap,
+    px (negative = overlap); g2: the smaller of the probe G^2 of the contact
+    (intensity^2 / px^2); contrast: the validation statistic (NaN without a fringe
+    image or where the spot leaves the image: such a candidate is not valid when
+    ``validate``).
+    """
+    if not np.isfinite(gap_tol) or gap_tol <= -1.0:
+        raise ValueError(f"gap_tol must be a finite number of diameters > -1, got {gap_tol}")
+    if not 0 < probe < 0.5:
+        raise ValueError(f"probe must be a fraction of the radius in (0, 0.5), got {probe}")
+    if not 0 <= spot < 0.5:
+        raise ValueError(f"spot must be a fraction of the radius in [0, 0.5), got {spot}")
+    ids, x, y, r = _disk_arrays(disks)
+    if validate and fringe is None:
+        raise ValueError("find_contacts: validate=True needs the fringe image")
+    walls = list(walls or [])
+    if len(ids) == 0:
+        return _empty()
+    tol_px = float(gap_tol) * 2.0 * float(r.mean())
+
+    a, b, gap = disk_candidates(x, y, r, tol_px=tol_px)
+    xc, yc = contact_points(x[a], y[a], r[a], x[b], y[b], r[b])
+    wa, wid, wgap, wxf, wyf = wall_candidates(x, y, r, walls, tol_px=tol_px)
+    nd, nw = len(a), len(wa)
+    if nd + nw == 0:
+        return _empty()
+
+    g2c = np.full(nd + nw, np.nan)
+    contrast = np.full(nd + nw, np.nan)
+    if fringe is not None:
+        img = np.asarray(fringe, dtype=np.float32)
+        if img.ndim != 2:
+            raise ValueError(f"fringe must be a 2-D image, got shape {img.shape}")
+        if g2 is not None and np.shape(g2) != img.shape:
+            raise ValueError(f"g2 map shape {np.shape(g2)} differs from the fringe image "
+                             f"{img.shape}")
+        fin = np.isfinite(img)
+        if not fin.all():
+            img = np.where(fin, img, np.float32(np.median(img[fin]) if fin.any() else 0.0))
+        contrast = _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf, spot=spot,
+                                  polarity=polarity)
+        g2c = _probe_g2(img if g2 is None else np.asarray(g2), g2 is None, x, y, r, a, b,
+                        xc, yc, wa, wxf, wyf, probe=probe)
+    if validate:
+        valid = np.nan_to_num(contrast, nan=-np.inf) > threshold
+    else:
+        valid = np.ones(nd + nw, dtype=bool)
+
+    ii = np.concatenate([ids[a], ids[wa]])
+    jj = np.concatenate([ids[b], wid])
+    # ids can be in any order in the disks table: restore i < j for disk pairs
+    swap = (np.arange(nd + nw) < nd) & (ii > jj)
+    ii[swap], jj[swap] = jj[swap], ii[swap]
+    out = pd.DataFrame({
+        schema.I: ii, schema.J: jj,
+        schema.X: np.concatenate([xc, wxf]), schema.Y: np.concatenate([yc, wyf]),
+        schema.KIND: [schema.KIND_DISK] * nd + [schema.KIND_WALL] * nw,
+        schema.GAP: np.concatenate([gap, wgap]),
+        schema.VALID: valid, schema.G2: g2c, CONTRAST: contrast,
+    })
+    out["_w"] = np.arange(nd + nw) >= nd
+    out = out.sort_values(["_w", schema.I, schema.J], kind="stable").drop(columns="_w")
+    return out.reset_index(drop=True)
+
+
+#: gap (px) between the contact point and the near edge of each disk's spot: the two
+#: spots of a pair must not see each other through the blur at the contact
+SPOT_CLEARANCE = 0.5
+
+
+def _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, spot, polarity):
+    """The validation statistic of each disk and wall candidate (module docstring)."""
+    nd = len(a)
+    side_k = np.concatenate([a, b, wa])
+    cx = np.concatenate([xc, xc, wxf])
+    cy = np.concatenate([yc, yc, wyf])
+    rmin = np.minimum(r[a], r[b])
+    rad = 1.0 + spot * np.concatenate([rmin, rmin, r[wa]])
+    dx, dy = x[side_k] - cx, y[side_k] - cy
+    d = np.hypot(dx, dy)
+    d = np.where(d > 0, d, 1.0)
+    depth = rad + SPOT_CLEARANCE
+    m = probe_means(img, cx + depth * dx / d, cy + depth * dy / d, rad)
+    dark, bright, sigma = _disk_levels(img, x, y, r, rad=1.0 + spot * float(np.median(r)))
+    if not np.isfinite(dark):
+        return np.full(len(wa) + nd, np.nan)
+    span = max(bright - dark, NOISE_FLOOR * sigma)
+    if _unloaded_is_dark(img, x, y, r, dark, bright, polarity):
+        u = (m - dark) / span if span > 0 else np.zeros_like(m)
+    else:
+        u = (bright - m) / span if span > 0 else np.zeros_like(m)
+    u = u / SPOT_UNIT
+    # the dimmer side decides: a real contact is loaded in both disks
+    return np.concatenate([np.minimum(u[:nd], u[nd:2 * nd]), u[2 * nd:]])
+
+
+def _probe_g2(field, from_image, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, probe):
+    """The smaller probe G^2 of each disk and wall candidate (photo.contact_g2 geometry)."""
+    nd = len(a)
+    side_k = np.concatenate([a, b, wa])
+    cx = np.concatenate([xc, xc, wxf])
+    cy = np.concatenate([yc, yc, wyf])
+    rmin = np.minimum(r[a], r[b])
+    rad = probe * np.concatenate([rmin, rmin, r[wa]])
+    dx, dy = x[side_k] - cx, y[side_k] - cy
+    d = np.hypot(dx, dy)
+    d = np.where(d > 0, d, 1.0)
+    s = rad + 1.0  # photo.contact_g2's default inset: the probe clears the rim by 1 px
+    g = probe_means(field, cx + s * dx / d, cy + s * dy / d, rad, from_image=from_image)
+    return np.concatenate([np.minimum(g[:nd], g[nd:2 * nd]), g[2 * nd:]])
+
+
+def valid_only(contacts: pd.DataFrame) -> pd.DataFrame:
+    """The rows of a :func:`find_contacts` table marked valid (index reset)."""
+    if schema.VALID not in contacts.columns:
+        raise ValueError("contacts table has no 'valid' column")
+    return contacts[contacts[schema.VALID].to_numpy(dtype=bool)].reset_index(drop=True)

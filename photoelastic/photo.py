@@ -1,0 +1,456 @@
+"""Photoelastic signal: gradient-squared (G^2) maps and per-disk / per-contact values.
+
+Stencil "central4" (the default): the mean of the squared central differences along
+the horizontal, vertical and both diagonal directions, each divided by its spacing
+(2 px for the axes, 2*sqrt(2) px for the diagonals), so a linear ramp of slope s
+(intensity per px) gives G^2 = s^2 / 2 in every direction. Units: intensity^2 / px^2
+with intensities in [0, 1].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import cv2
+
+_DIAG = 1.0 / (2.0 * np.sqrt(2.0))
+
+
+def g2_map(image: np.ndarray, *, stencil: str = "central4") -> np.ndarray:
+    """Per-pixel gradient squared of a grey image.
+
+    Parameters
+    ----------
+    image : (H, W) float array
+        Fringe intensity, nominally in [0, 1]. Non-finite pixels count as 0.
+    stencil : {"central4", "sobel"}
+        "central4": mean of squared central differences along x, y and the two
+        diagonals, each scaled by its spacing. For a linear ramp I = s * (x cos a +
+        y sin a) this gives exactly s^2 / 2 for every direction a (rotation
+        invariant for ramps). "sobel": (Gx^2 + Gy^2) / 2 of the normalised 3x3
+        Sobel derivatives, which gives the same s^2 / 2 on ramps.
+
+    Returns
+    -------
+    (H, W) float32 array, intensity^2 / px^2; border pixels use replicated edges.
+    """
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim != 2:
+        raise ValueError(f"g2_map expects a 2-D image, got shape {img.shape}")
+    img = np.where(np.isfinite(img), img, 0.0).astype(np.float32)
+    if stencil == "central4":
+        p = np.pad(img, 1, mode="edge")
+        gx = (p[1:-1, 2:] - p[1:-1, :-2]) * 0.5
+        gy = (p[2:, 1:-1] - p[:-2, 1:-1]) * 0.5
+        d1 = (p[2:, 2:] - p[:-2, :-2]) * _DIAG
+        d2 = (p[2:, :-2] - p[:-2, 2:]) * _DIAG
+        return ((gx * gx + gy * gy + d1 * d1 + d2 * d2) * 0.25).astype(np.float32)
+    if stencil == "sobel":
+        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
+        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
+        return ((gx * gx + gy * gy) * 0.5).astype(np.float32)
+    raise ValueError(f"unknown G^2 stencil {stencil!r} (use 'central4' or 'sobel')")
+
+
+def disc_mean(field: np.ndarray, x, y, radius: float) -> np.ndarray:
+    """Mean of ``field`` over discs of one radius (px) centred at points (x, y) (px).
+
+    The field is averaged with a normalised disc kernel once, then sampled bilinearly
+    at the points, so the cost does not grow with the number of points. Points
+    outside the image give NaN.
+    """
+    f = np.asarray(field, dtype=np.float32)
+    x = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    y = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    rad = max(float(radius), 0.5)
+    k = int(np.ceil(rad))
+    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    kernel = (xx * xx + yy * yy <= rad * rad).astype(np.float32)
+    kernel /= kernel.sum()
+    smooth = cv2.filter2D(f, cv2.CV_32F, kernel, borderType=cv2.BORDER_REFLECT)
+    h, w = f.shape
+    out = np.full(x.shape, np.nan)
+    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
+    if inside.any():
+        xs, ys = x[inside], y[inside]
+        x0 = np.minimum(np.floor(xs).astype(int), w - 2 if w > 1 else 0)
+        y0 = np.minimum(np.floor(ys).astype(int), h - 2 if h > 1 else 0)
+        x1 = np.minimum(x0 + 1, w - 1)
+        y1 = np.minimum(y0 + 1, h - 1)
+        fx, fy = xs - x0, ys - y0
+        out[inside] = ((1 - fx) * (1 - fy) * smooth[y0, x0] + fx * (1 - fy) * smooth[y0, x1]
+                       + (1 - fx) * fy * smooth[y1, x0] + fx * fy * smooth[y1, x1])
+    return out
+
+
+def contact_g2(g2: np.ndarray, xi, yi, xc, yc, *, probe: float, inset: float | None = None) -> np.ndarray:
+    """G^2 in a small disc just inside a disk at each of its contact points.
+
+    Parameters
+    ----------
+    g2 : (H, W) array, the G^2 map.
+    xi, yi : (N,) disk centres, px.
+    xc, yc : (N,) contact points, px.
+    probe : radius of the probe disc, px.
+    inset : distance of the probe centre from the contact point towards the disk centre,
+        px (default ``probe + 1``, so the probe stays inside the disk and off the rim).
+
+    Returns
+    -------
+    (N,) mean G^2 in each probe (NaN where the probe centre leaves the image).
+    """
+    xi, yi, xc, yc = (np.asarray(a, dtype=np.float64) for a in (xi, yi, xc, yc))
+    d = np.hypot(xi - xc, yi - yc)
+    d = np.where(d > 0, d, 1.0)
+    s = probe + 1.0 if inset is None else float(inset)
+    px = xc + s * (xi - xc) / d
+    py = yc + s * (yi - yc) / d
+    return disc_mean(g2, px, py, probe)
+
+
+# --------------------------------------------------------------------------------
+# per-disk G^2
+# --------------------------------------------------------------------------------
+
+#: Smallest inset (px) of the disk-G^2 region from the fitted rim, whatever ``rim`` says:
+#: the edge pixels carry the disk/background step and the refraction ring.
+MIN_RIM_PX = 1.5
+
+def inner_radius(r, *, rim: float = 0.1) -> np.ndarray:
+    """Radius (px) of the region averaged for disk G^2: ``r - max(rim * r, 1.5)``, at least 0.5."""
+    r = np.asarray(r, dtype=np.float64)
+    return np.maximum(r - np.maximum(rim * r, MIN_RIM_PX), 0.5)
+
+
+def disk_g2(g2: np.ndarray, disks, *, rim: float = 0.1) -> np.ndarray:
+    """Mean G^2 over the interior of each disk, rim excluded.
+
+    A pixel belongs to disk k when its centre lies within ``inner_radius(r_k, rim=rim)``
+    of (x_k, y_k), i.e. the disk shrunk by ``max(rim * r, 1.5)`` px. Non-finite G^2
+    pixels and pixels outside the image are left out of the mean. Disks are handled
+    independently (overlapping disks share pixels).
+    This uses a summed-area table: the cost is one pass over the image plus one chord
+    per disk row (about 10 ms for 500 disks on 4 MP).
+
+    Parameters
+    ----------
+    g2 : (H, W) array
+        G^2 map (``g2_map``), intensity^2 / px^2.
+    disks : DataFrame with columns x, y, r (px), or an (N, 3) array of (x, y, r).
+    rim : float
+        Fraction of the radius excluded at the rim (0 <= rim < 1).
+
+    Returns
+    -------
+    (N,) float64 array of mean G^2 (NaN for a disk with no usable pixel).
+    """
+    from . import schema
+
+    if not 0.0 <= rim < 1.0:
+        raise ValueError(f"disk_g2: rim must be in [0, 1), got {rim}")
+    f = np.asarray(g2)
+    if f.ndim != 2:
+        raise ValueError(f"disk_g2 expects a 2-D G^2 map, got shape {f.shape}")
+    if hasattr(disks, "columns"):
+        xyr = np.column_stack([np.asarray(disks[c], dtype=np.float64)
+                               for c in (schema.X, schema.Y, schema.R)])
+    else:
+        xyr = np.asarray(disks, dtype=np.float64).reshape(-1, 3)
+    n = len(xyr)
+    out = np.full(n, np.nan)
+    if n == 0:
+        return out
+    h, w = f.shape
+    x, y = xyr[:, 0], xyr[:, 1]
+    ri = inner_radius(xyr[:, 2], rim=rim)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(ri)
+    if not ok.any():
+        return out
+    # A summed-area table turns each disk into one chord sum per row it spans, so the
+    # cost is ~ (image pixels + sum of disk diameters), not the disk areas.
+    finite = np.isfinite(f)
+    all_finite = bool(finite.all())
+    dt = np.float64 if f.dtype == np.float64 else np.float32
+    vals = f if all_finite else np.where(finite, f, 0.0)
+    sat = cv2.integral(np.ascontiguousarray(vals, dtype=dt), sdepth=cv2.CV_64F)
+    if not all_finite:
+        cat = cv2.integral(finite.astype(np.uint8), sdepth=cv2.CV_64F)
+    idx = np.flatnonzero(ok)
+    xs, ys, rs = x[idx], y[idx], ri[idx]
+    r0 = np.ceil(ys - rs).astype(np.int64)
+    nrows = np.maximum(np.floor(ys + rs).astype(np.int64) - r0 + 1, 0)
+    owner = np.repeat(np.arange(len(idx)), nrows)
+    rows = r0[owner] + (np.arange(owner.size) - np.repeat(np.cumsum(nrows) - nrows, nrows))
+    half = np.sqrt(np.maximum(rs[owner] ** 2 - (rows - ys[owner]) ** 2, 0.0))
+    c0 = np.ceil(xs[owner] - half).astype(np.int64)
+    c1 = np.floor(xs[owner] + half).astype(np.int64)
+    keep = (rows >= 0) & (rows < h)
+    c0 = np.clip(c0, 0, w)
+    c1 = np.clip(c1 + 1, 0, w)  # exclusive end
+    keep &= c1 > c0
+    rows, c0, c1, owner = rows[keep], c0[keep], c1[keep], owner[keep]
+    def chord(t):  # sum over row `rows`, columns [c0, c1) of the table's source
+        return (t[rows + 1, c1] - t[rows + 1, c0]) - (t[rows, c1] - t[rows, c0])
+
+    tot = np.bincount(owner, chord(sat), minlength=len(idx))
+    if all_finite:
+        cnt = np.bincount(owner, (c1 - c0).astype(np.float64), minlength=len(idx))
+    else:
+        cnt = np.bincount(owner, chord(cat),
+                          minlength=len(idx))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out[idx] = np.where(cnt > 0, tot / np.maximum(cnt, 1.0), np.nan)
+    return out
+
+
+def noise_sigma(image: np.ndarray) -> float:
+    """Robust estimate of white pixel noise (same units as the image).
+
+    Median absolute response to the 3x3 kernel [[1,-2,1],[-2,4,-2],[1,-2,1]] (which
+    cancels locally linear signal; its response to white noise of std s has std 6 s),
+    divided by 0.6745 * 6. Edges and fringes raise it only through the median.
+    """
+    img = np.asarray(image, dtype=np.float32)
+    img = np.where(np.isfinite(img), img, 0.0).astype(np.float32)
+    if img.ndim != 2 or min(img.shape) < 3:
+        raise ValueError(f"noise_sigma expects a 2-D image of at least 3x3, got {img.shape}")
+    k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+    resp = cv2.filter2D(img, cv2.CV_32F, k, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
+    return float(np.median(np.abs(resp)) / (0.6745 * 6.0))
+
+
+def disk_wavenumber(fringe: np.ndarray, disks, *, rim: float = 0.1, g2: np.ndarray | None = None,
+                    stencil: str = "central4", noise: float | None = 0.0) -> np.ndarray:
+    """Fringe wavenumber of each disk, sqrt(G^2 / var(I)) over its interior, px^-1.
+
+    Both G^2 and the intensity variance scale with the square of the fringe amplitude
+    and ignore offsets, so the ratio is free of exposure, gain and background: it
+    measures how fine the fringes are. It rises with the load and levels off near
+    0.5-0.6 px^-1 once the fringes reach the pixel (and blur) scale, also far past the
+    G^2 plateau where G^2 itself falls again; ``Calibration.saturated`` uses it.
+
+    Parameters
+    ----------
+    fringe : (H, W) fringe image.
+    disks : DataFrame x, y, r (px) or (N, 3) array.
+    rim : rim fraction, as :func:`disk_g2`.
+    g2 : its G^2 map (computed when None).
+    noise : white-noise std of the image; its contributions (3 s^2 / 8 to "central4"
+        G^2, s^2 to the variance) are removed first. None: estimated with
+        :func:`noise_sigma`. Disks whose variance does not exceed 4 s^2 get NaN.
+
+    Returns
+    -------
+    (N,) float64, px^-1 (NaN for disks without signal).
+    """
+    img = np.asarray(fringe, dtype=np.float32)
+    if g2 is None:
+        g2 = g2_map(img, stencil=stencil)
+    s = noise_sigma(img) if noise is None else float(noise)
+    m1 = disk_g2(img, disks, rim=rim)
+    m2 = disk_g2(img.astype(np.float64) ** 2, disks, rim=rim)
+    var = m2 - m1 * m1 - s * s
+    gg = disk_g2(g2, disks, rim=rim) - (0.375 if stencil == "central4" else 0.25) * s * s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.sqrt(np.maximum(gg, 0.0) / var)
+        return np.where(var > max(4.0 * s * s, 1e-12), k, np.nan)
+
+
+# --------------------------------------------------------------------------------
+# loaded minus unloaded
+# --------------------------------------------------------------------------------
+
+def reference_difference(image: np.ndarray, reference: np.ndarray, *,
+                         mode: str = "g2_of_difference", stencil: str = "central4") -> np.ndarray:
+    """G^2 signal of the response to the load: loaded frame against an unloaded reference.
+
+    Parameters
+    ----------
+    image, reference : (H, W) float arrays of the same shape
+        Fringe images (intensity in [0, 1]) of the loaded and the unloaded packing,
+        disks in the same places.
+    mode : {"g2_of_difference", "difference_of_g2"}
+        "g2_of_difference" (default): ``g2_map(image - reference)``. Light that does
+        not depend on the load (stray light, finite extinction, edge glints, an
+        illumination gradient) adds to both frames and cancels exactly, so only the
+        load's fringes remain. "difference_of_g2": ``g2_map(image) - g2_map(reference)``,
+        clipped at 0; it keeps the cross term ``2 grad(signal) . grad(static)`` and is
+        given for comparison with tools that use it. Neither undoes residual
+        birefringence exactly (fringe intensity is not additive in stress).
+    stencil : G^2 stencil, see :func:`g2_map`.
+
+    Returns
+    -------
+    (H, W) float32 G^2 map, intensity^2 / px^2.
+    """
+    a = np.asarray(image, dtype=np.float32)
+    b = np.asarray(reference, dtype=np.float32)
+    if a.shape != b.shape:
+        raise ValueError(f"reference frame shape {b.shape} does not match the image shape {a.shape}")
+    if a.ndim != 2:
+        raise ValueError(f"reference_difference expects 2-D images, got shape {a.shape}")
+    if mode == "g2_of_difference":
+        return g2_map(a - b, stencil=stencil)
+    if mode == "difference_of_g2":
+        return np.maximum(g2_map(a, stencil=stencil) - g2_map(b, stencil=stencil), 0.0)
+    raise ValueError(f"unknown reference mode {mode!r} (use 'g2_of_difference' or "
+                     "'difference_of_g2')")
+
+
+# --------------------------------------------------------------------------------
+# table columns
+# --------------------------------------------------------------------------------
+
+def _pick_calibration(calibration, r: np.ndarray):
+    """Index into a list of calibrations: the one whose radius is nearest each disk's."""
+    cals = list(calibration) if isinstance(calibration, (list, tuple)) else [calibration]
+    radii = np.array([c.radius_px for c in cals], dtype=np.float64)
+    which = np.argmin(np.abs(np.log(np.maximum(r[:, None], 1e-9) / radii[None, :])), axis=1)
+    return cals, which
+
+
+def disk_columns(disks, g2: np.ndarray, *, rim: float = 0.1, calibration=None,
+                 fringe: np.ndarray | None = None, method: str = "curve", i0: float = 1.0,
+                 noise: float | None = 0.0, stencil: str = "central4"):
+    """Copy of ``disks`` with the columns g2, and force and saturated when calibrated.
+
+    Parameters
+    ----------
+    disks : DataFrame with id, x, y, r (px).
+    g2 : (H, W) G^2 map.
+    rim : rim fraction for :func:`disk_g2`.
+    calibration : a ``calibration.Calibration``, a list of them (one per radius class:
+        each disk uses the one with the nearest radius), or None (no force columns).
+    fringe : optional (H, W) fringe image: with it the fringe wavenumber
+        (:func:`disk_wavenumber`, noise estimated from the image) also flags saturated
+        disks, independently of ``i0`` (see ``Calibration.saturated``).
+    method : force method of ``Calibration.force`` ("curve" or "linear").
+    i0 : fringe intensity of the polariscope, I = i0 sin^2(...) (1 for images scaled so a
+        full fringe reaches 1; a dim camera frame has i0 < 1). G^2 is divided by i0^2
+        before the calibration is applied; the g2 column keeps the measured value.
+    noise : white-noise std of the fringe image; its G^2 (3 s^2 / 8 for "central4",
+        s^2 / 4 for "sobel") is removed before the calibration (it biases light loads
+        up). None: estimated from ``fringe`` with :func:`noise_sigma`.
+    stencil : the stencil ``g2`` was made with (for the noise term).
+
+    Returns
+    -------
+    DataFrame: the input columns plus g2 (intensity^2/px^2), force (N when the
+    calibration has ``units == "N"``, else G^2 units) and saturated (bool).
+    """
+    from . import schema
+
+    out = disks.copy()
+    v = disk_g2(g2, disks, rim=rim)
+    out[schema.G2] = v
+    if calibration is None:
+        return out
+    if not i0 > 0:
+        raise ValueError(f"disk_columns: i0 must be positive, got {i0}")
+    r = np.asarray(disks[schema.R], dtype=np.float64)
+    wave = (disk_wavenumber(fringe, disks, rim=rim, g2=g2, noise=None, stencil=stencil)
+            if fringe is not None else None)
+    if noise is None:
+        if fringe is None:
+            raise ValueError("disk_columns: noise=None (estimate) needs the fringe image")
+        noise = noise_sigma(fringe)
+    floor = (0.375 if stencil == "central4" else 0.25) * float(noise) ** 2
+    v = np.maximum(v - floor, 0.0) / (i0 * i0)
+    cals, which = _pick_calibration(calibration, r)
+    force = np.full(len(out), np.nan)
+    sat = np.zeros(len(out), dtype=bool)
+    for n, cal in enumerate(cals):
+        m = which == n
+        if m.any():
+            force[m] = cal.force(v[m], method=method)
+            sat[m] = cal.saturated(v[m], wavenumber=None if wave is None else wave[m])
+    out[schema.FORCE] = force
+    out[schema.SATURATED] = sat
+    return out
+
+
+def _finite_mean(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Element-wise mean of the finite values of a and b (NaN where neither is)."""
+    both = np.column_stack([a, b])
+    fin = np.isfinite(both)
+    tot = np.where(fin, both, 0.0).sum(axis=1)
+    cnt = fin.sum(axis=1)
+    return np.where(cnt > 0, tot / np.maximum(cnt, 1), np.nan)
+
+
+def contact_columns(contacts, disks, g2: np.ndarray, *, probe: float = 0.2):
+    """Copy of ``contacts`` with g2 per contact, and force split from the disk forces.
+
+    Contact G^2 follows ``contacts.find_contacts``: a :func:`contact_g2` probe of radius
+    ``probe`` times the smaller radius of the pair (the disk's radius for a wall
+    contact) just inside each disk at the contact point, and the smaller of the two
+    probe values. When ``disks`` has a force column (see :func:`disk_columns`), each
+    disk's equivalent diametric load F is split over its contacts as
+    ``2 F w_k / sum(w)``, with w_k the disk's own probe G^2 at contact k (a diametric
+    disk gives F to each of its two contacts); a contact's force is the mean of its
+    disks' shares. This is a magnitude estimate, not a vector force.
+
+    Parameters
+    ----------
+    contacts : DataFrame i, j, x, y, kind (px; wall rows have j < 0).
+    disks : DataFrame id, x, y, r (+ force).
+    g2 : (H, W) G^2 map.
+    probe : probe radius as a fraction of the smaller radius (0 < probe < 0.5).
+
+    Returns
+    -------
+    DataFrame: the input columns plus g2 (intensity^2/px^2) and, when available, force.
+    """
+    from . import schema
+
+    out = contacts.copy()
+    n = len(out)
+    if n == 0:
+        out[schema.G2] = np.zeros(0)
+        if schema.FORCE in disks.columns:
+            out[schema.FORCE] = np.zeros(0)
+        return out
+    d = disks.set_index(schema.ID)
+    i = np.asarray(out[schema.I], dtype=np.int64)
+    j = np.asarray(out[schema.J], dtype=np.int64)
+    xc = np.asarray(out[schema.X], dtype=np.float64)
+    yc = np.asarray(out[schema.Y], dtype=np.float64)
+    is_disk = j >= 0
+    ri = d.loc[i, schema.R].to_numpy(float)
+    rj = np.where(is_disk, d.reindex(np.where(is_disk, j, i))[schema.R].to_numpy(float), ri)
+    if not 0.0 < probe < 0.5:
+        raise ValueError(f"contact_columns: probe must be in (0, 0.5) radii, got {probe}")
+    pr = probe * np.minimum(ri, rj)
+    gi = np.full(n, np.nan)
+    gj = np.full(n, np.nan)
+    for p in np.unique(pr):
+        m = pr == p
+        gi[m] = contact_g2(g2, d.loc[i[m], schema.X].to_numpy(float),
+                           d.loc[i[m], schema.Y].to_numpy(float), xc[m], yc[m], probe=p)
+        mj = m & is_disk
+        if mj.any():
+            gj[mj] = contact_g2(g2, d.loc[j[mj], schema.X].to_numpy(float),
+                                d.loc[j[mj], schema.Y].to_numpy(float), xc[mj], yc[mj], probe=p)
+    out[schema.G2] = np.where(is_disk, np.fmin(gi, gj), gi)
+    if schema.FORCE in disks.columns:
+        ends = np.concatenate([i, j[is_disk]])
+        w = np.concatenate([gi, gj[is_disk]])
+        w = np.where(np.isfinite(w) & (w > 0), w, 0.0)
+        uniq, inv = np.unique(ends, return_inverse=True)
+        tot = np.bincount(inv, w, minlength=uniq.size)
+        fdisk = d.loc[uniq, schema.FORCE].to_numpy(float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            share = np.where(tot[inv] > 0, 2.0 * fdisk[inv] * w / tot[inv], np.nan)
+        si = share[:n]
+        sj = np.full(n, np.nan)
+        sj[is_disk] = share[n:]
+        out[schema.FORCE] = _finite_mean(si, np.where(is_disk, sj, si))
+    return out
+
+
+def __getattr__(name: str):
+    # calibration imports this module, so its names are re-exported lazily
+    if name in ("Calibration", "calibrate"):
+        from . import calibration
+
+        return getattr(calibration, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,135 @@
+"""Benchmark of photoelastic.contacts: accuracy (contact F1) and speed.
+
+Accuracy: synthetic jammed scenes (synthetic_images, bidisperse touching disks, blur
+1 px, 8-bit), noise 5 %..20 %, dark and bright field, with the truth disks and with
+the disks found by photoelastic.detect on the particle image. Detected disks are
+matched to truth disks by nearest neighbour (within half the smaller radius), and
+contacts by their (i, j) pair; wall contacts count too (j = wall id).
+Speed: find_contacts on a ~4-megapixel frame with ~500 disks of radius ~50 px, with
+and without a precomputed G^2 map (median of several runs, one core).
+
+Run: .venv/bin/python scripts/bench_contacts.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from photoelastic import detect, schema
+from photoelastic.contacts import CONTRAST, find_contacts
+from photoelastic.photo import g2_map
+from synthetic_images import render, scenes
+
+
+def _pairs(out, idmap=None):
+    res = []
+    for i, j in zip(out[schema.I].to_numpy(), out[schema.J].to_numpy()):
+        if idmap is not None:
+            i = idmap.get(int(i), -10**9)
+            j = idmap.get(int(j), -10**9) if j >= 0 else int(j)
+        res.append((min(int(i), int(j)), max(int(i), int(j))) if j >= 0 else (int(i), int(j)))
+    return res
+
+
+def _f1(out, truth, idmap=None, threshold=1.0, ignore=frozenset()):
+    """F1, precision, recall of the valid rows against ``truth`` (a set of pairs);
+    pairs in ``ignore`` (truth contacts too faint to see) count neither way."""
+    pairs = _pairs(out, idmap)
+    keep = np.array([p not in ignore for p in pairs], dtype=bool)
+    hit = np.array([p in truth for p in pairs], dtype=bool)[keep]
+    val = (np.nan_to_num(out[CONTRAST].to_numpy(), nan=-np.inf) > threshold)[keep]
+    n_truth = len(truth - set(ignore))
+    tp = int((val & hit).sum())
+    prec = tp / max(int(val.sum()), 1)
+    rec = tp / max(n_truth, 1)
+    return 2 * tp / max(int(val.sum()) + n_truth, 1), prec, rec
+
+
+def _faint(sc, min_order_px=1.0):
+    """Truth contacts whose force / f_sigma is below ``min_order_px`` px: the fringe
+    order at 3 px from them is below ~0.2 (THEORY.md section 3)."""
+    c = sc.packing.contacts
+    f = np.hypot(c[schema.FX].to_numpy(), c[schema.FY].to_numpy())
+    f_px = f / sc.options.f_sigma * sc.options.px_per_m
+    pairs = _pairs(c)
+    return {p for p, v in zip(pairs, f_px) if v < min_order_px}
+
+
+def accuracy(quick: bool) -> None:
+    print("| radii px | n | noise | field | disks | F1 | precision | recall | F1 visible |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    cases = [((20.0, 28.0), 200), ((40.0, 60.0), 100)] if not quick else [((20.0, 28.0), 120)]
+    for radii, n in cases:
+        for noise in (0.05, 0.1, 0.2):
+            for pol in ("dark", "bright"):
+                sc = scenes.make_scene("jammed", n=n, radii=radii, render=render.RenderOptions(
+                    layout="paired", noise=noise, blur_sigma=1.0, polarity=pol, bit_depth=8),
+                    rng=1)
+                truth = set(_pairs(sc.packing.contacts))
+                faint = _faint(sc)
+                img, td = sc.rendered.fringe, sc.packing.disks
+                out = find_contacts(td, img, walls=sc.packing.walls)
+                f1, p, r = _f1(out, truth)
+                f1v = _f1(out, truth, ignore=faint)[0]
+                print(f"| {radii[0]:.0f}/{radii[1]:.0f} | {n} | {noise:.2f} | {pol} | truth | "
+                      f"{f1:.3f} | {p:.3f} | {r:.3f} | {f1v:.3f} "
+                      f"({len(faint)}/{len(truth)} faint) |")
+                dd = detect.disks(sc.rendered.particle, radius_range=(0.8 * radii[0],
+                                                                      1.2 * radii[1]))
+                dist, k = cKDTree(td[[schema.X, schema.Y]].to_numpy()).query(
+                    dd[[schema.X, schema.Y]].to_numpy())
+                ok = dist < 0.5 * radii[0]
+                if not ok.any():
+                    print(f"| {radii[0]:.0f}/{radii[1]:.0f} | {n} | {noise:.2f} | {pol} | "
+                          f"detected: none matched ({len(dd)} found) | - | - | - | - |")
+                    continue
+                idmap = dict(zip(dd[schema.ID].to_numpy()[ok], td[schema.ID].to_numpy()[k[ok]]))
+                out = find_contacts(dd, img, walls=sc.packing.walls)
+                f1, p, r = _f1(out, truth, idmap)
+                f1v = _f1(out, truth, idmap, ignore=faint)[0]
+                print(f"| {radii[0]:.0f}/{radii[1]:.0f} | {n} | {noise:.2f} | {pol} | detected "
+                      f"({int(ok.sum())}/{len(td)}, median centre error "
+                      f"{np.median(dist[ok]):.2f} px) | {f1:.3f} | {p:.3f} | {r:.3f} | "
+                      f"{f1v:.3f} |", flush=True)
+
+
+def speed(quick: bool) -> None:
+    n = 500 if not quick else 150
+    sc = scenes.make_scene("jammed", n=n, radii=(45.0, 55.0), render=render.RenderOptions(
+        layout="paired", noise=0.05, blur_sigma=1.0, polarity="dark", bit_depth=8), rng=2)
+    img, d = sc.rendered.fringe, sc.packing.disks
+    t0 = time.perf_counter()
+    g2 = g2_map(img)
+    t_g2 = time.perf_counter() - t0
+    runs = {"without g2 map": {}, "with precomputed g2 map": {"g2": g2}}
+    print(f"frame {img.shape[1]}x{img.shape[0]} px ({img.size / 1e6:.1f} MP), {len(d)} disks")
+    for name, kw in runs.items():
+        ts = []
+        for _ in range(7):
+            t0 = time.perf_counter()
+            out = find_contacts(d, img, walls=sc.packing.walls, **kw)
+            ts.append(time.perf_counter() - t0)
+        print(f"find_contacts {name}: median {np.median(ts) * 1e3:.1f} ms over 7 runs "
+              f"({len(out)} candidates)")
+    print(f"(photo.g2_map of the frame, for reference: {t_g2 * 1e3:.0f} ms)")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small scenes only")
+    args = ap.parse_args()
+    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cpus, numpy {np.__version__}")
+    speed(args.quick)
+    accuracy(args.quick)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

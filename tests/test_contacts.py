@@ -1,0 +1,360 @@
+"""Tests of photoelastic.contacts: candidate geometry, wall contacts, photoelastic validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from photoelastic import schema
+from photoelastic.contacts import (CONTRAST, OUTPUT_COLUMNS, contact_points, find_contacts,
+                                   probe_means, valid_only)
+from photoelastic.photo import contact_g2, g2_map
+from photoelastic.walls import box_walls
+
+
+# --------------------------------------------------------------------------------------
+# a small independent renderer: Flamant fields of normal contact loads, dark field
+# --------------------------------------------------------------------------------------
+
+def render_fringe(disks, loads, shape, *, noise=0.05, blur=1.0, polarity="dark",
+                  extinction=0.03, rng=0):
+    """Fringe image of disks loaded by normal contact forces.
+
+    loads: list of (disk row, contact x, contact y, force) with force in fringe-order px
+    (force / f_sigma, so the fringe order at distance rho from a lone contact is
+    ~ (2/pi) force / rho). Returns an (H, W) float32 image quantised to 8 bits.
+    """
+    import cv2
+
+    rng = np.random.default_rng(rng)
+    h, w = shape
+    order = np.zeros(shape, np.float64)
+    inside = np.zeros(shape, bool)
+    by_disk: dict[int, list] = {}
+    for k, cx, cy, f in loads:
+        by_disk.setdefault(int(k), []).append((cx, cy, f))
+    for k, (x0, y0, r0) in enumerate(disks[[schema.X, schema.Y, schema.R]].to_numpy()):
+        r0i = int(np.ceil(r0)) + 1
+        ys = slice(max(int(y0) - r0i, 0), min(int(y0) + r0i + 1, h))
+        xs = slice(max(int(x0) - r0i, 0), min(int(x0) + r0i + 1, w))
+        yy, xx = np.mgrid[ys, xs].astype(np.float64)
+        m = (xx - x0) ** 2 + (yy - y0) ** 2 <= r0 * r0
+        sxx = np.zeros_like(xx); sxy = np.zeros_like(xx); syy = np.zeros_like(xx)
+        for cx, cy, f in by_disk.get(k, []):
+            # the contact presses along the inward normal: F = f * (centre - contact) / r
+            ux, uy = (x0 - cx) / r0, (y0 - cy) / r0
+            ex, ey = xx - cx, yy - cy
+            rho = np.sqrt(ex * ex + ey * ey + 1.5 ** 2)  # contact width ~1.5 px
+            ex, ey = ex / rho, ey / rho
+            s = -(2 / np.pi) * f * (ux * ex + uy * ey) / rho
+            sxx += s * ex * ex; sxy += s * ex * ey; syy += s * ey * ey
+        dev = np.sqrt(((sxx - syy) / 2) ** 2 + sxy ** 2) * 2
+        order[ys, xs] = np.where(m, dev, order[ys, xs])
+        inside[ys, xs] |= m
+    img = extinction + (1 - extinction) * np.sin(np.pi * order) ** 2
+    img = np.where(inside, img, extinction)
+    if polarity == "bright":
+        img = 1.0 - img
+    if blur > 0:
+        img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), blur)
+    img = img + noise * rng.standard_normal(shape)
+    return (np.round(np.clip(img, 0, 1) * 255) / 255).astype(np.float32)
+
+
+def lattice_scene(*, nx=8, ny=7, r=20.0, fmin=4.0, fmax=40.0, rattlers=(), rng=0):
+    """Touching triangular lattice with horizontal force chains along the even rows.
+
+    Every touching pair inside an even row carries a normal force (uniform in
+    [fmin, fmax] fringe-order px); the pairs between rows touch but carry nothing, and
+    odd-row disks are unloaded spectators. Rattlers (rows in ``rattlers``) are shrunk by
+    3 px so they touch nothing. Returns (disks, truth (i, j) set, loads for
+    render_fringe, image shape).
+    """
+    rng = np.random.default_rng(rng)
+    xs, ys, row_of = [], [], []
+    for row in range(ny):
+        for col in range(nx):
+            xs.append(r + 8 + 2 * r * col + (r if row % 2 else 0.0))
+            ys.append(r + 8 + np.sqrt(3) * r * row)
+            row_of.append(row)
+    n = len(xs)
+    rr = np.full(n, r)
+    rr[list(rattlers)] -= 3.0
+    disks = pd.DataFrame({schema.ID: np.arange(n), schema.X: xs, schema.Y: ys, schema.R: rr})
+    x, y = np.asarray(xs), np.asarray(ys)
+    truth, loads = set(), []
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = np.hypot(x[j] - x[i], y[j] - y[i])
+            if abs(d - rr[i] - rr[j]) > 1e-6 or row_of[i] != row_of[j] or row_of[i] % 2:
+                continue
+            f = rng.uniform(fmin, fmax)
+            cx, cy = contact_points(x[i], y[i], rr[i], x[j], y[j], rr[j])
+            loads += [(i, cx, cy, f), (j, cx, cy, f)]
+            truth.add((i, j))
+    shape = (int(y.max() + r + 9), int(x.max() + r + 9))
+    return disks, truth, loads, shape
+
+
+def f1_pairs(found: set, truth: set) -> float:
+    tp = len(found & truth)
+    return 2 * tp / max(len(found) + len(truth), 1)
+
+
+def pairs_of(df) -> set:
+    return {(int(i), int(j)) for i, j in zip(df[schema.I], df[schema.J])}
+
+
+# --------------------------------------------------------------------------------------
+# geometry
+# --------------------------------------------------------------------------------------
+
+def test_columns_and_empty_inputs():
+    empty = pd.DataFrame({schema.ID: [], schema.X: [], schema.Y: [], schema.R: []})
+    out = find_contacts(empty, validate=False)
+    assert tuple(out.columns) == OUTPUT_COLUMNS and len(out) == 0
+    one = pd.DataFrame({schema.ID: [3], schema.X: [10.0], schema.Y: [10.0], schema.R: [5.0]})
+    out = find_contacts(one, np.zeros((30, 30), np.float32))
+    assert tuple(out.columns) == OUTPUT_COLUMNS and len(out) == 0
+    assert out[schema.VALID].dtype == bool and out[schema.I].dtype == np.int64
+
+
+def test_missing_column_and_missing_signal_are_named():
+    with pytest.raises(ValueError, match="column.*r"):
+        find_contacts(pd.DataFrame({schema.ID: [0], schema.X: [1.0], schema.Y: [1.0]}))
+    two = pd.DataFrame({schema.ID: [0, 1], schema.X: [10.0, 30.0], schema.Y: [10.0, 10.0],
+                        schema.R: [10.0, 10.0]})
+    with pytest.raises(ValueError, match="fringe"):
+        find_contacts(two, validate=True)
+
+
+@settings(deadline=None, derandomize=True, max_examples=40)
+@given(ri=st.floats(5, 60), rj=st.floats(5, 60), gap=st.floats(-2.0, 1.0),
+       ang=st.floats(-np.pi, np.pi), x0=st.floats(-100, 100), y0=st.floats(-100, 100))
+def test_contact_point_on_line_of_centres_split_by_radii(ri, rj, gap, ang, x0, y0):
+    d = ri + rj + gap
+    xj, yj = x0 + d * np.cos(ang), y0 + d * np.sin(ang)
+    disks = pd.DataFrame({schema.ID: [7, 2], schema.X: [x0, xj], schema.Y: [y0, yj],
+                          schema.R: [ri, rj]})
+    out = find_contacts(disks, gap_tol=0.5, validate=False)
+    assert len(out) == 1
+    row = out.iloc[0]
+    assert (row[schema.I], row[schema.J]) == (2, 7)  # i < j by disk id
+    # exact identities (round-off): on the segment, at d ri/(ri+rj) from centre of disk 7
+    assert row[schema.GAP] == pytest.approx(gap, abs=1e-9)
+    di = np.hypot(row[schema.X] - x0, row[schema.Y] - y0)
+    dj = np.hypot(row[schema.X] - xj, row[schema.Y] - yj)
+    assert di == pytest.approx(d * ri / (ri + rj), abs=1e-9)
+    assert dj == pytest.approx(d * rj / (ri + rj), abs=1e-9)
+    assert di + dj == pytest.approx(d, abs=1e-9)
+    assert bool(row[schema.VALID]) and row[schema.KIND] == schema.KIND_DISK
+
+
+@pytest.mark.parametrize("gap_tol, expected", [(0.0, {(0, 1)}), (0.03, {(0, 1), (1, 2)}),
+                                               (0.1, {(0, 1), (1, 2), (2, 3)})])
+def test_gap_tolerance_in_mean_diameters(gap_tol, expected):
+    # r = 10 everywhere: mean diameter 20 px; gaps -0.5 (overlap), 0.5 and 1.5 px
+    x = np.cumsum([0.0, 19.5, 20.5, 21.5])
+    disks = pd.DataFrame({schema.ID: range(4), schema.X: x + 30, schema.Y: 30.0,
+                          schema.R: 10.0})
+    out = find_contacts(disks, gap_tol=gap_tol, validate=False)
+    assert pairs_of(out) == expected
+
+
+def test_kdtree_candidates_match_brute_force():
+    rng = np.random.default_rng(3)
+    n = 300
+    x, y, r = rng.uniform(0, 600, n), rng.uniform(0, 600, n), rng.uniform(8, 20, n)
+    disks = pd.DataFrame({schema.ID: np.arange(n), schema.X: x, schema.Y: y, schema.R: r})
+    tol = 0.03 * 2 * r.mean()
+    brute = {(i, j) for i in range(n) for j in range(i + 1, n)
+             if np.hypot(x[i] - x[j], y[i] - y[j]) - r[i] - r[j] <= tol}
+    assert pairs_of(find_contacts(disks, validate=False)) == brute
+
+
+def test_wall_contacts_foot_and_ids():
+    walls = box_walls(left=0.0, right=100.0, top=0.0, bottom=80.0)
+    disks = pd.DataFrame({schema.ID: [0, 1, 2], schema.X: [10.3, 50.0, 90.0],
+                          schema.Y: [40.0, 70.5, 11.0], schema.R: [10.0, 10.0, 10.0]})
+    out = find_contacts(disks, gap_tol=0.03, walls=walls, validate=False)
+    w = out[out[schema.KIND] == schema.KIND_WALL]
+    got = {(int(i), int(j)): (x, y, g) for i, j, x, y, g in
+           w[[schema.I, schema.J, schema.X, schema.Y, schema.GAP]].to_numpy()}
+    # disk 0 touches the left wall (gap 0.3 px < 0.6 px tolerance), disk 1 the bottom
+    # (overlap 0.5 px), disk 2 the right wall (exact contact) but not the top (gap 1 px)
+    assert set(got) == {(0, -1), (1, -4), (2, -2)}
+    assert got[(0, -1)] == pytest.approx((0.0, 40.0, 0.3))
+    assert got[(1, -4)] == pytest.approx((50.0, 80.0, -0.5))
+    assert got[(2, -2)] == pytest.approx((100.0, 11.0, 0.0))
+    assert (out.iloc[:len(out) - len(w)][schema.KIND] == schema.KIND_DISK).all()
+
+
+def test_probe_means_agree_with_photo_contact_g2():
+    rng = np.random.default_rng(0)
+    g2 = rng.random((120, 140)).astype(np.float32)
+    g2 = np.asarray(__import__("cv2").GaussianBlur(g2, (0, 0), 3.0))  # smooth: rounding is benign
+    xi, yi = rng.uniform(30, 110, 50), rng.uniform(30, 90, 50)
+    ang = rng.uniform(0, 2 * np.pi, 50)
+    xc, yc = xi + 20 * np.cos(ang), yi + 20 * np.sin(ang)
+    ref = contact_g2(g2, xi, yi, xc, yc, probe=4.0)
+    d = np.hypot(xi - xc, yi - yc)
+    px, py = xc + 5.0 * (xi - xc) / d, yc + 5.0 * (yi - yc) / d
+    got = probe_means(g2, px, py, 4.0)
+    # centres rounded to the pixel (<= 0.7 px shift) on a field smooth over ~3 px
+    assert np.allclose(got, ref, rtol=0.03, atol=0.0)
+    assert np.isnan(probe_means(g2, [-50.0], [-50.0], 4.0)).all()
+
+
+# --------------------------------------------------------------------------------------
+# photoelastic validation
+# --------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def jammed_scenes():
+    """Small jammed scenes of the synthetic generator (truth contacts = loaded pairs)."""
+    scenes = pytest.importorskip("synthetic_images.scenes")
+    render = pytest.importorskip("synthetic_images.render")
+
+    def make(polarity, seed):
+        return scenes.make_scene("jammed", n=60, radii=(20.0, 28.0), render=render.RenderOptions(
+            layout="paired", noise=0.05, blur_sigma=1.0, polarity=polarity, bit_depth=8),
+            rng=seed)
+    return {key: make(*key) for key in [("dark", 1), ("dark", 5), ("bright", 1)]}
+
+
+@pytest.mark.parametrize("key", [("dark", 1), ("dark", 5), ("bright", 1)])
+def test_validation_f1_on_synthetic_jammed_scene(jammed_scenes, key):
+    sc = jammed_scenes[key]
+    truth = {(int(i), int(j)) for i, j in sc.packing.contacts[[schema.I, schema.J]].to_numpy()}
+    out = find_contacts(sc.packing.disks, sc.rendered.fringe, walls=sc.packing.walls)
+    assert truth <= pairs_of(out)  # every truth contact is a candidate (truth disks)
+    found = pairs_of(valid_only(out))
+    # the issue's target: F1 >= 0.97 at 5 % noise. The misses are the faintest contacts
+    # (< 0.01 N: peak fringe order ~0.2 at 3 px); docs/contacts.md has the figures
+    assert f1_pairs(found, truth) >= 0.97
+    # no false contact at all in these scenes: every valid candidate is a truth contact
+    assert found <= truth
+
+
+@pytest.mark.parametrize("noise", [0.05, 0.2])
+@pytest.mark.parametrize("polarity", ["dark", "bright"])
+def test_unloaded_touching_pairs_and_rattlers_are_rejected(noise, polarity):
+    disks, truth, loads, shape = lattice_scene(rattlers=(9, 40), rng=1)
+    img = render_fringe(disks, loads, shape, noise=noise, polarity=polarity, rng=2)
+    out = find_contacts(disks, img)
+    # between-row pairs touch exactly but carry no force: candidates, to be rejected
+    assert len(out) > 2.5 * len(truth)
+    assert f1_pairs(pairs_of(valid_only(out)), truth) >= 0.97
+    # rattlers (shrunk by 3 px) have no candidate at all
+    assert not ({9, 40} & {k for p in pairs_of(out) for k in p})
+
+
+def test_polarity_auto_matches_explicit_and_inversion():
+    disks, truth, loads, shape = lattice_scene(rng=3)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=4)
+    auto = find_contacts(disks, img)
+    dark = find_contacts(disks, img, polarity="dark")
+    inv = find_contacts(disks, 1.0 - img)  # the bright-field view of the same frame
+    pd.testing.assert_frame_equal(auto, dark)
+    assert np.allclose(inv[CONTRAST], auto[CONTRAST], atol=1e-4)
+    # forcing the wrong polarity reads dark contacts as bright: the answer changes
+    wrong = find_contacts(disks, img, polarity="bright")
+    assert f1_pairs(pairs_of(valid_only(wrong)), truth) < 0.5
+
+
+def test_scale_free_gain_and_offset():
+    disks, truth, loads, shape = lattice_scene(rng=4)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=5).astype(np.float64)
+    ref = find_contacts(disks, img)
+    assert ref[schema.VALID].any() and not ref[schema.VALID].all()
+    for gain, offset in [(3.7, 0.0), (0.01, 0.0), (1.0, 0.4), (250.0, -12.0)]:
+        out = find_contacts(disks, (gain * img + offset).astype(np.float64))
+        # the statistic is invariant up to float32 round-off of the scaled image
+        assert np.allclose(out[CONTRAST], ref[CONTRAST], rtol=1e-4, atol=1e-4)
+        assert out[schema.VALID].tolist() == ref[schema.VALID].tolist()
+
+
+def test_noiseless_unloaded_frame_has_no_valid_contacts():
+    disks, _, _, shape = lattice_scene(rng=6)
+    img = render_fringe(disks, [], shape, noise=0.0, rng=7)
+    out = find_contacts(disks, img)
+    assert len(out) > 0 and not out[schema.VALID].any()
+
+
+def test_pure_noise_frame_has_few_valid_contacts():
+    disks, _, _, shape = lattice_scene(rng=8)
+    img = render_fringe(disks, [], shape, noise=0.2, rng=9)
+    out = find_contacts(disks, img)
+    # without fringes the range is the noise floor: null contrast ~0 +- 0.45, and
+    # threshold 1 rejects nearly all (expected ~1.5 %)
+    assert out[schema.VALID].mean() <= 0.05
+
+
+def test_wall_contact_validated_with_one_probe():
+    disks = pd.DataFrame({schema.ID: [0, 1], schema.X: [30.0, 90.0], schema.Y: [60.0, 60.0],
+                          schema.R: [20.0, 20.0]})
+    walls = box_walls(bottom=80.0)
+    loads = [(0, 30.0, 80.0, 20.0), (0, 30.0, 40.0, 20.0)]  # disk 0 squeezed against the wall
+    img = render_fringe(disks, loads, (100, 130), noise=0.05, rng=3)
+    out = find_contacts(disks, img, walls=walls)
+    w = out[out[schema.KIND] == schema.KIND_WALL].set_index(schema.I)
+    assert set(w.index) == {0, 1} and (w[schema.J] == -4).all()
+    assert bool(w.loc[0, schema.VALID]) and not bool(w.loc[1, schema.VALID])
+
+
+def test_validate_false_keeps_every_candidate_valid_and_reports_signal():
+    disks, truth, loads, shape = lattice_scene(rng=10)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=11)
+    out = find_contacts(disks, img, validate=False)
+    assert out[schema.VALID].all() and np.isfinite(out[CONTRAST]).all()
+    assert len(valid_only(find_contacts(disks, img))) < len(out)
+
+
+def test_non_finite_pixels_do_not_crash():
+    disks, truth, loads, shape = lattice_scene(rng=12)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=13)
+    img[::7, ::5] = np.nan
+    out = find_contacts(disks, img)
+    assert len(out) > 0 and np.isfinite(out[CONTRAST]).all()
+
+
+def test_precomputed_g2_gives_the_same_answer():
+    disks, truth, loads, shape = lattice_scene(rng=14)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=15)
+    a = find_contacts(disks, img)
+    b = find_contacts(disks, img, g2=g2_map(img))
+    # the g2 column from the map equals the one computed at the probe pixels only
+    pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-5)
+
+
+@pytest.mark.real
+def test_real_frame_contacts_follow_the_fringes(real_dir):
+    import cv2
+
+    from photoelastic.photo import disc_mean
+    from photoelastic.walls import detect_walls
+
+    d = real_dir / "pegs-step09"
+    img = cv2.imread(str(d / "pegs2-Step09-0001.tif"), cv2.IMREAD_UNCHANGED)
+    c = np.loadtxt(d / "pegs2-Step09-0001_centers.txt", delimiter=",")
+    disks = pd.DataFrame({schema.ID: np.arange(len(c)), schema.X: c[:, 0] - 1,
+                          schema.Y: c[:, 1] - 1, schema.R: c[:, 2]})  # MATLAB is 1-based
+    fringe = img[:, :, 1].astype(np.float32) / 255  # green = fringes, red = particles
+    walls = detect_walls(img[:, :, 2].astype(np.float32) / 255, disks)
+    # PeGS2's radii are whole px and run ~2 px small here: touching disks show 2-5 px gaps
+    out = valid_only(find_contacts(disks, fringe, gap_tol=0.1, walls=walls))
+    deg = np.bincount(out[schema.I].to_numpy(), minlength=len(disks))
+    deg += np.bincount(out[schema.J][out[schema.J] >= 0].to_numpy(), minlength=len(disks))
+    # the disks' own fringe activity (interior G^2), independent of the contact test
+    g2 = g2_map(fringe)
+    act = np.array([disc_mean(g2, [x], [y], 0.8 * r)[0] for x, y, r in
+                    disks[[schema.X, schema.Y, schema.R]].to_numpy()])
+    act /= np.median(act)
+    # fringe-free disks (interior G^2 < 0.35 x median: 3 of the 29) carry no contact ...
+    assert (act < 0.35).sum() >= 2 and (deg[act < 0.35] == 0).all()
+    # ... and a loaded disk balances only with 2+ contacts: all disks busier than the
+    # median have at least two
+    assert (deg[act > 1.0] >= 2).all()
