@@ -82,8 +82,10 @@ class ContactOptions:
     gap_tol: float = opt(0.03, "largest surface gap still a contact candidate, in mean disk "
                          "diameters", lo=0.0, hi=0.5)
     validate: bool = opt(True, "keep only contacts confirmed by the photoelastic signal")
-    threshold: float = opt(1.0, "validation threshold on contact G^2, in units of the frame's "
-                           "median disk G^2 (scale-free)", lo=0.0)
+    threshold: float = opt(1.0, "validation threshold: fringe brightness of a small spot just "
+                           "inside both disks at the contact above the frame's unloaded level, in "
+                           "fifths of the frame's fringe range (scale-free; see docs/contacts.md)",
+                           lo=0.0)
 
 
 @dataclass

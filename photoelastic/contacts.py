@@ -49,7 +49,7 @@ log = logging.getLogger(__name__)
 
 #: column of the validation statistic (excess probe G^2 over the local background,
 #: in background units; see the module docstring). Candidate for ``schema``.
-CONTRAST = "contrast"
+CONTRAST = schema.CONTRAST
 
 #: columns of :func:`find_contacts` output, in order.
 OUTPUT_COLUMNS = (schema.I, schema.J, schema.X, schema.Y, schema.KIND, schema.GAP,

@@ -50,6 +50,7 @@ KIND_DISK = "disk"
 KIND_WALL = "wall"
 GAP = "gap"          # px, surface separation (negative = overlap)
 VALID = "valid"      # bool, confirmed by the photoelastic signal
+CONTRAST = "contrast"  # validation statistic (docs/contacts.md), valid when > contacts.threshold
 FX = "fx"            # force on disk i exerted by j (or by the wall), x component
 FY = "fy"            # ... y component (truth files; measured files when available)
 
