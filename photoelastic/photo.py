@@ -5,6 +5,13 @@ the horizontal, vertical and both diagonal directions, each divided by its spaci
 (2 px for the axes, 2*sqrt(2) px for the diagonals), so a linear ramp of slope s
 (intensity per px) gives G^2 = s^2 / 2 in every direction. Units: intensity^2 / px^2
 with intensities in [0, 1].
+
+Per disk (:func:`disk_g2`): the mean over the disk shrunk by ``max(rim r, 1.5 px)``.
+Per contact (:func:`contact_g2`, :func:`contact_columns`): probes just inside each disk
+at the contact point. :func:`disk_wavenumber` measures fringe fineness (saturation),
+:func:`reference_difference` gives the loaded-minus-unloaded signal, and
+:func:`disk_columns` writes g2, force and saturated (with a ``calibration.Calibration``).
+Conventions and measured figures: docs/photo_and_chains.md.
 """
 
 from __future__ import annotations
@@ -12,7 +19,25 @@ from __future__ import annotations
 import numpy as np
 import cv2
 
+from . import schema
+
 _DIAG = 1.0 / (2.0 * np.sqrt(2.0))
+
+
+def _kernel(pairs) -> np.ndarray:
+    k = np.zeros((3, 3), np.float32)
+    for (r, c), v in pairs:
+        k[r, c] = v
+    return k
+
+
+# differences along x, y and the two diagonals, each divided by its spacing
+_CENTRAL4 = (
+    _kernel([((1, 2), 0.5), ((1, 0), -0.5)]),
+    _kernel([((2, 1), 0.5), ((0, 1), -0.5)]),
+    _kernel([((2, 2), _DIAG), ((0, 0), -_DIAG)]),
+    _kernel([((2, 0), _DIAG), ((0, 2), -_DIAG)]),
+)
 
 
 def g2_map(image: np.ndarray, *, stencil: str = "central4") -> np.ndarray:
@@ -38,12 +63,15 @@ def g2_map(image: np.ndarray, *, stencil: str = "central4") -> np.ndarray:
         raise ValueError(f"g2_map expects a 2-D image, got shape {img.shape}")
     img = np.where(np.isfinite(img), img, 0.0).astype(np.float32)
     if stencil == "central4":
-        p = np.pad(img, 1, mode="edge")
-        gx = (p[1:-1, 2:] - p[1:-1, :-2]) * 0.5
-        gy = (p[2:, 1:-1] - p[:-2, 1:-1]) * 0.5
-        d1 = (p[2:, 2:] - p[:-2, :-2]) * _DIAG
-        d2 = (p[2:, :-2] - p[:-2, 2:]) * _DIAG
-        return ((gx * gx + gy * gy + d1 * d1 + d2 * d2) * 0.25).astype(np.float32)
+        # four 3x3 correlations with replicated borders (= np.pad(..., "edge")), squared
+        # and summed in place: ~4x faster than slicing a padded copy on a 4 MP frame
+        out = np.zeros(img.shape, np.float32)
+        for kern in _CENTRAL4:
+            d = cv2.filter2D(img, cv2.CV_32F, kern, borderType=cv2.BORDER_REPLICATE)
+            np.multiply(d, d, out=d)
+            out += d
+        out *= 0.25
+        return out
     if stencil == "sobel":
         gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
         gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
@@ -82,7 +110,8 @@ def disc_mean(field: np.ndarray, x, y, radius: float) -> np.ndarray:
     return out
 
 
-def contact_g2(g2: np.ndarray, xi, yi, xc, yc, *, probe: float, inset: float | None = None) -> np.ndarray:
+def contact_g2(g2: np.ndarray, xi, yi, xc, yc, *, probe: float,
+               inset: float | None = None) -> np.ndarray:
     """G^2 in a small disc just inside a disk at each of its contact points.
 
     Parameters
@@ -143,8 +172,6 @@ def disk_g2(g2: np.ndarray, disks, *, rim: float = 0.1) -> np.ndarray:
     -------
     (N,) float64 array of mean G^2 (NaN for a disk with no usable pixel).
     """
-    from . import schema
-
     if not 0.0 <= rim < 1.0:
         raise ValueError(f"disk_g2: rim must be in [0, 1), got {rim}")
     f = np.asarray(g2)
@@ -176,11 +203,13 @@ def disk_g2(g2: np.ndarray, disks, *, rim: float = 0.1) -> np.ndarray:
         cat = cv2.integral(finite.astype(np.uint8), sdepth=cv2.CV_64F)
     idx = np.flatnonzero(ok)
     xs, ys, rs = x[idx], y[idx], ri[idx]
-    r0 = np.ceil(ys - rs).astype(np.int64)
-    nrows = np.maximum(np.floor(ys + rs).astype(np.int64) - r0 + 1, 0)
+    # pixel centres exactly on the circle count as inside despite round-off
+    eps = 1e-9
+    r0 = np.ceil(ys - rs - eps).astype(np.int64)
+    nrows = np.maximum(np.floor(ys + rs + eps).astype(np.int64) - r0 + 1, 0)
     owner = np.repeat(np.arange(len(idx)), nrows)
     rows = r0[owner] + (np.arange(owner.size) - np.repeat(np.cumsum(nrows) - nrows, nrows))
-    half = np.sqrt(np.maximum(rs[owner] ** 2 - (rows - ys[owner]) ** 2, 0.0))
+    half = np.sqrt(np.maximum(rs[owner] ** 2 - (rows - ys[owner]) ** 2, 0.0)) + eps
     c0 = np.ceil(xs[owner] - half).astype(np.int64)
     c1 = np.floor(xs[owner] + half).astype(np.int64)
     keep = (rows >= 0) & (rows < h)
@@ -285,7 +314,8 @@ def reference_difference(image: np.ndarray, reference: np.ndarray, *,
     a = np.asarray(image, dtype=np.float32)
     b = np.asarray(reference, dtype=np.float32)
     if a.shape != b.shape:
-        raise ValueError(f"reference frame shape {b.shape} does not match the image shape {a.shape}")
+        raise ValueError(f"reference frame shape {b.shape} does not match the image shape "
+                         f"{a.shape}")
     if a.ndim != 2:
         raise ValueError(f"reference_difference expects 2-D images, got shape {a.shape}")
     if mode == "g2_of_difference":
@@ -337,8 +367,6 @@ def disk_columns(disks, g2: np.ndarray, *, rim: float = 0.1, calibration=None,
     DataFrame: the input columns plus g2 (intensity^2/px^2), force (N when the
     calibration has ``units == "N"``, else G^2 units) and saturated (bool).
     """
-    from . import schema
-
     out = disks.copy()
     v = disk_g2(g2, disks, rim=rim)
     out[schema.G2] = v
@@ -400,8 +428,6 @@ def contact_columns(contacts, disks, g2: np.ndarray, *, probe: float = 0.2):
     -------
     DataFrame: the input columns plus g2 (intensity^2/px^2) and, when available, force.
     """
-    from . import schema
-
     out = contacts.copy()
     n = len(out)
     if n == 0:

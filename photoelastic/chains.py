@@ -1,0 +1,545 @@
+"""Observed force chains: the strong network grown from each load (Peters et al. 2005 rules).
+
+Strong network
+    A disk is strong when its G^2 exceeds ``mean + k std`` of the frame's finite disk G^2
+    (k = 0: above the mean). Strong disks are linked by the (valid) disk-disk contacts.
+
+Chains from a load (``observed_chains``)
+    The load disk L (order 0) is the grain the load acts on; d0 is the load direction
+    (fx, fy) normalised, pointing into the packing. A candidate next grain is a strong
+    contact neighbour not yet used by this load's branches.
+
+    * First links. Candidates n of L with link direction u = unit(x_n - x_L) in the
+      half-space of the load, u . d0 > 0, are split by the side of d0 they lie on:
+      ``cross(d0, u) = d0x uy - d0y ux >= 0`` is branch "+", < 0 is branch "-". In
+      image coordinates (x right, y down) "+" is the positive rotation of the (x, y)
+      frame, i.e. it *looks clockwise* on the displayed image; for a load pointing down
+      the image (+y), "+" goes towards -x (left) and "-" towards +x (right). The first
+      link of each branch is its side's candidate with the highest G^2.
+    * Growth. From the current grain, with the chain direction the last link's
+      direction (or, with ``memory`` m > 1, the direction from the grain m links back),
+      the candidates are strong neighbours whose link makes at most ``cone_deg``
+      (Peters' alpha, 45 deg) with it; the one with the highest G^2 is taken. A
+      branch stops when no candidate is left. Disks taken by one branch of a load are
+      not used by its other branch (the branches of different loads may share disks).
+    * Branches that reach ``min_grains`` grains, the load disk included, are kept.
+
+Overview (``network_chains``)
+    Without a load: every quasi-linear chain of the strong network, seeded from the
+    strongest free disks, grown both ways with the same cone rule.
+
+Ridges (``ridge_chains``)
+    An image-level alternative for frames whose contacts are unreliable: the G^2 map is
+    smoothed, thresholded and skeletonised, and from the skeleton point nearest the load
+    the two longest skeleton paths obeying the same half-space, side and cone rules
+    (on segments one disk scale long; the side is read on the chord over the first two
+    segments, because the skeleton often leaves the load with a stub along the load
+    direction before it forks) are kept.
+
+Output: chains.csv rows ``chain, order, disk, x, y, load, branch`` (schema.CHAIN_COLUMNS
+plus LOAD and BRANCH), order 0 at the load disk, chains numbered in load order, "+"
+before "-".
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pandas as pd
+
+from . import schema
+
+log = logging.getLogger(__name__)
+
+OUTPUT_COLUMNS = (*schema.CHAIN_COLUMNS, schema.LOAD, schema.BRANCH)
+
+
+def _empty() -> pd.DataFrame:
+    return pd.DataFrame({c: pd.Series(dtype=t) for c, t in zip(
+        OUTPUT_COLUMNS, ("int64", "int64", "int64", "float64", "float64", "int64", "object"))})
+
+
+def _disk_contacts(contacts: pd.DataFrame | None) -> np.ndarray:
+    """(M, 2) int pairs of disk ids joined by a valid disk-disk contact."""
+    if contacts is None or len(contacts) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    c = contacts
+    keep = np.asarray(c[schema.J], dtype=np.int64) >= 0
+    if schema.KIND in c.columns:
+        keep &= (c[schema.KIND] == schema.KIND_DISK).to_numpy()
+    if schema.VALID in c.columns:
+        keep &= c[schema.VALID].fillna(False).astype(bool).to_numpy()
+    return np.column_stack([np.asarray(c[schema.I], dtype=np.int64)[keep],
+                            np.asarray(c[schema.J], dtype=np.int64)[keep]])
+
+
+def strong_network(disks_g2, contacts=None, *, k: float = 0.0,
+                   isolated: bool = True) -> np.ndarray:
+    """Strong disks: G^2 above ``mean + k std`` of the finite disk G^2 of the frame.
+
+    Parameters
+    ----------
+    disks_g2 : (N,) array of disk G^2 (disk id = position), or the disks DataFrame
+        (columns id and g2).
+    contacts : contacts DataFrame (i, j, kind[, valid]) or None. Only used when
+        ``isolated`` is False.
+    k : threshold in standard deviations above the mean.
+    isolated : keep strong disks that have no strong contact neighbour (default). With
+        False they are dropped, since they cannot be part of a chain.
+
+    Returns
+    -------
+    (N,) bool array in the order of ``disks_g2``; NaN G^2 is never strong.
+    """
+    if hasattr(disks_g2, "columns"):
+        g = np.asarray(disks_g2[schema.G2], dtype=np.float64)
+        ids = np.asarray(disks_g2[schema.ID], dtype=np.int64)
+    else:
+        g = np.asarray(disks_g2, dtype=np.float64).ravel()
+        ids = np.arange(g.size)
+    fin = np.isfinite(g)
+    if not fin.any():
+        return np.zeros(g.size, dtype=bool)
+    thr = g[fin].mean() + k * (g[fin].std() if fin.sum() > 1 else 0.0)
+    with np.errstate(invalid="ignore"):
+        strong = fin & (g > thr)
+    if not isolated:
+        pairs = _disk_contacts(contacts)
+        pos = {int(d): n for n, d in enumerate(ids)}
+        has = np.zeros(g.size, dtype=bool)
+        for a, b in pairs:
+            pa, pb = pos.get(int(a)), pos.get(int(b))
+            if pa is not None and pb is not None and strong[pa] and strong[pb]:
+                has[pa] = has[pb] = True
+        strong &= has
+    return strong
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.hypot(v[..., 0], v[..., 1])
+    return v / np.where(n > 0, n, 1.0)[..., None]
+
+
+def _load_direction(row, centre_xy) -> np.ndarray:
+    f = np.array([row.get(schema.FX, np.nan), row.get(schema.FY, np.nan)], dtype=np.float64)
+    if np.all(np.isfinite(f)) and np.hypot(*f) > 0:
+        return f / np.hypot(*f)
+    # no usable force vector: push from the load point towards the load disk's centre
+    d = np.asarray(centre_xy, dtype=np.float64) - np.array([row[schema.X], row[schema.Y]], float)
+    if np.hypot(*d) == 0:
+        raise ValueError(f"load {row.get(schema.LOAD)}: no force vector and the load point is "
+                         "the disk centre, so the load direction is undefined")
+    return d / np.hypot(*d)
+
+
+def _load_disk(row, ids, xy, r) -> int | None:
+    d = row.get(schema.DISK, -1)
+    if d is not None and np.isfinite(d) and int(d) >= 0 and int(d) in ids:
+        return int(d)
+    p = np.array([row[schema.X], row[schema.Y]], dtype=np.float64)
+    dist = np.hypot(*(xy - p).T) - (r if r is not None else 0.0)
+    return int(ids[int(np.argmin(dist))]) if len(ids) else None
+
+
+def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory):
+    """Extend ``start`` (load disk, first link) greedily through free strong neighbours.
+
+    A candidate link must make an angle of at most the cone with the chain direction
+    (from the grain ``memory`` links back to the current one); the strongest candidate
+    (highest G^2, then lowest index) is taken. (A depth-first search for the longest
+    admissible path was tried and recovered planted chains worse: it wanders through
+    the strong neighbours of a chain.)
+    """
+    def options(path, taken):
+        cur, back = path[-1], path[max(len(path) - 1 - memory, 0)]
+        dirn = _unit(xy[cur] - xy[back])
+        out = [n for n in nbrs[cur] if strong[n] and n not in taken
+               and _unit(xy[n] - xy[cur]) @ dirn >= cos_cone - 1e-12]
+        return sorted(set(out), key=lambda n: (-gkey[n], n))
+
+    path = list(start)
+    taken = set(used) | set(path)
+    while True:
+        opt = options(path, taken)
+        if not opt:
+            return path
+        path.append(opt[0])
+        taken.add(opt[0])
+
+
+def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: pd.DataFrame,
+                    *, k: float = 0.0, cone_deg: float = 45.0, min_grains: int = 3,
+                    memory: int = 1) -> pd.DataFrame:
+    """Force chains grown through the strong network from each load disk.
+
+    Parameters
+    ----------
+    disks : DataFrame with id, x, y (px), g2 (and optionally r, used to find the load
+        disk when ``loads.disk`` is missing or -1).
+    contacts : DataFrame i, j, x, y, kind (+ valid): only valid disk-disk rows link grains.
+    loads : DataFrame load, x, y, fx, fy, disk (px; any force units, only the direction
+        is used).
+    k : strong-network threshold, ``g2 > mean + k std``.
+    cone_deg : largest angle between a new link and the chain direction, degrees.
+    min_grains : shortest chain kept, load disk included.
+    memory : links that define the chain direction: from the grain ``memory`` links
+        back (or the load disk) to the current grain. 1 is Peters' rule (the last
+        link). Chains planted along straight rays in jammed bidisperse packings zigzag
+        at the grain scale (successive links turn by up to ~80 deg), which Peters'
+        45 deg rule cannot follow; ``cone_deg=90, memory=3`` (only forward progress
+        along the chain's 3-link direction) follows them (docs/photo_and_chains.md).
+
+    Returns
+    -------
+    DataFrame with columns chain, order, disk, x, y, load, branch (see the module
+    docstring for the rules); x, y are the disk centres, px.
+    """
+    if not 0.0 <= cone_deg <= 180.0:
+        raise ValueError(f"observed_chains: cone_deg must be in [0, 180], got {cone_deg}")
+    if min_grains < 1:
+        raise ValueError(f"observed_chains: min_grains must be >= 1, got {min_grains}")
+    if memory < 1:
+        raise ValueError(f"observed_chains: memory must be >= 1, got {memory}")
+    if schema.G2 not in disks.columns:
+        raise ValueError("observed_chains: disks has no 'g2' column (run photo.disk_g2 first)")
+    if len(disks) == 0 or loads is None or len(loads) == 0:
+        return _empty()
+    ids = np.asarray(disks[schema.ID], dtype=np.int64)
+    xy = np.column_stack([np.asarray(disks[schema.X], float), np.asarray(disks[schema.Y], float)])
+    g = np.asarray(disks[schema.G2], dtype=np.float64)
+    r = np.asarray(disks[schema.R], float) if schema.R in disks.columns else None
+    pos = {int(d): n for n, d in enumerate(ids)}
+    strong = strong_network(g, None, k=k)
+    nbrs: list[list[int]] = [[] for _ in ids]
+    for a, b in _disk_contacts(contacts):
+        pa, pb = pos.get(int(a)), pos.get(int(b))
+        if pa is None or pb is None or pa == pb:
+            continue
+        nbrs[pa].append(pb)
+        nbrs[pb].append(pa)
+    cos_cone = np.cos(np.radians(cone_deg))
+    gkey = np.where(np.isfinite(g), g, -np.inf)
+
+    rows = []
+    chain_id = 0
+    for _, ld in loads.iterrows():
+        ld = ld.to_dict()
+        start = _load_disk(ld, ids, xy, r)
+        if start is None:
+            continue
+        p0 = pos[start]
+        d0 = _load_direction(ld, xy[p0])
+        used = {p0}
+        cand = [n for n in set(nbrs[p0]) if strong[n]]
+        firsts: dict[str, int] = {}
+        if cand:
+            u = _unit(xy[cand] - xy[p0])
+            ahead = u @ d0 > 0
+            side = d0[0] * u[:, 1] - d0[1] * u[:, 0]
+            for name, on in ((schema.BRANCH_PLUS, side >= 0), (schema.BRANCH_MINUS, side < 0)):
+                sel = [c for c, a, o in zip(cand, ahead, on) if a and o]
+                if sel:
+                    firsts[name] = max(sel, key=lambda n: (gkey[n], -n))
+        used.update(firsts.values())
+        for name in (schema.BRANCH_PLUS, schema.BRANCH_MINUS):
+            if name not in firsts:
+                continue
+            path = _grow(xy, gkey, strong, nbrs, [p0, firsts[name]], used, cos_cone, memory)
+            used.update(path)
+            if len(path) < min_grains:
+                continue
+            for order, p in enumerate(path):
+                rows.append((chain_id, order, int(ids[p]), float(xy[p, 0]), float(xy[p, 1]),
+                             int(ld[schema.LOAD]), name))
+            chain_id += 1
+    if not rows:
+        return _empty()
+    out = pd.DataFrame(rows, columns=list(OUTPUT_COLUMNS))
+    log.debug("observed_chains: %d chains, %d rows", chain_id, len(out))
+    return out
+
+
+def network_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, *, k: float = 0.0,
+                   cone_deg: float = 45.0, min_grains: int = 3) -> pd.DataFrame:
+    """All quasi-linear chains of the strong network, without a load (for overview pictures).
+
+    Seeds are strong disks in decreasing G^2; from a seed s not yet in a chain, the link
+    to its strongest free strong neighbour n fixes a direction, and the chain is grown
+    forwards from n and backwards from s with the cone rule of :func:`observed_chains`
+    (highest G^2 within ``cone_deg`` of the current direction). A disk belongs to at
+    most one chain; chains with fewer than ``min_grains`` grains are dropped (their
+    disks stay free for later seeds).
+
+    Returns
+    -------
+    DataFrame chain, order, disk, x, y, load, branch with load = -1 and branch "" (order
+    runs from one end of the chain to the other).
+    """
+    if schema.G2 not in disks.columns:
+        raise ValueError("network_chains: disks has no 'g2' column (run photo.disk_g2 first)")
+    if len(disks) == 0:
+        return _empty()
+    ids = np.asarray(disks[schema.ID], dtype=np.int64)
+    xy = np.column_stack([np.asarray(disks[schema.X], float), np.asarray(disks[schema.Y], float)])
+    g = np.asarray(disks[schema.G2], dtype=np.float64)
+    gkey = np.where(np.isfinite(g), g, -np.inf)
+    strong = strong_network(g, None, k=k)
+    pos = {int(d): n for n, d in enumerate(ids)}
+    nbrs: list[set[int]] = [set() for _ in ids]
+    for a, b in _disk_contacts(contacts):
+        pa, pb = pos.get(int(a)), pos.get(int(b))
+        if pa is not None and pb is not None and pa != pb and strong[pa] and strong[pb]:
+            nbrs[pa].add(pb)
+            nbrs[pb].add(pa)
+    cos_cone = np.cos(np.radians(cone_deg))
+    taken = np.zeros(len(ids), dtype=bool)
+
+    def grow(path: list[int], busy: set[int]) -> list[int]:
+        while True:
+            cur, prev = path[-1], path[-2]
+            dirn = _unit(xy[cur] - xy[prev])
+            best = None
+            for n in nbrs[cur]:
+                if taken[n] or n in busy:
+                    continue
+                if _unit(xy[n] - xy[cur]) @ dirn >= cos_cone - 1e-12:
+                    if best is None or (gkey[n], -n) > (gkey[best], -best):
+                        best = n
+            if best is None:
+                return path
+            path.append(best)
+            busy.add(best)
+
+    rows, chain_id = [], 0
+    for s in np.argsort(-gkey, kind="stable"):
+        if not strong[s] or taken[s]:
+            continue
+        free = [n for n in nbrs[s] if not taken[n]]
+        if not free:
+            continue
+        n = max(free, key=lambda m: (gkey[m], -m))
+        busy = {s, n}
+        fwd = grow([s, n], busy)
+        back = grow([n, s], busy)
+        path = back[::-1][:-2] + fwd  # back = [n, s, ...]: reversed it ends with s, n
+        if len(path) < min_grains:
+            continue
+        taken[path] = True
+        for order, p in enumerate(path):
+            rows.append((chain_id, order, int(ids[p]), float(xy[p, 0]), float(xy[p, 1]), -1, ""))
+        chain_id += 1
+    if not rows:
+        return _empty()
+    return pd.DataFrame(rows, columns=list(OUTPUT_COLUMNS))
+
+
+# --------------------------------------------------------------------------------
+# image-level ridges
+# --------------------------------------------------------------------------------
+
+def ridge_mask(g2map: np.ndarray, *, disk_scale: float, smooth: float = 0.25,
+               k: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed G^2 map and its skeletonised strong region.
+
+    Parameters
+    ----------
+    g2map : (H, W) G^2 map.
+    disk_scale : typical disk diameter, px.
+    smooth : Gaussian sigma in disk scales (0.25: fringes merge within a grain while
+        neighbouring chains stay apart).
+    k : threshold ``mean + k std`` over the finite pixels of the smoothed map.
+
+    Returns
+    -------
+    (smoothed (H, W) float32, skeleton (H, W) bool)
+    """
+    import cv2
+    from skimage.morphology import skeletonize
+
+    f = np.asarray(g2map, dtype=np.float32)
+    f = np.where(np.isfinite(f), f, 0.0).astype(np.float32)
+    sig = max(smooth * disk_scale, 0.5)
+    s = cv2.GaussianBlur(f, (0, 0), sig, borderType=cv2.BORDER_REFLECT)
+    thr = float(s.mean() + k * s.std())
+    mask = s > thr
+    return s, skeletonize(mask)
+
+
+def _interior_mask(shape, disks: pd.DataFrame, *, rim: float) -> np.ndarray:
+    import cv2
+
+    from .photo import inner_radius
+
+    m = np.zeros(shape, dtype=np.uint8)
+    ri = inner_radius(np.asarray(disks[schema.R], float), rim=rim)
+    for x, y, r in zip(np.asarray(disks[schema.X], float), np.asarray(disks[schema.Y], float), ri):
+        if np.isfinite(x) and np.isfinite(y) and np.isfinite(r):
+            cv2.circle(m, (int(round(x * 16)), int(round(y * 16))), int(round(r * 16)), 1, -1,
+                       shift=4)
+    return m.astype(bool)
+
+
+def _skeleton_graph(skel: np.ndarray):
+    from scipy import sparse
+
+    rr, cc = np.nonzero(skel)
+    n = rr.size
+    index = -np.ones(skel.shape, dtype=np.int64)
+    index[rr, cc] = np.arange(n)
+    h, w = skel.shape
+    src, dst, wt = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        r2, c2 = rr + dr, cc + dc
+        ok = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
+        j = np.full(n, -1)
+        j[ok] = index[r2[ok], c2[ok]]
+        ok = j >= 0
+        src.append(np.flatnonzero(ok))
+        dst.append(j[ok])
+        wt.append(np.full(ok.sum(), np.hypot(dr, dc)))
+    src, dst, wt = (np.concatenate(a) for a in (src, dst, wt))
+    g = sparse.coo_matrix((wt, (src, dst)), shape=(n, n)).tocsr()
+    return rr, cc, g + g.T
+
+
+def _valid_length(pts: np.ndarray, d0: np.ndarray, side_sign: float, seg: float,
+                  cos_cone: float) -> tuple[float, np.ndarray]:
+    """Arc length of a path (from the start) that obeys the half-space/side/cone rules.
+
+    The path is cut into segments of arc length ``seg``; the first must point into the
+    load half-space, the chord over the first two must lie on the required side, and
+    each next segment turns by at most the cone.
+    Returns (valid length, vertex points of the kept segments, start included).
+    """
+    d = np.hypot(*np.diff(pts, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(d)])
+    if s[-1] < seg:
+        return 0.0, pts[:1]
+    marks = np.arange(0.0, s[-1] + 1e-9, seg)
+    vx = np.interp(marks, s, pts[:, 0])
+    vy = np.interp(marks, s, pts[:, 1])
+    v = np.column_stack([vx, vy])
+    u = _unit(np.diff(v, axis=0))
+    # the side is read over two segments: the skeleton often leaves the load point with
+    # a short stub along d0 before it forks
+    chord = v[min(2, len(v) - 1)] - v[0]
+    cross = d0[0] * chord[1] - d0[1] * chord[0]
+    if u[0] @ d0 <= 0 or np.sign(cross if cross != 0 else 1.0) != side_sign:
+        return 0.0, pts[:1]
+    nseg = 1
+    for a, b in zip(u[:-1], u[1:]):
+        if a @ b < cos_cone - 1e-12:
+            break
+        nseg += 1
+    return nseg * seg, v[: nseg + 1]
+
+
+def ridge_chains(g2map: np.ndarray, loads: pd.DataFrame, *, disk_scale: float,
+                 disks: pd.DataFrame | None = None, smooth: float = 0.25, k: float = 0.0,
+                 cone_deg: float = 45.0, min_grains: int = 3, search: float = 1.5,
+                 rim: float = 0.1) -> pd.DataFrame:
+    """Chains traced on the skeleton of the thresholded, smoothed G^2 map.
+
+    Parameters
+    ----------
+    g2map : (H, W) G^2 map (``photo.g2_map``).
+    loads : DataFrame load, x, y, fx, fy (px; the force gives only the direction).
+    disk_scale : typical disk diameter, px; sets the smoothing, the segment length of
+        the cone rule and the sampling of the output.
+    disks : optional disks DataFrame (id, x, y, r): G^2 outside the disk interiors
+        (shrunk as in ``photo.disk_g2`` with ``rim``) is set to 0 first, since the rims
+        light up in every grain, and rows become the disks the path crosses (centre
+        coordinates, consecutive repeats merged); without it rows are path points every
+        half disk scale with disk = -1.
+    smooth, k : see :func:`ridge_mask`.
+    cone_deg : largest turn between successive segments of one disk scale, degrees.
+    min_grains : a branch is kept when it has this many grains (with disks) or is at
+        least ``(min_grains - 1) * disk_scale`` long (without).
+    search : largest distance from the load point to the skeleton, disk scales.
+
+    Returns
+    -------
+    DataFrame with columns chain, order, disk, x, y, load, branch (as
+    :func:`observed_chains`; order 0 is the load point).
+    """
+    from scipy.sparse.csgraph import dijkstra
+
+    if disk_scale <= 0:
+        raise ValueError(f"ridge_chains: disk_scale must be positive, got {disk_scale}")
+    if loads is None or len(loads) == 0:
+        return _empty()
+    if disks is not None and len(disks):
+        # disk rims (edge glints, refraction rings) carry strong G^2 in every grain:
+        # keep only the interiors used for disk G^2
+        g2map = np.where(_interior_mask(np.shape(g2map), disks, rim=rim), g2map, 0.0)
+    _, skel = ridge_mask(g2map, disk_scale=disk_scale, smooth=smooth, k=k)
+    if not skel.any():
+        return _empty()
+    rr, cc, graph = _skeleton_graph(skel)
+    pts_all = np.column_stack([cc, rr]).astype(np.float64)
+    degree = np.diff(graph.indptr)
+    cos_cone = np.cos(np.radians(cone_deg))
+    if disks is not None and len(disks):
+        dxy = np.column_stack([np.asarray(disks[schema.X], float),
+                               np.asarray(disks[schema.Y], float)])
+        dr = np.asarray(disks[schema.R], float)
+        dids = np.asarray(disks[schema.ID], dtype=np.int64)
+    rows, chain_id = [], 0
+    for _, ld in loads.iterrows():
+        ld = ld.to_dict()
+        p = np.array([ld[schema.X], ld[schema.Y]], dtype=np.float64)
+        f = np.array([ld.get(schema.FX, np.nan), ld.get(schema.FY, np.nan)], dtype=np.float64)
+        if not (np.all(np.isfinite(f)) and np.hypot(*f) > 0):
+            raise ValueError(f"ridge_chains: load {ld.get(schema.LOAD)} needs a force direction")
+        d0 = f / np.hypot(*f)
+        dist = np.hypot(*(pts_all - p).T)
+        s0 = int(np.argmin(dist))
+        if dist[s0] > search * disk_scale:
+            log.info("ridge_chains: no ridge within %.1f px of load %s", search * disk_scale,
+                     ld.get(schema.LOAD))
+            continue
+        geo, pred = dijkstra(graph, indices=s0, return_predecessors=True)
+        ends = np.flatnonzero(np.isfinite(geo) & (degree <= 1) & (geo >= disk_scale))
+        if ends.size == 0:  # a loop-only component: any far pixel will do
+            ends = np.flatnonzero(np.isfinite(geo) & (geo >= disk_scale))
+        best = {}
+        for e in ends[np.argsort(-geo[ends])]:
+            path = [e]
+            while path[-1] != s0:
+                path.append(pred[path[-1]])
+            pts = np.vstack([p, pts_all[path[::-1]]])
+            for name, sgn in ((schema.BRANCH_PLUS, 1.0), (schema.BRANCH_MINUS, -1.0)):
+                length, verts = _valid_length(pts, d0, sgn, disk_scale, cos_cone)
+                if length > best.get(name, (0.0, None))[0]:
+                    best[name] = (length, pts, verts)
+        for name in (schema.BRANCH_PLUS, schema.BRANCH_MINUS):
+            if name not in best:
+                continue
+            length, pts, verts = best[name]
+            keep_len = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+            pts = pts[keep_len <= length + 1e-9]
+            if disks is not None and len(disks):
+                first = _load_disk(ld, dids, dxy, dr)
+                seq = [int(np.flatnonzero(dids == first)[0])]
+                for q in pts:
+                    dd = np.hypot(*(dxy - q).T)
+                    j = int(np.argmin(dd))
+                    if dd[j] <= dr[j] and (not seq or seq[-1] != j):
+                        seq.append(j)
+                if len(seq) < min_grains:
+                    continue
+                out = [(int(dids[j]), dxy[j, 0], dxy[j, 1]) for j in seq]
+            else:
+                if length < (min_grains - 1) * disk_scale - 1e-9:
+                    continue
+                s = keep_len[keep_len <= length + 1e-9]
+                marks = np.arange(0.0, s[-1] + 1e-9, disk_scale / 2.0)
+                out = [(-1, float(np.interp(m, s, pts[:, 0])), float(np.interp(m, s, pts[:, 1])))
+                       for m in marks]
+            for order, (d, x, y) in enumerate(out):
+                rows.append((chain_id, order, d, float(x), float(y), int(ld[schema.LOAD]), name))
+            chain_id += 1
+    if not rows:
+        return _empty()
+    return pd.DataFrame(rows, columns=list(OUTPUT_COLUMNS))

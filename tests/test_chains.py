@@ -1,0 +1,363 @@
+"""Observed chains: strong network, Peters-rule growth from the load, image ridges."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from photoelastic import chains, schema
+
+R = 10.0  # disk radius of the lattice fixtures, px
+
+
+def lattice(nx=21, ny=14, r=R, x0=30.0, y0=30.0):
+    """Triangular lattice of touching disks (rows along x) and its contacts.
+
+    Lattice directions are 0, +-60 deg from x, i.e. +-30 deg from the vertical: a
+    vertical load on the top row has two straight lattice lines at +-30 deg below it.
+    """
+    pts = []
+    for j in range(ny):
+        for i in range(nx):
+            pts.append((x0 + 2 * r * i + (r if j % 2 else 0.0), y0 + np.sqrt(3) * r * j))
+    xy = np.array(pts)
+    disks = pd.DataFrame({schema.ID: np.arange(len(xy)), schema.X: xy[:, 0],
+                          schema.Y: xy[:, 1], schema.R: r})
+    d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    ii, jj = np.nonzero(np.triu(d < 2 * r + 1e-6, 1))
+    mid = (xy[ii] + xy[jj]) / 2
+    contacts = pd.DataFrame({schema.I: ii, schema.J: jj, schema.X: mid[:, 0],
+                             schema.Y: mid[:, 1], schema.KIND: schema.KIND_DISK,
+                             schema.VALID: True})
+    return disks, contacts
+
+
+def ray_disks(disks, start, direction, n):
+    """Ids of the n disks nearest the points start + m * 2R * direction, m = 1..n."""
+    xy = disks[[schema.X, schema.Y]].to_numpy()
+    out = []
+    for m in range(1, n + 1):
+        p = start + m * 2 * R * np.asarray(direction)
+        out.append(int(np.argmin(np.hypot(*(xy - p).T))))
+    return out
+
+
+def planted(rng=0, noise=0.02, length=8, turn_deg=0.0):
+    """Lattice with two planted chains at +-30 deg from a downward load on the top row."""
+    rng = np.random.default_rng(rng)
+    disks, contacts = lattice()
+    load_disk = 10
+    c = disks.loc[load_disk, [schema.X, schema.Y]].to_numpy(float)
+    a = np.radians(30.0)
+    left = ray_disks(disks, c, (-np.sin(a), np.cos(a)), length)
+    right = ray_disks(disks, c, (np.sin(a), np.cos(a)), length)
+    g = 0.05 + noise * rng.random(len(disks))
+    g[[load_disk, *left, *right]] = 1.0 + noise * rng.random(1 + 2 * length)
+    disks[schema.G2] = g
+    loads = pd.DataFrame({schema.LOAD: [0], schema.X: [c[0]], schema.Y: [c[1] - R],
+                          schema.FX: [0.0], schema.FY: [1.0], schema.DISK: [load_disk]})
+    return disks, contacts, loads, load_disk, left, right
+
+
+def jaccard(a, b):
+    a, b = set(a), set(b)
+    return len(a & b) / len(a | b)
+
+
+# --------------------------------------------------------------------------------
+# strong network
+# --------------------------------------------------------------------------------
+
+def test_strong_network_threshold_is_mean_plus_k_std():
+    g = np.array([0.0, 1.0, 2.0, 3.0, 10.0, np.nan])
+    fin = g[np.isfinite(g)]
+    for k in (0.0, 0.5, 1.0):
+        want = np.isfinite(g) & (np.nan_to_num(g, nan=-1) > fin.mean() + k * fin.std())
+        np.testing.assert_array_equal(chains.strong_network(g, None, k=k), want)
+    assert not chains.strong_network(np.full(3, np.nan)).any()
+
+
+def test_strong_network_drops_isolated_when_asked():
+    disks, contacts = lattice(nx=5, ny=1)
+    disks[schema.G2] = [1.0, 1.0, 0.0, 0.0, 1.0]  # disk 4 strong but alone
+    strong = chains.strong_network(disks, contacts, isolated=False)
+    np.testing.assert_array_equal(strong, [True, True, False, False, False])
+    np.testing.assert_array_equal(chains.strong_network(disks, contacts),
+                                  [True, True, False, False, True])
+
+
+# --------------------------------------------------------------------------------
+# observed chains
+# --------------------------------------------------------------------------------
+
+# background G^2 scatters over [0.05, 0.05 + noise]; k = 1 lifts the threshold above the
+# scatter at noise 0.2 (mean ~0.2, std ~0.25), k = 0 (the mean) suffices without it
+@pytest.mark.parametrize("noise,k", [(0.0, 0.0), (0.02, 0.0), (0.2, 1.0)])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_planted_straight_chains_recovered(noise, k, seed):
+    disks, contacts, loads, ld, left, right = planted(rng=seed, noise=noise)
+    out = chains.observed_chains(disks, contacts, loads, k=k)
+    assert list(out.columns) == list(chains.OUTPUT_COLUMNS)
+    got = {b: out.loc[out[schema.BRANCH] == b].sort_values(schema.ORDER)
+           for b in (schema.BRANCH_PLUS, schema.BRANCH_MINUS)}
+    # load pointing +y (down the image): "+" = cross(d0, u) >= 0 -> towards -x (left)
+    assert got["+"][schema.DISK].tolist() == [ld, *left]
+    assert got["-"][schema.DISK].tolist() == [ld, *right]
+    for b in got.values():
+        assert b[schema.ORDER].tolist() == list(range(len(b)))
+        assert (b[schema.LOAD] == 0).all()
+    xy = disks.set_index(schema.ID).loc[out[schema.DISK], [schema.X, schema.Y]].to_numpy()
+    np.testing.assert_array_equal(out[[schema.X, schema.Y]].to_numpy(), xy)
+
+
+def test_branch_labels_follow_load_direction():
+    """Mirroring the load (up instead of down) swaps which side is '+'."""
+    disks, contacts, loads, ld, left, right = planted()
+    # same lattice, load from below on a bottom-row disk pointing up (-y)
+    bottom = int(disks[schema.Y].idxmax()) - 10
+    c = disks.loc[bottom, [schema.X, schema.Y]].to_numpy(float)
+    a = np.radians(30.0)
+    up_left = ray_disks(disks, c, (-np.sin(a), -np.cos(a)), 6)
+    up_right = ray_disks(disks, c, (np.sin(a), -np.cos(a)), 6)
+    g = np.full(len(disks), 0.05)
+    g[[bottom, *up_left, *up_right]] = 1.0
+    disks[schema.G2] = g
+    loads = pd.DataFrame({schema.LOAD: [3], schema.X: [c[0]], schema.Y: [c[1] + R],
+                          schema.FX: [0.0], schema.FY: [-1.0], schema.DISK: [bottom]})
+    out = chains.observed_chains(disks, contacts, loads)
+    plus = out.loc[out[schema.BRANCH] == "+", schema.DISK].tolist()
+    minus = out.loc[out[schema.BRANCH] == "-", schema.DISK].tolist()
+    # d0 = (0, -1): cross(d0, u) = ux >= 0 -> "+" goes to +x (right) now
+    assert plus == [bottom, *up_right]
+    assert minus == [bottom, *up_left]
+
+
+def test_cone_rule_stops_at_sharp_turn():
+    """A chain that turns by 60 deg (> 45) stops at the bend; with cone 60 it goes on."""
+    disks, contacts = lattice()
+    ld = 10
+    c = disks.loc[ld, [schema.X, schema.Y]].to_numpy(float)
+    a = np.radians(30.0)
+    down = ray_disks(disks, c, (np.sin(a), np.cos(a)), 4)
+    bend_start = disks.loc[down[-1], [schema.X, schema.Y]].to_numpy(float)
+    turned = ray_disks(disks, bend_start, (-np.sin(a), np.cos(a)), 4)  # 60 deg turn
+    g = np.full(len(disks), 0.05)
+    g[[ld, *down, *turned]] = 1.0
+    disks[schema.G2] = g
+    loads = pd.DataFrame({schema.LOAD: [0], schema.X: [c[0]], schema.Y: [c[1] - R],
+                          schema.FX: [0.0], schema.FY: [1.0], schema.DISK: [ld]})
+    out = chains.observed_chains(disks, contacts, loads, cone_deg=45.0)
+    assert out[schema.DISK].tolist() == [ld, *down]
+    out = chains.observed_chains(disks, contacts, loads, cone_deg=60.0)
+    assert out[schema.DISK].tolist() == [ld, *down, *turned]
+
+
+def test_min_grains_and_missing_side():
+    disks, contacts, loads, ld, left, right = planted(length=1)
+    # each branch has load disk + 1 grain = 2 grains
+    assert len(chains.observed_chains(disks, contacts, loads, min_grains=3)) == 0
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2)
+    assert sorted(out[schema.CHAIN].unique()) == [0, 1]
+    # only one side strong: one chain
+    disks.loc[right, schema.G2] = 0.0
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2)
+    assert out[schema.BRANCH].unique().tolist() == ["+"]
+
+
+def test_invalid_contacts_do_not_link():
+    disks, contacts, loads, ld, left, right = planted()
+    # break the "+" chain between its 3rd and 4th grain
+    a, b = sorted((left[2], left[3]))
+    contacts.loc[(contacts[schema.I] == a) & (contacts[schema.J] == b), schema.VALID] = False
+    out = chains.observed_chains(disks, contacts, loads)
+    plus = out.loc[out[schema.BRANCH] == "+", schema.DISK].tolist()
+    assert plus == [ld, *left[:3]]
+
+
+def test_load_disk_found_when_missing_and_empty_inputs():
+    disks, contacts, loads, ld, left, right = planted()
+    loads[schema.DISK] = -1
+    out = chains.observed_chains(disks, contacts, loads)
+    assert (out.loc[out[schema.ORDER] == 0, schema.DISK] == ld).all()
+    empty = chains.observed_chains(disks, contacts, loads.iloc[:0])
+    assert list(empty.columns) == list(chains.OUTPUT_COLUMNS) and len(empty) == 0
+    with pytest.raises(ValueError, match="g2"):
+        chains.observed_chains(disks.drop(columns=[schema.G2]), contacts, loads)
+
+
+@settings(deadline=None, derandomize=True, max_examples=25)
+@given(angle=st.floats(-180, 180), seed=st.integers(0, 1000))
+def test_chain_rules_hold_for_any_load_direction(angle, seed):
+    """Whatever the load direction: links within the cone, first links ahead, sides right."""
+    disks, contacts = lattice(nx=15, ny=15)
+    rng = np.random.default_rng(seed)
+    disks[schema.G2] = rng.random(len(disks))
+    ld = int(np.argmin(np.hypot(disks[schema.X] - 170, disks[schema.Y] - 150)))
+    a = np.radians(angle)
+    loads = pd.DataFrame({schema.LOAD: [0], schema.X: [0.0], schema.Y: [0.0],
+                          schema.FX: [np.cos(a)], schema.FY: [np.sin(a)], schema.DISK: [ld]})
+    out = chains.observed_chains(disks, contacts, loads, cone_deg=45.0)
+    strong = chains.strong_network(disks[schema.G2].to_numpy())
+    d0 = np.array([np.cos(a), np.sin(a)])
+    pairs = set(map(tuple, contacts[[schema.I, schema.J]].to_numpy()))
+    seen = set()
+    for (_, br), grp in out.groupby([schema.CHAIN, schema.BRANCH]):
+        ids = grp.sort_values(schema.ORDER)[schema.DISK].to_numpy()
+        assert len(ids) >= 3 and ids[0] == ld
+        assert strong[ids[1:]].all()
+        assert not (set(ids[1:]) & seen)  # branches of one load share only the load disk
+        seen |= set(ids[1:])
+        xy = disks.loc[ids, [schema.X, schema.Y]].to_numpy()
+        u = np.diff(xy, axis=0)
+        u /= np.hypot(*u.T)[:, None]
+        assert all(tuple(sorted(p)) in pairs for p in zip(ids[:-1], ids[1:]))
+        assert u[0] @ d0 > 0
+        assert (np.sign(d0[0] * u[0, 1] - d0[1] * u[0, 0]) >= 0) == (br == "+")
+        assert np.all(np.sum(u[1:] * u[:-1], axis=1) >= np.cos(np.radians(45)) - 1e-9)
+
+
+# --------------------------------------------------------------------------------
+# ridges
+# --------------------------------------------------------------------------------
+
+def paint_g2(disks, shape, rng, noise=0.0):
+    """A G^2-like map: each disk's interior filled with its g2 value."""
+    h, w = shape
+    yy, xx = np.mgrid[:h, :w]
+    img = np.zeros(shape, np.float32)
+    for _, d in disks.iterrows():
+        m = (xx - d[schema.X]) ** 2 + (yy - d[schema.Y]) ** 2 <= (0.9 * d[schema.R]) ** 2
+        img[m] = d[schema.G2]
+    if noise:
+        img += noise * rng.random(shape).astype(np.float32)
+    return img
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.1])
+def test_ridge_chains_follow_planted_chains(noise):
+    disks, contacts, loads, ld, left, right = planted(noise=0.0)
+    img = paint_g2(disks, (300, 480), np.random.default_rng(0), noise=noise)
+    out = chains.ridge_chains(img, loads, disk_scale=2 * R, disks=disks)
+    plus = out.loc[out[schema.BRANCH] == "+", schema.DISK].tolist()
+    minus = out.loc[out[schema.BRANCH] == "-", schema.DISK].tolist()
+    assert plus[0] == ld and minus[0] == ld
+    assert jaccard(plus, [ld, *left]) >= 0.9
+    assert jaccard(minus, [ld, *right]) >= 0.9
+    # without disks: points every half disk scale along the ridge, disk = -1
+    pts = chains.ridge_chains(img, loads, disk_scale=2 * R)
+    assert (pts[schema.DISK] == -1).all()
+    end = pts.loc[pts[schema.BRANCH] == "+"].sort_values(schema.ORDER).iloc[-1]
+    tip = disks.loc[left[-1], [schema.X, schema.Y]].to_numpy(float)
+    assert np.hypot(end[schema.X] - tip[0], end[schema.Y] - tip[1]) <= 2 * R  # within a disk
+
+
+def test_ridge_chains_nothing_near_load():
+    disks, contacts, loads, *_ = planted()
+    img = paint_g2(disks, (300, 480), np.random.default_rng(0))
+    far = loads.assign(**{schema.X: [470.0], schema.Y: [290.0]})
+    assert len(chains.ridge_chains(img, far, disk_scale=2 * R, search=0.5)) == 0
+    assert len(chains.ridge_chains(np.zeros((50, 50)), loads, disk_scale=20.0)) == 0
+
+
+def test_network_chains_cover_planted_lines():
+    disks, contacts, loads, ld, left, right = planted()
+    out = chains.network_chains(disks, contacts)
+    assert (out[schema.LOAD] == -1).all() and (out[schema.BRANCH] == "").all()
+    # the V's apex turns by 60 deg (> the 45 deg cone): two straight chains, one with
+    # the apex disk
+    got = sorted(sorted(g[schema.DISK].tolist()) for _, g in out.groupby(schema.CHAIN))
+    want = sorted([sorted([ld, *left]), sorted(right)])
+    want_alt = sorted([sorted(left), sorted([ld, *right])])
+    assert got in (want, want_alt)
+    for _, g in out.groupby(schema.CHAIN):  # straight: every link along one direction
+        xy = g.sort_values(schema.ORDER)[[schema.X, schema.Y]].to_numpy()
+        u = np.diff(xy, axis=0) / (2 * R)
+        np.testing.assert_allclose(u, np.repeat(u[:1], len(u), axis=0), atol=1e-9)
+    assert len(chains.network_chains(disks.iloc[:0], contacts)) == 0
+
+
+# --------------------------------------------------------------------------------
+# end to end on planted synthetic scenes (synthetic_images)
+# --------------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=None)
+def _planted_scene(seed):
+    scenes = pytest.importorskip("synthetic_images.scenes")
+    render = pytest.importorskip("synthetic_images.render")
+    from photoelastic import photo
+
+    packing, _ = scenes.make_packing("planted", n=90, radii=(20.0, 28.0), rng=seed)
+    # f_sigma 500 N/m puts the 1 N chain disks inside the G^2 linear range (at the
+    # default 100 N/m they sit at ~5 centre fringe orders, past the plateau)
+    opts = render.RenderOptions(layout="paired", noise=0.02, f_sigma=500.0)
+    img = render.render(packing, opts, rng=seed)
+    disks = photo.disk_columns(packing.disks[[schema.ID, schema.X, schema.Y, schema.R]],
+                               photo.g2_map(img.fringe))
+    return packing, disks
+
+
+def _best_jaccards(packing, out):
+    d = packing.disks
+    res = []
+    for ch in sorted(set(d["chain"]) - {-1}):
+        truth = set(d.loc[d["chain"] == ch, schema.ID])
+        if len(truth) < 3:
+            continue
+        res.append(max((jaccard(truth, g[schema.DISK]) for _, g in out.groupby(schema.CHAIN)),
+                       default=0.0))
+    return res
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_planted_chain_disks_are_strong(seed):
+    packing, disks = _planted_scene(seed)
+    strong = chains.strong_network(disks[schema.G2].to_numpy())
+    planted = (packing.disks["chain"] >= 0).to_numpy()
+    # the G^2 of the rendered image singles out the planted grains: measured 96-100 %
+    # (a walk may include a grain beside the chain that carries less)
+    assert strong[planted].mean() >= 0.95
+    # chain grains carry the full chain force, the rest 0.05 of it or a share from a
+    # chain neighbour: the medians differ by 3.8-18x on these seeds
+    g = disks[schema.G2].to_numpy()
+    assert np.median(g[planted]) > 3 * np.median(g[~planted])
+
+
+@pytest.mark.xfail(strict=True, reason="target not met: the planted walk follows the known "
+                   "curve while the extractor takes the strongest admissible neighbour; mean "
+                   "Jaccard 0.37 (Peters, 45 deg) to 0.70 (cone 100, memory 5) on n=150 seeds "
+                   "1-12 (scripts/bench_photo.py planted, docs/photo_and_chains.md)")
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_planted_chains_recovered_with_jaccard_09(seed):
+    packing, disks = _planted_scene(seed)
+    out = chains.observed_chains(disks, packing.contacts, packing.loads)
+    assert min(_best_jaccards(packing, out)) >= 0.9
+
+
+@pytest.mark.real
+def test_pegs_frame_network_chain_follows_the_central_column(real_dir):
+    import cv2
+
+    from photoelastic import photo
+
+    base = real_dir / "pegs-step09"
+    im = cv2.imread(str(base / "pegs2-Step09-0001.tif"))
+    if im is None:
+        pytest.skip("pegs2-Step09-0001.tif not readable")
+    cen = np.loadtxt(base / "pegs2-Step09-0001_centers.txt", delimiter=",")
+    disks = pd.DataFrame({schema.ID: np.arange(len(cen)), schema.X: cen[:, 0] - 1,
+                          schema.Y: cen[:, 1] - 1, schema.R: cen[:, 2]})
+    disks[schema.G2] = photo.disk_g2(photo.g2_map(im[:, :, 1] / 255.0), disks)
+    xy = disks[[schema.X, schema.Y]].to_numpy()
+    r = disks[schema.R].to_numpy()
+    gap = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)) - r[:, None] - r[None]
+    i, j = np.nonzero(np.triu(gap < 7.0, 1))  # PeGS radii are rounded to whole px
+    contacts = pd.DataFrame({schema.I: i, schema.J: j, schema.X: 0.0, schema.Y: 0.0,
+                             schema.KIND: schema.KIND_DISK})
+    out = chains.network_chains(disks, contacts)
+    # by eye the central column 27-8-18-9 (top to middle) carries the strongest fringes
+    assert any({27, 8, 18, 9} <= set(g[schema.DISK]) for _, g in out.groupby(schema.CHAIN))

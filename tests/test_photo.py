@@ -1,0 +1,223 @@
+"""G^2 maps, per-disk and per-contact G^2, loaded-minus-unloaded signal."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from photoelastic import photo, schema
+
+
+def brute_disk_mean(f, x, y, r, rim):
+    """Reference: mean over pixel centres within the shrunk radius (finite pixels only)."""
+    h, w = f.shape
+    yy, xx = np.mgrid[:h, :w]
+    m = ((xx - x) ** 2 + (yy - y) ** 2 <= photo.inner_radius(r, rim=rim) ** 2) & np.isfinite(f)
+    return f[m].mean() if m.any() else np.nan
+
+
+@pytest.mark.parametrize("stencil", ["central4", "sobel"])
+@pytest.mark.parametrize("angle", [0.0, 0.3, np.pi / 4, 2.0])
+def test_g2_map_ramp_gives_half_slope_squared(stencil, angle):
+    s = 0.01  # intensity per px
+    yy, xx = np.mgrid[:40, :50].astype(np.float64)
+    img = s * (xx * np.cos(angle) + yy * np.sin(angle))
+    g = photo.g2_map(img, stencil=stencil)
+    # interior pixels are exact for a linear ramp (float32 round-off only)
+    np.testing.assert_allclose(g[2:-2, 2:-2], s * s / 2, rtol=1e-4)
+
+
+@settings(deadline=None, derandomize=True, max_examples=20)
+@given(h=st.integers(1, 40), w=st.integers(1, 40), seed=st.integers(0, 100))
+def test_g2_map_central4_matches_the_stencil_definition(h, w, seed):
+    img = np.random.default_rng(seed).random((h, w)).astype(np.float32)
+    p = np.pad(img.astype(np.float64), 1, mode="edge")  # borders replicate the edge pixels
+    diag = 1.0 / (2.0 * np.sqrt(2.0))
+    want = ((p[1:-1, 2:] - p[1:-1, :-2]) ** 2 / 4 + (p[2:, 1:-1] - p[:-2, 1:-1]) ** 2 / 4
+            + ((p[2:, 2:] - p[:-2, :-2]) * diag) ** 2
+            + ((p[2:, :-2] - p[:-2, 2:]) * diag) ** 2) / 4
+    # float32 arithmetic on values in [0, 1]
+    np.testing.assert_allclose(photo.g2_map(img), want, atol=2e-6)
+
+
+def test_g2_map_rejects_bad_input():
+    with pytest.raises(ValueError, match="2-D"):
+        photo.g2_map(np.zeros((3, 3, 3)))
+    with pytest.raises(ValueError, match="stencil"):
+        photo.g2_map(np.zeros((3, 3)), stencil="nope")
+    assert np.isfinite(photo.g2_map(np.full((5, 5), np.nan))).all()
+
+
+@settings(deadline=None, derandomize=True, max_examples=60)
+@given(x=st.floats(-15, 95), y=st.floats(-15, 75), r=st.floats(0.5, 30),
+       rim=st.floats(0, 0.5), dtype=st.sampled_from([np.float32, np.float64]))
+def test_disk_g2_matches_brute_force(x, y, r, rim, dtype):
+    rng = np.random.default_rng(3)
+    f = rng.random((60, 80)).astype(dtype)
+    f[7, 9] = np.nan
+    yy, xx = np.mgrid[:60, :80]
+    d = np.hypot(xx - x, yy - y)
+    # a pixel centre within round-off of the circle may fall either way
+    assume(not np.any(np.abs(d - photo.inner_radius(r, rim=rim)) < 1e-6))
+    got = photo.disk_g2(f, np.array([[x, y, r]]), rim=rim)[0]
+    want = brute_disk_mean(f.astype(np.float64), x, y, r, rim)
+    if np.isnan(want):
+        assert np.isnan(got)
+    else:
+        # float32 input is summed in float64 from float32 values: round-off only
+        assert got == pytest.approx(want, rel=1e-6 if dtype == np.float32 else 1e-12)
+
+
+def test_disk_g2_rim_and_inputs():
+    # the rim exclusion is max(rim r, 1.5 px)
+    np.testing.assert_allclose(photo.inner_radius([10.0, 40.0], rim=0.1), [8.5, 36.0])
+    f = np.zeros((50, 50))
+    yy, xx = np.mgrid[:50, :50]
+    f[(xx - 25) ** 2 + (yy - 25) ** 2 > 8.5 ** 2] = 1.0  # hot rim outside the kept region
+    df = pd.DataFrame({schema.X: [25.0, 200.0], schema.Y: [25.0, 25.0], schema.R: [10.0, 5.0]})
+    v = photo.disk_g2(f, df, rim=0.1)
+    assert v[0] == 0.0 and np.isnan(v[1])  # second disk lies outside the image
+    assert photo.disk_g2(f, np.zeros((0, 3))).shape == (0,)
+    with pytest.raises(ValueError, match="rim"):
+        photo.disk_g2(f, df, rim=1.0)
+
+
+def test_disk_g2_of_a_ramp_disk_is_exact():
+    s = 0.02
+    yy, xx = np.mgrid[:120, :120].astype(np.float64)
+    g = photo.g2_map(s * xx)
+    v = photo.disk_g2(g, np.array([[40.3, 50.7, 20.0], [80.0, 70.0, 25.0]]))
+    np.testing.assert_allclose(v, s * s / 2, rtol=1e-4)
+
+
+@pytest.mark.parametrize("stencil", ["central4", "sobel"])
+def test_reference_difference_cancels_static_light(stencil):
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[:64, :64].astype(np.float32)
+    fringe = (np.sin(0.3 * xx + 0.1 * yy) ** 2 * 0.5).astype(np.float32)
+    static = (0.05 + 0.002 * xx + 0.03 * rng.random((64, 64))).astype(np.float32)
+    got = photo.reference_difference(fringe + static, static, stencil=stencil)
+    # additive light cancels exactly: only float32 round-off of the sum remains
+    np.testing.assert_allclose(got, photo.g2_map(fringe, stencil=stencil), atol=1e-6)
+    d = photo.reference_difference(fringe + static, static, mode="difference_of_g2")
+    assert (d >= 0).all()
+    # the cross term makes difference-of-G^2 differ from the fringe G^2
+    assert np.abs(d - photo.g2_map(fringe)).max() > 1e-4
+
+
+def test_reference_difference_errors():
+    with pytest.raises(ValueError, match="shape"):
+        photo.reference_difference(np.zeros((4, 5)), np.zeros((5, 4)))
+    with pytest.raises(ValueError, match="mode"):
+        photo.reference_difference(np.zeros((4, 4)), np.zeros((4, 4)), mode="x")
+
+
+def test_contact_columns_split_and_wall_rows():
+    # two disks side by side, each with a bright patch at the shared contact
+    r = 20.0
+    disks = pd.DataFrame({schema.ID: [0, 1], schema.X: [40.0, 80.0], schema.Y: [40.0, 40.0],
+                          schema.R: [r, r], schema.FORCE: [2.0, 4.0]})
+    g2 = np.zeros((80, 130), np.float32)
+    g2[30:50, 52:68] = 1.0   # around the disk-disk contact (60, 40)
+    g2[52:60, 32:48] = 3.0   # around disk 0's wall contact (40, 60)
+    contacts = pd.DataFrame({schema.I: [0, 0], schema.J: [1, -1], schema.X: [60.0, 40.0],
+                             schema.Y: [40.0, 60.0],
+                             schema.KIND: [schema.KIND_DISK, schema.KIND_WALL]})
+    out = photo.contact_columns(contacts, disks, g2, probe=0.15)  # 3 px probes
+    # the probes are float32 box means of a constant patch: round-off only
+    np.testing.assert_allclose(out[schema.G2], [1.0, 3.0], rtol=1e-5)
+    # disk 0: weights 1 (disk contact) and 3 (wall): shares 2*2*1/4 = 1 and 2*2*3/4 = 3;
+    # disk 1: its only contact takes 2*4 = 8; the disk contact is the mean (1 + 8) / 2
+    np.testing.assert_allclose(out[schema.FORCE], [4.5, 3.0], rtol=1e-5)
+
+
+def test_disk_columns_without_and_with_calibration():
+    from photoelastic.calibration import calibrate, render_diametric
+
+    r = 20.0
+    cal = calibrate(f_sigma=None, radius_px=r, px_per_m=None)
+    img = render_diametric(0.6, radius_px=r)  # centre order 4 * 0.6 / pi ~ 0.76: linear range
+    c = (img.shape[0] - 1) / 2
+    disks = pd.DataFrame({schema.ID: [0], schema.X: [c], schema.Y: [c], schema.R: [r]})
+    g = photo.g2_map(img)
+    out = photo.disk_columns(disks, g)
+    assert list(out.columns) == [*disks.columns, schema.G2]
+    out = photo.disk_columns(disks, g, calibration=[cal], fringe=img)
+    # uncalibrated units: the linear-law G^2 of the load, c a with c = 1 / load_slope;
+    # the curve inverse is exact on its own sweep up to interpolation (~1 %)
+    assert out[schema.FORCE].iloc[0] == pytest.approx(0.6 / cal.load_slope, rel=0.02)
+    assert not out[schema.SATURATED].iloc[0]
+
+
+def test_calibration_reexported_from_photo():
+    from photoelastic import calibration
+
+    assert photo.calibrate is calibration.calibrate
+    with pytest.raises(AttributeError):
+        photo.nothing_here  # noqa: B018
+
+
+@pytest.mark.parametrize("amp,offset", [(1.0, 0.0), (0.3, 0.2), (0.05, 0.6)])
+def test_disk_wavenumber_is_free_of_gain_and_offset(amp, offset):
+    yy, xx = np.mgrid[:120, :120].astype(np.float64)
+    lam = 24.0  # fringe period, px
+    base = np.sin(np.pi * (xx * 0.8 + yy * 0.6) / lam) ** 2
+    disks = np.array([[60.0, 60.0, 40.0], [30.3, 70.2, 20.0]])
+    k1 = photo.disk_wavenumber(base, disks)
+    k2 = photo.disk_wavenumber(amp * base + offset, disks)
+    # gain and offset cancel in sqrt(G^2 / var): float32 round-off only
+    np.testing.assert_allclose(k2, k1, rtol=1e-3)
+    # a sin^2 fringe of period lam: var = 1/8, G^2 = |grad I|^2 / 2 = (pi / lam)^2 / 4,
+    # so k = sqrt(2) pi / lam; central differences read ~3 % low at this period
+    assert k1[0] == pytest.approx(np.sqrt(2) * np.pi / lam, rel=0.05)
+
+
+@pytest.mark.parametrize("sigma", [0.01, 0.05])
+def test_noise_sigma_and_wavenumber_noise_correction(sigma):
+    rng = np.random.default_rng(1)
+    yy, xx = np.mgrid[:200, :200].astype(np.float64)
+    clean = 0.5 * np.sin(np.pi * xx / 14.0) ** 2
+    noisy = clean + rng.normal(0, sigma, clean.shape)
+    # white noise on a smooth fringe: the MAD estimate is within a few per cent
+    assert photo.noise_sigma(noisy) == pytest.approx(sigma, rel=0.06)
+    disks = np.array([[100.0, 100.0, 60.0]])
+    k0 = photo.disk_wavenumber(clean, disks)[0]
+    k = photo.disk_wavenumber(noisy, disks, noise=None)[0]
+    # without the correction noise (wavenumber ~0.6 px^-1) would pull k up
+    assert k == pytest.approx(k0, rel=0.05)
+    flat = 0.3 + rng.normal(0, sigma, clean.shape)
+    assert np.isnan(photo.disk_wavenumber(flat, disks, noise=None)[0])  # noise only
+
+
+def _pegs(real_dir):
+    import cv2
+
+    base = real_dir / "pegs-step09"
+    im = cv2.imread(str(base / "pegs2-Step09-0001.tif"))
+    if im is None:
+        pytest.skip("pegs2-Step09-0001.tif not readable")
+    fringe = im[:, :, 1].astype(np.float32) / 255.0  # green channel = fringes
+    cen = np.loadtxt(base / "pegs2-Step09-0001_centers.txt", delimiter=",")
+    disks = pd.DataFrame({schema.ID: np.arange(len(cen)), schema.X: cen[:, 0] - 1,
+                          schema.Y: cen[:, 1] - 1, schema.R: cen[:, 2]})  # 1-based
+    return fringe, disks
+
+
+@pytest.mark.real
+def test_pegs_frame_disk_g2_orders_loaded_and_unloaded_disks(real_dir):
+    from photoelastic.calibration import calibrate
+
+    fringe, disks = _pegs(real_dir)
+    g2 = photo.g2_map(fringe)
+    cals = [calibrate(f_sigma=None, radius_px=r, px_per_m=None) for r in (51.0, 73.0)]
+    out = photo.disk_columns(disks, g2, calibration=cals, fringe=fringe, i0=0.37)
+    v = out[schema.G2].to_numpy()
+    assert np.isfinite(v).all()
+    # by eye: disks 15, 16 and 0 show no fringes; 8, 18, 13 (central column, bottom
+    # right of it) and 26 show several bright fringe lobes at their contacts
+    assert v[[15, 16, 0]].max() < v.mean() < v[[8, 18, 13, 26]].min()
+    # fringe orders stay below one everywhere in this frame: nothing is saturated
+    assert not out[schema.SATURATED].any()
