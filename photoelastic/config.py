@@ -124,6 +124,11 @@ class PhotoOptions:
     rim: float = opt(0.1, "fraction of the radius excluded at the disk rim for disk G^2",
                      lo=0.0, hi=0.9)
     f_sigma: float | None = opt(None, "material fringe constant, N/m (enables newtons)", lo=1e-9)
+    blur_sigma: float = opt(1.0, "camera blur (PSF sigma, px) assumed by the force calibration",
+                            lo=0.0, hi=10.0)
+    i0: float | None = opt(None, "fringe amplitude I0 of I = I0 sin^2(...), in image units; "
+                           "default: estimated per frame from the disks' intensity spread",
+                           lo=1e-6, hi=10.0)
     reference: str | None = opt(None, "unloaded reference frame for loaded-minus-unloaded G^2")
 
 
@@ -132,7 +137,9 @@ class ChainOptions:
     method: Literal["network", "ridge"] = opt("network", "strong network + Peters rules, or "
                                               "image ridges")
     k: float = opt(0.0, "strong-network threshold: G^2 > mean + k std", lo=-3.0, hi=10.0)
-    cone_deg: float = opt(45.0, "largest turn between successive links, degrees", lo=0.0, hi=90.0)
+    cone_deg: float = opt(45.0, "largest turn between successive links, degrees (Peters: 45)",
+                          lo=0.0, hi=180.0)
+    memory: int = opt(1, "links averaged for the chain's current direction", lo=1, hi=20)
     min_grains: int = opt(3, "shortest chain kept, grains", lo=2)
 
 

@@ -480,3 +480,23 @@ def __getattr__(name: str):
 
         return getattr(calibration, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def fringe_amplitude(fringe: np.ndarray, disks) -> float:
+    """Fringe amplitude I0 of I = I0 sin^2(...): the 0.5-99.5 % intensity spread inside the disks.
+
+    A frame where no disk reaches a full fringe underestimates I0 (so over-estimates
+    G^2-derived forces); set ``photo.i0`` when the polariscope's full-fringe level is known.
+    Returns 1.0 when there are no disk pixels.
+    """
+    from .chains import _interior_mask
+
+    if disks is None or not len(disks):
+        return 1.0
+    f = np.asarray(fringe, dtype=np.float32)
+    v = f[_interior_mask(f.shape, disks, rim=0.1)]
+    v = v[np.isfinite(v)]
+    if v.size < 16:
+        return 1.0
+    lo, hi = np.percentile(v, [0.5, 99.5])
+    return float(max(hi - lo, 1e-3))

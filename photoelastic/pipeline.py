@@ -13,6 +13,7 @@ The science lives in the stage modules; this module only wires them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import logging
 import time
@@ -187,9 +188,11 @@ def _g2(st: FrameState) -> np.ndarray:
         from . import photo
         fringe = st.frame.fringe
         ref = st.cfg.photo.reference
-        if ref:
-            fringe = photo.reference_difference(fringe, _reference_fringe(ref, st.cfg))
-        st.g2map = photo.g2_map(fringe, stencil=st.cfg.photo.stencil)
+        if ref:  # the difference's G^2 isolates the response to the load
+            st.g2map = photo.reference_difference(fringe, _reference_fringe(ref, st.cfg),
+                                                  stencil=st.cfg.photo.stencil)
+        else:
+            st.g2map = photo.g2_map(fringe, stencil=st.cfg.photo.stencil)
     return st.g2map
 
 
@@ -215,19 +218,46 @@ def valid_contacts(contacts: pd.DataFrame) -> pd.DataFrame:
     return contacts[contacts[schema.VALID].astype(bool)].reset_index(drop=True)
 
 
+def radius_classes(r: np.ndarray, *, spread: float = 0.1) -> list[float]:
+    """Representative radii to calibrate at: the median when radii vary by < ``spread``,
+    else the medians of the groups split at the largest relative gaps (at most 3)."""
+    r = np.sort(np.asarray(r, float)[np.isfinite(r)])
+    if not len(r):
+        return []
+    if r[-1] <= r[0] * (1 + spread):
+        return [float(np.median(r))]
+    gaps = np.diff(np.log(r))
+    cuts = sorted(np.argsort(gaps)[::-1][:2])
+    cuts = [c for c in cuts if gaps[c] > np.log1p(spread / 2)]
+    groups = np.split(r, [c + 1 for c in cuts])
+    return [float(np.median(g)) for g in groups if len(g)]
+
+
+@functools.lru_cache(maxsize=64)
+def _calibration(f_sigma: float, radius_px: float, px_per_m: float, stencil: str, rim: float,
+                 blur_sigma: float, polarity: str):
+    from .calibration import calibrate
+    # supersample 2 is within 1 % of 4 and 3x faster; cached per worker across frames
+    return calibrate(f_sigma=f_sigma, radius_px=radius_px, px_per_m=px_per_m, stencil=stencil,
+                     rim=rim, blur_sigma=blur_sigma, polarity=polarity, supersample=2)
+
+
 def _stage_photo(st: FrameState) -> None:
     from . import photo
+    p = st.cfg.photo
     g2 = _g2(st)
-    st.disks[schema.G2] = photo.disk_g2(g2, st.disks, rim=st.cfg.photo.rim)
-    cal = None
-    if st.cfg.photo.f_sigma is not None and st.cfg.input.px_per_mm is not None and len(st.disks):
-        cal = photo.calibrate(f_sigma=st.cfg.photo.f_sigma,
-                              radius_px=float(np.median(st.disks[schema.R])),
-                              px_per_m=st.cfg.input.px_per_mm * 1000.0,
-                              stencil=st.cfg.photo.stencil, rim=st.cfg.photo.rim)
-        st.disks[schema.FORCE] = cal.force(st.disks[schema.G2].to_numpy())
-        st.disks[schema.SATURATED] = cal.saturated(st.disks[schema.G2].to_numpy())
-    st.calibration = cal
+    cals = None
+    if p.f_sigma is not None and st.cfg.input.px_per_mm is not None and len(st.disks):
+        # radii rounded to 0.5 px so frames of one rig share cached calibrations
+        cals = [_calibration(p.f_sigma, round(2 * rc) / 2, st.cfg.input.px_per_mm * 1000.0,
+                             p.stencil, p.rim, p.blur_sigma, st.cfg.input.polarity)
+                for rc in radius_classes(st.disks[schema.R].to_numpy())]
+    i0 = p.i0 if p.i0 is not None else photo.fringe_amplitude(st.frame.fringe, st.disks)
+    st.disks = photo.disk_columns(st.disks, g2, rim=p.rim, calibration=cals,
+                                  fringe=st.frame.fringe, i0=i0, noise=None, stencil=p.stencil)
+    if st.contacts is not None and len(st.contacts):
+        st.contacts = photo.contact_columns(st.contacts, st.disks, g2)
+    st.calibration = cals
 
 
 def _stage_fabric(st: FrameState) -> None:
@@ -263,11 +293,13 @@ def _stage_chains(st: FrameState) -> None:
     from . import chains
     c = st.cfg.chains
     if c.method == "ridge":
-        st.chains = chains.ridge_chains(_g2(st), st.loads,
-                                        disk_scale=float(np.median(st.disks[schema.R])))
+        st.chains = chains.ridge_chains(_g2(st), st.loads, disks=st.disks, k=c.k,
+                                        disk_scale=2.0 * float(np.median(st.disks[schema.R])),
+                                        cone_deg=c.cone_deg, min_grains=c.min_grains)
     else:
         st.chains = chains.observed_chains(st.disks, valid_contacts(st.contacts), st.loads,
-                                           k=c.k, cone_deg=c.cone_deg, min_grains=c.min_grains)
+                                           k=c.k, cone_deg=c.cone_deg, min_grains=c.min_grains,
+                                           memory=c.memory)
 
 
 def _stage_score(st: FrameState) -> None:
@@ -410,8 +442,8 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
         "timings": {k: round(v, 5) for k, v in timings.items()},
         "skipped": skipped, "summary": row,
     }
-    if st is not None and st.calibration is not None and hasattr(st.calibration, "to_dict"):
-        info["calibration"] = st.calibration.to_dict()
+    if st is not None and st.calibration:
+        info["calibration"] = [c.to_dict() for c in st.calibration]
     if st is not None and st.curves is not None and "loads" in st.curves.attrs:
         info["loads"] = st.curves.attrs["loads"]
     try:

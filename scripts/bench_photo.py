@@ -156,7 +156,7 @@ def real_pegs(out: Path) -> None:
                           schema.Y: cen[:, 1] - 1, schema.R: cen[:, 2]})
     g2 = photo.g2_map(fringe)
     classes = [calibrate(f_sigma=None, radius_px=r, px_per_m=None) for r in (51.0, 70.0)]
-    i0 = estimate_i0(fringe, disks)
+    i0 = photo.fringe_amplitude(fringe, disks)
     disks = photo.disk_columns(disks, g2, calibration=classes, i0=i0, fringe=fringe)
     disks["k"] = photo.disk_wavenumber(fringe, disks, g2=g2, noise=None)
     contacts = find_contacts(disks, fringe, g2)
@@ -193,15 +193,6 @@ def hough_disks(img8: np.ndarray, radius_range, *, min_dist, param2) -> pd.DataF
                          schema.R: c[:, 2]})
 
 
-def estimate_i0(fringe: np.ndarray, disks: pd.DataFrame) -> float:
-    """Fringe amplitude: the 0.5-99.5 % intensity spread inside the disk interiors."""
-    from photoelastic.chains import _interior_mask
-
-    v = fringe[_interior_mask(fringe.shape, disks, rim=0.1)]
-    lo, hi = np.percentile(v, [0.5, 99.5])
-    return float(max(hi - lo, 1e-3))
-
-
 def real_detected(out: Path, name: str, path: Path, radius_range, polarity: str, *,
                   min_dist, param2, k=0.5, rim=0.1, detector="hough") -> None:
     im = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -215,7 +206,7 @@ def real_detected(out: Path, name: str, path: Path, radius_range, polarity: str,
         disks = hough_disks(grey8, radius_range, min_dist=min_dist, param2=param2)
     name = f"{name}_{detector}"
     g2 = photo.g2_map(fringe)
-    i0 = estimate_i0(fringe, disks)
+    i0 = photo.fringe_amplitude(fringe, disks)
     radii = sorted({float(np.round(r, 0)) for r in np.percentile(disks[schema.R], [25, 75])})
     classes = [calibrate(f_sigma=None, radius_px=r, px_per_m=None, polarity=polarity)
                for r in radii]
