@@ -131,7 +131,7 @@ def _executor(jobs: int, scheduler: str | None):
         if scheduler.startswith("local"):
             n = int(scheduler.split(":", 1)[1]) if ":" in scheduler else jobs
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, host="127.0.0.1")
+                                   dashboard_address=":0", host="127.0.0.1")
             client = Client(cluster)
         else:
             cluster = None
