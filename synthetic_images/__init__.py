@@ -1,1 +1,22 @@
-"""Synthetic photoelastic scenes with ground truth in photoelastic's output schema."""
+"""Synthetic photoelastic scenes with ground truth in photoelastic's output schema.
+
+Modules: :mod:`.packings` (lattices, jammed packings with balanced contact forces, planted
+chains), :mod:`.stress` (Flamant disk stress), :mod:`.render` (images from a packing),
+:mod:`.scenes` (packing + render, scene folders with truth and a matching run config).
+Command line: ``python -m synthetic_images -o OUT [--kind jammed --n 200 ...]``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from .packings import Packing, honeycomb, jammed, plant_chains, square, triangular
+from .render import Rendered, RenderOptions, render
+from .scenes import Scene, demo, make_scene, write_scene, write_series
+from .stress import disk_stress
+
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
+__all__ = ["Packing", "triangular", "square", "honeycomb", "jammed", "plant_chains",
+           "disk_stress", "RenderOptions", "Rendered", "render", "Scene", "make_scene",
+           "write_scene", "write_series", "demo"]

@@ -1,0 +1,357 @@
+"""Render a packing as photoelastic images: particle image, fringe image, realism knobs.
+
+The fringe intensity inside each disk comes from the Flamant stress of its contact and
+load forces (:mod:`synthetic_images.stress`), evaluated in metres (px / px_per_m) so
+stresses are 2-D (N/m) and ``I = sin^2(pi (s1 - s2) / f_sigma)`` (dark field) or cos^2
+(bright field). Disks are drawn with an anti-aliased edge (coverage = clip(r - d + 0.5,
+0, 1)). Work is vectorised over batches of disks: the pixels within r + 1.5 px of each
+centre are gathered into (B, P) float32 blocks, evaluated, and scattered back with
+``np.bincount``.
+
+Image model, in order: ideal signals -> PSF blur -> illumination gradient -> extinction
+/ background -> noise (gaussian, optional shot noise) -> gamma -> clip to [0, 1] ->
+quantisation. Layouts: "single" (one grey frame: faint disks + fringes), "channels" (RGB:
+particle in red, fringes in green, blue = 0.15 x particle), "paired" (two grey frames).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from photoelastic import schema
+
+from .packings import Packing
+from .stress import flamant_sum
+
+log = logging.getLogger(__name__)
+
+LAYOUTS = ("single", "channels", "paired")
+POLARITIES = ("dark", "bright")
+_BLOCK = 1 << 16           # float32 elements per evaluation block (cache-sized)
+
+
+@dataclass
+class RenderOptions:
+    """Rendering parameters (units in the comments; defaults give a clean dark-field scene)."""
+
+    shape: tuple[int, int] | None = None   # (H, W) px; None = fit the packing/box + margin
+    margin: float = 10.0         # px beyond the box/disks when shape is None
+    f_sigma: float = 100.0       # N/m, material fringe constant
+    px_per_m: float = 10000.0    # image scale (R_m = R_px / px_per_m)
+    polarity: str = "dark"       # "dark": I = sin^2(pi (s1-s2)/f_sigma); "bright": cos^2
+    layout: str = "channels"     # "single", "channels" (RGB) or "paired"
+    particle_level: float = 0.6  # disk brightness in the particle image
+    particle_background: float | None = None  # None: 0.05 (dark field) / 0.9 (bright field)
+    single_disk_level: float = 0.15  # base disk brightness in the "single" layout
+    edge_dark: float = 0.0       # rim darkening of the particle image (0..1; < 0 = bright rim)
+    edge_width: float = 1.5      # px, e-folding width of the rim effect
+    crosstalk: float = 0.0       # fraction of the particle signal added to the fringe channel
+    blur_sigma: float = 1.0      # PSF gaussian sigma, px (0 = none)
+    noise: float = 0.02          # gaussian noise std, fraction of full scale
+    shot_noise: bool = False     # add Poisson-like noise, variance I / shot_photons
+    shot_photons: float = 1000.0  # photo-electrons at full scale for shot noise
+    gamma: float = 1.0           # output = signal ** gamma
+    gradient: float = 0.0        # illumination gradient across the frame (fraction, along x)
+    extinction: float = 0.03     # background leak of the polarisers (dark field)
+    fsigma_scatter: float = 0.0  # per-disk relative f_sigma scatter (gaussian std)
+    contact_width: float = 1.5   # px, cap length of the 1/rho stress singularity
+    bit_depth: int = 8           # 8 or 16 (quantisation); 0 = keep float32
+
+    def validate(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"layout: {self.layout!r} is not one of {LAYOUTS}")
+        if self.polarity not in POLARITIES:
+            raise ValueError(f"polarity: {self.polarity!r} is not one of {POLARITIES}")
+        if self.bit_depth not in (0, 8, 16):
+            raise ValueError(f"bit_depth: {self.bit_depth} is not 0, 8 or 16")
+        if not self.f_sigma > 0 or not self.px_per_m > 0:
+            raise ValueError("f_sigma and px_per_m must be positive")
+        if self.noise < 0 or self.blur_sigma < 0:
+            raise ValueError("noise and blur_sigma must be >= 0")
+        if self.shape is not None and (len(self.shape) != 2 or min(self.shape) < 1):
+            raise ValueError(f"shape: {self.shape} is not (H, W) with H, W >= 1")
+
+
+@dataclass
+class Rendered:
+    """Rendered signals, (H, W) float32 in [0, 1] unless stated.
+
+    fringe_clean : ideal photoelastic intensity (sin^2 or cos^2 times disk coverage; 0
+        outside disks), no background, blur or noise.
+    particle_clean : disk coverage (0..1), anti-aliased.
+    s_diff : s1 - s2, N/m (0 outside disks).
+    fringe, particle : the signals after blur, background, gradient, noise and gamma
+        (before quantisation).
+    images : what goes to disk, quantised: {"frame": (H, W) or (H, W, 3) RGB} for the single
+        and channels layouts, {"particle": ..., "fringe": ...} for paired. dtype uint8,
+        uint16 or float32 (bit_depth 0).
+    f_sigma : (N,) per-disk f_sigma used, N/m.
+    """
+
+    fringe: np.ndarray
+    particle: np.ndarray
+    fringe_clean: np.ndarray
+    particle_clean: np.ndarray
+    s_diff: np.ndarray
+    images: dict[str, np.ndarray] = field(default_factory=dict)
+    f_sigma: np.ndarray | None = None
+
+
+def image_shape(packing: Packing, margin: float) -> tuple[int, int]:
+    """(H, W) covering every disk and the box, plus ``margin`` px."""
+    d = packing.disks
+    xs = [float((d[schema.X] + d[schema.R]).max())] if len(d) else [1.0]
+    ys = [float((d[schema.Y] + d[schema.R]).max())] if len(d) else [1.0]
+    if packing.box is not None:
+        xs.append(packing.box[2])
+        ys.append(packing.box[3])
+    return int(np.ceil(max(ys) + margin)) + 1, int(np.ceil(max(xs) + margin)) + 1
+
+
+def disk_loads(packing: Packing):
+    """Per-disk rim loads: list of (angles (K,), forces (K, 2)) from contacts and loads."""
+    n = packing.n
+    d = packing.disks
+    cx = d[schema.X].to_numpy(float)
+    cy = d[schema.Y].to_numpy(float)
+    ent_i, ent_a, ent_f = [], [], []
+    c = packing.contacts
+    if len(c):
+        i = c[schema.I].to_numpy(int)
+        j = c[schema.J].to_numpy(int)
+        px = c[schema.X].to_numpy(float)
+        py = c[schema.Y].to_numpy(float)
+        f = c[[schema.FX, schema.FY]].to_numpy(float)
+        ent_i.append(i)
+        ent_a.append(np.arctan2(py - cy[i], px - cx[i]))
+        ent_f.append(f)
+        m = j >= 0
+        ent_i.append(j[m])
+        ent_a.append(np.arctan2(py[m] - cy[j[m]], px[m] - cx[j[m]]))
+        ent_f.append(-f[m])
+    ld = packing.loads
+    if ld is not None and len(ld):
+        k = ld[schema.DISK].to_numpy(int)
+        ent_i.append(k)
+        ent_a.append(np.arctan2(ld[schema.Y].to_numpy(float) - cy[k],
+                                ld[schema.X].to_numpy(float) - cx[k]))
+        ent_f.append(ld[[schema.FX, schema.FY]].to_numpy(float))
+    if not ent_i:
+        return [(np.zeros(0), np.zeros((0, 2))) for _ in range(n)]
+    ii = np.concatenate(ent_i)
+    aa = np.concatenate(ent_a)
+    ff = np.concatenate(ent_f)
+    keep = np.hypot(ff[:, 0], ff[:, 1]) > 0
+    ii, aa, ff = ii[keep], aa[keep], ff[keep]
+    order = np.argsort(ii, kind="stable")
+    ii, aa, ff = ii[order], aa[order], ff[order]
+    bounds = np.searchsorted(ii, np.arange(n + 1))
+    return [(aa[bounds[k]:bounds[k + 1]], ff[bounds[k]:bounds[k + 1]]) for k in range(n)]
+
+
+def _rasterise(packing: Packing, shape, options: RenderOptions, fsig: np.ndarray):
+    """Coverage, s1 - s2 (N/m) and ideal photoelastic intensity maps (float32)."""
+    h, w = shape
+    cov = np.zeros(h * w, np.float32)
+    sdiff = np.zeros(h * w, np.float32)
+    inten = np.zeros(h * w, np.float32)
+    rim = np.zeros(h * w, np.float32) if options.edge_dark else None
+    d = packing.disks
+    if not len(d):
+        z = np.zeros((h, w), np.float32)
+        return z, z.copy(), z.copy(), z.copy()
+    cx = d[schema.X].to_numpy(float)
+    cy = d[schema.Y].to_numpy(float)
+    r = d[schema.R].to_numpy(float)
+    loads = disk_loads(packing)
+    nk = np.array([len(a) for a, _ in loads])
+    half = np.ceil(r + 1.5).astype(int)
+    inv = np.float32(1.0 / options.px_per_m)
+    bright = options.polarity == "bright"
+    for hh in np.unique(half):
+        # pixel offsets of a disk of this size class around its rounded centre
+        oy, ox = np.mgrid[-hh:hh + 1, -hh:hh + 1]
+        inside = ox * ox + oy * oy <= (hh + 0.5) ** 2
+        ox = ox[inside].astype(np.int64)
+        oy = oy[inside].astype(np.int64)
+        npx = len(ox)
+        # disks wholly outside the frame add nothing
+        members = np.flatnonzero((half == hh) & (cx + half >= 0) & (cx - half < w)
+                                 & (cy + half >= 0) & (cy - half < h))
+        # batch disks with similar load counts so zero padding stays small
+        members = members[np.argsort(nk[members], kind="stable")]
+        bsize = max(1, _BLOCK // npx)
+        for s in range(0, len(members), bsize):
+            idx = members[s:s + bsize]
+            b = len(idx)
+            icx = np.rint(cx[idx]).astype(np.int64)
+            icy = np.rint(cy[idx]).astype(np.int64)
+            col = icx[:, None] + ox[None, :]
+            row = icy[:, None] + oy[None, :]
+            valid = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+            lx = (col - cx[idx, None]).astype(np.float32)
+            ly = (row - cy[idx, None]).astype(np.float32)
+            dist = np.sqrt(lx * lx + ly * ly)
+            rr = r[idx, None].astype(np.float32)
+            c = np.clip(rr - dist + np.float32(0.5), 0, 1)
+            kmax = int(nk[idx].max())
+            if kmax:
+                ang = np.zeros((b, kmax), np.float32)
+                frc = np.zeros((b, kmax, 2), np.float32)
+                for q, k in enumerate(idx):
+                    a, f = loads[k]
+                    ang[q, :len(a)] = a
+                    frc[q, :len(a)] = f
+                sxx, sxy, syy = flamant_sum(lx * inv, ly * inv, radius=rr * inv, angles=ang,
+                                            forces=frc, cap=np.float32(options.contact_width) * inv,
+                                            dtype=np.float32)
+                a_ = sxx - syy
+                sd = np.sqrt(a_ * a_ + 4.0 * sxy * sxy)
+            else:
+                sd = np.zeros_like(lx)
+            phase = np.sin(np.float32(np.pi) * sd / fsig[idx, None].astype(np.float32))
+            ii = phase * phase
+            if bright:
+                ii = 1.0 - ii
+            flat = row * w + col
+            sd *= c > 0
+            ii *= c
+            if rim is not None:
+                prof = np.exp(-np.maximum(rr - dist, 0) / np.float32(options.edge_width)) * c
+            # scatter disk by disk: indices are unique within one disk, so fancy-index +=
+            # is exact there (touching disks share edge pixels, which then add up)
+            for q in range(b):
+                m = valid[q]
+                fq = flat[q][m] if not m.all() else flat[q]
+                sel = (lambda a: a[q][m]) if not m.all() else (lambda a: a[q])
+                cov[fq] += sel(c)
+                sdiff[fq] += sel(sd)
+                inten[fq] += sel(ii)
+                if rim is not None:
+                    rim[fq] += sel(prof)
+    over = cov > 1
+    if over.any():
+        # where two anti-aliased edges overlap (touching disks), keep the total at 1
+        scale = np.where(over, 1.0 / np.maximum(cov, 1e-12), 1.0).astype(np.float32)
+        inten *= scale
+        sdiff *= scale
+        if rim is not None:
+            rim *= scale
+        cov = np.minimum(cov, 1)
+    out = [a.reshape(h, w) for a in (cov, sdiff, inten)]
+    out.append(rim.reshape(h, w) if rim is not None else None)
+    return tuple(out)
+
+
+def _blur(img, sigma):
+    if sigma <= 0:
+        return img
+    return cv2.GaussianBlur(img, (0, 0), sigmaX=float(sigma), sigmaY=float(sigma),
+                            borderType=cv2.BORDER_REFLECT)
+
+
+def _finish(img, options: RenderOptions, g: np.random.Generator, illum):
+    """Blur, illumination, noise, gamma and clipping of one ideal signal (float32)."""
+    out = _blur(np.asarray(img, dtype=np.float32), options.blur_sigma)
+    if options.gradient:
+        out = out * illum
+    if options.shot_noise:
+        lam = np.clip(out, 0, None) * options.shot_photons
+        out = (g.poisson(lam).astype(np.float32) / np.float32(options.shot_photons))
+    if out is img:
+        out = out.copy()
+    if options.noise > 0:
+        noise = g.standard_normal(out.shape, dtype=np.float32)
+        noise *= np.float32(options.noise)
+        out += noise
+    np.clip(out, 0, 1, out=out)
+    if options.gamma != 1.0:
+        out = out ** np.float32(options.gamma)
+    return out.astype(np.float32, copy=False)
+
+
+def quantise(img: np.ndarray, bit_depth: int) -> np.ndarray:
+    """[0, 1] float -> uint8 (8), uint16 (16) or float32 (0), rounding to nearest."""
+    if bit_depth == 0:
+        return np.clip(img, 0, 1).astype(np.float32)
+    top = 255 if bit_depth == 8 else 65535
+    dtype = np.uint8 if bit_depth == 8 else np.uint16
+    x = np.clip(img, 0, 1) * np.float32(top)
+    x += np.float32(0.5)            # non-negative: truncation of x + 0.5 rounds to nearest
+    return x.astype(dtype)
+
+
+def render(packing: Packing, options: RenderOptions | None = None, *, rng=None) -> Rendered:
+    """Render a packing into photoelastic images.
+
+    Parameters
+    ----------
+    packing : Packing (px, N).
+    options : RenderOptions (default: ``RenderOptions()``).
+    rng : Generator or seed, for the noise and f_sigma scatter.
+
+    Returns
+    -------
+    Rendered: float32 (H, W) signals and the quantised images written to disk.
+    """
+    options = RenderOptions() if options is None else options
+    options.validate()
+    g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    shape = tuple(int(v) for v in options.shape) if options.shape is not None else \
+        image_shape(packing, options.margin)
+    n = packing.n
+    fsig = np.full(n, float(options.f_sigma))
+    if options.fsigma_scatter > 0:
+        fsig = fsig * np.clip(1.0 + options.fsigma_scatter * g.normal(size=n), 0.2, None)
+    cov, sdiff, inten, rim = _rasterise(packing, shape, options, fsig)
+    h, w = shape
+    illum = np.ones((1, w), np.float32)
+    if options.gradient:
+        illum = (1.0 + options.gradient * (np.arange(w, dtype=np.float32) / max(w - 1, 1) - 0.5))
+        illum = illum[None, :].astype(np.float32)
+    dark = options.polarity == "dark"
+    bg = options.particle_background
+    if bg is None:
+        bg = 0.05 if dark else 0.9
+    part = bg + (options.particle_level - bg) * cov
+    if rim is not None:
+        part = part - options.edge_dark * options.particle_level * rim
+    ext = options.extinction
+    if dark:
+        fr = ext + (1.0 - ext) * inten
+    else:
+        # bright field: light background, fringes dark inside the disks
+        fr = (1.0 - ext) * (1.0 - cov + inten)
+    if options.crosstalk:
+        fr = fr + options.crosstalk * part
+    if options.layout == "single":
+        lvl = options.single_disk_level
+        if dark:
+            single = ext + cov * lvl + (1.0 - ext - lvl) * inten
+        else:
+            single = (1.0 - ext) * (1.0 - cov + (1.0 - lvl) * inten)
+        if rim is not None:
+            single = single - options.edge_dark * lvl * rim
+    fringe = _finish(fr, options, g, illum)
+    particle = _finish(part, options, g, illum)
+    images: dict[str, np.ndarray] = {}
+    if options.layout == "single":
+        images["frame"] = quantise(_finish(single, options, g, illum), options.bit_depth)
+    elif options.layout == "channels":
+        blue = _finish(0.15 * part, options, g, illum)
+        first = quantise(particle, options.bit_depth)
+        frame = np.empty(particle.shape + (3,), dtype=first.dtype)
+        frame[..., 0] = first
+        frame[..., 1] = quantise(fringe, options.bit_depth)
+        frame[..., 2] = quantise(blue, options.bit_depth)
+        images["frame"] = frame
+    else:
+        images["particle"] = quantise(particle, options.bit_depth)
+        images["fringe"] = quantise(fringe, options.bit_depth)
+    return Rendered(fringe=fringe, particle=particle, fringe_clean=inten.astype(np.float32),
+                    particle_clean=cov.astype(np.float32), s_diff=sdiff.astype(np.float32),
+                    images=images, f_sigma=fsig)

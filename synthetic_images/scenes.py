@@ -1,0 +1,367 @@
+"""Scenes: a packing plus its rendering, written as a folder with images and ground truth.
+
+Folder layout written by :func:`write_scene`::
+
+    folder/frame_0000.png                 (single/channels; RGB PNG for channels)
+    folder/frame_0000_unpol.png, frame_0000_pol.png   (paired: particle, fringe)
+    folder/truth/disks.csv               id,x,y,r[,chain,chain_order]   (px)
+    folder/truth/contacts.csv            i,j,x,y,kind,gap,fx,fy   (px, N; force on i by j)
+    folder/truth/loads.csv               load,x,y,fx,fy,disk   (px, N)
+    folder/scene.json                    every parameter, seed, generator version, units
+    folder/config.toml                   a photoelastic run config matching the scene
+
+PNG files are 8-bit or 16-bit (``bit_depth``); bit_depth 0 writes 16-bit PNGs as well
+(float images cannot be PNG) and says so in scene.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from photoelastic import schema
+
+from . import packings as pk
+from .render import Rendered, RenderOptions, quantise, render as render_packing
+
+log = logging.getLogger(__name__)
+
+GENERATOR_VERSION = "0.1.0"
+KINDS = ("jammed", "triangular", "square", "honeycomb", "planted")
+FRAME_STEM = "frame_{:04d}"
+UNITS = {"x": "px", "y": "px", "r": "px", "gap": "px", "fx": "N", "fy": "N",
+         "f_sigma": "N/m", "px_per_m": "px/m", "stress": "N/m (2-D: force per thickness)"}
+
+
+@dataclass
+class Scene:
+    """A packing, its rendering, the options, the generator parameters and the seed."""
+
+    packing: pk.Packing
+    rendered: Rendered
+    options: RenderOptions
+    params: dict = field(default_factory=dict)
+    seed: int = 0
+
+
+def _seed(rng) -> int:
+    if isinstance(rng, np.random.Generator):
+        return int(rng.integers(0, 2**31 - 1))
+    if rng is None:
+        return int(np.random.default_rng().integers(0, 2**31 - 1))
+    return int(rng)
+
+
+def default_curves(packing: pk.Packing, *, angle_deg: float = 30.0) -> list[np.ndarray]:
+    """Two straight rays from the top-centre disk's top, +-angle from the vertical (down)."""
+    d = packing.disks
+    box = packing.box
+    xc = 0.5 * (box[0] + box[2]) if box else float(d[schema.X].mean())
+    top = d[schema.Y] - d[schema.R]
+    band = (d[schema.X] - xc).abs() < 2 * d[schema.R].mean()
+    k = int(top[band].idxmin()) if band.any() else int(top.idxmin())
+    x0, y0 = float(d.at[k, schema.X]), float(d.at[k, schema.Y] - d.at[k, schema.R])
+    y1 = box[3] if box else float((d[schema.Y] + d[schema.R]).max())
+    length = (y1 - y0) / np.cos(np.radians(angle_deg))
+    out = []
+    for s in (-1.0, 1.0):
+        a = np.radians(angle_deg) * s
+        t = np.linspace(0.0, length, 200)
+        out.append(np.column_stack([x0 + t * np.sin(a), y0 + t * np.cos(a)]))
+    return out
+
+
+def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), loads=None,
+                 rng=0, **kw) -> tuple[pk.Packing, dict]:
+    """The packing of a scene and the parameters that made it (see :func:`make_scene`)."""
+    if kind not in KINDS:
+        raise ValueError(f"kind: {kind!r} is not one of {KINDS}")
+    g = np.random.default_rng(rng)
+    params = {"kind": kind}
+    if kind in ("jammed", "planted"):
+        jkw = {k: kw.pop(k) for k in ("fractions", "polydispersity", "aspect", "pressure",
+                                      "overlap", "friction", "mu", "margin") if k in kw}
+        curves = kw.pop("curves", None)
+        pkw = {k: kw.pop(k) for k in ("chain_force", "background", "width") if k in kw}
+        angle = kw.pop("angle_deg", 30.0)
+        if kw:
+            raise ValueError(f"make_scene({kind!r}): unknown options {sorted(kw)}")
+        if kind == "planted" and loads:
+            raise ValueError("make_scene('planted'): loads come from the curves; give curves")
+        packing = pk.jammed(n, radii=radii, loads=loads, rng=g, **jkw)
+        params.update({"n": n, "radii": list(np.atleast_1d(radii).astype(float)),
+                       "loads": loads or [], **jkw, **packing.info})
+        if kind == "planted":
+            if curves is None:
+                curves = default_curves(packing, angle_deg=angle)
+                params["angle_deg"] = angle
+            curves = [np.asarray(c, float) for c in curves]
+            packing = pk.plant_chains(packing, curves, rng=g, **pkw)
+            params.update({"curves": [c.tolist() for c in curves], **pkw})
+    else:
+        r = kw.pop("r", float(np.mean(radii)))
+        nx = kw.pop("nx", 10)
+        ny = kw.pop("ny", 10)
+        disorder = kw.pop("disorder", 0.0)
+        origin = kw.pop("origin", (2 * r, 2 * r))
+        if kw:
+            raise ValueError(f"make_scene({kind!r}): unknown options {sorted(kw)}")
+        if loads:
+            raise ValueError(f"make_scene({kind!r}): lattices carry no loads")
+        packing = getattr(pk, kind)(nx, ny, r=r, disorder=disorder, origin=origin, rng=g)
+        params.update({"nx": nx, "ny": ny, "r": r, "disorder": disorder,
+                       "origin": list(origin)})
+    return packing, params
+
+
+def make_scene(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), loads=None,
+               render: RenderOptions | None = None, rng=0, **kw) -> Scene:
+    """Build a scene: packing (``kind``) plus rendering.
+
+    Parameters
+    ----------
+    kind : "jammed", "triangular", "square", "honeycomb" or "planted".
+    n, radii, loads : for jammed/planted (see :func:`packings.jammed`).
+    render : RenderOptions (default ``RenderOptions()``).
+    rng : int seed (or Generator: a seed is drawn from it). The packing and the render
+        use independent child streams, so changing render options keeps the packing.
+    **kw : jammed: fractions, polydispersity, aspect, pressure, overlap, friction, mu,
+        margin; planted: also curves, chain_force, background, width, angle_deg;
+        lattices: nx, ny, r, disorder, origin.
+    """
+    seed = _seed(rng)
+    ss = np.random.SeedSequence(seed)
+    s_pack, s_render = ss.spawn(2)
+    packing, params = make_packing(kind, n=n, radii=radii, loads=loads,
+                                   rng=np.random.default_rng(s_pack), **kw)
+    options = RenderOptions() if render is None else render
+    rendered = render_packing(packing, options, rng=np.random.default_rng(s_render))
+    return Scene(packing=packing, rendered=rendered, options=options, params=params, seed=seed)
+
+
+# ----------------------------------------------------------------------------------
+# writing
+# ----------------------------------------------------------------------------------
+
+def _png(path: Path, img: np.ndarray) -> None:
+    if img.dtype == np.float32:
+        img = quantise(img, 16)
+    if img.ndim == 3:
+        img = np.ascontiguousarray(img[..., ::-1])      # cv2 writes BGR
+    if not cv2.imwrite(str(path), img):
+        raise OSError(f"{path}: cv2 could not write the image")
+
+
+def write_images(rendered: Rendered, options: RenderOptions, folder: Path, stem: str) -> list[Path]:
+    """Write the rendered images as PNG: stem.png, or stem_unpol.png + stem_pol.png."""
+    out = []
+    if options.layout == "paired":
+        for key, token in (("particle", "_unpol"), ("fringe", "_pol")):
+            p = folder / f"{stem}{token}.png"
+            _png(p, rendered.images[key])
+            out.append(p)
+    else:
+        p = folder / f"{stem}.png"
+        _png(p, rendered.images["frame"])
+        out.append(p)
+    return out
+
+
+def write_truth(packing: pk.Packing, folder: Path, *, f_sigma=None) -> None:
+    """truth CSVs (disks, contacts, loads) in the photoelastic schema."""
+    folder.mkdir(parents=True, exist_ok=True)
+    cols = [schema.ID, schema.X, schema.Y, schema.R]
+    for extra in (pk.CHAIN, pk.CHAIN_ORDER, schema.TRACK):
+        if extra in packing.disks:
+            cols.append(extra)
+    disks = packing.disks[cols].copy()
+    if f_sigma is not None and np.ptp(f_sigma) > 0:
+        disks["f_sigma"] = f_sigma
+    disks.to_csv(folder / schema.DISKS_FILE, index=False, float_format="%.6f")
+    packing.contacts[pk.CONTACT_COLS].to_csv(folder / schema.CONTACTS_FILE, index=False,
+                                             float_format="%.9g")
+    packing.loads[pk.LOAD_COLS].to_csv(folder / schema.LOADS_FILE, index=False,
+                                       float_format="%.9g")
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    if isinstance(v, str):
+        return json.dumps(v)
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def config_toml(packing: pk.Packing, options: RenderOptions) -> str:
+    """A photoelastic run config (TOML) matching the scene: input, detect, walls, loads."""
+    lay = options.layout
+    pc, fc = {"channels": ("red", "green")}.get(lay, ("grey", "grey"))
+    r = packing.disks[schema.R]
+    sections = {
+        "input": {"layout": lay, "polarity": options.polarity, "particle_channel": pc,
+                  "fringe_channel": fc, "crosstalk": float(min(max(options.crosstalk, 0), 1)),
+                  "px_per_mm": options.px_per_m / 1000.0},
+        "detect": {"radius_min": max(2.0, float(np.floor(r.min() * 0.9))),
+                   "radius_max": max(2.0, float(np.ceil(r.max() * 1.1)))},
+        "walls": {"mode": "none"},
+        "photo": {"f_sigma": float(options.f_sigma)},
+    }
+    if packing.box is not None:
+        x0, y0, x1, y1 = packing.box
+        sections["walls"] = {"mode": "config", "left": x0, "right": x1, "top": y0, "bottom": y1}
+    lines = ["# photoelastic run config written by synthetic_images (matches scene.json)"]
+    for name, body in sections.items():
+        lines.append(f"\n[{name}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in body.items()]
+    for _, row in packing.loads.iterrows():
+        lines.append("\n[[loads]]")
+        for k in (schema.X, schema.Y, schema.FX, schema.FY):
+            lines.append(f"{k} = {_toml_value(float(row[k]))}")
+    return "\n".join(lines) + "\n"
+
+
+def scene_metadata(scene: Scene, *, frames: list[str], extra: dict | None = None) -> dict:
+    d = {
+        "generator": "synthetic_images", "version": GENERATOR_VERSION, "seed": scene.seed,
+        "params": scene.params, "render": dataclasses.asdict(scene.options),
+        "units": UNITS, "frames": frames,
+        "image": {"shape": list(scene.rendered.particle.shape),
+                  "png_bits": 8 if scene.options.bit_depth == 8 else 16},
+        "box": list(scene.packing.box) if scene.packing.box else None,
+        "walls": [dataclasses.asdict(w) for w in scene.packing.walls],
+        "n_disks": scene.packing.n, "n_contacts": int(len(scene.packing.contacts)),
+        "python": platform.python_version(), "numpy": np.__version__,
+        "conventions": {"coordinates": "px, x = column, y = row, origin at the centre of the "
+                                       "top-left pixel, y down",
+                        "force": "contacts (fx, fy) = force on disk i by j (or the wall), N",
+                        "fringes": "dark: sin^2(pi (s1-s2)/f_sigma); bright: cos^2"},
+    }
+    if extra:
+        d.update(extra)
+    return d
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def write_scene(scene: Scene, folder) -> Path:
+    """Write a scene folder (images, truth CSVs, scene.json, config.toml); returns the folder."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = FRAME_STEM.format(0)
+    files = write_images(scene.rendered, scene.options, folder, stem)
+    write_truth(scene.packing, folder / schema.TRUTH_DIR, f_sigma=scene.rendered.f_sigma)
+    meta = scene_metadata(scene, frames=[f.name for f in files])
+    (folder / schema.SCENE_FILE).write_text(json.dumps(meta, indent=1, default=_json_default),
+                                            encoding="utf-8")
+    (folder / "config.toml").write_text(config_toml(scene.packing, scene.options),
+                                        encoding="utf-8")
+    return folder
+
+
+def displaced(packing: pk.Packing, dxy: np.ndarray) -> pk.Packing:
+    """The packing with disks moved by dxy (N, 2) px; forces kept, contact points moved.
+
+    Disk-disk contact points go back on the new line of centres (radius-proportional split),
+    wall contact points to the feet of the new centres, loads move with their disk.
+    """
+    d = packing.disks.copy()
+    d[schema.X] = d[schema.X] + dxy[:, 0]
+    d[schema.Y] = d[schema.Y] + dxy[:, 1]
+    x = d[schema.X].to_numpy()
+    y = d[schema.Y].to_numpy()
+    r = d[schema.R].to_numpy()
+    c = packing.contacts.copy()
+    if len(c):
+        i = c[schema.I].to_numpy(int)
+        j = c[schema.J].to_numpy(int)
+        m = j >= 0
+        t = r[i[m]] / (r[i[m]] + r[j[m]])
+        cx = c[schema.X].to_numpy(float).copy()
+        cy = c[schema.Y].to_numpy(float).copy()
+        gap = c[schema.GAP].to_numpy(float).copy()
+        cx[m] = x[i[m]] + t * (x[j[m]] - x[i[m]])
+        cy[m] = y[i[m]] + t * (y[j[m]] - y[i[m]])
+        gap[m] = np.hypot(x[j[m]] - x[i[m]], y[j[m]] - y[i[m]]) - r[i[m]] - r[j[m]]
+        wmap = {w.id: w for w in packing.walls}
+        for k in np.flatnonzero(~m):
+            w = wmap.get(int(j[k]))
+            if w is not None:
+                cx[k], cy[k] = w.foot(x[i[k]], y[i[k]])
+                gap[k] = float(w.distance(x[i[k]], y[i[k]])) - r[i[k]]
+        c[schema.X], c[schema.Y], c[schema.GAP] = cx, cy, gap
+    ld = packing.loads.copy()
+    if len(ld):
+        k = ld[schema.DISK].to_numpy(int)
+        ld[schema.X] = ld[schema.X] + dxy[k, 0]
+        ld[schema.Y] = ld[schema.Y] + dxy[k, 1]
+    return pk.Packing(disks=d, contacts=c, walls=list(packing.walls), box=packing.box, loads=ld)
+
+
+def write_series(folder, *, frames: int = 5, drift: float = 0.3, rng=0, **scene_kw) -> Path:
+    """A time series: one packing, small random displacements per frame (tracking tests).
+
+    Frame k's disks are frame 0's moved by a gaussian random walk of ``drift`` px std per
+    frame and axis (forces kept from frame 0: the truth is kinematic, not re-balanced).
+    Writes frame_0000..frame_{frames-1} images, truth/frame_XXXX/{disks,contacts,loads}.csv
+    (disks with a ``track`` column = the frame-0 id), scene.json and config.toml.
+    """
+    if frames < 1:
+        raise ValueError(f"write_series: frames must be >= 1, got {frames}")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    scene = make_scene(rng=rng, **scene_kw)
+    g = np.random.default_rng(np.random.SeedSequence(scene.seed).spawn(3)[2])
+    base = scene.packing
+    if scene.options.shape is None:
+        from .render import image_shape
+        shape = image_shape(base, scene.options.margin + 3 * drift * np.sqrt(frames))
+    else:
+        shape = scene.options.shape
+    opts = dataclasses.replace(scene.options, shape=tuple(shape))
+    walk = np.zeros((base.n, 2))
+    names = []
+    for f in range(frames):
+        if f:
+            walk = walk + g.normal(0.0, drift, size=walk.shape)
+        p = displaced(base, walk)
+        p.disks[schema.TRACK] = p.disks[schema.ID]
+        rend = render_packing(p, opts, rng=g)
+        stem = FRAME_STEM.format(f)
+        names += [q.name for q in write_images(rend, opts, folder, stem)]
+        write_truth(p, folder / schema.TRUTH_DIR / stem, f_sigma=rend.f_sigma)
+    scene = dataclasses.replace(scene, options=opts)
+    meta = scene_metadata(scene, frames=names, extra={"series": {"frames": frames,
+                                                                  "drift_px": drift}})
+    (folder / schema.SCENE_FILE).write_text(json.dumps(meta, indent=1, default=_json_default),
+                                            encoding="utf-8")
+    (folder / "config.toml").write_text(config_toml(base, opts), encoding="utf-8")
+    return folder
+
+
+def demo(folder) -> Path:
+    """The small default demo scene (60 disks, channels layout, a top-centre load)."""
+    scene = make_scene("jammed", n=60, radii=(20.0, 28.0),
+                       loads=[{"disk": "top-centre", "fx": 0.0, "fy": 1.0}],
+                       render=RenderOptions(layout="channels", noise=0.02), rng=1)
+    return write_scene(scene, folder)

@@ -1,0 +1,280 @@
+"""Lattices touch exactly; jammed packings balance force and torque; planted chains."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.spatial import cKDTree
+
+from photoelastic import schema
+from synthetic_images import packings as pk
+
+R = 20.0
+COORD = {"triangular": 6, "square": 4, "honeycomb": 3}
+
+
+@pytest.mark.parametrize("kind", ["triangular", "square", "honeycomb"])
+def test_lattices_touch_exactly(kind):
+    p = getattr(pk, kind)(8, 8, r=R, origin=(50.0, 60.0))
+    d, c = p.disks, p.contacts
+    assert len(d) == 64 and np.array_equal(d[schema.ID], np.arange(64))
+    assert d.at[0, schema.X] == 50.0 and d.at[0, schema.Y] == 60.0
+    # touching to round-off of 100-px coordinates
+    assert np.abs(c[schema.GAP]).max() < 1e-9 * R
+    assert (c[schema.I] < c[schema.J]).all() and (c[schema.KIND] == schema.KIND_DISK).all()
+    assert (c[schema.FX] == 0).all() and (c[schema.FY] == 0).all()
+    # every pair closer than 2r + 1 % is a contact (none missed), and no pair overlaps
+    xy = d[[schema.X, schema.Y]].to_numpy()
+    pairs = cKDTree(xy).query_pairs(2 * R * 1.01)
+    assert len(pairs) == len(c)
+    # the bulk coordination of the lattice
+    deg = np.bincount(np.concatenate([c[schema.I], c[schema.J]]), minlength=64)
+    assert deg.max() == COORD[kind]
+    # contact points at the midpoint, on the line of centres
+    i, j = c[schema.I].to_numpy(), c[schema.J].to_numpy()
+    mid = 0.5 * (xy[i] + xy[j])
+    np.testing.assert_allclose(c[[schema.X, schema.Y]].to_numpy(), mid, atol=1e-9)
+
+
+@pytest.mark.parametrize("kind", ["triangular", "square", "honeycomb"])
+def test_disordered_lattice_keeps_its_contacts(kind):
+    exact = getattr(pk, kind)(6, 6, r=R)
+    noisy = getattr(pk, kind)(6, 6, r=R, disorder=0.01, rng=3)
+    key = lambda c: set(zip(c[schema.I], c[schema.J]))  # noqa: E731
+    assert key(exact.contacts) <= key(noisy.contacts)
+    # gaps stay within the tolerance, 4 sqrt(2) x 0.01 r
+    assert np.abs(noisy.contacts[schema.GAP]).max() <= 4 * np.sqrt(2) * 0.01 * R + 1e-12
+
+
+def _check_contacts(p: pk.Packing):
+    c, d = p.contacts, p.disks
+    disk = c[schema.J] >= 0
+    assert (c.loc[disk, schema.I] < c.loc[disk, schema.J]).all()
+    assert (c.loc[disk, schema.KIND] == schema.KIND_DISK).all()
+    assert (c.loc[~disk, schema.KIND] == schema.KIND_WALL).all()
+    assert set(c.loc[~disk, schema.J]) <= {-1, -2, -3, -4}
+    assert not c.duplicated([schema.I, schema.J]).any()
+    # every contact is a real overlap (soft disks)
+    assert (c[schema.GAP] < 0).all()
+    # disk-disk contact points on the line of centres, split in proportion to the radii
+    xy = d[[schema.X, schema.Y]].to_numpy()
+    r = d[schema.R].to_numpy()
+    i, j = c.loc[disk, schema.I].to_numpy(), c.loc[disk, schema.J].to_numpy()
+    t = (r[i] / (r[i] + r[j]))[:, None]
+    np.testing.assert_allclose(c.loc[disk, [schema.X, schema.Y]].to_numpy(),
+                               xy[i] + t * (xy[j] - xy[i]), atol=1e-9)
+    # wall contact points lie on the wall
+    x0, y0, x1, y1 = p.box
+    wc = c[~disk]
+    on = np.isclose(wc[schema.X], x0) | np.isclose(wc[schema.X], x1) | \
+        np.isclose(wc[schema.Y], y0) | np.isclose(wc[schema.Y], y1)
+    assert on.all()
+
+
+def _normal_tangential(p: pk.Packing):
+    ci, cj, nvec, tvec, _, _ = pk.contact_geometry(p)
+    f = p.contacts[[schema.FX, schema.FY]].to_numpy()
+    return (f * nvec).sum(1), (f * tvec).sum(1)
+
+
+@pytest.mark.parametrize("friction", [False, True])
+@pytest.mark.parametrize("n,loads", [(20, None),
+                                     (120, [{"disk": "top-centre", "fx": 0.0, "fy": 1.0}]),
+                                     (80, [{"disk": "top-centre", "fx": 0.3, "fy": 0.5},
+                                           {"disk": 0, "fx": -0.2, "fy": 0.1}])])
+def test_jammed_balances_force_and_torque(n, loads, friction):
+    p = pk.jammed(n, loads=loads, friction=friction, rng=7)
+    assert len(p.disks) == n and len(p.walls) == 4
+    _check_contacts(p)
+    fb = p.force_balance()
+    # exact balance after the minimal-norm correction: BALANCE_TOL (1e-8) of each disk's
+    # mean force, with wall contacts and loads included
+    assert fb["rel_force"].max() < pk.BALANCE_TOL
+    assert fb["rel_torque"].max() < pk.BALANCE_TOL
+    fn, ft = _normal_tangential(p)
+    assert (fn > 0).all(), "contacts must be compressive"
+    if friction:
+        assert np.all(np.abs(ft) <= 0.5 * fn * (1 + 1e-9))          # Coulomb, mu = 0.5
+        assert np.abs(ft).max() > 1e-3 * fn.mean()                  # friction is there
+    else:
+        assert np.abs(ft).max() < 1e-9 * fn.mean()
+    # rattlers are kept as disks, without contacts; the others have >= 2 contacts
+    nc = fb["ncontacts"].to_numpy()
+    assert ((nc == 0) | (nc >= 2)).all()
+    # the force scale suits the renderer: typical disk-disk forces 0.05-1 N
+    dd = p.contacts[schema.J] >= 0
+    med = float(np.median(fn[dd]))
+    assert 0.02 < med < 1.0
+    if loads:
+        assert len(p.loads) == len(loads)
+        for spec, (_, row) in zip(loads, p.loads.iterrows()):
+            assert (row[schema.FX], row[schema.FY]) == (spec["fx"], spec["fy"])
+            k = int(row[schema.DISK])
+            # the load point is on the rim, on the line of the force through the centre
+            dx = row[schema.X] - p.disks.at[k, schema.X]
+            dy = row[schema.Y] - p.disks.at[k, schema.Y]
+            assert np.hypot(dx, dy) == pytest.approx(p.disks.at[k, schema.R], rel=1e-12)
+            assert abs(dx * row[schema.FY] - dy * row[schema.FX]) < 1e-9
+
+
+@pytest.mark.parametrize("friction", [True, False])
+@pytest.mark.parametrize("load", [0.5, 3.0])
+def test_load_response_keeps_the_geometry(friction, load):
+    # loads act through the elastic response of the jammed network: the disks stay where
+    # the unloaded packing put them (no flow), only the forces change
+    free = pk.jammed(60, rng=4, friction=friction)
+    loaded = pk.jammed(60, rng=4, friction=friction,
+                       loads=[{"disk": "top-centre", "fx": 0.0, "fy": load}])
+    assert free.disks.equals(loaded.disks)
+    k = int(loaded.loads.at[0, schema.DISK])
+    # the load disk is a top disk near the centre, and it carries the load
+    d = loaded.disks
+    assert d.at[k, schema.Y] - d.at[k, schema.R] < loaded.box[1] + 2 * d[schema.R].max()
+    fb = loaded.force_balance()
+    assert fb.at[k, "ncontacts"] >= 3 and fb.at[k, "mean_f"] > 0.1
+    assert fb["rel_force"].max() < pk.BALANCE_TOL and fb["rel_torque"].max() < pk.BALANCE_TOL
+    # with friction the quasi-static path carries loads 5-30x the mean contact force
+    # (0.1 N) without the fallback that raises the pressure; a frictionless (marginal)
+    # network cannot without rearranging, so there the pressure is raised (and recorded)
+    if friction:
+        assert loaded.info["pressure_used"] == 0.1
+    else:
+        assert loaded.info["pressure_used"] >= 0.1
+    # the unloaded contacts either stay or open: the load creates no new contacts
+    key = lambda c: set(zip(c[schema.I], c[schema.J]))  # noqa: E731
+    assert key(loaded.contacts) <= key(free.contacts)
+
+
+def test_jammed_box_and_options():
+    p = pk.jammed(60, radii=(10.0, 14.0), aspect=2.0, margin=15.0, rng=1)
+    x0, y0, x1, y1 = p.box
+    assert (x0, y0) == (15.0, 15.0)
+    assert (x1 - x0) / (y1 - y0) == pytest.approx(2.0)
+    assert set(np.round(p.disks[schema.R], 9)) == {10.0, 14.0}
+    # soft overlaps: mean 1 % of the mean radius (the target, +-10 %), the largest < 5 %
+    d = p.disks
+    dd = p.contacts[schema.J] >= 0
+    assert -p.contacts.loc[dd, schema.GAP].mean() == pytest.approx(0.01 * 12.0, rel=0.15)
+    worst = 0.05 * 12.0
+    assert -p.contacts[schema.GAP].min() < worst
+    # disks stay inside the box up to that overlap
+    assert ((d[schema.X] - d[schema.R]) > x0 - worst).all()
+    assert ((d[schema.X] + d[schema.R]) < x1 + worst).all()
+    assert ((d[schema.Y] - d[schema.R]) > y0 - worst).all()
+    assert ((d[schema.Y] + d[schema.R]) < y1 + worst).all()
+    poly = pk.jammed(60, polydispersity=0.2, rng=1)
+    rr = poly.disks[schema.R]
+    assert rr.min() >= 24 * 0.8 and rr.max() <= 24 * 1.2 and rr.nunique() == 60
+    with pytest.raises(ValueError, match="loads\\[0\\].disk"):
+        pk.jammed(20, loads=[{"disk": 99, "fx": 0, "fy": 1}], rng=0)
+
+
+def test_jammed_is_reproducible():
+    a = pk.jammed(50, rng=11)
+    b = pk.jammed(50, rng=11)
+    assert a.disks.equals(b.disks) and a.contacts.equals(b.contacts)
+
+
+def _ray(x0, y0, angle_deg, length):
+    a = np.radians(angle_deg)
+    t = np.linspace(0, length, 100)
+    return np.column_stack([x0 + t * np.sin(a), y0 + t * np.cos(a)])
+
+
+@pytest.mark.parametrize("base", ["jammed", "triangular"])
+def test_planted_chains_mark_the_right_disks(base):
+    if base == "jammed":
+        p0 = pk.jammed(150, rng=5)
+        x0 = 0.5 * (p0.box[0] + p0.box[2])
+        top = p0.disks[schema.Y] - p0.disks[schema.R]
+        band = (p0.disks[schema.X] - x0).abs() < 30
+        k = int(top[band].idxmin())
+        x0, y0 = p0.disks.at[k, schema.X], p0.disks.at[k, schema.Y] - p0.disks.at[k, schema.R]
+        length = p0.box[3] - y0
+    else:
+        p0 = pk.triangular(12, 12, r=R, origin=(40.0, 40.0))
+        x0, y0, length = 40.0 + 2 * R * 6, 40.0 - R, 12 * np.sqrt(3) * R
+    curves = [_ray(x0, y0, -30, length), _ray(x0, y0, 30, length)]
+    p = pk.plant_chains(p0, curves, chain_force=1.0, background=0.05, rng=0)
+    d = p.disks
+    assert pk.CHAIN in d and set(d[pk.CHAIN].unique()) <= {-1, 0, 1}
+    fb = p.force_balance()
+    assert fb["rel_force"].max() < pk.BALANCE_TOL and fb["rel_torque"].max() < pk.BALANCE_TOL
+    xy = d[[schema.X, schema.Y]].to_numpy()
+    r = d[schema.R].to_numpy()
+    c = p.contacts
+    pairs = set(zip(c[schema.I], c[schema.J]))
+    fmag = np.hypot(c[schema.FX], c[schema.FY]).to_numpy()
+    rm = float(r.mean())
+    for ic, curve in enumerate(curves):
+        members = np.flatnonzero(d[pk.CHAIN].to_numpy() == ic)
+        assert len(members) >= 3, f"chain {ic} too short"
+        dist, s, tan = pk._project(xy[members], curve)
+        # every chain disk is within r + width (default width = mean r) of its curve
+        assert (dist < r[members] + rm).all()
+        rank = d[pk.CHAIN_ORDER].to_numpy()[members]
+        order = members[np.argsort(rank)]
+        if rank.min() == 1:
+            # the first disk is shared with (and labelled by) chain 0: it is the load disk
+            assert ic == 1
+            order = np.concatenate([[p.loads.at[0, schema.DISK]], order])
+        assert np.array_equal(np.sort(rank), np.arange(rank.min(), rank.min() + len(rank)))
+        # connected through truth contacts, link by link
+        links = [(min(a, b), max(a, b)) for a, b in zip(order[:-1], order[1:])]
+        assert all(lk in pairs for lk in links)
+        # quasi-linear: links turn by at most 1.5 x max_turn (60 deg) from the previous one
+        e = np.diff(xy[order], axis=0)
+        e /= np.hypot(e[:, 0], e[:, 1])[:, None]
+        turn = np.degrees(np.arccos(np.clip((e[1:] * e[:-1]).sum(1), -1, 1)))
+        assert (turn <= 90.0 + 1e-9).all()
+        # and heads along the curve: net progress of the chain is down the curve
+        assert s.max() - s.min() > 2 * rm
+    # the load sits on the shared first disk: one vertical load of 2 cos 30 chain_force
+    assert p.loads.at[0, schema.FY] == pytest.approx(2 * np.cos(np.radians(30)), rel=1e-12)
+    assert p.loads.at[0, schema.FX] == pytest.approx(0.0, abs=1e-12)
+    if base == "jammed":
+        assert len(p.loads) == 1          # the walls carry the reaction
+    else:
+        # no walls: a reaction load at each chain's end closes the balance
+        assert len(p.loads) == 3
+        np.testing.assert_allclose(p.loads[[schema.FX, schema.FY]].sum(), 0, atol=1e-12)
+    # chain contacts are strong, far background contacts weak
+    on = d[pk.CHAIN].to_numpy() >= 0
+    i, j = c[schema.I].to_numpy(), c[schema.J].to_numpy()
+    both = on[i] & (j >= 0) & on[np.maximum(j, 0)]
+    if base == "jammed":
+        dch, _ = cKDTree(xy[on]).query(c[[schema.X, schema.Y]].to_numpy())
+        far = dch > 4 * r.mean()
+        assert np.median(fmag[both]) > 0.5
+        assert np.median(fmag[far]) < 0.15
+
+
+@settings(deadline=None, derandomize=True, max_examples=12)
+@given(seed=st.integers(0, 10_000), n=st.integers(8, 40), poly=st.sampled_from([0.0, 0.3]),
+       aspect=st.sampled_from([0.5, 1.0, 2.0]), friction=st.booleans(),
+       load=st.sampled_from([0.0, 0.2, 2.0]))
+def test_jammed_balance_holds_across_parameters(seed, n, poly, aspect, friction, load):
+    loads = [{"disk": "top-centre", "fx": 0.1 * load, "fy": load}] if load else None
+    p = pk.jammed(n, polydispersity=poly, aspect=aspect, friction=friction, loads=loads,
+                  rng=seed)
+    fb = p.force_balance()
+    assert fb["rel_force"].max() < pk.BALANCE_TOL
+    assert fb["rel_torque"].max() < pk.BALANCE_TOL
+    fn, ft = _normal_tangential(p)
+    assert (fn > 0).all() and np.all(np.abs(ft) <= 0.5 * fn * (1 + 1e-9))
+
+
+def test_unloaded_frictionless_forces_are_the_harmonic_forces():
+    # without loads or friction the forces are k x overlap (one k for the packing) up to
+    # the balancing correction, which removes only the minimiser's residual (3e-3 of the
+    # target overlap in gradient): the force / overlap ratio is constant to ~1 %
+    p = pk.jammed(200, friction=False, rng=2)
+    c = p.contacts
+    ratio = np.hypot(c[schema.FX], c[schema.FY]) / -c[schema.GAP]
+    strong = -c[schema.GAP] > 0.2 * (-c[schema.GAP]).median()   # weak contacts: relative noise
+    assert ratio[strong].std() / ratio[strong].mean() < 0.01
+    # and the mean disk-disk force is the requested pressure (0.1 N)
+    dd = c[schema.J] >= 0
+    assert np.hypot(c.loc[dd, schema.FX], c.loc[dd, schema.FY]).mean() == pytest.approx(0.1,
+                                                                                         rel=0.02)
