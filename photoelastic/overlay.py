@@ -190,5 +190,6 @@ def _scale_bar(img, s, lw, px_per_mm) -> None:
         return
     y = H - 10 - 4 * lw
     cv2.line(img, (W - 10 - L, y), (W - 10, y), (255, 255, 255), 2 * lw)
-    cv2.putText(img, label, (W - 10 - L, y - 6 * lw), cv2.FONT_HERSHEY_SIMPLEX, 0.4 * lw,
-                (255, 255, 255), 1, cv2.LINE_AA)
+    (tw, _), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * lw, 1)
+    cv2.putText(img, label, (W - 10 - max(L, tw), y - 6 * lw), cv2.FONT_HERSHEY_SIMPLEX,
+                0.4 * lw, (255, 255, 255), 1, cv2.LINE_AA)

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from .render import LAYOUTS, POLARITIES, RenderOptions
-from .scenes import KINDS, make_scene, write_scene, write_series
+from .scenes import KINDS, demo, make_scene, write_scene, write_series
 
 log = logging.getLogger("synthetic_images")
 
@@ -38,6 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--bit-depth", type=int, choices=(8, 16), default=8)
     ap.add_argument("--frames", type=int, default=1, help=">1 writes a time series")
     ap.add_argument("--drift", type=float, default=0.3, help="series step, px")
+    ap.add_argument("--demo", action="store_true",
+                    help="write the bundled demo scene (a short loaded time series) and exit")
     ap.add_argument("-v", "--verbose", action="store_true")
     return ap
 
@@ -47,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    if args.demo:
+        out = demo(args.out)
+        print(f"demo scene: {out}")
+        return 0
     opts = RenderOptions(layout=args.layout, polarity=args.polarity, noise=args.noise,
                          blur_sigma=args.blur, f_sigma=args.f_sigma, bit_depth=args.bit_depth)
     kw: dict = {"render": opts, "rng": args.seed}

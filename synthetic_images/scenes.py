@@ -360,8 +360,8 @@ def write_series(folder, *, frames: int = 5, drift: float = 0.3, rng=0, **scene_
 
 
 def demo(folder) -> Path:
-    """The small default demo scene (60 disks, channels layout, a top-centre load)."""
-    scene = make_scene("jammed", n=60, radii=(20.0, 28.0),
-                       loads=[{"disk": "top-centre", "fx": 0.0, "fy": 1.0}],
-                       render=RenderOptions(layout="channels", noise=0.02), rng=1)
-    return write_scene(scene, folder)
+    """The bundled demo: 3 frames of a 120-disk bidisperse packing (channels layout) with a
+    0.5 N point load on the top-centre disk, drifting slightly between frames."""
+    return write_series(folder, frames=3, drift=0.3, rng=1, kind="jammed", n=120,
+                        radii=(20.0, 28.0), loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.5}],
+                        render=RenderOptions(layout="channels", noise=0.02))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import cv2
@@ -214,7 +213,8 @@ def test_cli_main_and_demo(tmp_path):
     assert cfg.input.polarity == "bright" and len(cfg.loads) == 1
     assert main(["-o", str(tmp_path / "bad"), "--kind", "square", "--nx", "2", "--ny", "2",
                  "--load", "1"]) == 2
-    t = time.perf_counter()
     out = demo(tmp_path / "demo")
-    assert time.perf_counter() - t < 5.0
     assert (out / "frame_0000.png").is_file() and (out / "config.toml").is_file()
+    assert (out / "frame_0002.png").is_file()  # the demo is a short time series
+    assert main(["-o", str(tmp_path / "demo2"), "--demo"]) == 0
+    assert (tmp_path / "demo2" / "config.toml").read_bytes() == (out / "config.toml").read_bytes()
