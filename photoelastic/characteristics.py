@@ -10,20 +10,36 @@ a small difference of large terms (which it is near ``p_xx = 0`` with ``p_xy < 0
 where it vanishes). A mirror image or ``P -> -P`` swaps the labels; the pair of lines is
 invariant.
 
-Tracing (grain by grain, the default): a ray starts at the load point along
-``t+`` or ``t-`` of the first hyperbolic grain next to the load, oriented into the
-packing, and advances in steps of ``step`` mean diameters. Each time it lands in a
-hyperbolic grain its direction becomes the characteristic of that grain most aligned
-with the previous direction (branch continuity). Elsewhere:
+Tracing (grain by grain, the default) is exact and event-driven: a ray starts at the
+load point along ``t+`` or ``t-`` of the first hyperbolic grain next to the load,
+oriented into the packing, and runs straight to the next cell boundary, found in closed
+form. A point belongs to the disk of least power ``|p - c|^2 - r^2`` when that is <= 0
+(the power cell clipped to the disk; for touching or separate disks simply the disk),
+else to a void. Entering a hyperbolic grain, the direction becomes that grain's
+characteristic most aligned with the previous direction (branch continuity), so the
+curve is a polyline with its bends exactly on grain boundaries and does not depend on
+any step length (``step`` is for the smoothed field only). One row per event: the point
+where the ray enters a grain (``disk``) or a void (``disk = -1``, flag ``void``).
+Elsewhere:
 
-* elliptic grain: ``elliptic="straight"`` carries on straight and flags the step
-  ``elliptic``; ``elliptic="stop"`` records the step and stops;
+* elliptic grain: ``elliptic="straight"`` carries on straight and flags the row
+  ``elliptic``; ``elliptic="stop"`` records the entry and stops;
 * degenerate grain, rattler, void between grains: straight on, flagged;
 * boundary grain: straight on while the ray has not yet entered an interior grain (the
   load grain is usually a boundary grain), a stop afterwards (packing boundary);
-* a wall (the last row is the point on the wall, flagged ``wall``), a gap between grains
-  that belongs to an unbounded face of the contact network (outside the packing), or
-  more than half a diameter from any grain: stop.
+* converging characteristics: when the characteristic across the radical line of two
+  overlapping grains leads straight back, and the first grain's leads straight across
+  again (a 2-cycle), the ray slides along the line to the end of the lens (flag
+  ``slide``; the limit of the zig-zag of a stepping tracer as its step goes to 0);
+  head-on, it stops (``trapped``);
+* a wall (the last row is the point on the wall, flagged ``wall``; a ray starting
+  behind a wall may only come in), a void that belongs to an unbounded face of the
+  contact network, a void more than half a diameter from any grain at its middle, or
+  no grain within 2 diameters (1.5 before the first grain): stop ``outside``, the last
+  row (the exit point from the last grain) flagged ``outside``;
+* the same grain entered at the same point in the same direction again (a closed orbit:
+  characteristics can circulate among a few grains): stop ``cycle``; else ``max_steps``
+  events.
 
 With ``field="smooth"`` the ray integrates ``dx/ds = t(P(x))`` through the Gaussian
 smoothed field (RK4 with every stage aligned to the previous direction), with events
@@ -40,6 +56,7 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 from photoelastic import schema as S
+from photoelastic.fabric import scaled_det
 from photoelastic.fabric_field import smoothed_field
 from photoelastic.network import Network, build_network, infer_walls
 
@@ -66,19 +83,20 @@ def directions(pxx, pxy, pyy) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     hyperbolic : (...,) bool array, det P < 0.
     """
     pxx, pxy, pyy = np.broadcast_arrays(*(np.asarray(v, float) for v in (pxx, pxy, pyy)))
+    # Only ratios matter: scaled by a power of two, with the det sign that decides the
+    # regimes in fabric.classify (no overflow or underflow at any scale).
+    pxx, pxy, pyy, det = scaled_det(pxx, pxy, pyy)
+    hyp = (det < 0) & np.isfinite(det) & np.isfinite(pxx + pxy + pyy)
     m = 0.5 * (pxx + pyy)
     rad = np.hypot(0.5 * (pxx - pyy), pxy)
-    det = pxx * pyy - pxy**2
-    # Eigenvalues without cancellation: the larger-magnitude one from m +- rad, the other
-    # as det / it, so that "hyperbolic" is exactly det P < 0 (as in fabric.classify).
-    hyp = (det < 0) & np.isfinite(det) & np.isfinite(m)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        big = np.where(m >= 0, m + rad, m - rad)
-        small = det / big
-        p1 = np.where(m >= 0, big, small)
-        p2 = np.where(m >= 0, small, big)
-        phi = 0.5 * np.arctan2(2.0 * pxy, pxx - pyy)  # angle of e1, the p1 eigenvector
-        theta = np.arctan2(np.sqrt(np.where(hyp, -p2, np.nan)), np.sqrt(np.where(hyp, p1, np.nan)))
+    # Eigenvalues p1 = m + rad > 0 > p2 = m - rad; with sq = sqrt(-det) = sqrt(p1 |p2|),
+    # tan(theta) = sqrt(|p2| / p1) = sq / p1 = |p2| / sq: use the eigenvalue that does not
+    # cancel (p1 when m >= 0, p2 otherwise), and atan2 instead of any division.
+    sq = np.sqrt(np.where(hyp, -det, 0.0)).astype(float)
+    with np.errstate(invalid="ignore"):
+        theta = np.where(m >= 0, np.arctan2(sq, m + rad), np.arctan2(rad - m, sq))
+    theta = np.where(hyp, theta, np.nan)
+    phi = 0.5 * np.arctan2(2.0 * pxy, pxx - pyy)  # angle of e1, the p1 eigenvector
     tp = np.stack([np.cos(phi + theta), np.sin(phi + theta)], axis=-1)
     tm = np.stack([np.cos(phi - theta), np.sin(phi - theta)], axis=-1)
     return tp, tm, hyp
@@ -86,15 +104,23 @@ def directions(pxx, pxy, pyy) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _directions1(pxx: float, pxy: float, pyy: float):
     """Scalar :func:`directions` (same formulas, math module): (t+, t-) or None."""
+    c = max(abs(pxx), abs(pxy), abs(pyy))
+    if not (0 < c < math.inf):
+        return None
+    e = -math.frexp(c)[1]  # exact power-of-two scaling, as in directions()
+    raw = (pxx, pxy, pyy)
+    pxx, pxy, pyy = math.ldexp(pxx, e), math.ldexp(pxy, e), math.ldexp(pyy, e)
     det = pxx * pyy - pxy * pxy
+    if abs(det) < 1e-280:  # may have underflowed: redo in extended precision, unscaled
+        a, b, d = (np.longdouble(v) for v in raw)
+        det = np.ldexp(a * d - b * b, 2 * e)
     if not det < 0:
         return None
     m = 0.5 * (pxx + pyy)
     rad = math.hypot(0.5 * (pxx - pyy), pxy)
-    big = m + rad if m >= 0 else m - rad
-    p1, p2 = (big, det / big) if m >= 0 else (det / big, big)
+    sq = float(np.sqrt(-det)) if isinstance(det, np.longdouble) else math.sqrt(-det)
+    th = math.atan2(sq, m + rad) if m >= 0 else math.atan2(rad - m, sq)
     phi = 0.5 * math.atan2(2.0 * pxy, pxx - pyy)
-    th = math.atan2(math.sqrt(-p2), math.sqrt(p1))
     return (np.array([math.cos(phi + th), math.sin(phi + th)]),
             np.array([math.cos(phi - th), math.sin(phi - th)]))
 
@@ -150,6 +176,14 @@ def inward_normal(x: float, y: float, disks: pd.DataFrame, *, walls=None,
     return v / n
 
 
+def _inward_or_none(x, y, disks, walls):
+    """:func:`inward_normal`, or None where it is undefined (the point is the centroid)."""
+    try:
+        return inward_normal(x, y, disks, walls=walls)
+    except ValueError:
+        return None
+
+
 def _containing(tree: cKDTree, r: np.ndarray, p: np.ndarray) -> tuple[int, float]:
     """Row of the grain containing p (-1 if none) and p's distance to the nearest surface."""
     k = min(6, len(r))
@@ -187,8 +221,12 @@ def resolve_loads(loads_cfg, disks: pd.DataFrame, contacts: pd.DataFrame, *,
     xy = disks[[S.X, S.Y]].to_numpy(float)
     r = disks[S.R].to_numpy(float)
     ids = disks[S.ID].to_numpy(np.int64)
+    cols = [S.LOAD, S.X, S.Y, S.FX, S.FY, S.DISK, INWARD_X, INWARD_Y]
     if len(xy) == 0:
-        raise ValueError("cannot place loads on an empty packing")
+        if loads_cfg:
+            log.warning("%d loads dropped: the packing is empty", len(loads_cfg))
+        return pd.DataFrame({c: pd.Series(dtype=np.int64 if c in (S.LOAD, S.DISK) else float)
+                             for c in cols})
     tree = cKDTree(xy)
     dmean = 2.0 * float(r.mean())
     rows = []
@@ -197,11 +235,17 @@ def resolve_loads(loads_cfg, disks: pd.DataFrame, contacts: pd.DataFrame, *,
             x, y = float(cfg["x"]), float(cfg["y"])
         except (KeyError, TypeError, ValueError):
             raise ValueError(f"load {k}: needs numeric x and y (px), got {cfg!r}") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"load {k}: x and y must be finite (px), got ({x}, {y})")
         along = cfg.get("along") or "vector"
         if along not in ALONG:
             raise ValueError(f"load {k}: along must be one of {ALONG} or None, got {along!r}")
         fx, fy = float(cfg.get("fx", 0.0) or 0.0), float(cfg.get("fy", 0.0) or 0.0)
-        n_in = inward_normal(x, y, disks, walls=walls)
+        n_in = _inward_or_none(x, y, disks, walls)
+        if n_in is None and along == "inward":
+            log.warning("load %d at (%.1f, %.1f) is the centroid of its grains: no inward "
+                        "direction, dropped", k, x, y)
+            continue
         if along == "inward":
             mag = cfg.get("f")
             mag = float(mag) if mag is not None else (float(np.hypot(fx, fy)) or 1.0)
@@ -209,6 +253,8 @@ def resolve_loads(loads_cfg, disks: pd.DataFrame, contacts: pd.DataFrame, *,
         elif not (np.isfinite([fx, fy]).all() and np.hypot(fx, fy) > 0):
             raise ValueError(f"load {k}: force (fx, fy) = ({fx}, {fy}) is not a direction; "
                              "give one or use along='inward'")
+        if n_in is None:  # a load at the centroid: orient the rays along the force
+            n_in = np.array([fx, fy]) / math.hypot(fx, fy)
         g, gap = _containing(tree, r, np.array([x, y]))
         if g < 0:
             if gap > dmean:
@@ -220,8 +266,9 @@ def resolve_loads(loads_cfg, disks: pd.DataFrame, contacts: pd.DataFrame, *,
             g = int(idx[np.argmin(np.atleast_1d(dist) - r[idx])])
         rows.append({S.LOAD: k, S.X: x, S.Y: y, S.FX: fx, S.FY: fy, S.DISK: int(ids[g]),
                      INWARD_X: float(n_in[0]), INWARD_Y: float(n_in[1])})
-    cols = [S.LOAD, S.X, S.Y, S.FX, S.FY, S.DISK, INWARD_X, INWARD_Y]
-    return pd.DataFrame(rows, columns=cols)
+    out = pd.DataFrame(rows, columns=cols)
+    return out.astype({S.LOAD: np.int64, S.DISK: np.int64}) if len(out) else out.astype(
+        {c: np.int64 if c in (S.LOAD, S.DISK) else float for c in cols})
 
 
 def _align(d: np.ndarray, tp: np.ndarray, tm: np.ndarray) -> np.ndarray:
@@ -255,6 +302,12 @@ class _Tracer:
             self.safe = np.minimum(self.r, reach)
         else:
             self.safe = self.r.copy()
+        self.rmax = float(self.r.max())
+        self.eps = 1e-9 * self.d  # lengths below this are round-off
+        self.void_reach = 2.0 * self.d  # longest void crossing inside the packing
+        self.start_reach = 1.5 * self.d  # gap allowed between the load point and a grain
+        if field == "grain":
+            self._overlaps()
         self.regime = fabric[S.REGIME].to_numpy()
         P = fabric[[S.PXX, S.PXY, S.PYY]].to_numpy(float)
         self.tp, self.tm, _ = directions(P[:, 0], P[:, 1], P[:, 2])
@@ -302,9 +355,6 @@ class _Tracer:
                 return "outside"
             if not entered and travelled > 1.5 * self.d:
                 return "outside"
-        for w in self.walls:
-            if float(w.distance(p[0], p[1])) < 0:
-                return "wall"
         return None
 
     def field_dir(self, p):
@@ -344,44 +394,201 @@ class _Tracer:
         return None, None, -1
 
     def wall_hit(self, p, q):
-        """Point where the segment p -> q first crosses a wall's face."""
-        best = 1.0
-        for w in self.walls:
-            a, b = float(w.distance(p[0], p[1])), float(w.distance(q[0], q[1]))
-            if b < 0 <= a and a - b > 0:
-                best = min(best, a / (a - b))
-        return p + best * (q - p)
+        """First point where the segment p -> q meets a wall face going out, or None."""
+        v = q - p
+        n = math.hypot(v[0], v[1])
+        if not n > 0:
+            return None
+        t = self.wall_ahead(p, v / n, n)
+        return None if t is None else p + (t / n) * v
 
     def _row(self, step, p, g, regime, flag):
         return (step, float(p[0]), float(p[1]), int(self.ids[g]) if g >= 0 else -1, regime, flag)
 
+    # --- grain mode: exact, event-driven ----------------------------------------------
+    # A point belongs to the grain of least power |p - c|^2 - r^2 when that power is <= 0
+    # (the power cell of its disk, clipped to the disk); otherwise it is in a void. Cells
+    # are convex, so a straight ray leaves one through its circle or through the radical
+    # line of an overlapping neighbour, found in closed form: the direction changes
+    # exactly on a cell boundary and the curve does not depend on any step length.
+
+    def _overlaps(self):
+        """CSR lists of the disks overlapping each disk (their radical lines bound the cell)."""
+        n = len(self.r)
+        pairs = (self.tree.query_pairs(2.0 * float(self.r.max()), output_type="ndarray")
+                 if n > 1 else np.zeros((0, 2), int))
+        if len(pairs):
+            dc = np.hypot(*(self.xy[pairs[:, 0]] - self.xy[pairs[:, 1]]).T)
+            pairs = pairs[dc < self.r[pairs[:, 0]] + self.r[pairs[:, 1]]]
+        a = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        b = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        order = np.argsort(a, kind="stable")
+        self.nb = b[order]
+        self.nb_ptr = np.concatenate([[0], np.cumsum(np.bincount(a, minlength=n))])
+        # Relative to the grain's own centre (no cancellation of large coordinates):
+        # pow_g - pow_k at c_g + w is nb_c + 2 nb_e . w.
+        ga = a[order]
+        self.nb_e = self.xy[self.nb] - self.xy[ga]
+        self.nb_c = self.r[self.nb] ** 2 - self.r[ga] ** 2 - np.einsum(
+            "ij,ij->i", self.nb_e, self.nb_e)
+
+    def power_locate(self, p):
+        """(grain row or -1, gap to the nearest surface px): least power, ties to lower rows."""
+        k = min(8, len(self.r))
+        dist, idx = self.tree.query(p, k=k)
+        dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
+        pw = dist**2 - self.r[idx] ** 2
+        best = np.flatnonzero(pw == pw.min())
+        g = int(idx[best].min())
+        gap = float(np.min(dist - self.r[idx]))
+        return (g if pw.min() <= 0 else -1), gap
+
+    def cell_exit(self, g, p, d, ignore=-1):
+        """Where the ray p + t d leaves grain g's cell: (t px, next grain row or -1 = void).
+
+        ``ignore``: a neighbour whose radical line the ray runs along (a slide)."""
+        c = self.xy[g]
+        wx, wy = p[0] - c[0], p[1] - c[1]
+        b = wx * d[0] + wy * d[1]
+        disc = b * b - (wx * wx + wy * wy - self.r[g] ** 2)
+        t_best, nxt = max(-b + math.sqrt(disc), 0.0) if disc > 0 else 0.0, -1
+        lo, hi = self.nb_ptr[g], self.nb_ptr[g + 1]
+        if hi > lo:
+            nb, e = self.nb[lo:hi], self.nb_e[lo:hi]
+            slope = 2.0 * (e @ d)
+            # f = pow_g - pow_k at p, linear in t; the ray leaves when it turns positive.
+            f0 = self.nb_c[lo:hi] + 2.0 * (e @ np.array([wx, wy]))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where((slope > 0) & (nb != ignore), -f0 / slope, np.inf)
+            k = int(np.argmin(t))
+            if t[k] < t_best:
+                t_best, nxt = max(float(t[k]), 0.0), int(nb[k])
+        return t_best, nxt
+
+    def void_entry(self, p, d, reach, skip=-1):
+        """First disk the ray p + t d enters within ``reach`` px: (t px, row) or (inf, -1)."""
+        mid = p + 0.5 * reach * d
+        cand = np.asarray(self.tree.query_ball_point(mid, 0.5 * reach + self.rmax), int)
+        if len(cand) == 0:
+            return math.inf, -1
+        w = p - self.xy[cand]
+        b = w @ d
+        disc = b * b - (np.einsum("ij,ij->i", w, w) - self.r[cand] ** 2)
+        ok = disc > 0
+        if not ok.any():
+            return math.inf, -1
+        sq = np.sqrt(np.where(ok, disc, 0.0))
+        t_in, t_out = -b - sq, -b + sq
+        # A real crossing ahead: a chord of non-zero length that ends in front of p
+        # (tangent rays and the disk just left are not entries).
+        ok &= (t_out - t_in > self.eps) & (t_out > self.eps) & (cand != skip)
+        t_in = np.where(ok, np.maximum(t_in, 0.0), np.inf)
+        k = int(np.argmin(t_in))
+        return (float(t_in[k]), int(cand[k])) if t_in[k] <= reach else (math.inf, -1)
+
+    def wall_ahead(self, p, d, t_max):
+        """First wall face the ray meets for t <= t_max: t (px) or None."""
+        best = None
+        for w in self.walls:
+            a = float(w.distance(p[0], p[1]))
+            rate = d[0] * w.nx + d[1] * w.ny
+            # Behind the face already (a load beyond a wall) the ray may only come in.
+            if rate < 0 or (a < -self.eps and rate <= 0):
+                t = max(a, 0.0) / -rate if rate < 0 else 0.0
+                if t <= t_max and (best is None or t < best):
+                    best = t
+        return best
+
+    def _cycles(self, a, b, d_b) -> bool:
+        """Would the ray, just across the radical line from grain a into b with direction
+        d_b, bounce back into a and from there straight back into b (a 2-cycle)?"""
+        e = self.xy[b] - self.xy[a]
+        tol = 1e-12 * math.hypot(e[0], e[1])
+        if not float(e @ d_b) < -tol:
+            return False  # b's characteristic leads on, away from a
+        if self.regime[a] == S.HYPERBOLIC and np.isfinite(self.tp[a]).all():
+            d_a = _align(d_b, self.tp[a], self.tm[a])
+            return float(e @ d_a) > tol
+        return False  # back into a, straight on (a reflection off the interface)
+
+    def slide(self, a, b, p, d_in, d_out):
+        """Sliding along the radical line of grains a -> b when b's characteristic leads
+        straight back into a (both sides push into the interface): the limit of a
+        zig-zag across it as the step goes to 0. Returns (u, t, next row) or None."""
+        e = self.xy[b] - self.xy[a]
+        tau = np.array([-e[1], e[0]]) / math.hypot(e[0], e[1])
+        s = float(tau @ (d_in + d_out))
+        if abs(s) <= 1e-12:
+            return None  # head-on: no way along the interface
+        u = tau if s > 0 else -tau
+        t1, n1 = self.cell_exit(a, p, u, ignore=b)
+        t2, n2 = self.cell_exit(b, p, u, ignore=a)
+        # The slide ends where the line leaves either cell: into a third grain, or into
+        # the void at the end of the lens of the two disks.
+        if t1 <= t2:
+            return u, t1, (n1 if n1 != b else -1)
+        return u, t2, (n2 if n2 != a else -1)
+
     def run_grain(self, p0, d0):
         rows, inside, crossings, stop = [], False, [], "max_steps"
         p, d = p0.copy(), d0.copy()
-        g, _ = self.locate(p)
+        g, _ = self.power_locate(p)
         entered = g >= 0
         reg0 = self.regime[g] if g >= 0 else ""
         flag0 = "start" if reg0 in (S.HYPERBOLIC, "") else f"start|{reg0}"
         rows.append(self._row(0, p, g, reg0, flag0))
-        for k in range(1, self.max_steps + 1):
-            q = p + self.h * d
-            g, gap = self.locate(q, g)
-            why = self.outside(q, gap, g, entered, k * self.h)
-            if why:
-                stop = why
-                if why == "wall":
-                    rows.append(self._row(k, self.wall_hit(p, q), -1, "", "wall"))
+        came_from = -1
+        pending = None  # a slide decided on entering the current grain
+        seen = set()
+        k = 0
+        while k < self.max_steps:
+            if pending is not None:
+                d, t, nxt = pending
+                pending = None
+                reach = t
+            elif g >= 0:
+                t, nxt = self.cell_exit(g, p, d)
+                reach = t
+            else:
+                reach = self.void_reach if entered else self.start_reach
+                t, nxt = self.void_entry(p, d, reach, skip=came_from)
+            tw = self.wall_ahead(p, d, t if math.isfinite(t) else reach)
+            if tw is not None:
+                k += 1
+                rows.append(self._row(k, p + tw * d, -1, "", "wall"))
+                stop = "wall"
                 break
-            entered = entered or g >= 0
-            p = q
+            outside = not math.isfinite(t)  # no grain ahead within reach
+            if g < 0 and not outside:
+                m = p + 0.5 * t * d  # the void's middle tells the packing from the outside
+                outside = (self.power_locate(m)[1] > 0.5 * self.d
+                           or (entered and self.open_face(m)))
+            if outside:
+                stop = "outside"
+                if rows[-1][5] == "void":  # the exit point is where the ray left the packing
+                    rows[-1] = rows[-1][:5] + ("outside",)
+                break
+            via_line = g >= 0 and nxt >= 0  # crossing a radical line between two grains
+            came_from, g, p = g, nxt, p + t * d
             if g < 0:
-                rows.append(self._row(k, p, g, "", "void"))
+                k += 1
+                rows.append(self._row(k, p, -1, "", "void"))
                 continue
+            k += 1
+            entered = True
             reg = self.regime[g]
             flag = ""
             if reg == S.HYPERBOLIC and np.isfinite(self.tp[g]).all():
                 inside = True
-                d = _align(d, self.tp[g], self.tm[g])
+                d_new = _align(d, self.tp[g], self.tm[g])
+                if via_line and self._cycles(came_from, g, d_new):
+                    pending = self.slide(came_from, g, p, d, d_new)
+                    if pending is None:
+                        rows.append(self._row(k, p, g, reg, "trapped"))
+                        stop = "trapped"
+                        break
+                    flag = "slide"
+                d = d_new
             elif reg == S.ELLIPTIC:
                 inside = True
                 flag = "elliptic"
@@ -400,6 +607,14 @@ class _Tracer:
             if reg == S.ELLIPTIC and self.elliptic == "stop":
                 stop = "elliptic"
                 break
+            # A closed orbit (the characteristics can circulate among a few grains): the
+            # same grain entered at the same point in the same direction again.
+            q = 1e-7 * self.d
+            key = (g, round(p[0] / q), round(p[1] / q), round(d[0] * 1e7), round(d[1] * 1e7))
+            if key in seen:
+                stop = "cycle"
+                break
+            seen.add(key)
         return rows, stop, crossings
 
     def _rk4(self, p, d):
@@ -451,12 +666,15 @@ class _Tracer:
             if reg == "outside":
                 stop = "outside"
                 break
+            hit = self.wall_hit(p, q)
+            if hit is not None:
+                rows.append(self._row(k, hit, -1, "", "wall"))
+                stop = "wall"
+                break
             g, gap = self.locate(q, g)
             why = self.outside(q, gap, g, entered, k * self.h)
             if why:
                 stop = why
-                if why == "wall":
-                    rows.append(self._row(k, self.wall_hit(p, q), -1, "", "wall"))
                 break
             entered = entered or g >= 0
             if reg == S.ELLIPTIC and not off:
@@ -468,6 +686,14 @@ class _Tracer:
                 stop = "elliptic"
                 break
         return rows, stop, crossings
+
+
+def _no_trace_info(load: int) -> dict:
+    """Per-load record of a load that was not traced (no characteristic direction)."""
+    return {S.LOAD: load, A_PLUS: float("nan"), A_MINUS: float("nan"), TENSION: False,
+            "split": "no_direction", "start_disk": -1, "theta_deg": float("nan"),
+            "stop_plus": "no_direction", "stop_minus": "no_direction",
+            "elliptic_plus": [], "elliptic_minus": []}
 
 
 def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
@@ -489,7 +715,11 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
         mean diameters.
     elliptic : {"straight", "stop"}
         Policy in elliptic grains (see module docstring); every crossing is flagged.
-    max_steps : int; step : float, step length in mean disk diameters.
+    max_steps : int
+        Largest number of rows (events in grain mode, RK4 steps in field mode) per branch.
+    step : float
+        RK4 step of the smoothed-field mode, mean disk diameters. Grain mode is exact
+        (bends on grain boundaries) and does not use it.
     network : Network, optional
         The frame's network (built from disks and contacts when None); it tells a void
         inside the packing (a loop) from the outside (an unbounded face).
@@ -500,8 +730,10 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
     -1 between grains. Rays are oriented into the packing (t . n_in > 0). The rows of
     a branch whose A < 0 (load outside the wedge) carry the flag ``tension`` too
     (flags joined with "|"). ``DataFrame.attrs["loads"]`` holds one dict per load:
-    ``load, A+, A-, tension, start_disk, theta_deg`` (half-angle of the wedge),
-    ``stop_plus, stop_minus`` (why each branch ended) and ``elliptic_plus,
+    ``load, A+, A-, tension, split, start_disk, theta_deg`` (half-angle of the wedge;
+    ``split`` says why A+- may be NaN: ``"ok"``, ``"parallel"`` rays, ``"no_direction"``),
+    ``stop_plus, stop_minus`` (why each branch ended: ``outside, wall, boundary,
+    elliptic, cycle, trapped, max_steps, no_direction``) and ``elliptic_plus,
     elliptic_minus`` (elliptic crossings: grain ids, or step numbers in field mode).
     """
     if field not in ("grain", "smooth"):
@@ -517,6 +749,18 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
     net = network if network is not None else build_network(disks, contacts, walls=walls)
     if len(net.ids) != len(disks):
         raise ValueError("network was built from a different disks table")
+    for col in (S.LOAD, S.X, S.Y, S.FX, S.FY):
+        if col not in loads.columns:
+            raise ValueError(f"loads table lacks column {col!r}")
+    cols = [S.LOAD, S.BRANCH, S.STEP, S.X, S.Y, S.DISK, S.REGIME, FLAG]
+    if len(loads) == 0 or len(disks) == 0:
+        if len(loads):
+            log.warning("%d loads not traced: the packing is empty", len(loads))
+        df = pd.DataFrame({c: pd.Series(dtype=np.int64 if c in (S.LOAD, S.STEP, S.DISK)
+                                        else float if c in (S.X, S.Y) else object)
+                           for c in cols})
+        df.attrs["loads"] = [_no_trace_info(int(k)) for k in loads[S.LOAD]]
+        return df
     tr = _Tracer(disks, fabric, walls, net, field=field, elliptic=elliptic, max_steps=max_steps,
                  step=step, smooth_width=smooth_width)
     out, meta = [], []
@@ -526,11 +770,12 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
         if INWARD_X in ld and np.isfinite([ld[INWARD_X], ld[INWARD_Y]]).all():
             n_in = np.array([ld[INWARD_X], ld[INWARD_Y]], float)
         else:
-            n_in = inward_normal(p0[0], p0[1], disks, walls=walls)
+            n_in = _inward_or_none(p0[0], p0[1], disks, walls)
+            if n_in is None:  # load at the centroid: orient the rays along the force
+                n_in = F / np.hypot(*F) if np.hypot(*F) > 0 else np.array([0.0, 1.0])
         tp, tm, g0 = tr.start(p0, n_in)
-        info = {S.LOAD: int(ld[S.LOAD]), A_PLUS: float("nan"), A_MINUS: float("nan"),
-                TENSION: False, "start_disk": int(tr.ids[g0]) if g0 >= 0 else -1,
-                "theta_deg": float("nan")}
+        info = _no_trace_info(int(ld[S.LOAD]))
+        info["start_disk"] = int(tr.ids[g0]) if g0 >= 0 else -1
         if tp is None:
             log.warning("load %s: no hyperbolic grain within 3 diameters; no trace",
                         ld[S.LOAD])
@@ -544,8 +789,11 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
         tp = tp if tp @ n_in >= 0 else -tp
         tm = tm if tm @ n_in >= 0 else -tm
         ap, am, tension = split_load(F, tp, tm)
+        # A+- are NaN only when the two rays are (numerically) parallel: det P -> 0-.
         info.update({A_PLUS: ap, A_MINUS: am, TENSION: tension,
-                     "theta_deg": float(np.degrees(0.5 * np.arccos(np.clip(tp @ tm, -1, 1))))})
+                     "split": "ok" if np.isfinite(ap) else "parallel",
+                     "theta_deg": float(np.degrees(0.5 * math.atan2(  # accurate for tiny wedges too
+                         abs(tp[0] * tm[1] - tp[1] * tm[0]), float(tp @ tm))))})
         for b, t0, a in ((S.BRANCH_PLUS, tp, ap), (S.BRANCH_MINUS, tm, am)):
             run = tr.run_field if field == "smooth" else tr.run_grain
             rows, stop, cross = run(p0, np.asarray(t0, float))
@@ -559,7 +807,6 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
             info[f"stop_{name}"] = stop
             info[f"elliptic_{name}"] = cross
         meta.append(info)
-    cols = [S.LOAD, S.BRANCH, S.STEP, S.X, S.Y, S.DISK, S.REGIME, FLAG]
     df = pd.DataFrame(out, columns=cols)
     df = df.astype({S.LOAD: np.int64, S.STEP: np.int64, S.DISK: np.int64})
     df.attrs["loads"] = meta

@@ -110,6 +110,29 @@ def grain_tensors(network: Network, *, loop_centre: str = "vertex",
             "nloops": np.bincount(g, minlength=n)}
 
 
+def scaled_det(pxx, pxy, pyy) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """P scaled by a power of two to a largest component in [0.5, 1), and its det.
+
+    Only ratios decide the regime and the characteristics. The power-of-two scaling is
+    exact, so the sign of det is that of the unscaled det wherever that one neither
+    overflows nor underflows; where the scaled det is tiny enough to have underflowed
+    (components ~1e150 apart) it is redone in extended precision (float80 where the
+    platform has it). Returns scaled ``pxx, pxy, pyy`` (float) and ``det``.
+    """
+    raw = np.broadcast_arrays(*(np.asarray(v, float) for v in (pxx, pxy, pyy)))
+    big = np.maximum(np.maximum(np.abs(raw[0]), np.abs(raw[1])), np.abs(raw[2]))
+    expo = np.frexp(np.where((big > 0) & np.isfinite(big), big, 1.0))[1]
+    pxx, pxy, pyy = (np.ldexp(v, -expo) for v in raw)
+    det = pxx * pyy - pxy**2
+    tiny = np.abs(det) < 1e-280
+    if np.any(tiny):
+        # From the unscaled values: a component ~1e-300 of the largest would already
+        # have underflowed in the scaling.
+        a, b, c = (np.asarray(v, np.longdouble) for v in raw)
+        det = np.where(tiny, np.ldexp(a * c - b * b, -2 * expo), det)
+    return pxx, pxy, pyy, det
+
+
 def classify(pxx, pxy, pyy, scale, *, degenerate_tol: float = 1e-3) -> np.ndarray:
     """Regime of each tensor: hyperbolic (det P < 0), elliptic (det P >= 0), degenerate.
 
@@ -117,9 +140,15 @@ def classify(pxx, pxy, pyy, scale, *, degenerate_tol: float = 1e-3) -> np.ndarra
     ``scale`` the grain's unsigned quadron area (px^2): scale-free, and a perfect
     lattice (P = 0 up to round-off) is degenerate for any tolerance above ~1e-12.
     """
-    pxx, pxy, pyy, scale = (np.asarray(v, float) for v in (pxx, pxy, pyy, scale))
-    norm = np.sqrt(pxx**2 + 2 * pxy**2 + pyy**2)
-    det = pxx * pyy - pxy**2
+    pxx, pxy, pyy, scale = np.broadcast_arrays(
+        *(np.asarray(v, float) for v in (pxx, pxy, pyy, scale)))
+    # Scale-free: the same det sign as characteristics.directions, and a norm that
+    # neither overflows nor underflows.
+    _, _, _, det = scaled_det(pxx, pxy, pyy)
+    big = np.maximum(np.maximum(np.abs(pxx), np.abs(pxy)), np.abs(pyy))
+    safe = np.where(big > 0, big, 1.0)
+    with np.errstate(invalid="ignore"):  # inf / inf: NaN norm, never "degenerate"
+        norm = big * np.sqrt((pxx / safe) ** 2 + 2 * (pxy / safe) ** 2 + (pyy / safe) ** 2)
     out = np.where(det < 0, S.HYPERBOLIC, S.ELLIPTIC).astype(object)
     out[norm <= degenerate_tol * scale] = S.DEGENERATE
     return out

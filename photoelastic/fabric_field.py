@@ -9,6 +9,9 @@ value is a small remainder of large, cancelling tensors.
 
 from __future__ import annotations
 
+import logging
+import math
+
 import numpy as np
 import pandas as pd
 from scipy import ndimage
@@ -16,6 +19,11 @@ from scipy import ndimage
 from photoelastic import schema as S
 
 __all__ = ["smoothed_field", "sample_field", "COMPLETE_REGIMES"]
+
+log = logging.getLogger(__name__)
+
+#: Largest grid (cells) of a smoothed field; beyond it the grid step is enlarged.
+MAX_CELLS = 2_000_000
 
 #: Regimes whose P is complete (all loops around the grain are closed).
 COMPLETE_REGIMES = (S.HYPERBOLIC, S.ELLIPTIC, S.DEGENERATE)
@@ -64,14 +72,32 @@ def smoothed_field(disks: pd.DataFrame, fabric: pd.DataFrame, *, width: float,
         raise ValueError(f"smoothing width must be > 0 diameters, got {width}")
     if len(fabric) != len(disks):
         raise ValueError("fabric and disks tables differ in length")
+    if grid_step is not None and not grid_step > 0:
+        raise ValueError(f"grid_step must be > 0 px, got {grid_step}")
     xy = disks[[S.X, S.Y]].to_numpy(float)
     r = disks[S.R].to_numpy(float)
+    if len(xy) == 0:  # nothing to smooth: an empty grid, weight 0 everywhere
+        e = np.zeros((0, 0))
+        return {"x": np.zeros(0), "y": np.zeros(0), "pxx": e, "pxy": e.copy(),
+                "pyy": e.copy(), "coherence": e.copy(), "weight": e.copy(), "sigma": np.nan,
+                "step": np.nan}
     d = 2.0 * float(r.mean())
     step = d / 4.0 if grid_step is None else float(grid_step)
-    if not step > 0:
-        raise ValueError(f"grid_step must be > 0 px, got {grid_step}")
     sigma = width * d
     pad = r.max() + 2 * step
+    # Far-apart grains (or a huge smoothing width) would make a huge grid and kernel: the
+    # grid is coarsened to MAX_CELLS, and the kernel is capped at the grid's size.
+    def n_cells(h):
+        return float(np.prod((np.ptp(xy, axis=0) + 2 * (r.max() + 2 * h)) / h + 2))
+
+    cells, new = n_cells(step), step
+    while n_cells(new) > MAX_CELLS:
+        new *= 1.01 * math.sqrt(n_cells(new) / MAX_CELLS)
+    if new != step:
+        log.warning("smoothed field: grid of %.3g cells at step %.3g px; coarsened to step "
+                    "%.3g px", cells, step, new)
+        step = new
+        pad = r.max() + 2 * step
     x = np.arange(xy[:, 0].min() - pad, xy[:, 0].max() + pad + step, step)
     y = np.arange(xy[:, 1].min() - pad, xy[:, 1].max() + pad + step, step)
     use = np.isin(fabric[S.REGIME].to_numpy(), COMPLETE_REGIMES)
@@ -82,7 +108,9 @@ def smoothed_field(disks: pd.DataFrame, fabric: pd.DataFrame, *, width: float,
     fy = (xy[use, 1] - y[0]) / step
     grid = _splat((len(y), len(x)), fx, fy, vals)
     s_cells = sigma / step
-    sm = np.stack([ndimage.gaussian_filter(g, s_cells, mode="constant", truncate=4.0)
+    # truncate * sigma need not exceed the grid: beyond it the kernel only sees zeros.
+    trunc = min(4.0, (max(grid.shape[1:]) + 1) / s_cells)
+    sm = np.stack([ndimage.gaussian_filter(g, s_cells, mode="constant", truncate=trunc)
                    for g in grid])
     wsum = sm[4] * 2 * np.pi * s_cells**2  # grains' weight, 1 for a grain at the point
     with np.errstate(invalid="ignore", divide="ignore"):

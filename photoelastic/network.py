@@ -207,6 +207,8 @@ def _frame(disks: pd.DataFrame, contacts: pd.DataFrame) -> tuple:
     r = disks[S.R].to_numpy(dtype=float)
     if not (np.isfinite(xy).all() and np.isfinite(r).all()):
         raise ValueError("disks table has non-finite x, y or r")
+    if len(r) and not (r > 0).all():
+        raise ValueError(f"disks table has radii <= 0 px (ids {ids[r <= 0][:5].tolist()})")
     return ids, xy, r
 
 
@@ -268,6 +270,11 @@ def infer_walls(disks: pd.DataFrame, contacts: pd.DataFrame) -> list[Wall]:
         out.append(Wall(int(wid), float(p0[0]), float(p0[1]), float(n[0]), float(n[1]),
                         "inferred"))
     return out
+
+
+def _fsum(labels: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
+    """Float per-label sums; ``np.bincount`` returns ints for empty input."""
+    return np.bincount(labels, weights, minlength=n).astype(float)
 
 
 def _prune(n: int, ei: np.ndarray, ej: np.ndarray, is_wall_j: np.ndarray) -> np.ndarray:
@@ -446,17 +453,16 @@ def build_network(disks: pd.DataFrame, contacts: pd.DataFrame, *,
     p0 = hp - o
     p1 = p0[nxt] if m else p0
     cr = p0[:, 0] * p1[:, 1] - p0[:, 1] * p1[:, 0]
-    area = 0.5 * np.bincount(face, cr, minlength=nf)
+    area = 0.5 * _fsum(face, cr, nf)
     size = np.bincount(face, minlength=nf)
-    mean = np.column_stack([np.bincount(face, p0[:, 0], minlength=nf),
-                            np.bincount(face, p0[:, 1], minlength=nf)])
+    mean = np.column_stack([_fsum(face, p0[:, 0], nf), _fsum(face, p0[:, 1], nf)])
     mean /= np.maximum(size, 1)[:, None]
-    cx = np.bincount(face, (p0[:, 0] + p1[:, 0]) * cr, minlength=nf)
-    cy = np.bincount(face, (p0[:, 1] + p1[:, 1]) * cr, minlength=nf)
+    cx = _fsum(face, (p0[:, 0] + p1[:, 0]) * cr, nf)
+    cy = _fsum(face, (p0[:, 1] + p1[:, 1]) * cr, nf)
     with np.errstate(divide="ignore", invalid="ignore"):
         centroid = np.column_stack([cx, cy]) / (6.0 * area)[:, None]
     # A polygon of (near) zero area has no centroid: fall back to the vertex mean.
-    scale = np.bincount(face, np.abs(cr), minlength=nf)
+    scale = _fsum(face, np.abs(cr), nf)
     flat = ~(np.abs(area) > 1e-9 * scale) | ~np.isfinite(centroid).all(axis=1)
     centroid[flat] = mean[flat]
     # One unbounded face per connected component: the face whose polygon through contact
@@ -470,7 +476,7 @@ def build_network(disks: pd.DataFrame, contacts: pd.DataFrame, *,
         cq[vg] = (p0[vg, 0] * cv[vg, 1] - p0[vg, 1] * cv[vg, 0]
                   + cv[vg, 0] * p1[vg, 1] - cv[vg, 1] * p1[vg, 0])
         cq[~vg] = cr[~vg]
-    quad_area = 0.5 * np.bincount(face, cq, minlength=nf)
+    quad_area = 0.5 * _fsum(face, cq, nf)
     ncomp = connected_components(sparse.coo_matrix((np.ones(m), (ei, ej)), shape=(nn, nn)),
                                  directed=False)[1] if m else np.zeros(nn, int)
     fcomp = np.zeros(nf, int)

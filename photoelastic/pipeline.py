@@ -395,6 +395,7 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
     written: list[str] = []
     status, error, failed_stage = schema.STATUS_OK, None, None
     st: FrameState | None = None
+    t_write = 0.0
     try:
         t0 = time.perf_counter()
         frame = load_frame(ref, **dataclasses.asdict(cfg.input))
@@ -419,10 +420,12 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
                 raise exc
             finally:
                 timings[stage] = time.perf_counter() - t0
+            t0 = time.perf_counter()
             for out, fname, attr in _WRITES.get(stage, []):
                 value = getattr(st, attr)
                 if out in outputs and value is not None:
                     written.append(_write(sink, fname, value))
+            t_write += time.perf_counter() - t0
         for stage in STAGES:
             if stage not in stages and stage not in skipped:
                 skipped[stage] = "not needed for the requested outputs"
@@ -440,6 +443,7 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
         "status": status, "error": error, "key": key, "version": __version__,
         "outputs": sorted(set(written)), "requested": list(outputs),
         "timings": {k: round(v, 5) for k, v in timings.items()},
+        "write_seconds": round(t_write, 5),
         "skipped": skipped, "summary": row,
     }
     if st is not None and st.calibration:

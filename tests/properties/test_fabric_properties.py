@@ -124,15 +124,20 @@ def test_directions_are_characteristic_unit_and_equivariant(P, alpha):
     pxx, pxy, pyy = P
     tp, tm, hyp = directions(pxx, pxy, pyy)
     det = pxx * pyy - pxy**2
-    assert bool(hyp) == (det < 0)
+    # directions() is scale-free: it also sees the sign where these products underflow
+    # to 0 (e.g. pxy = 1e-255), which this float det cannot.
+    underflow = det == 0 and (0 < abs(pxy) < 1e-150 or (pxx * pyy == 0 != pxx and pyy != 0))
+    assert bool(hyp) == (det < 0) or underflow
     if not hyp:
         assert np.isnan(tp).all() and np.isnan(tm).all()
         return
     norm2 = pxx**2 + 2 * pxy**2 + pyy**2
+    c = max(abs(pxx), abs(pxy), abs(pyy))  # residual of P / c: no underflow at 1e-309
+    sxx, sxy, syy = pxx / c, pxy / c, pyy / c
     for t in (tp, tm):
         assert abs(np.hypot(*t) - 1) < 1e-12
-        q = pyy * t[0] ** 2 - 2 * pxy * t[0] * t[1] + pxx * t[1] ** 2
-        assert abs(q) <= 1e-12 * np.sqrt(norm2)
+        q = syy * t[0] ** 2 - 2 * sxy * t[0] * t[1] + sxx * t[1] ** 2
+        assert abs(q) <= 1e-12 * np.sqrt(sxx**2 + 2 * sxy**2 + syy**2)
     # Rotating P rotates both rays (same labels), when rounding leaves it hyperbolic.
     Q = np.array([[np.cos(alpha), -np.sin(alpha)], [np.sin(alpha), np.cos(alpha)]])
     Pm = Q @ np.array([[pxx, pxy], [pxy, pyy]]) @ Q.T

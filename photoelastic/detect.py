@@ -1,0 +1,760 @@
+"""Disk detection: coarse gradient voting, then sub-pixel edge-ring refinement.
+
+The heart is :func:`disks`. It works on any single 2-D signal in which a disk's rim
+is an intensity step: the particle (unpolarised) image, one colour channel, or a
+dark-field fringe image where disks are seen by their own photoelastic light.
+
+Algorithm (details, figures and tuning in ``docs/detection.md``):
+
+1. *Normalise*: non-finite pixels are filled, intensities are rescaled between robust
+   percentiles; for "dark" disks the image is inverted so later steps see bright disks.
+2. *Coarse*: on a copy shrunk so that the smallest radius is ~7 px, every strong-gradient
+   pixel votes for centres up-gradient at all radii in the range (a signed radial-symmetry
+   transform, 1/r weighted); accumulator peaks are candidates, with up to two radius
+   hypotheses each from the mean inward gradient on rays around them.
+3. *Polarity* ("auto"): both signs are voted; the 100 strongest candidates of each are
+   fitted cheaply and the better-fitting sign wins. The other sign is run as well when it
+   scores >= 0.6 of the winner (frames holding both: dim disks with bright rims and bright
+   loaded disks); the two results are merged by quality.
+4. *Refine* (full resolution, all disks at once, no per-disk Python loop): intensity
+   profiles on rays through the candidate rim are sampled with ``cv2.remap``.
+   First a wide pass takes the edge on each ray at the sub-pixel peak of the outward drop
+   and a robust (Tukey IRLS) least-squares fit of ``rho = R + dx cos t + dy sin t`` updates
+   centre and radius; overlapping candidates are suppressed by quality. A narrow pass
+   repeats this with rays that end at a touching neighbour left out. Two final passes fit a
+   blurred-step model to every sample of each ray by linear least squares (one matrix
+   product for all rays), with the touching neighbour's rim, whose position along the ray
+   is known from its own fit, as a second step in the same fit: the rays at contacts then
+   count instead of being dropped (only closed gaps, < 1 px, are left out).
+5. *Quality* = fraction of usable rays (inside the image, not at a closed contact) whose
+   edge is a fit inlier with a contrast well above the noise, scaled down when the inliers
+   bunch on one side of the usable rim and when part of it steps the wrong way (corners,
+   bars, clamps). Disks cut by the image border are kept and flagged in ``border``.
+
+:func:`chroma` gives the particle signal of bright-field colour frames (coloured disks on
+a neutral back-light).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import cv2
+import numpy as np
+import pandas as pd
+from scipy.spatial import cKDTree
+
+from . import schema
+
+log = logging.getLogger(__name__)
+
+POLARITIES = ("auto", "bright", "dark")
+
+# Smallest radius (px) at the coarse scale: big enough for a clean vote, small enough to be fast.
+_COARSE_R = 7.0
+# Smoothing (px) of the full-resolution image before edge profiles: averages noise along
+# and across the rim; the edge position of a blurred step is unbiased under it.
+_SMOOTH = 1.0
+# A ray whose edge point lies closer than this to a neighbour's rim (px) sees a blurred,
+# biased gap rather than an edge: it is left out of the narrow fit and of the quality.
+_CONTACT_GAP = 3.0
+# Narrow refinement passes after the wide first fit: (half window px, step-model fit?).
+_NARROW_PASSES = ((3.0, False), (3.0, True), (3.0, True))
+# Model passes drop a ray only where the neighbour's rim is closer than this (px): there the
+# two steps cannot be told apart.
+_CLOSED_GAP = 1.0
+# The wide first fit keeps candidates down to this fraction of min_quality: a disk whose
+# coarse circle was poor often fits badly at first and well after the narrow passes.
+_FIRST_PASS_Q = 0.2
+# Candidates (the strongest by votes) on which "auto" polarity is decided.
+_POLARITY_VOTERS = 100
+# "auto" also runs the other polarity when its vote is at least this fraction of the winner's.
+_SECOND_POLARITY = 0.6
+
+
+def radius_range_px(radius_mm, px_per_mm: float) -> tuple[float, float]:
+    """Convert a radius or radius range in millimetres to pixels.
+
+    Parameters
+    ----------
+    radius_mm : float or (float, float)
+        One radius (monodisperse) or ``(min, max)`` in mm.
+    px_per_mm : float
+        Image scale, pixels per millimetre (> 0).
+
+    Returns
+    -------
+    (rmin, rmax) : tuple of float, px
+    """
+    if not (np.isfinite(px_per_mm) and px_per_mm > 0):
+        raise ValueError(f"px_per_mm: expected a positive number, got {px_per_mm!r}")
+    lo, hi = (radius_mm, radius_mm) if np.ndim(radius_mm) == 0 else tuple(radius_mm)
+    if not 0 < lo <= hi:
+        raise ValueError(f"radius_mm: expected 0 < min <= max, got {radius_mm!r}")
+    return float(lo) * px_per_mm, float(hi) * px_per_mm
+
+
+def chroma(rgb) -> np.ndarray:
+    """Colour saturation max(R, G, B) - min(R, G, B) of an (H, W, 3) image, float32 (H, W).
+
+    The particle signal for coloured disks on a white or grey back-light (bright-field
+    colour frames): the background is neutral (~0) while a disk stays coloured, fringes
+    included, so its rim is a clean step where any single channel is cut by dark fringes.
+    """
+    a = np.asarray(rgb, dtype=np.float32)
+    if a.ndim != 3 or a.shape[2] < 3:
+        raise ValueError(f"rgb: expected an (H, W, 3) array, got shape {a.shape}")
+    a = a[..., :3]
+    return (a.max(axis=2) - a.min(axis=2)).astype(np.float32)
+
+
+def empty_disks() -> pd.DataFrame:
+    """An empty disks table with the contract's columns and dtypes."""
+    return pd.DataFrame({
+        schema.ID: pd.Series(dtype=np.int64), schema.X: pd.Series(dtype=np.float64),
+        schema.Y: pd.Series(dtype=np.float64), schema.R: pd.Series(dtype=np.float64),
+        schema.QUALITY: pd.Series(dtype=np.float64), schema.BORDER: pd.Series(dtype=bool)})
+
+
+# ------------------------------------------------------------------------------------------
+# public entry point
+# ------------------------------------------------------------------------------------------
+
+def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
+          max_disks=None, roi=None, prior=None, rng=None) -> pd.DataFrame:
+    """Find disks in one image, with sub-pixel centres and radii.
+
+    Parameters
+    ----------
+    image : array (H, W) float
+        The particle signal, or the fringe image when that is all there is; nominally in
+        [0, 1] (any range works: it is rescaled). A (H, W, C) array is averaged over C.
+        NaN/inf pixels are ignored.
+    radius_range : (float, float)
+        Smallest and largest disk radius, px (see :func:`radius_range_px` for mm).
+    polarity : {"auto", "bright", "dark"}
+        "bright": disks brighter than the background (dark-field frames, particle images
+        on black); "dark": disks darker (bright-field, back-lit). "auto" fits the 100
+        strongest candidates of each sign cheaply and runs the sign that fits better; the
+        other sign too when it scores >= 0.6 of the winner (frames holding both kinds),
+        keeping its disks not cut by the border. A given polarity is ~20 % faster.
+    refine : bool
+        Sub-pixel edge refinement. False returns the coarse centres (~f/3 px accurate,
+        f = rmin / 7) with the quality of the first wide fit.
+    min_quality : float in [0, 1]
+        Disks whose edge quality is below this are dropped.
+    max_disks : int or None
+        Keep at most this many (the best by quality).
+    roi : (x0, y0, x1, y1) or None
+        Analyse only this box (px, x1/y1 exclusive); coordinates stay those of ``image``
+        and ``border`` means cut by the box edge.
+    prior : DataFrame or None
+        Disks of the previous frame of a series (columns x, y, r): refined first, from
+        their positions, then the image is searched for new disks.
+    rng : None, int or numpy.random.Generator
+        Accepted for API uniformity; detection is deterministic and does not use it.
+
+    Returns
+    -------
+    DataFrame
+        Columns ``id, x, y, r`` (px), ``quality`` (0..1), ``border`` (bool), one row per
+        disk, ids 0..N-1 in raster order of the centres (rows of rmin px, then column).
+        Empty with the same columns when nothing is found.
+    """
+    rmin, rmax = _check_radius_range(radius_range)
+    if polarity not in POLARITIES:
+        raise ValueError(f"polarity: expected one of {POLARITIES}, got {polarity!r}")
+    if not 0.0 <= float(min_quality) <= 1.0:
+        raise ValueError(f"min_quality: expected a value in [0, 1], got {min_quality!r}")
+    del rng  # deterministic
+
+    img = np.asarray(image)
+    if img.ndim == 3:
+        img = img.astype(np.float32).mean(axis=2)
+    if img.ndim != 2:
+        raise ValueError(f"image: expected a (H, W) array, got shape {np.shape(image)}")
+    x_off, y_off = 0, 0
+    if roi is not None:
+        x0, y0, x1, y1 = (int(round(v)) for v in roi)
+        x0, y0 = max(x0, 0), max(y0, 0)
+        x1, y1 = min(x1, img.shape[1]), min(y1, img.shape[0])
+        if x1 <= x0 or y1 <= y0:
+            return empty_disks()
+        img, x_off, y_off = img[y0:y1, x0:x1], x0, y0
+
+    a = _normalise(img)
+    if a is None or min(a.shape) < 3:
+        return empty_disks()
+
+    pri = None
+    if prior is not None and len(prior):
+        pri = np.c_[np.asarray(prior[schema.X], float) - x_off,
+                    np.asarray(prior[schema.Y], float) - y_off,
+                    np.asarray(prior[schema.R], float)]
+        pri = pri[np.isfinite(pri).all(axis=1) & (pri[:, 2] > 0)]
+
+    res = _detect(a, rmin, rmax, polarity=polarity, refine=refine, min_quality=float(min_quality),
+                  prior=pri)
+    if res is None or len(res) == 0:
+        return empty_disks()
+    x, y, r, q = res.T
+    H, W = a.shape
+    # Cut by the border when the circle leaves the box of pixel centres by > a quarter pixel.
+    border = (x - r < -0.25) | (y - r < -0.25) | (x + r > W - 0.75) | (y + r > H - 0.75)
+    df = pd.DataFrame({schema.X: x + x_off, schema.Y: y + y_off, schema.R: r,
+                       schema.QUALITY: np.clip(q, 0.0, 1.0), schema.BORDER: border})
+    if max_disks is not None and len(df) > max_disks:
+        df = df.nlargest(int(max_disks), schema.QUALITY, keep="first")
+    # Raster order on a coarse row grid, so ids do not depend on sub-pixel jitter.
+    band = np.floor((df[schema.Y] - y_off) / max(rmin, 1.0))
+    df = df.assign(_b=band).sort_values(["_b", schema.X], kind="stable").drop(columns="_b")
+    df.insert(0, schema.ID, np.arange(len(df), dtype=np.int64))
+    return df.reset_index(drop=True)
+
+
+# ------------------------------------------------------------------------------------------
+# stages
+# ------------------------------------------------------------------------------------------
+
+def _check_radius_range(radius_range):
+    try:
+        rmin, rmax = (float(v) for v in radius_range)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"radius_range: expected (rmin, rmax) in px, got {radius_range!r}") from None
+    if not (np.isfinite(rmin) and np.isfinite(rmax) and 1.0 <= rmin <= rmax):
+        raise ValueError(f"radius_range: expected 1 <= rmin <= rmax px, got {radius_range!r}")
+    return rmin, rmax
+
+
+def _normalise(img):
+    """float32 copy rescaled so the robust 0.5-99.5 % range maps to [0, 1]; None if flat."""
+    a = img.astype(np.float32, copy=True)
+    finite = np.isfinite(a)
+    if not finite.all():
+        a[~finite] = np.median(a[finite]) if finite.any() else 0.0
+    step = max(1, int(math.sqrt(a.size / 250_000)))
+    sub = a[::step, ::step]
+    lo, hi = np.percentile(sub, [0.5, 99.5])
+    if not hi - lo > 1e-6 * max(1.0, abs(hi)):
+        lo, hi = float(a.min()), float(a.max())
+        if not hi - lo > 1e-6 * max(1.0, abs(hi)):
+            return None
+    a -= lo
+    a *= 1.0 / (hi - lo)
+    np.clip(a, -0.5, 1.5, out=a)
+    return a
+
+
+def _noise_sigma(a):
+    """Robust std of pixel noise (Immerkaer's Laplacian-difference estimator, median form)."""
+    k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+    step = max(1, int(math.sqrt(a.size / 250_000)))  # a subsample is plenty for a median
+    c = cv2.filter2D(a, -1, k, borderType=cv2.BORDER_REFLECT)[1:-1:step, 1:-1:step]
+    if c.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(c)) / 6.0)
+
+
+def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior):
+    f = max(1.0, rmin / _COARSE_R)
+    sigma_n = _noise_sigma(a)
+    sm = cv2.GaussianBlur(a, (0, 0), _SMOOTH)
+    pols = ("bright", "dark") if polarity == "auto" else (polarity,)
+    w1 = max(3.0, 1.5 * f + 1.0)  # first search window: covers the coarse error
+    trials = []
+    shrunk = _shrink(sm, f)
+    for pol in pols:
+        b = sm if pol == "bright" else 1.0 - sm
+        peaks = _coarse_peaks(shrunk, 1 if pol == "bright" else -1, sm.shape, rmin, rmax)
+        score = 0.0
+        if len(pols) > 1:
+            # polarity vote on the strongest candidates with a cheap, sparse-ray fit
+            top = _coarse_radii(peaks, limit=_POLARITY_VOTERS)
+            top = top[np.argsort(-top[:, 3], kind="stable")[:_POLARITY_VOTERS]]
+            if len(top):
+                score = float(_refine(b, top[:, :3], window=w1, rmin=rmin, rmax=rmax,
+                                      sigma_n=sigma_n, masks=None, n_rays=32)[:, 3].sum())
+            log.debug("polarity %s: %d peaks, score %.2f", pol, len(peaks[0]), score)
+        trials.append((score, pol, b, peaks))
+    trials.sort(key=lambda tr: -tr[0])
+    results = []
+    for rank, (score, pol, b, peaks) in enumerate(trials):
+        # "auto": the other polarity too when it is nearly as plausible (a frame may hold
+        # both: dim disks seen by their bright rims, and bright loaded disks)
+        if rank > 0 and not score >= _SECOND_POLARITY * trials[0][0]:
+            break
+        cand = _coarse_radii(peaks)
+        if prior is not None and len(prior):
+            # previous-frame disks first: they win ties in the suppression below
+            cand = np.r_[np.c_[prior, np.full(len(prior), np.inf)], cand]
+        fit = _fit_polarity(b, cand, rmin, rmax, w1=w1, sigma_n=sigma_n, refine=refine,
+                            min_quality=min_quality)
+        if rank > 0:
+            # The second sign must earn its place: a disk of the minority polarity cut by
+            # the border is more often a background hole between disks than a disk.
+            H, W = a.shape
+            x, y, r = fit[:, 0], fit[:, 1], fit[:, 2]
+            inside = (x - r >= -0.25) & (y - r >= -0.25) & (x + r <= W - 0.75) & (y + r <= H - 0.75)
+            fit = fit[inside]
+        log.debug("polarity %s: %d disks", pol, len(fit))
+        results.append(fit)
+    fit = np.concatenate(results) if results else np.zeros((0, 4))
+    if len(results) > 1:
+        # After refinement both members of a moderate overlap are usually real disks, one
+        # with a slightly wrong radius: only a gross overlap (a duplicate) is removed here.
+        fit = _suppress(fit[np.argsort(-fit[:, 3], kind="stable")], overlap=0.4)
+    log.debug("detected %d disks", len(fit))
+    return fit
+
+
+def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality):
+    """Wide first fit, suppression, narrow contact-masked fits; rows (x, y, r, quality)."""
+    if len(cand) == 0:
+        return np.zeros((0, 4))
+    fit = _refine(b, cand[:, :3], window=w1, rmin=rmin, rmax=rmax, sigma_n=sigma_n,
+                  masks=None, n_rays=_n_rays(rmax, 64))
+    bonus = np.isinf(cand[:, 3]).astype(float)  # prior-seeded candidates first
+    keep = fit[:, 3] >= _FIRST_PASS_Q * min_quality
+    fit, bonus = fit[keep], bonus[keep]
+    fit = _suppress(fit[np.lexsort((-fit[:, 3], -bonus))])
+    if not refine or len(fit) == 0:
+        return fit[(fit[:, 3] >= min_quality) & (fit[:, 3] > 0)]
+    K = _n_rays(rmax)
+    for window, model in _NARROW_PASSES:
+        # narrow passes from the improved circles, leaving out rays that end at a contact
+        # (the model passes fit the neighbour's rim instead, unless the gap is closed)
+        entry = _neighbour_entry(fit[:, :3], K, reach=window + 3.0) if model else None
+        masks = (entry[0] < _CLOSED_GAP) if model else _contact_masks(fit[:, :3], K)
+        fit = _refine(b, fit[:, :3], window=window, rmin=rmin, rmax=rmax, sigma_n=sigma_n,
+                      masks=masks, n_rays=K, model=model, entry=entry)
+    # q = 0 marks a failed fit (too little rim, radius out of range): never returned
+    fit = fit[(fit[:, 3] >= min_quality) & (fit[:, 3] > 0) & np.isfinite(fit).all(axis=1)]
+    # The steepest point of a smoothed circular step lies ~sigma^2 / (2 R) inside the rim;
+    # the part due to our own smoothing is known and removed (the optics' blur is not).
+    fit[:, 2] += _SMOOTH ** 2 / (2.0 * fit[:, 2])
+    return _suppress(fit[np.argsort(-fit[:, 3], kind="stable")], overlap=0.4)
+
+
+def _shrink(b, f):
+    """Copy of b shrunk by ~f (area average) and its Scharr gradients; (s, gx, gy, fx, fy)."""
+    H, W = b.shape
+    if f > 1:
+        w, h = max(3, int(round(W / f))), max(3, int(round(H / f)))
+        s = cv2.resize(b, (w, h), interpolation=cv2.INTER_AREA)
+        fx, fy = W / w, H / h
+    else:
+        s, fx, fy = b, 1.0, 1.0
+    gx = cv2.Scharr(s, cv2.CV_32F, 1, 0) / 32.0
+    gy = cv2.Scharr(s, cv2.CV_32F, 0, 1) / 32.0
+    return s, gx, gy, fx, fy
+
+
+def _coarse(shrunk, sign, shape, rmin, rmax, limit=None):
+    """Candidate (x, y, r, score) rows, px, from signed gradient voting on a shrunk copy.
+
+    shrunk is :func:`_shrink` of the bright-disk image; sign -1 flips it (dark disks);
+    limit keeps only the strongest peaks (by votes).
+    """
+    return _coarse_radii(_coarse_peaks(shrunk, sign, shape, rmin, rmax), limit)
+
+
+def _coarse_peaks(shrunk, sign, shape, rmin, rmax):
+    """Accumulator peaks of the signed vote, strongest first; a tuple for _coarse_radii."""
+    s, gx, gy, fx, fy = shrunk
+    if sign < 0:
+        gx, gy = -gx, -gy
+    H, W = shape
+    fs = 0.5 * (fx + fy)
+    r0, r1 = rmin / fs, rmax / fs
+    none = (np.zeros(0), np.zeros(0), np.zeros(0), gx, gy, r0, r1, fx, fy)
+    mag = np.hypot(gx, gy)
+    mref = float(np.percentile(mag[::2, ::2], 99))
+    if not mref > 0:
+        return none
+    sel = mag > 0.2 * mref
+    ys, xs = np.nonzero(sel)
+    if xs.size == 0:
+        return none
+    m = mag[sel]
+    ux, uy = gx[sel] / m, gy[sel] / m
+    wgt = np.minimum(m / mref, 1.0).astype(np.float32)
+    pad = int(math.ceil(0.6 * r1)) + 1
+    Hp, Wp = s.shape[0] + 2 * pad, s.shape[1] + 2 * pad
+    acc = np.zeros(Hp * Wp, np.float32)
+    radii = np.arange(math.floor(r0 * 0.9), math.ceil(r1 * 1.1) + 1, 1.0)
+    radii = radii[radii >= 1.0]
+    for rho in radii:
+        # bright disk: the gradient points up-hill, into the disk, at its rim
+        cx = np.rint(xs + rho * ux).astype(np.int64) + pad
+        cy = np.rint(ys + rho * uy).astype(np.int64) + pad
+        ok = (cx >= 0) & (cx < Wp) & (cy >= 0) & (cy < Hp)
+        # 1/rho: a full rim gives the same peak at every radius
+        acc += np.bincount(cy[ok] * Wp + cx[ok], weights=wgt[ok] / rho, minlength=Hp * Wp
+                           ).astype(np.float32)
+    acc = cv2.GaussianBlur(acc.reshape(Hp, Wp), (0, 0), 1.0)
+    k = 2 * max(1, int(round(0.6 * r0))) + 1
+    dil = cv2.dilate(acc, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    # A full one-pixel-wide rim at full weight gives 2 pi (before the blur); 0.08 is a
+    # deliberately permissive floor: the edge fit, not the vote, decides what is a disk.
+    thr = 0.08
+    pk = (acc >= dil) & (acc > thr)
+    py, px = np.nonzero(pk)
+    score = acc[py, px]
+    nmax = int(4 * (H * W) / (math.pi * rmin * rmin)) + 20
+    top = np.argsort(-score, kind="stable")[:nmax]
+    px, py, score = px[top], py[top], score[top]
+    cxs, cys = (px - pad).astype(np.float64), (py - pad).astype(np.float64)
+    return cxs, cys, score, gx, gy, r0, r1, fx, fy
+
+
+def _coarse_radii(peaks, limit=None):
+    """Candidate (x, y, r, score) rows, full-resolution px, for the strongest peaks."""
+    cxs, cys, score, gx, gy, r0, r1, fx, fy = peaks
+    if limit is not None:
+        cxs, cys, score = cxs[:limit], cys[:limit], score[:limit]
+    if cxs.size == 0:
+        return np.zeros((0, 4))
+    fs = 0.5 * (fx + fy)
+    idx, rad = _ring_radius(gx, gy, cxs, cys, r0, r1)
+    cx_full = (cxs[idx] + 0.5) * fx - 0.5
+    cy_full = (cys[idx] + 0.5) * fy - 0.5
+    return np.c_[cx_full, cy_full, rad * fs, score[idx]]
+
+
+def _ring_radius(gx, gy, cx, cy, r0, r1, n_rays=32):
+    """Radius hypotheses (coarse px) at peaks of the mean inward gradient on rays around
+    each centre; returns (centre index, radius) arrays."""
+    lo, hi = max(1.0, 0.85 * r0), 1.15 * r1 + 1.0
+    rho = np.arange(lo, hi + 0.25, 0.5, dtype=np.float32)
+    t = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+    c, s = np.cos(t).astype(np.float32), np.sin(t).astype(np.float32)
+    mx = cx[:, None, None].astype(np.float32) + c[None, :, None] * rho[None, None, :]
+    my = cy[:, None, None].astype(np.float32) + s[None, :, None] * rho[None, None, :]
+    sx = _remap(gx, mx, my)
+    sy = _remap(gy, mx, my)
+    inward = -(sx * c[None, :, None] + sy * s[None, :, None])
+    inward = np.where(np.isfinite(inward), np.maximum(inward, 0.0), 0.0)
+    prof = inward.mean(axis=1)  # (N, S)
+    # Up to two radius hypotheses per centre (a small disk among big ones also sees their
+    # far rims); the edge fit and the overlap suppression decide between them.
+    S = prof.shape[1]
+    pp = np.pad(prof, ((0, 0), (1, 1)), constant_values=-1.0)
+    locmax = (prof >= pp[:, :-2]) & (prof > pp[:, 2:])
+    cand = np.where(locmax, prof, -1.0)
+    top = np.argsort(-cand, axis=1)[:, :2]
+    i = np.arange(len(prof))[:, None].repeat(2, axis=1)
+    val = cand[i, top]
+    keep = (val > 0) & (val >= 0.5 * val[:, :1])
+    keep[:, 0] = True
+    i, k = i[keep], np.clip(top[keep], 1, S - 2)
+    y0, y1, y2 = prof[i, k - 1], prof[i, k], prof[i, k + 1]
+    den = y0 - 2 * y1 + y2
+    off = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
+    return i, rho[k] + np.clip(off, -1, 1) * 0.5
+
+
+def _remap(img, mx, my):
+    """Bilinear samples of img at (mx, my) (equal shapes (..., S)), NaN outside the image."""
+    shape = mx.shape
+    S = shape[-1]
+    fx = mx.reshape(-1, S)
+    fy = my.reshape(-1, S)
+    out = np.empty(fx.shape, np.float32)
+    rows = 30000  # cv2.remap wants map sides below 2^15
+    for i in range(0, len(fx), rows):
+        out[i:i + rows] = cv2.remap(img, fx[i:i + rows], fy[i:i + rows], cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
+    return out.reshape(shape)
+
+
+def _n_rays(rmax, cap=128):
+    """Rays per disk: about one per 1.5 px of the largest rim, 32..cap, a multiple of 8."""
+    return int(np.clip(8 * round(2 * math.pi * rmax / 1.5 / 8), 32, cap))
+
+
+def _contact_masks(circ, n_rays, gap=_CONTACT_GAP):
+    """(N, K) bool: True where ray k of disk i ends within gap px of another rim."""
+    n = len(circ)
+    masks = np.zeros((n, n_rays), bool)
+    if n < 2:
+        return masks
+    t = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+    c, s = np.cos(t), np.sin(t)
+    tree = cKDTree(circ[:, :2])
+    pairs = tree.query_pairs(2 * circ[:, 2].max() + gap + 1.0, output_type="ndarray")
+    if len(pairs) == 0:
+        return masks
+    i, j = np.r_[pairs[:, 0], pairs[:, 1]], np.r_[pairs[:, 1], pairs[:, 0]]
+    ex = circ[i, 0, None] + circ[i, 2, None] * c[None]
+    ey = circ[i, 1, None] + circ[i, 2, None] * s[None]
+    d = np.hypot(ex - circ[j, 0, None], ey - circ[j, 1, None]) - circ[j, 2, None]
+    hit = d < gap
+    np.logical_or.at(masks, i, hit)
+    return masks
+
+
+def _neighbour_entry(circ, n_rays, reach):
+    """(N, K) offset (px, from each rim along ray k) where the ray enters the nearest other
+    disk (+inf when none within ``reach`` px of the rim), and (N, K) the cosine between the
+    ray and that rim's normal there (1 where none)."""
+    n = len(circ)
+    g = np.full((n, n_rays), np.inf)
+    if n < 2:
+        return g, np.ones((n, n_rays))
+    t = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+    c, s = np.cos(t), np.sin(t)
+    pairs = cKDTree(circ[:, :2]).query_pairs(2 * circ[:, 2].max() + reach + 1.0,
+                                             output_type="ndarray")
+    if len(pairs) == 0:
+        return g, np.ones((n, n_rays))
+    i, j = np.r_[pairs[:, 0], pairs[:, 1]], np.r_[pairs[:, 1], pairs[:, 0]]
+    dx = circ[j, 0] - circ[i, 0]
+    dy = circ[j, 1] - circ[i, 1]
+    bb = dx[:, None] * c[None] + dy[:, None] * s[None]                  # (P, K)
+    cc = (dx * dx + dy * dy - circ[j, 2] ** 2)[:, None]
+    disc = bb * bb - cc
+    with np.errstate(invalid="ignore"):
+        t1 = bb - np.sqrt(disc)                                         # first entry
+    off = np.where((disc > 0) & (bb > 0), t1 - circ[i, 2, None], np.inf)
+    off = np.where(off <= reach, off, np.inf)
+    # cosine between the ray and the neighbour's rim normal at the entry point: a ray
+    # crossing the rim obliquely sees its blurred step stretched by 1 / cos
+    with np.errstate(invalid="ignore"):
+        cos = np.sqrt(np.maximum(disc, 0.0)) / circ[j, 2, None]
+    best = np.full((n, n_rays), np.inf)
+    np.minimum.at(best, i, off)
+    hit = np.isfinite(off) & (off == best[i])
+    cosg = np.ones((n, n_rays))
+    ii, kk = np.nonzero(hit)
+    cosg[i[ii], kk] = cos[ii, kk]
+    return best, cosg
+
+
+def _refine(b, circ, *, window, rmin, rmax, sigma_n, masks, n_rays=None, model=False,
+            entry=None):
+    """Sub-pixel circle fit to the outward intensity drop on rays; rows (x, y, r, quality).
+
+    b is the smoothed bright-disk image; circ (N, 3) starting circles (px); window the half
+    width (px) of the radial search around each starting radius; masks (N, K) rays to leave
+    out (contacts) or None; n_rays K (default from rmax). model=False takes the edge on each
+    ray at the sub-pixel peak of the intensity drop (robust to a far start); model=True fits
+    a blurred step (level, contrast, shift) to all samples within +-window by linear least
+    squares (efficient at high noise, for starts already within ~1 px).
+    """
+    n = len(circ)
+    K = _n_rays(rmax) if n_rays is None else n_rays
+    if n == 0:
+        return np.zeros((0, 4))
+    H, W = b.shape
+    step = 0.5
+    # samples: the search window (+ 2.5 px each side for the peak mode's contrast means)
+    nw = int(math.ceil(window / step))
+    nc = 0 if model else int(round(2.5 / step))  # the model fit measures its own contrast
+    off = (np.arange(-(nw + nc), nw + nc + 1) * step).astype(np.float32)
+    S = len(off)
+    t = np.linspace(0, 2 * np.pi, K, endpoint=False)
+    c, s = np.cos(t).astype(np.float32), np.sin(t).astype(np.float32)
+    cx, cy, r = (circ[:, i].astype(np.float32) for i in range(3))
+    rho = r[:, None] + off[None, :]                                   # (N, S)
+    mx = cx[:, None, None] + c[None, :, None] * rho[:, None, :]       # (N, K, S)
+    my = cy[:, None, None] + s[None, :, None] * rho[:, None, :]
+    prof = _remap(b, mx, my)
+    del mx, my
+    if model:
+        rho_e, contrast, ok = _step_model(prof, off, r, window, entry)
+    else:
+        rho_e, contrast, ok = _peak_edges(prof, off, r, nc)
+    usable = np.isfinite(prof[..., nc])  # the ray starts inside the image
+    with np.errstate(invalid="ignore"):
+        ok &= np.isfinite(contrast)
+    # An edge at the image border is seen with half its blur kernel missing: biased.
+    ex = cx[:, None] + r[:, None] * c[None]
+    ey = cy[:, None] + r[:, None] * s[None]
+    m = _CONTACT_GAP
+    usable &= (ex >= m) & (ex <= W - 1 - m) & (ey >= m) & (ey <= H - 1 - m)
+    if masks is not None:
+        usable &= ~masks
+    ok &= usable
+    raw_contrast = contrast
+    contrast = np.where(ok, contrast, 0.0)
+    # noise of a difference of two 2-sample means of the smoothed image (~0.3 sigma_n)
+    tau_noise = 5.0 * 0.3 * sigma_n
+    cnt = ok.sum(axis=1)
+    cmean = contrast.sum(axis=1) / np.maximum(cnt, 1)
+    cref = float(np.median(cmean[cmean > 0])) if (cmean > 0).any() else 0.0
+    tau = max(tau_noise, 0.2 * cref, 1e-3)
+    good = ok & (contrast > tau)
+    p = _robust_fit(rho_e, good, t)  # (N, 3): R, dx, dy
+    R = p[:, 0]
+    nx = circ[:, 0] + p[:, 1]
+    ny = circ[:, 1] + p[:, 2]
+    resid = rho_e - (R[:, None] + p[:, 1, None] * c[None] + p[:, 2, None] * s[None])
+    # Inlier tolerance adapts to how well edges fit in this image (noise, JPEG, lens):
+    # 4 robust sigmas of the typical disk's residuals, within [0.5, 1 + 0.015 R] px.
+    cntg = good.sum(axis=1)
+    absr_sorted = np.sort(np.where(good, np.abs(resid), np.inf), axis=1)
+    med = np.take_along_axis(absr_sorted, (np.maximum(cntg - 1, 0) // 2)[:, None], 1)[:, 0]
+    med = med[np.isfinite(med) & (cntg >= 8)]
+    typical = float(np.median(med)) if len(med) else 1.0
+    tol = np.clip(4.0 * 1.4826 * typical, 0.5, 1.0 + 0.015 * R[:, None])
+    inl = good & (np.abs(resid) <= tol)
+    nuse = usable.sum(axis=1)
+    ninl = inl.sum(axis=1)
+    # A rim mostly hidden (border, contacts) is weaker evidence: the denominator never
+    # drops below 40 % of the rays, so a disk seen on a few rays cannot score high.
+    q = ninl / np.maximum(nuse, 0.4 * K)
+    # Inliers bunched on one side of the usable rim (a corner, a straight edge, a curved
+    # clamp) locate a circle poorly: scale by 1 - |mean direction of inliers - that of the
+    # usable rays| (0 for a real rim seen wherever it is visible, ~0.75 for a 40 % arc).
+    zi = (inl * (c + 1j * s)[None]).sum(axis=1) / np.maximum(ninl, 1)
+    zu = (usable * (c + 1j * s)[None]).sum(axis=1) / np.maximum(nuse, 1)
+    q = q * np.clip(1.0 - np.abs(zi - zu), 0.0, 1.0)
+    if model:
+        # a step of the wrong sign (brighter outside than in) on part of the usable rim is
+        # evidence against a disk (a bar or clamp edge), not just missing evidence
+        with np.errstate(invalid="ignore"):
+            neg = usable & (raw_contrast < -tau)
+        q = q * (1.0 - neg.sum(axis=1) / np.maximum(nuse, 0.4 * K))
+    bad = (ninl < max(6, 0.08 * K)) | ~np.isfinite(R)
+    bad |= (R < 0.8 * rmin - 1.0) | (R > 1.2 * rmax + 1.0)
+    bad |= np.hypot(p[:, 1], p[:, 2]) > window + 3.0
+    q = np.where(bad, 0.0, q)
+    R = np.where(np.isfinite(R), R, circ[:, 2])
+    nx = np.where(np.isfinite(nx), nx, circ[:, 0])
+    ny = np.where(np.isfinite(ny), ny, circ[:, 1])
+    return np.c_[nx, ny, R, q]
+
+
+def _peak_edges(prof, off, r, nc):
+    """Edge radius per ray at the sub-pixel peak of the outward drop; (rho_e, contrast, ok)."""
+    S = len(off)
+    step = float(off[1] - off[0])
+    # outward drop between neighbours of each sample in the search window (index nc..S-nc-1)
+    lo, hi = nc - 1, S - nc + 1
+    d = prof[..., lo - 1:hi - 1] - prof[..., lo + 1:hi + 1]           # centred on lo..hi-1
+    dz = np.where(np.isnan(d), -np.inf, d)
+    kk = np.argmax(dz[..., 1:-1], axis=2)[..., None] + 1              # in 1..len-2 of d
+    y0 = np.take_along_axis(d, kk - 1, 2)[..., 0]
+    y1 = np.take_along_axis(d, kk, 2)[..., 0]
+    y2 = np.take_along_axis(d, kk + 1, 2)[..., 0]
+    den = y0 - 2 * y1 + y2
+    with np.errstate(invalid="ignore"):
+        ok = (den < 0) & (y1 > 0)                                     # False on NaN
+    sub = np.clip(0.5 * (y0 - y2) / np.where(ok, den, -1.0), -0.5, 0.5)
+    k = kk[..., 0] + lo                                               # index into off
+    rho_e = r[:, None] + off[k] + np.where(ok, sub, 0.0) * step      # (N, K)
+    # contrast: mean of 2 samples 1.5-2 px inside the edge minus 2 samples 1.5-2 px outside
+    kin = np.clip(k - nc, 0, S - 2)[..., None]
+    kout = np.clip(k + nc - 1, 0, S - 2)[..., None]
+    pin = 0.5 * (np.take_along_axis(prof, kin, 2) + np.take_along_axis(prof, kin + 1, 2))[..., 0]
+    pout = 0.5 * (np.take_along_axis(prof, kout, 2) + np.take_along_axis(prof, kout + 1, 2))[..., 0]
+    contrast = pin - pout
+    return rho_e, contrast, ok
+
+
+# Width (px) of the blurred-step template in the model fit: our smoothing combined with a
+# typical ~1 px optical blur. A mismatch widens the error a little but does not bias a
+# symmetric edge.
+_EDGE_SIGMA = math.hypot(_SMOOTH, 1.0)
+
+
+def _step_model(prof, off, r, window, entry=None):
+    """Least-squares blurred-step fit on each ray; (rho_e, contrast, ok), all (N, K).
+
+    Model: prof(o) = a + C * T(o - delta), T(o) = Phi(-o / w); linearised in delta,
+    prof ~ a + C T(o) - C delta T'(o), a linear fit in (a, C, C delta) whose design matrix
+    is the same for every ray, so all rays are solved by one matrix product.
+    """
+    from scipy.special import ndtr
+    sel = np.abs(off) <= window + 1e-6
+    o = off[sel].astype(np.float64)
+    w = _EDGE_SIGMA
+    T = ndtr(-o / w)
+    dT = -np.exp(-0.5 * (o / w) ** 2) / (w * math.sqrt(2 * math.pi))
+    X = np.stack([np.ones_like(o), T, dT], axis=1)                     # (S', 3)
+    P = np.linalg.pinv(X)                                              # (3, S')
+    y = prof[..., sel]
+    ok = np.isfinite(y).all(axis=2)
+    y = np.where(ok[..., None], y, 0.0)
+    if entry is None:
+        coef = y @ P.T                                                 # (N, K, 3)
+    else:
+        # A touching neighbour's rim at a known offset g along the ray adds a rising step
+        # U(o) = Phi((o - g) / w): fitted jointly (4th column) instead of dropping the ray.
+        # The 3x3 block X'X is shared by all rays: solve by its Schur complement.
+        g, cosg = entry
+        wn = w / np.maximum(cosg, 0.25)
+        U = ndtr((o[None, None, :] - g[..., None]) / wn[..., None]).astype(np.float32)
+        Ai = np.linalg.inv(X.T @ X)
+        xu = U @ X                                                     # (N, K, 3)
+        v1 = y @ X                                                     # (N, K, 3)
+        v2 = np.einsum("nks,nks->nk", y, U)
+        Aiu = xu @ Ai                                                  # Ai symmetric
+        schur = np.einsum("nks,nks->nk", U, U) - np.einsum("nki,nki->nk", xu, Aiu) + 1e-6
+        c4 = (v2 - np.einsum("nki,nki->nk", Aiu, v1)) / schur
+        coef = (v1 - xu * c4[..., None]) @ Ai
+    C = coef[..., 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        delta = np.where(C > 0, -coef[..., 2] / C, 0.0)
+    # beyond ~1 px the linearisation is poor: such rays wait for the next pass
+    ok &= (C > 0) & (np.abs(delta) <= 1.5)
+    rho_e = r[:, None] + np.clip(delta, -1.5, 1.5)
+    return rho_e, C, ok
+
+
+def _robust_fit(rho, w0, t, iters=5):
+    """Batched Tukey-IRLS fit of rho = R + dx cos t + dy sin t; returns (N, 3)."""
+    c, s = np.cos(t), np.sin(t)
+    A = np.stack([np.ones_like(t), c, s], axis=1)                      # (K, 3)
+    AA = np.stack([np.ones_like(t), c, s, c * c, c * s, s * s], axis=1)  # (K, 6)
+    w = w0.astype(np.float64)
+    rho = np.where(w0, rho, 0.0).astype(np.float64)
+    cnt = w0.sum(axis=1)
+    p = np.zeros((len(rho), 3))
+    for it in range(iters):
+        m = w @ AA                                                     # (N, 6)
+        M = m[:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(-1, 3, 3) + 1e-9 * np.eye(3)
+        v = (w * rho) @ A                                              # (N, 3)
+        p = np.linalg.solve(M, v[..., None])[..., 0]
+        if it == iters - 1:
+            break
+        res = rho - p @ A.T
+        # median |residual| over the rays in use (unused rays sort last as +inf)
+        absr = np.sort(np.where(w0, np.abs(res), np.inf), axis=1)
+        kmed = np.maximum(cnt - 1, 0) // 2
+        mad = np.take_along_axis(absr, kmed[:, None], 1)[:, 0]
+        scale = np.maximum(np.where(np.isfinite(mad), 1.4826 * mad, 1.0), 0.3)
+        u = res / (4.685 * scale[:, None])
+        w = np.where(w0 & (np.abs(u) < 1), (1 - u * u) ** 2, 0.0)
+    return p
+
+
+def _suppress(fit, overlap=0.15):
+    """Greedy non-overlap suppression of rows already sorted best first.
+
+    Two circles clash when they overlap by more than ``overlap`` x the smaller radius + 1 px.
+    """
+    n = len(fit)
+    if n < 2:
+        return fit
+    tree = cKDTree(fit[:, :2])
+    keep = np.ones(n, bool)
+    pairs = tree.query_pairs(2 * fit[:, 2].max(), output_type="ndarray")
+    if len(pairs) == 0:
+        return fit
+    i, j = pairs.min(axis=1), pairs.max(axis=1)
+    d = np.hypot(*(fit[i, :2] - fit[j, :2]).T)
+    rmin_pair = np.minimum(fit[i, 2], fit[j, 2])
+    # rigid disks do not overlap: more than ~15 % of the smaller radius means one is wrong
+    clash = d < fit[i, 2] + fit[j, 2] - (overlap * rmin_pair + 1.0)
+    i, j = i[clash], j[clash]
+    order = np.argsort(i, kind="stable")
+    i, j = i[order], j[order]
+    starts = np.searchsorted(i, np.arange(n))
+    ends = np.searchsorted(i, np.arange(n), side="right")
+    for a in range(n):
+        if keep[a]:
+            keep[j[starts[a]:ends[a]]] = False
+    return fit[keep]

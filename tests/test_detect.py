@@ -1,0 +1,316 @@
+"""Tests for photoelastic.detect on small synthetic scenes rendered here.
+
+The local renderer draws exactly anti-aliased disks (4x4 supersampled coverage), blurs
+them with a Gaussian PSF and adds Gaussian noise, so the truth is known to round-off.
+Detections are matched to truth by nearest neighbour (one-to-one, within 0.5 r).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import cKDTree
+
+from photoelastic import detect, schema
+
+# ---------------------------------------------------------------------------------------
+# local scene renderer
+# ---------------------------------------------------------------------------------------
+
+
+def touching_packing(n, radii, shape, rng, gap=(0.0, 1.0)):
+    """Bidisperse disks grown by attaching each new disk to a random earlier one."""
+    rng = np.random.default_rng(rng)
+    H, W = shape
+    xs, ys, rs = [], [], []
+    for _ in range(60 * n):
+        if len(xs) >= n:
+            break
+        r = radii[int(rng.random() < 0.5)]
+        if not xs:
+            x, y = rng.uniform(r, W - r), rng.uniform(r, H - r)
+        else:
+            i = rng.integers(len(xs))
+            th = rng.uniform(0, 2 * np.pi)
+            d = rs[i] + r + rng.uniform(*gap)
+            x, y = xs[i] + d * np.cos(th), ys[i] + d * np.sin(th)
+        if not (-0.3 * r < x < W - 1 + 0.3 * r and -0.3 * r < y < H - 1 + 0.3 * r):
+            continue
+        if xs and (np.hypot(np.array(xs) - x, np.array(ys) - y) - np.array(rs) - r).min() < gap[0]:
+            continue
+        xs.append(x)
+        ys.append(y)
+        rs.append(r)
+    return np.array(xs), np.array(ys), np.array(rs, float)
+
+
+def render(xs, ys, rs, shape, *, fg=0.65, bg=0.05, blur=1.0, noise=0.05, rng=0):
+    """Float32 image (H, W): disks at level fg on bg, PSF blur (px), noise std (full scale).
+
+    The default contrast (0.6 of full scale) is that of the synthetic particle image; no
+    clipping, so noise stays Gaussian (clipping at 0 biases edges outwards-dark).
+    """
+    rng = np.random.default_rng(rng)
+    H, W = shape
+    cov = np.zeros(shape, np.float64)
+    o = (np.arange(4) + 0.5) / 4 - 0.5
+    for x, y, r in zip(xs, ys, rs):
+        x0, x1 = max(0, int(x - r - 2)), min(W, int(x + r + 3))
+        y0, y1 = max(0, int(y - r - 2)), min(H, int(y + r + 3))
+        if x0 >= x1 or y0 >= y1:
+            continue
+        yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float64)
+        c = sum(((xx + ox - x) ** 2 + (yy + oy - y) ** 2 <= r * r) for oy in o for ox in o) / 16
+        cov[y0:y1, x0:x1] = np.maximum(cov[y0:y1, x0:x1], c)
+    img = (bg + (fg - bg) * cov).astype(np.float32)
+    if blur > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+    return (img + rng.normal(0, noise, shape)).astype(np.float32)
+
+
+def match(det, xs, ys, rs):
+    """One-to-one nearest-neighbour match within 0.5 r: (truth idx, det idx) arrays."""
+    if len(det) == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    d, j = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(np.c_[xs, ys])
+    used, ti, di = set(), [], []
+    for k in np.argsort(d):
+        if d[k] < 0.5 * rs[k] and j[k] not in used:
+            used.add(j[k])
+            ti.append(k)
+            di.append(j[k])
+    return np.array(ti, int), np.array(di, int)
+
+
+SHAPE = (300, 420)
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return touching_packing(70, (20.0, 26.0), SHAPE, rng=3)
+
+
+def _interior(xs, ys, rs, shape, margin=3.0):
+    H, W = shape
+    return ((xs - rs > margin) & (ys - rs > margin)
+            & (xs + rs < W - 1 - margin) & (ys + rs < H - 1 - margin))
+
+
+# ---------------------------------------------------------------------------------------
+# round trips
+# ---------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("polarity", ["bright", "dark"])
+@pytest.mark.parametrize("noise, centre_tol, radius_tol", [
+    # targets of the issue on touching disks: centre RMS 0.1 px at 5 %, 0.25 px at 20 %
+    (0.05, 0.10, 0.20),
+    (0.20, 0.25, 0.25),
+])
+def test_round_trip_touching_disks(packing, polarity, noise, centre_tol, radius_tol):
+    xs, ys, rs = packing
+    img = render(xs, ys, rs, SHAPE, noise=noise, rng=7)
+    if polarity == "dark":
+        img = 1.0 - img
+    det = detect.disks(img, radius_range=(18, 30))  # polarity auto
+    ti, di = match(det, xs, ys, rs)
+    recall, precision = len(ti) / len(xs), len(ti) / max(len(det), 1)
+    # border-cut disks are included in recall; at most one miss in ~70 disks
+    assert recall >= 0.98 and precision >= 0.98, (recall, precision)
+    inner = _interior(xs[ti], ys[ti], rs[ti], SHAPE)
+    dx = det[schema.X].to_numpy()[di] - xs[ti]
+    dy = det[schema.Y].to_numpy()[di] - ys[ti]
+    dr = det[schema.R].to_numpy()[di] - rs[ti]
+    assert np.sqrt(np.mean(dx[inner] ** 2 + dy[inner] ** 2)) <= centre_tol
+    assert np.sqrt(np.mean(dr[inner] ** 2)) <= radius_tol
+    # border disks: kept, flagged, and still located to about a pixel
+    cut = ~_interior(xs[ti], ys[ti], rs[ti], SHAPE, margin=-0.5)
+    assert det[schema.BORDER].to_numpy()[di][cut].all()
+    assert np.sqrt(np.mean(dx[~inner] ** 2 + dy[~inner] ** 2)) <= 1.5
+
+
+def test_output_contract(packing):
+    xs, ys, rs = packing
+    det = detect.disks(render(xs, ys, rs, SHAPE, rng=1), radius_range=(18, 30))
+    assert tuple(det.columns) == schema.DISK_COLUMNS
+    assert det[schema.ID].tolist() == list(range(len(det)))
+    assert det[schema.BORDER].dtype == bool
+    assert ((det[schema.QUALITY] >= 0.3) & (det[schema.QUALITY] <= 1)).all()
+    assert ((det[schema.R] > 0.8 * 18 - 1) & (det[schema.R] < 1.2 * 30 + 1)).all()
+
+
+def test_polarity_auto_matches_explicit(packing):
+    xs, ys, rs = packing
+    img = 1.0 - render(xs, ys, rs, SHAPE, rng=2)
+    auto = detect.disks(img, radius_range=(18, 30))
+    dark = detect.disks(img, radius_range=(18, 30), polarity="dark")
+    pd.testing.assert_frame_equal(auto, dark)
+    # the wrong polarity fits the gaps' edges badly: far fewer good disks
+    bright = detect.disks(img, radius_range=(18, 30), polarity="bright")
+    assert len(bright) < 0.5 * len(dark)
+
+
+@pytest.mark.parametrize("shift", [(3, 0), (0, -5), (7, 11)])
+def test_integer_shift_equivariance(packing, shift):
+    xs, ys, rs = packing
+    big = render(xs + 20, ys + 20, rs, (SHAPE[0] + 40, SHAPE[1] + 40), noise=0.02, rng=4)
+    sx, sy = shift
+    a = big[20:-20, 20:-20]
+    b = big[20 - sy:big.shape[0] - 20 - sy, 20 - sx:big.shape[1] - 20 - sx]
+    da = detect.disks(a, radius_range=(18, 30))
+    db = detect.disks(b, radius_range=(18, 30))
+    # Disks whose neighbours are all well inside both crops see the same pixels and the
+    # same neighbours: their fits must agree up to the coarse stage's resampling grid and
+    # the contrast normalisation over the shifted crop (thousandths of a pixel). Nearer the
+    # border a neighbour can be cut in one crop only, which changes its contact model.
+    H, W = a.shape
+    m = 2 * 26.0 + 8  # a neighbour's far rim: 2 r_max + margin
+    x, y = da[schema.X], da[schema.Y]
+    far = ((x > m + max(sx, 0)) & (y > m + max(sy, 0))
+           & (x < W - 1 - m + min(sx, 0)) & (y < H - 1 - m + min(sy, 0)))
+    da = da[far]
+    assert len(da) >= 5
+    d, j = cKDTree(db[[schema.X, schema.Y]].to_numpy()).query(
+        da[[schema.X, schema.Y]].to_numpy() + [sx, sy])
+    dr = np.abs(db[schema.R].to_numpy()[j] - da[schema.R].to_numpy())
+    assert d.max() < 0.02 and dr.max() < 0.02
+
+
+# ---------------------------------------------------------------------------------------
+# single disks (hypothesis) and odd images
+# ---------------------------------------------------------------------------------------
+
+@settings(deadline=None, derandomize=True, max_examples=25)
+@given(x=st.floats(40, 60), y=st.floats(40, 60), r=st.floats(12, 30))
+def test_single_disk_subpixel(x, y, r):
+    img = render([x], [y], [r], (100, 100), blur=1.0, noise=0.0)
+    det = detect.disks(img, radius_range=(0.8 * r, 1.25 * r))
+    assert len(det) == 1
+    row = det.iloc[0]
+    # noise-free: centre to 0.03 px; radius within 0.15 px (the issue's 0.2 px RMS target;
+    # the steepest point of a blurred rim lies slightly inside it: ~-0.1 px at r = 12)
+    assert np.hypot(row[schema.X] - x, row[schema.Y] - y) < 0.03
+    assert abs(row[schema.R] - r) < 0.15
+    assert row[schema.QUALITY] > 0.9 and not row[schema.BORDER]
+
+
+@pytest.mark.parametrize("name, img", [
+    ("black", np.zeros((64, 64), np.float32)),
+    ("white", np.ones((64, 64), np.float32)),
+    ("nan", np.full((64, 64), np.nan, np.float32)),
+    ("1x1", np.ones((1, 1), np.float32)),
+    ("1xN", np.linspace(0, 1, 50, dtype=np.float32)[None, :]),
+    ("tiny range", (0.5 + 1e-9 * np.random.default_rng(0).random((64, 64))).astype(np.float32)),
+    ("noise", np.random.default_rng(1).random((128, 128)).astype(np.float32)),
+])
+def test_odd_images_do_not_raise(name, img):
+    det = detect.disks(img, radius_range=(10, 20))
+    assert tuple(det.columns) == schema.DISK_COLUMNS
+    # nothing disk-like in these: at most a stray low-confidence blob in pure noise
+    assert len(det) <= (2 if name == "noise" else 0)
+
+
+def test_nan_pixels_and_low_contrast_still_work():
+    img = render([50.0, 110.0], [60.0, 62.0], [22.0, 25.0], (120, 170), noise=0.002)
+    img = 0.5 + 0.01 * img  # 1 % of full scale of contrast
+    img[10:14, 40:80] = np.nan
+    det = detect.disks(img, radius_range=(18, 30))
+    assert len(det) == 2
+    assert np.allclose(np.sort(det[schema.R]), [22.0, 25.0], atol=0.3)
+
+
+def test_saturated_disks():
+    img = render([60.0], [60.0], [25.0], (120, 120), fg=1.6, bg=0.1, noise=0.01)
+    det = detect.disks(np.clip(img, 0, 1), radius_range=(18, 30))
+    assert len(det) == 1
+    assert abs(det[schema.X].iloc[0] - 60.0) < 0.3
+
+
+def test_roi_keeps_image_coordinates(packing):
+    xs, ys, rs = packing
+    img = render(xs, ys, rs, SHAPE, rng=5)
+    roi = (100, 50, 300, 250)
+    det = detect.disks(img, radius_range=(18, 30), roi=roi)
+    assert len(det) > 5
+    assert (det[schema.X] > roi[0] - 30).all() and (det[schema.X] < roi[2] + 30).all()
+    ti, di = match(det, xs, ys, rs)
+    assert len(ti) == len(det)  # every detection is a real disk, in image coordinates
+
+
+def test_prior_seeds_next_frame(packing):
+    xs, ys, rs = packing
+    first = detect.disks(render(xs, ys, rs, SHAPE, rng=8), radius_range=(18, 30))
+    moved = render(xs + 1.3, ys - 0.8, rs, SHAPE, rng=9)
+    nxt = detect.disks(moved, radius_range=(18, 30), prior=first)
+    ti, di = match(nxt, xs + 1.3, ys - 0.8, rs)
+    assert len(ti) >= 0.98 * len(xs) and len(ti) == len(nxt)
+
+
+def test_max_disks_keeps_best(packing):
+    xs, ys, rs = packing
+    img = render(xs, ys, rs, SHAPE, rng=6)
+    full = detect.disks(img, radius_range=(18, 30))
+    top = detect.disks(img, radius_range=(18, 30), max_disks=10)
+    assert len(top) == 10
+    assert top[schema.QUALITY].min() >= full[schema.QUALITY].nlargest(10).min() - 1e-12
+
+
+def test_bad_arguments_name_the_problem():
+    img = np.zeros((10, 10), np.float32)
+    with pytest.raises(ValueError, match="radius_range"):
+        detect.disks(img, radius_range=(30, 10))
+    with pytest.raises(ValueError, match="polarity"):
+        detect.disks(img, radius_range=(3, 10), polarity="sideways")
+    with pytest.raises(ValueError, match="image"):
+        detect.disks(np.zeros((2, 2, 2, 2)), radius_range=(3, 10))
+
+
+def test_radius_range_px():
+    assert detect.radius_range_px(5.0, 4.0) == (20.0, 20.0)
+    assert detect.radius_range_px((5.0, 7.5), 4.0) == (20.0, 30.0)
+    with pytest.raises(ValueError, match="px_per_mm"):
+        detect.radius_range_px(5.0, 0.0)
+    with pytest.raises(ValueError, match="radius_mm"):
+        detect.radius_range_px((7.0, 5.0), 4.0)
+
+
+# ---------------------------------------------------------------------------------------
+# the project's synthetic scenes (skipped while synthetic_images lacks scenes/render)
+# ---------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("noise, centre_tol", [
+    # the issue's targets on jammed bidisperse scenes (touching disks, blur 1 px)
+    (0.05, 0.10),
+    (0.20, 0.25),
+])
+def test_synthetic_images_jammed_targets(noise, centre_tol):
+    si = pytest.importorskip("synthetic_images")
+    if not hasattr(si, "make_scene") or not hasattr(si, "RenderOptions"):
+        pytest.skip("synthetic_images has no make_scene/RenderOptions yet")
+    sc = si.make_scene("jammed", n=200, radii=(20.0, 28.0), render=si.RenderOptions(
+        layout="paired", noise=noise, blur_sigma=1.0, polarity="dark", bit_depth=8), rng=1)
+    truth = sc.packing.disks
+    xs, ys, rs = (truth[c].to_numpy(float) for c in (schema.X, schema.Y, schema.R))
+    det = detect.disks(sc.rendered.particle, radius_range=(18, 30))
+    ti, di = match(det, xs, ys, rs)
+    # 99.5 % target: at most one miss or false disk in 200
+    assert len(ti) >= 0.995 * len(xs) and len(ti) >= 0.995 * len(det)
+    dx = det[schema.X].to_numpy()[di] - xs[ti]
+    dy = det[schema.Y].to_numpy()[di] - ys[ti]
+    dr = det[schema.R].to_numpy()[di] - rs[ti]
+    assert np.sqrt(np.mean(dx ** 2 + dy ** 2)) <= centre_tol
+    assert np.sqrt(np.mean(dr ** 2)) <= 0.2  # radius RMS target
+
+
+def test_chroma_is_zero_on_grey_and_positive_on_colour():
+    rgb = np.zeros((4, 4, 3), np.float32)
+    rgb[..., :] = 0.7                  # neutral back-light
+    rgb[1, 1] = (0.1, 0.6, 0.5)        # teal disk pixel
+    c = detect.chroma(rgb)
+    assert c.shape == (4, 4) and c.dtype == np.float32
+    assert c[0, 0] == 0.0 and abs(c[1, 1] - 0.5) < 1e-6
+    with pytest.raises(ValueError, match="rgb"):
+        detect.chroma(np.zeros((4, 4), np.float32))
