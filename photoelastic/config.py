@@ -36,7 +36,7 @@ def opt(default: Any = dataclasses.MISSING, doc: str = "", *, lo: float | None =
 # sections
 # --------------------------------------------------------------------------------
 
-Channel = Literal["grey", "red", "green", "blue"]
+Channel = Literal["grey", "red", "green", "blue", "chroma"]
 
 
 @dataclass
@@ -63,6 +63,9 @@ class DetectOptions:
     radius_mm: list[float] | None = opt(None, "[min, max] disk radius in mm (needs input.px_per_mm)")
     signal: Literal["auto", "particle", "fringe"] = opt(
         "auto", "image used to find disks: auto = the particle signal when the layout has one")
+    polarity: Literal["auto", "bright", "dark"] = opt(
+        "auto", "disks brighter or darker than the background in the detection image; auto "
+        "decides per frame (giving it saves ~20 % of detection time)")
     refine: bool = opt(True, "sub-pixel edge refinement of centres and radii")
     min_quality: float = opt(0.3, "drop candidates whose edge quality is below this", lo=0.0, hi=1.0)
 

@@ -43,7 +43,7 @@ import tifffile
 log = logging.getLogger(__name__)
 
 LAYOUTS = ("single", "channels", "paired")
-CHANNELS = ("grey", "red", "green", "blue")
+CHANNELS = ("grey", "red", "green", "blue", "chroma")
 POLARITIES = ("dark", "bright")
 
 # Extensions only decide which files of a folder or glob are *meant* as images (so a
@@ -502,6 +502,9 @@ def _channel(img: np.ndarray, name: str) -> np.ndarray:
     """One named channel of a native (H, W, 3) RGB image as (H, W) float32."""
     if name == "grey":
         return _grey(img)
+    if name == "chroma":  # colour saturation: coloured disks on a neutral back-light
+        f = to_float(img[:, :, :3])
+        return (f.max(axis=2) - f.min(axis=2)).astype(np.float32)
     return to_float(img[:, :, CHANNELS.index(name) - 1])
 
 
@@ -535,8 +538,9 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
         From :func:`list_frames`.
     layout : {"single", "channels", "paired"}
         How the two signals are stored (see the module docstring).
-    particle_channel, fringe_channel : {"grey", "red", "green", "blue"}
-        Channels of a colour image (layout "channels"); "grey" is the luma.
+    particle_channel, fringe_channel : {"grey", "red", "green", "blue", "chroma"}
+        Channels of a colour image (layout "channels"); "grey" is the luma, "chroma" the
+        colour saturation max(R, G, B) - min(R, G, B) (coloured disks on a white light).
     crosstalk : float in [0, 1]
         Layout "channels": fraction of the particle channel subtracted from the
         fringe channel; the result is clipped at 0.

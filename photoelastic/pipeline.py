@@ -167,6 +167,7 @@ def _stage_detect(st: FrameState) -> None:
     from . import detect
     st.disks = detect.disks(
         detection_image(st), radius_range=radius_range(st.cfg), refine=st.cfg.detect.refine,
+        polarity=st.cfg.detect.polarity,
         min_quality=st.cfg.detect.min_quality, roi=st.cfg.run.roi, prior=st.prior)
     if st.prior is not None and len(st.prior) and schema.TRACK in st.prior:
         from .tracking import link

@@ -110,6 +110,22 @@ def _current(out_dir: Path, ref, key: str, requested: tuple[str, ...]) -> dict |
     return info.get("summary")
 
 
+def check_runnable(cfg: Config) -> None:
+    """Options a run needs that the defaults cannot supply (raises ConfigError naming them)."""
+    from .config import ConfigError
+    from .pipeline import radius_range
+    try:
+        rr = radius_range(cfg)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if rr is None:
+        raise ConfigError("detect.radius_min: the disk radius range is required (radius_min and "
+                          "radius_max in px, or radius_mm with input.px_per_mm)")
+    if cfg.walls.mode == "config" and all(v is None for v in (
+            cfg.walls.left, cfg.walls.right, cfg.walls.top, cfg.walls.bottom)):
+        raise ConfigError("walls.mode: 'config' needs at least one of walls.left/right/top/bottom")
+
+
 def _remove_stale_parts(out: Path) -> None:
     """Temporary files a killed run left behind (never under a final name)."""
     for part in list(out.glob(".*.part")) + list(out.glob("*/.*.part")):
@@ -163,6 +179,7 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     """
     from .frames import list_frames
 
+    check_runnable(cfg)
     t_start = time.perf_counter()
     started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     out = Path(out_dir)

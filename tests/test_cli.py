@@ -30,7 +30,10 @@ def test_bad_flags_are_named(tmp_path, capsys, args, needle):
 
 
 def test_missing_input_is_a_usage_error(tmp_path, capsys):
-    assert main(["run", str(tmp_path / "nothing_here"), "-o", str(tmp_path / "o")]) == 2
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[detect]\nradius_min = 10\nradius_max = 20\n")
+    assert main(["run", str(tmp_path / "nothing_here"), "-o", str(tmp_path / "o"),
+                 "--config", str(cfg)]) == 2
     assert "nothing_here" in capsys.readouterr().err
 
 
@@ -47,3 +50,13 @@ def test_python_dash_m_entry_point():
     res = subprocess.run([sys.executable, "-m", "photoelastic", "--version"],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and res.stdout.startswith("photoelastic ")
+
+
+def test_missing_radius_range_is_named_before_any_work(tmp_path, capsys):
+    import numpy as np
+    import cv2
+    cv2.imwrite(str(tmp_path / "f.png"), np.zeros((8, 8), np.uint8))
+    out = tmp_path / "o"
+    assert main(["run", str(tmp_path / "f.png"), "-o", str(out)]) == 2
+    assert "detect.radius_min" in capsys.readouterr().err
+    assert not (out / "f").exists()

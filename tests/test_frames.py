@@ -625,3 +625,14 @@ def test_real_pegs_tiff_and_jpeg(real_dir):
     # two-colour light: the red (particle) and green (fringe) channels carry different images
     for frame in (tif, jpg):
         assert np.abs(frame.particle - frame.fringe).mean() > 0.05
+
+
+def test_chroma_channel_separates_coloured_disks_from_a_white_background(tmp_path):
+    import cv2
+    rgb = np.full((20, 30, 3), 240, np.uint8)      # neutral back-light
+    rgb[5:15, 5:15] = (40, 160, 120)               # a green disk: saturated colour
+    cv2.imwrite(str(tmp_path / "bf.png"), rgb[..., ::-1])
+    ref = list_frames([tmp_path / "bf.png"], layout="channels")[0]
+    fr = load_frame(ref, layout="channels", particle_channel="chroma", fringe_channel="grey")
+    assert fr.particle[0, 0] == 0.0
+    assert abs(fr.particle[10, 10] - 120 / 255) < 1e-6
