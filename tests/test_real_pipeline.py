@@ -1,0 +1,49 @@
+"""The whole pipeline on the real frames with the example configs in docs/examples.
+
+No ground truth exists for these frames: the checks are counts a person can verify on the
+overlays (docs/examples/README.md) and that every stage runs without failing."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from photoelastic import schema
+from photoelastic.config import load_config
+from photoelastic.runner import run
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
+
+# (example config, frame, plausible disk count range as counted by eye on the frame)
+CASES = [
+    ("pegs-step09", "pegs-step09/pegs2-Step09-0001.tif", (29, 29)),
+    ("pegs-step09", "pegs-step09/pegs-Step09-0001.jpg", (29, 29)),
+    ("incline-flow", "incline-flow/Rawimg.tif", (300, 650)),
+    pytest.param("brightfield-box", "brightfield-box/image.jpg", (38, 46), marks=pytest.mark.xfail(
+        strict=True, reason="white-light bright field: contact validation confirms 10 contacts "
+        "among 42 disks (the loaded right half has ~60 by eye); the spot statistic is built for "
+        "monochromatic fringes (docs/contacts.md)")),
+    ("bar-descent", "bar-descent/frame_150.jpg", (50, 70)),
+]
+
+
+@pytest.mark.real
+@pytest.mark.parametrize("example, frame, count", CASES)
+def test_real_frame_runs_every_stage(real_dir, tmp_path, example, frame, count):
+    cfg = load_config(EXAMPLES / f"{example}.toml")
+    res = run([str(real_dir / frame)], cfg, tmp_path, write_report=False)
+    assert res.exit_code == 0, res.rows
+    name = res.rows[0]["frame"]
+    info = json.loads((tmp_path / name / schema.FRAME_FILE).read_text())
+    assert info["status"] == "ok"
+    disks = pd.read_csv(tmp_path / name / schema.DISKS_FILE)
+    assert count[0] <= len(disks) <= count[1]
+    contacts = pd.read_csv(tmp_path / name / schema.CONTACTS_FILE)
+    valid = contacts[contacts[schema.VALID]]
+    assert len(valid) >= len(disks) // 2   # loaded packings: most disks carry load
+    fabric = pd.read_csv(tmp_path / name / schema.FABRIC_FILE)
+    assert set(fabric[schema.REGIME]) <= set(schema.REGIMES)
+    assert (tmp_path / name / schema.OVERLAY_FILE).is_file()
