@@ -198,3 +198,20 @@ def test_killed_run_leaves_no_half_written_file_and_resumes(scene_dir, tmp_path)
     assert res.exit_code == 0 and len(res.rows) == 12
     assert res.n_skipped >= 3
     assert not list(out.rglob("*.part"))
+
+
+def test_hostile_file_name_stays_inert_in_the_report(scene_dir, tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    evil = "<img src=x onerror=alert(1)>"
+    shutil.copy(_frames(scene_dir)[0], folder / f"{evil}.png")
+    out = tmp_path / "out"
+    cfg = _cfg(scene_dir, output={"outputs": ["disks", "overlay"]})
+    res = run([str(folder)], cfg, out)
+    assert res.exit_code == 0
+    html = (out / schema.REPORT_FILE).read_text()
+    assert evil not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
+    # every output stays inside OUT
+    inside = out.resolve()
+    for f in out.rglob("*"):
+        assert inside in f.resolve().parents or f.resolve() == inside
