@@ -37,6 +37,11 @@ th{background:#f3f3f3} td.num{text-align:right;font-variant-numeric:tabular-nums
 """
 
 
+_SUMMARY_COLUMNS = ("frame", "status", "error", "seconds", "n_disks", "n_contacts",
+                    "n_wall_contacts", "n_rattlers", "z_mean", "frac_hyperbolic", "frac_elliptic",
+                    "n_elliptic_clusters", "elliptic_cluster_max", "g2_mean")
+
+
 def _read_json(path: Path) -> dict | None:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
@@ -94,20 +99,24 @@ def _table(df: pd.DataFrame, *, max_rows: int = 500, row_class=None) -> str:
         rows.append(f'<tr class="{cls}">' + "".join(_cell(v) for v in r.to_numpy()) + "</tr>")
     more = (f'<p class="muted">{len(df) - max_rows} more rows in the CSV</p>'
             if len(df) > max_rows else "")
-    return f"<table><tr>{head}</tr>{''.join(rows)}</table>{more}"
+    return (f"<div style=\"overflow-x:auto\"><table><tr>{head}</tr>{''.join(rows)}</table>"
+            f"</div>{more}")
 
 
-def _anisotropy(fab: pd.DataFrame) -> np.ndarray:
+def _half_angle(fab: pd.DataFrame) -> np.ndarray:
+    """Characteristic half-angle theta (deg) of hyperbolic grains, tan theta = sqrt(|p2| / p1):
+    how anisotropic P is where it predicts chains (45 deg for traceless P)."""
     ok = fab[[schema.PXX, schema.PXY, schema.PYY]].notna().all(axis=1)
+    if schema.REGIME in fab:
+        ok &= fab[schema.REGIME] == schema.HYPERBOLIC
     f = fab[ok]
     if not len(f):
         return np.array([])
-    tr = f[schema.PXX] + f[schema.PYY]
-    dev = np.hypot(f[schema.PXX] - f[schema.PYY], 2 * f[schema.PXY])
-    # |p1 - p2| / (|p1| + |p2|): 0 isotropic, 1 fully deviatoric (e.g. traceless)
+    tr = (f[schema.PXX] + f[schema.PYY]).to_numpy()
+    dev = np.hypot((f[schema.PXX] - f[schema.PYY]).to_numpy(), 2 * f[schema.PXY].to_numpy())
     p1, p2 = (tr + dev) / 2, (tr - dev) / 2
-    denom = np.abs(p1) + np.abs(p2)
-    return np.where(denom > 0, np.abs(p1 - p2) / np.where(denom > 0, denom, 1), np.nan)
+    good = (p1 > 0) & (p2 < 0)
+    return np.degrees(np.arctan(np.sqrt(-p2[good] / p1[good])))
 
 
 def build_report(out_dir: str | Path) -> Path:
@@ -141,9 +150,9 @@ def build_report(out_dir: str | Path) -> Path:
     else:
         parts.append('<p class="muted">none</p>')
 
-    parts.append("<h2>Summary</h2>")
+    parts.append("<h2>Summary</h2><p class=\"muted\">every column is in summary.csv</p>")
     if summary is not None:
-        show = [c for c in summary.columns if not c.startswith("score_") and c not in ("page",)]
+        show = [c for c in _SUMMARY_COLUMNS if c in summary.columns]
         parts.append(_table(summary[show], row_class=lambda r: "failed"
                             if r.get("status") == schema.STATUS_FAILED else ""))
     parts.append(_scores_section(summary))
@@ -188,9 +197,11 @@ def _scores_section(summary: pd.DataFrame | None) -> str:
     if not cols:
         return "<h2>Scores</h2><p class=\"muted\">no frame was scored (no load points, or the " \
                "score output was not requested)</p>"
-    keep = ["frame"] + [c for c in cols if any(k in c for k in (
-        "scored", "reason", "f1", "skill", "frechet", "direction", "jaccard", "hyperbolic",
-        "tension", "coherence"))]
+    keep = ["frame"] + [c for c in cols if c.startswith(("score_scored", "score_reason",
+                                                        "score_f1_", "score_skill_",
+                                                        "score_frechet", "score_direction",
+                                                        "score_jaccard", "score_frac_hyp",
+                                                        "score_tension"))]
     return ("<h2>Scores (prediction and null baselines)</h2>"
             "<p class=\"muted\">F1 of the predicted characteristics against the observed chains; "
             "skill = (F1 - F1_null) / (1 - F1_null) for each null predictor.</p>"
@@ -244,12 +255,12 @@ def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list) -> str
             g2.append(pd.to_numeric(d[schema.G2], errors="coerce").to_numpy())
         f = _read_table(out / str(name), schema.FABRIC_FILE)
         if f is not None and schema.PXX in f:
-            aniso.append(_anisotropy(f))
+            aniso.append(_half_angle(f))
     if g2:
         plots.append(histogram("per-disk G^2", np.concatenate(g2), xlabel="G^2"))
     if aniso:
-        plots.append(histogram("P anisotropy |p1-p2|/(|p1|+|p2|)", np.concatenate(aniso),
-                               xlabel="anisotropy"))
+        plots.append(histogram("P anisotropy: characteristic half-angle (hyperbolic grains)",
+                               np.concatenate(aniso), xlabel="theta, degrees"))
     if not plots:
         return ""
     return "<h2>Plots</h2><div class=\"plots\">" + "".join(plots) + "</div>"
