@@ -117,8 +117,10 @@ class TraceOptions:
                                             "field")
     elliptic: Literal["stop", "straight"] = opt(
         "straight", "at an elliptic grain: stop, or continue straight and flag the crossing")
-    max_steps: int = opt(400, "largest number of steps per branch", lo=1)
-    step: float = opt(0.25, "ODE step for the smoothed field, disk diameters", lo=1e-3, hi=2.0)
+    max_steps: int = opt(400, "largest number of events per branch (grain crossings in grain "
+                         "mode, RK4 steps in field mode)", lo=1)
+    step: float = opt(0.25, "RK4 step for the smoothed field, disk diameters (grain mode is "
+                      "exact and has no step)", lo=1e-3, hi=2.0)
 
 
 @dataclass
