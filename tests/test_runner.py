@@ -215,3 +215,19 @@ def test_hostile_file_name_stays_inert_in_the_report(scene_dir, tmp_path):
     inside = out.resolve()
     for f in out.rglob("*"):
         assert inside in f.resolve().parents or f.resolve() == inside
+
+
+def test_parquet_tables_when_asked(scene_dir, tmp_path):
+    pytest.importorskip("pyarrow", reason="pyarrow is in the test extras")
+    cfg = _cfg(scene_dir, output={"outputs": ["disks", "contacts", "fabric"],
+                                  "table_format": "parquet"})
+    res = run([str(_frames(scene_dir)[0])], cfg, tmp_path / "out")
+    assert res.exit_code == 0
+    folder = tmp_path / "out" / _frames(scene_dir)[0].stem
+    disks = pd.read_parquet(folder / "disks.parquet")
+    assert set(schema.DISK_COLUMNS) <= set(disks.columns) and len(disks) > 10
+    assert not (folder / schema.DISKS_FILE).exists()
+    info = json.loads((folder / schema.FRAME_FILE).read_text())
+    assert "disks.parquet" in info["outputs"]
+    again = run([str(_frames(scene_dir)[0])], cfg, tmp_path / "out")  # resume sees parquet files
+    assert again.n_skipped == 1
