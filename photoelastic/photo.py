@@ -415,7 +415,9 @@ def contact_columns(contacts, disks, g2: np.ndarray, *, probe: float = 0.2):
     disk's equivalent diametric load F is split over its contacts as
     ``2 F w_k / sum(w)``, with w_k the disk's own probe G^2 at contact k (a diametric
     disk gives F to each of its two contacts); a contact's force is the mean of its
-    disks' shares. This is a magnitude estimate, not a vector force.
+    disks' shares (equal shares ``2 F / n`` when all of a disk's probes read zero, e.g. a
+    clipped frame). This is a magnitude estimate, not a vector force; it is NaN only where
+    the disk forces are.
 
     Parameters
     ----------
@@ -448,14 +450,24 @@ def contact_columns(contacts, disks, g2: np.ndarray, *, probe: float = 0.2):
     pr = probe * np.minimum(ri, rj)
     gi = np.full(n, np.nan)
     gj = np.full(n, np.nan)
-    for p in np.unique(pr):
-        m = pr == p
-        gi[m] = contact_g2(g2, d.loc[i[m], schema.X].to_numpy(float),
-                           d.loc[i[m], schema.Y].to_numpy(float), xc[m], yc[m], probe=p)
-        mj = m & is_disk
-        if mj.any():
-            gj[mj] = contact_g2(g2, d.loc[j[mj], schema.X].to_numpy(float),
-                                d.loc[j[mj], schema.Y].to_numpy(float), xc[mj], yc[mj], probe=p)
+    xi_, yi_ = d.loc[i, schema.X].to_numpy(float), d.loc[i, schema.Y].to_numpy(float)
+    jj = np.where(is_disk, j, i)
+    xj_, yj_ = d.loc[jj, schema.X].to_numpy(float), d.loc[jj, schema.Y].to_numpy(float)
+    # disc_mean's kernel holds the pixels with dx^2 + dy^2 <= rad^2 (integers), so probes
+    # with the same floor(rad^2) share one filtered image: one filter2D per group, not per
+    # contact (radii vary continuously); each probe keeps its own inset (probe + 1 px)
+    key = np.floor(np.maximum(pr, 0.5) ** 2)
+    for kval in np.unique(key):
+        m = key == kval
+        rep = float(np.maximum(pr[m], 0.5).max())
+        for xs, ys, sel, dst in ((xi_, yi_, m, gi), (xj_, yj_, m & is_disk, gj)):
+            if not sel.any():
+                continue
+            dx, dy = xs[sel] - xc[sel], ys[sel] - yc[sel]
+            dd = np.hypot(dx, dy)
+            dd = np.where(dd > 0, dd, 1.0)
+            inset = pr[sel] + 1.0
+            dst[sel] = disc_mean(g2, xc[sel] + inset * dx / dd, yc[sel] + inset * dy / dd, rep)
     out[schema.G2] = np.where(is_disk, np.fmin(gi, gj), gi)
     if schema.FORCE in disks.columns:
         ends = np.concatenate([i, j[is_disk]])
@@ -463,9 +475,13 @@ def contact_columns(contacts, disks, g2: np.ndarray, *, probe: float = 0.2):
         w = np.where(np.isfinite(w) & (w > 0), w, 0.0)
         uniq, inv = np.unique(ends, return_inverse=True)
         tot = np.bincount(inv, w, minlength=uniq.size)
+        cnt = np.bincount(inv, minlength=uniq.size)
         fdisk = d.loc[uniq, schema.FORCE].to_numpy(float)
+        # a disk whose probes all read G^2 = 0 (flat: unloaded or clipped) carries no
+        # information on the split: equal shares, the limit of equal weights
         with np.errstate(invalid="ignore", divide="ignore"):
-            share = np.where(tot[inv] > 0, 2.0 * fdisk[inv] * w / tot[inv], np.nan)
+            share = np.where(tot[inv] > 0, 2.0 * fdisk[inv] * w / tot[inv],
+                             2.0 * fdisk[inv] / cnt[inv])
         si = share[:n]
         sj = np.full(n, np.nan)
         sj[is_disk] = share[n:]

@@ -170,7 +170,9 @@ def build_report(out_dir: str | Path) -> Path:
         href = quote(f"{name}/{schema.OVERLAY_FILE}")
         img = (f'<a href="{href}"><img alt="overlay of {label}" src="{uri}"></a>' if uri
                else '<div class="muted">no overlay</div>')
-        parts.append(f'<div class="thumb">{img}<div>{label} ({escape(str(status))})</div></div>')
+        src = escape(str(infos.get(name, {}).get("path", "")))
+        parts.append(f'<div class="thumb">{img}<div title="{src}">{label} '
+                     f'({escape(str(status))})<br><span class="muted">{src}</span></div></div>')
     parts.append("</div>")
     cfg = run.get("config")
     if cfg is not None:
