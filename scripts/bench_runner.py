@@ -5,8 +5,8 @@ Usage: python scripts/bench_runner.py [--frames 8] [--n 440] [--work DIR]
 
 Writes a folder of ~4-megapixel synthetic frames (one jammed packing of --n bidisperse disks,
 r = 40/55 px, drifting between frames, with a point load), then on this machine:
-  1. runs the whole pipeline with --jobs 1 and --jobs 2 (fresh output folders) and reports the
-     throughput ratio;
+  1. runs the whole pipeline with --jobs 1 and --jobs 2 (fresh output folders; one thread per
+     process for OpenCV and BLAS in both) and reports the throughput ratio;
   2. orchestration overhead of the --jobs 1 run: wall time minus the sum of every frame's stage
      timings (frame.json, decoding included), as a fraction of the wall time, with and without
      building the report;
@@ -16,15 +16,21 @@ All figures of one invocation come from one run, so their ratios are comparable.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import platform
-import shutil
-import sys
-import tempfile
-import time
-from pathlib import Path
+
+# one thread for BLAS/OpenMP in this process too (set before numpy loads), so that --jobs 1 and
+# --jobs 2 compare one core against two; the pool's workers are single-threaded as well
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import shutil  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -61,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
                         render=RenderOptions(layout="channels", noise=0.05))
     import cv2
     import numpy as np
+    cv2.setNumThreads(1)
     shape = cv2.imread(str(scene / "frame_0000.png")).shape
     print(f"machine: {platform.platform()}, {os.cpu_count()} cpus, python "
           f"{platform.python_version()}, numpy {np.__version__}, opencv {cv2.__version__}")
