@@ -23,6 +23,16 @@ Chains from a load (``observed_chains``)
       branch stops when no candidate is left. Disks taken by one branch of a load are
       not used by its other branch (the branches of different loads may share disks).
     * Branches that reach ``min_grains`` grains, the load disk included, are kept.
+    * Boundary: a chain ends at a grain with a valid wall contact ahead of it (within the
+      cone of the chain direction), since the wall takes its force (``stop_at_walls``).
+
+    Options beyond Peters' rule (off by default): ``strength="force"`` ranks candidates by
+    the calibrated force column (G^2 r^2 without one) instead of G^2, since in a
+    bidisperse packing a large disk shows about half the G^2 of a small one under the same
+    load; ``select="aligned"`` takes the highest ``strength x (1 + cos turn) / 2``;
+    ``min_ratio`` > 0 admits only candidates carrying at least that fraction of the
+    median strength of the chain so far (a chain is a path of comparable forces; the load
+    leaving a chain's end lights its neighbours at a fraction of it).
 
 Overview (``network_chains``)
     Without a load: every quasi-linear chain of the strong network, seeded from the
@@ -142,42 +152,99 @@ def _load_disk(row, ids, xy, r) -> int | None:
     return int(ids[int(np.argmin(dist))]) if len(ids) else None
 
 
-def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory):
+def _wall_points(contacts: pd.DataFrame | None, pos: dict) -> dict[int, list[np.ndarray]]:
+    """Per disk position: the points (x, y) px of its valid wall contacts (wall rows: j < 0)."""
+    out: dict[int, list[np.ndarray]] = {}
+    if contacts is None or len(contacts) == 0 or schema.J not in contacts:
+        return out
+    c = contacts
+    keep = np.asarray(c[schema.J], dtype=np.int64) < 0
+    if schema.VALID in c.columns:
+        keep &= c[schema.VALID].fillna(False).astype(bool).to_numpy()
+    for i, x, y in zip(np.asarray(c[schema.I])[keep], np.asarray(c[schema.X], float)[keep],
+                       np.asarray(c[schema.Y], float)[keep]):
+        p = pos.get(int(i))
+        if p is not None and np.isfinite(x) and np.isfinite(y):
+            out.setdefault(p, []).append(np.array([x, y]))
+    return out
+
+
+def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="strongest",
+          min_ratio=0.0, walls=None):
     """Extend ``start`` (load disk, first link) greedily through free strong neighbours.
 
     A candidate link must make an angle of at most the cone with the chain direction
-    (from the grain ``memory`` links back to the current one); the strongest candidate
-    (highest G^2, then lowest index) is taken. (A depth-first search for the longest
-    admissible path was tried and recovered planted chains worse: it wanders through
-    the strong neighbours of a chain.)
+    (from the grain ``memory`` links back to the current one) and, with ``min_ratio`` > 0,
+    the candidate's strength must be at least ``min_ratio`` x the median strength of the
+    chain's grains after the load disk. ``select = "strongest"`` takes the highest
+    strength (then lowest index; Peters); ``"aligned"`` the highest
+    ``strength x (1 + cos turn) / 2``. The chain stops at a grain touching a wall it runs
+    into (``walls``: the grain's wall contact points; the direction towards one is within
+    the cone of the chain direction): the wall takes the chain's force there. (A
+    depth-first search for the longest admissible path was tried and recovered planted
+    chains worse: it wanders through the strong neighbours of a chain.)
     """
     def options(path, taken):
         cur, back = path[-1], path[max(len(path) - 1 - memory, 0)]
         dirn = _unit(xy[cur] - xy[back])
-        out = [n for n in nbrs[cur] if strong[n] and n not in taken
-               and _unit(xy[n] - xy[cur]) @ dirn >= cos_cone - 1e-12]
-        return sorted(set(out), key=lambda n: (-gkey[n], n))
+        floor = min_ratio * float(np.median(gkey[path[1:]])) if min_ratio > 0 else -np.inf
+        out = []
+        for n in set(nbrs[cur]):
+            if not strong[n] or n in taken or gkey[n] < floor:
+                continue
+            c = float(_unit(xy[n] - xy[cur]) @ dirn)
+            if c >= cos_cone - 1e-12:
+                score = gkey[n] * (1.0 + c) / 2.0 if select == "aligned" else gkey[n]
+                out.append((-score, n))
+        return [n for _, n in sorted(out)]
+
+    def at_wall(path):
+        if not walls or path[-1] not in walls or len(path) < 2:
+            return False
+        cur, back = path[-1], path[max(len(path) - 1 - memory, 0)]
+        dirn = _unit(xy[cur] - xy[back])
+        return any(_unit(w - xy[cur]) @ dirn >= cos_cone - 1e-12 for w in walls[cur])
 
     path = list(start)
     taken = set(used) | set(path)
-    while True:
+    while not at_wall(path):
         opt = options(path, taken)
         if not opt:
             return path
         path.append(opt[0])
         taken.add(opt[0])
+    return path
+
+
+def _strength(disks: pd.DataFrame, g: np.ndarray, strength: str) -> np.ndarray:
+    """Per-disk key that ranks candidates: G^2, or the calibrated force (``force`` column;
+    G^2 r^2 where it is missing, the scaling G^2 ~ F / R^2 of docs/photo_and_chains.md)."""
+    if strength == "g2":
+        return g
+    r = np.asarray(disks[schema.R], float) if schema.R in disks.columns else np.ones(len(g))
+    proxy = g * r * r
+    if schema.FORCE in disks.columns:
+        f = np.asarray(disks[schema.FORCE], dtype=np.float64)
+        if np.isfinite(f).any():
+            # the proxy in the force's units, matched on the disks that have both
+            both = np.isfinite(f) & np.isfinite(proxy) & (proxy > 0)
+            scale = float(np.median(f[both] / proxy[both])) if both.any() else 1.0
+            return np.where(np.isfinite(f), f, proxy * scale)
+    return proxy
 
 
 def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: pd.DataFrame,
                     *, k: float = 0.0, cone_deg: float = 45.0, min_grains: int = 3,
-                    memory: int = 1) -> pd.DataFrame:
+                    memory: int = 1, strength: str = "g2", select: str = "strongest",
+                    min_ratio: float = 0.0, stop_at_walls: bool = True) -> pd.DataFrame:
     """Force chains grown through the strong network from each load disk.
 
     Parameters
     ----------
     disks : DataFrame with id, x, y (px), g2 (and optionally r, used to find the load
-        disk when ``loads.disk`` is missing or -1).
-    contacts : DataFrame i, j, x, y, kind (+ valid): only valid disk-disk rows link grains.
+        disk when ``loads.disk`` is missing or -1, and force, see ``strength``).
+    contacts : DataFrame i, j, x, y, kind (+ valid): only valid disk-disk rows link grains;
+        valid wall rows (j < 0, x, y the contact point) end chains that run into a wall.
     loads : DataFrame load, x, y, fx, fy, disk (px; any force units, only the direction
         is used).
     k : strong-network threshold, ``g2 > mean + k std``.
@@ -189,6 +256,20 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
         at the grain scale (successive links turn by up to ~80 deg), which Peters'
         45 deg rule cannot follow; ``cone_deg=90, memory=3`` (only forward progress
         along the chain's 3-link direction) follows them (docs/photo_and_chains.md).
+    strength : what ranks the admissible strong neighbours: ``"g2"`` (default, Peters:
+        the brightest) or ``"force"``: the calibrated ``force`` column when present (else
+        G^2 r^2): in a bidisperse packing a large disk carries the same load with about
+        half the G^2 of a small one, so G^2 favours small side disks over large chain disks.
+        The strong network itself is always defined by G^2.
+    select : ``"strongest"`` (default): the admissible neighbour of highest strength;
+        ``"aligned"``: the highest ``strength x (1 + cos turn) / 2`` (turn = angle of the
+        link to the chain direction), which prefers the straighter of comparable grains.
+    min_ratio : > 0: a neighbour qualifies only when its strength is at least this
+        fraction of the median strength of the chain's grains after the load disk (a
+        chain is a path of comparable forces; the load that leaves a chain's end lights
+        its neighbours at a fraction of it). 0 (default) is Peters' rule.
+    stop_at_walls : a chain ends at a grain with a valid wall contact that lies within
+        the cone ahead (the wall takes the force); default True.
 
     Returns
     -------
@@ -201,6 +282,13 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
         raise ValueError(f"observed_chains: min_grains must be >= 1, got {min_grains}")
     if memory < 1:
         raise ValueError(f"observed_chains: memory must be >= 1, got {memory}")
+    if strength not in ("g2", "force"):
+        raise ValueError(f"observed_chains: strength must be 'g2' or 'force', got {strength!r}")
+    if select not in ("strongest", "aligned"):
+        raise ValueError(f"observed_chains: select must be 'strongest' or 'aligned', got "
+                         f"{select!r}")
+    if not 0.0 <= min_ratio <= 1.0:
+        raise ValueError(f"observed_chains: min_ratio must be in [0, 1], got {min_ratio}")
     if schema.G2 not in disks.columns:
         raise ValueError("observed_chains: disks has no 'g2' column (run photo.disk_g2 first)")
     if len(disks) == 0 or loads is None or len(loads) == 0:
@@ -218,8 +306,10 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
             continue
         nbrs[pa].append(pb)
         nbrs[pb].append(pa)
+    walls = _wall_points(contacts, pos) if stop_at_walls else None
     cos_cone = np.cos(np.radians(cone_deg))
-    gkey = np.where(np.isfinite(g), g, -np.inf)
+    key = _strength(disks, g, strength)
+    gkey = np.where(np.isfinite(key), key, -np.inf)
 
     rows = []
     chain_id = 0
@@ -245,7 +335,8 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
         for name in (schema.BRANCH_PLUS, schema.BRANCH_MINUS):
             if name not in firsts:
                 continue
-            path = _grow(xy, gkey, strong, nbrs, [p0, firsts[name]], used, cos_cone, memory)
+            path = _grow(xy, gkey, strong, nbrs, [p0, firsts[name]], used, cos_cone, memory,
+                         select=select, min_ratio=min_ratio, walls=walls)
             used.update(path)
             if len(path) < min_grains:
                 continue

@@ -954,46 +954,87 @@ def _project(points: np.ndarray, curve: np.ndarray):
     return dist[rows, k], s0[k] + t[rows, k] * ln[k], tan
 
 
-def _walk_chain(curve, p, r, dist, s, tan, nbrs, deg, *, width, max_turn=45.0) -> np.ndarray:
+def _walk_chain(curve, p, r, dist, s, tan, nbrs, deg, *, width, max_turn=45.0,
+                stop=None, avoid=frozenset(), ahead=None) -> np.ndarray:
     """Disks along a curve, contiguous through contacts, ordered from the curve's start.
 
-    Starts at the disk nearest the curve's first point. Each step goes to an unvisited
-    contact neighbour whose link direction lies within ``max_turn`` degrees of the curve's
-    local direction and of the previous link (Peters et al.'s quasi-linear rule) and whose
-    centre is within r + width of the curve; among those, the one with the smallest
-    dist / r + (1 - cos(link, curve)). If none qualifies the limits are relaxed once to
-    1.5 x max_turn; then the walk stops (so chains are always connected through contacts).
+    A path through the contact network from the disk nearest the curve's first point:
+    every next disk lies further along the curve (larger arc length ``s`` of its foot),
+    has its centre within r + ``width`` of the curve and is not in ``avoid`` (other
+    chains' disks); successive links turn by at most ``max_turn`` degrees (Peters et
+    al.'s quasi-linear rule) and make at most 90 deg with the curve's local direction.
+    Each link costs ``(1 - cos(link, curve)) + dist / (2 r)`` (alignment with the curve's
+    direction at the foot of the link's midpoint, then closeness of the new centre to
+    the curve). Among the admissible paths it takes the cheapest one that ends at a disk
+    for which ``stop`` is true (touching a wall) within 2 r of the curve's end, so the
+    chain hands its force to the wall the curve runs into; when no admissible path gets
+    there, the one that gets furthest along the curve (then the cheapest). Since ``s``
+    grows along a path, paths are found exactly by dynamic programming over directed
+    links in order of ``s``. With ``ahead`` (the load direction at the start disk) the
+    first link must point into the load's half-space (link . ahead > 0). Returns disk
+    indices (the start alone when no link qualifies).
     """
     has = np.flatnonzero(deg > 0)
     if not len(has):
         return np.zeros(0, int)
     d0 = np.hypot(p[has, 0] - curve[0, 0], p[has, 1] - curve[0, 1]) - r[has]
-    cur = int(has[np.argmin(d0)])
-    path = [cur]
-    seen = {cur}
-    prev = None
-    while True:
-        best = None
-        for limit in (max_turn, 1.5 * max_turn):
-            cmin = np.cos(np.radians(limit))
-            scored = []
-            for k in nbrs[cur]:
-                if k in seen or dist[k] >= r[k] + width:
-                    continue
-                e = p[k] - p[cur]
-                e = e / np.hypot(*e)
-                ct = float(e @ tan[cur])
-                if ct < cmin or (prev is not None and float(e @ prev) < cmin):
-                    continue
-                scored.append((dist[k] / r[k] + (1.0 - ct), k, e))
-            if scored:
-                best = min(scored, key=lambda t: t[0])
-                break
-        if best is None:
-            return np.array(path, dtype=int)
-        _, cur, prev = best
-        path.append(int(cur))
-        seen.add(int(cur))
+    start = int(has[np.argmin(d0)])
+    cmin = np.cos(np.radians(max_turn)) - 1e-12
+    s_end = float(np.sum(np.hypot(*np.diff(curve, axis=0).T)))
+    ok_disk = dist < r + width
+    ok_disk[list(avoid)] = False
+    # directed links a -> b that may be part of a chain
+    links = [(a, b) for a in range(len(p)) for b in nbrs[a]
+             if ok_disk[b] and s[b] > s[a] and (a == start or ok_disk[a])]
+    if not links:
+        return np.array([start], dtype=int)
+    la = np.array([a for a, _ in links])
+    lb = np.array([b for _, b in links])
+    e = p[lb] - p[la]
+    e = e / np.hypot(e[:, 0], e[:, 1])[:, None]
+    _, _, tt = _project(0.5 * (p[la] + p[lb]), curve)
+    ct = np.sum(e * tt, axis=1)
+    keep = ct > 0.0
+    if ahead is not None:   # a chain fed by a load leaves its first disk into the load's half-space
+        keep &= (la != start) | (e @ np.asarray(ahead, float) > 0.0)
+    la, lb, e, ct = la[keep], lb[keep], e[keep], ct[keep]
+    cost = (1.0 - ct) + dist[lb] / (2.0 * r[lb])
+    out_of: dict[int, list[int]] = {}
+    for q, a in enumerate(la):
+        out_of.setdefault(int(a), []).append(q)
+    best = np.full(len(la), np.inf)
+    back = np.full(len(la), -1)
+    for q in out_of.get(start, []):
+        best[q] = cost[q]
+    # process links in order of their end's s: a link's successors end further along
+    order = np.argsort(s[lb], kind="stable")
+    for q in order:
+        if not np.isfinite(best[q]):
+            continue
+        for q2 in out_of.get(int(lb[q]), []):
+            if e[q] @ e[q2] < cmin:
+                continue
+            c2 = best[q] + cost[q2]
+            if c2 < best[q2]:
+                best[q2], back[q2] = c2, q
+    reached = np.flatnonzero(np.isfinite(best))
+    if not len(reached):
+        return np.array([start], dtype=int)
+    if stop is not None:
+        goal = reached[stop[lb[reached]] & (s_end - s[lb[reached]] < 2.0 * r[lb[reached]])]
+    else:
+        goal = reached[:0]
+    if len(goal):
+        q = int(goal[np.argmin(best[goal])])
+    else:
+        far = s[lb[reached]]
+        top = reached[far >= far.max() - 1e-9]
+        q = int(top[np.argmin(best[top])])
+    path = []
+    while q >= 0:
+        path.append(int(lb[q]))
+        q = int(back[q])
+    return np.array([start] + path[::-1], dtype=int)
 
 
 def contact_geometry(packing: Packing):
@@ -1024,30 +1065,47 @@ def contact_geometry(packing: Packing):
     return ci, cj, nvec, tvec, arm_i, arm_j
 
 
-def plant_chains(packing: Packing, curves, *, chain_force: float = 1.0,
+#: default chain force, N: with the renderer defaults (f_sigma = 100 N/m, 10^4 px/m) a
+#: diametric load of 0.15 N puts the centre fringe order 4F/(pi R f_sigma) of an r = 20 px
+#: disk at 0.95 and of an r = 28 px disk at 0.68, inside the linear G^2 range of
+#: photoelastic.calibration (0.17-1.32 and 0.19-1.86 orders, blur 1 px) and well below the
+#: G^2 peak (1.9 and 2.3 orders), so G^2 ranks chain disks by their load.
+CHAIN_FORCE = 0.15
+
+
+def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
                  background: float = 0.05, width: float | None = None, rng=None,
-                 chain_weight: float = 100.0, max_turn: float = 60.0) -> Packing:
-    """Plant force chains along curves: strong forces on the disks the curves cross.
+                 chain_weight: float = 100.0, max_turn: float = 45.0,
+                 link_forces: bool = True) -> Packing:
+    """Plant force chains along curves: strong forces on a contact path that follows each.
 
     Parameters
     ----------
     packing : a packing with contacts (jammed or lattice).
     curves : list of (M, 2) arrays of (x, y) px; the first point is at the load.
-    chain_force : N, force carried along each chain (and its load at the first disk).
-    background : weak random compressive forces on all other contacts, in units of
-        ``chain_force`` (normal component uniform in [0.5, 1.5] x that, tangential gaussian
-        0.2 x that).
-    width : px; the chain is walked through contacts from the disk nearest the curve's
-        start, each step to a touching neighbour that the curve passes within ``width``
-        of (centre within r + width of the curve; default the mean r: with 0.5 r chains
-        in bidisperse jammed packings end after ~5 disks), along the curve (see
-        ``_walk_chain``); chains are always connected through truth contacts.
-    max_turn : degrees; largest angle of a link to the curve direction and to the
-        previous link (relaxed once to 1.5 x; the chain stops when no link qualifies).
-    chain_weight : weight of the chain contacts in the balancing least squares (how much
-        more it costs to change a chain force than a background force next to a chain;
-        background weights grow as 1 + (distance to the nearest chain disk / 2 r)^4, so
-        the balancing stays near the chains and far contacts keep their weak forces).
+    chain_force : N, force carried along each chain (and its load at the first disk); a
+        float, or one value per curve. Default :data:`CHAIN_FORCE` (linear G^2 range of the
+        renderer defaults).
+    background : weak random compressive forces on all other contacts, in units of the
+        mean chain force (normal component uniform in [0.5, 1.5] x that, tangential
+        gaussian 0.2 x that).
+    width : px; each chain is a contact path from the disk nearest the curve's start
+        through disks further along the curve with their centres within r + ``width`` of
+        it (default the mean r), the cheapest in alignment with the curve's local direction
+        and closeness to it, preferably ending at a wall the curve runs into (see
+        ``_walk_chain``); its first link points into the half-space of its load.
+    max_turn : degrees; largest turn between successive links (Peters et al.'s
+        quasi-linear chain rule; 45 deg); links also make < 90 deg with the curve.
+    chain_weight : weight of the chain contacts' normal forces in the balancing least
+        squares (how much more it costs to change a chain force than a background force
+        next to a chain; background weights grow as 1 + (distance to the nearest chain
+        disk / 2 r)^4, so the balancing stays near the chains and far contacts keep their
+        weak forces). The chain contacts' tangential forces cost as much as a background
+        force: a chain disk whose links turn takes up most of the turn by friction on its
+        own chain contacts instead of loading its neighbours.
+    link_forces : chain contacts start with ``chain_force`` along the link (a normal force
+        between the two centres; default). False: along the curve's local direction (the
+        earlier behaviour; tangential components up to chain_force sin(max_turn)).
 
     Returns
     -------
@@ -1056,11 +1114,13 @@ def plant_chains(packing: Packing, curves, *, chain_force: float = 1.0,
     the new forces; loads = the packing's loads plus one load per chain at its first disk
     (along the curve, acting through the centre; chains starting at one disk share one
     load, the sum). The ``chain`` label of a disk on several curves is the first curve's.
-    Chain contacts (between successive chain disks) start at ``chain_force`` along the local curve direction; then every disk is balanced in
-    force and torque by the weighted minimal change of all contact forces (normal and
-    tangential). Without walls a reaction load at each chain's last disk closes the
-    balance (along the curve, adjusted by the least change that balances all loads in
-    force and torque).
+    Every disk is balanced in force and torque by the weighted minimal change of all
+    contact forces (normal and tangential) from their starting values. Without walls a
+    reaction load at each chain's last disk closes the balance (along the curve, adjusted
+    by the least change that balances all loads in force and torque). ``info`` holds
+    ``chain_members`` (disk ids per curve), ``frac_tensile`` (contacts pulling, fn < 0)
+    and ``frac_sliding`` (|ft| > 0.5 fn) of the result: the least squares enforces neither
+    compression nor Coulomb's cone (docs/photo_and_chains.md gives measured fractions).
     """
     g = _rng(rng)
     d = packing.disks
@@ -1069,34 +1129,58 @@ def plant_chains(packing: Packing, curves, *, chain_force: float = 1.0,
     r = d[schema.R].to_numpy(float)
     if width is None:
         width = float(r.mean())
+    curves = list(curves)
+    forces = np.broadcast_to(np.asarray(chain_force, float), (len(curves),)) if curves else \
+        np.zeros(0)
+    if np.any(~(forces > 0)):
+        raise ValueError(f"plant_chains: chain_force must be > 0, got {chain_force}")
+    f_scale = float(forces.mean()) if len(forces) else 1.0
     c = packing.contacts.reset_index(drop=True)
     ci, cj, nvec, tvec, arm_i, arm_j = contact_geometry(Packing(d, c, packing.walls,
                                                                 packing.box, packing.loads))
     nc = len(c)
     deg = np.bincount(ci, minlength=n) + np.bincount(cj[cj >= 0], minlength=n)
+    at_wall = np.zeros(n, bool)
+    at_wall[ci[cj < 0]] = True
     pair_row = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(ci, cj)) if b >= 0}
     nbrs: list[list[int]] = [[] for _ in range(n)]
     for a, b in pair_row:
         nbrs[a].append(b)
         nbrs[b].append(a)
-    bg = background * chain_force
+    bg = background * f_scale
     mag = g.uniform(0.5, 1.5, nc) * bg
     fn0 = mag.copy()
     ft0 = g.normal(0.0, 0.2, nc) * bg
-    weight = np.ones(nc)
+    w_n = np.ones(nc)
+    is_chain = np.zeros(nc, bool)
     chain = np.full(n, -1, dtype=np.int64)
     chain_order = np.full(n, -1, dtype=np.int64)
     loads = [packing.loads] if len(packing.loads) else []
     new_loads = []
     has_walls = bool((cj < 0).any())
     ends: set[int] = set()
+    members_out = []
+    proj, feed = [], {}
     for ic, curve in enumerate(curves):
         curve = np.asarray(curve, float)
         if curve.ndim != 2 or curve.shape[1] != 2 or len(curve) < 2:
             raise ValueError(f"plant_chains: curves[{ic}] must be an (M, 2) array, M >= 2")
         dist, s, tan = _project(p, curve)
+        has = np.flatnonzero(deg > 0)
+        first = int(has[np.argmin(np.hypot(*(p[has] - curve[0]).T) - r[has])]) if len(has) \
+            else -1
+        proj.append((curve, dist, s, tan, first))
+        if first >= 0:   # the load on a start disk: the sum of its chains' initial pushes
+            feed[first] = feed.get(first, np.zeros(2)) + float(forces[ic]) * tan[first]
+    for ic, (curve, dist, s, tan, first) in enumerate(proj):
+        fc = float(forces[ic])
+        avoid = frozenset(int(m) for ms in members_out for m in ms[1:])
+        ahead = feed.get(first)
         members = _walk_chain(curve, p, r, dist, s, tan, nbrs, deg, width=width,
-                              max_turn=max_turn)
+                              max_turn=max_turn, stop=at_wall if has_walls else None,
+                              avoid=avoid, ahead=ahead if ahead is not None and
+                              np.hypot(*ahead) > 0 else None)
+        members_out.append([int(m) for m in members])
         if not len(members):
             log.warning("plant_chains: curve %d crosses no disk with contacts", ic)
             continue
@@ -1104,24 +1188,22 @@ def plant_chains(packing: Packing, curves, *, chain_force: float = 1.0,
         chain[members[free]] = ic
         chain_order[members[free]] = np.flatnonzero(free)
         first = members[0]
-        t0 = tan[first]
-        new_loads.append((first, chain_force * t0))
+        new_loads.append((first, fc * tan[first]))
         for a, b in zip(members[:-1], members[1:]):
-            key = (min(a, b), max(a, b))
-            k = pair_row.get(key)
-            if k is None:
-                continue
-            mid = 0.5 * (p[a] + p[b])
-            _, _, tt = _project(mid[None], curve)
-            fvec_b = chain_force * tt[0]            # force on b (further along) by a
-            f_i = fvec_b if ci[k] == b else -fvec_b
+            k = pair_row[(min(a, b), max(a, b))]
+            if link_forces:
+                e = (p[b] - p[a]) / np.hypot(*(p[b] - p[a]))
+            else:
+                _, _, tt = _project(0.5 * (p[a] + p[b])[None], curve)
+                e = tt[0]
+            f_i = fc * e if ci[k] == b else -fc * e      # force on b (further along) by a
             fn0[k] = f_i @ nvec[k]
             ft0[k] = f_i @ tvec[k]
-            weight[k] = chain_weight
+            w_n[k] = chain_weight
+            is_chain[k] = True
         if not has_walls and len(members) > 1:
             last = members[-1]
-            te = tan[last]
-            new_loads.append((last, -chain_force * te))
+            new_loads.append((last, -fc * tan[last]))
             ends.add(int(last))
     # chains sharing their first disk share one load (an indenter feeding several chains)
     merged: dict[int, np.ndarray] = {}
@@ -1149,11 +1231,13 @@ def plant_chains(packing: Packing, curves, *, chain_force: float = 1.0,
         for q, k in enumerate(reactions):
             merged[k] = merged[k] + corr[2 * q:2 * q + 2]
     on_chain = np.flatnonzero(chain >= 0)
+    w_t = np.ones(nc)
     if len(on_chain):
         # corrections cost more far from the chains, so the balancing stays local to them
         dch, _ = cKDTree(p[on_chain]).query(c[[schema.X, schema.Y]].to_numpy(float))
-        far = weight == 1.0
-        weight[far] = 1.0 + (dch[far] / (2.0 * float(r.mean()))) ** 4
+        far = ~is_chain
+        w_n[far] = 1.0 + (dch[far] / (2.0 * float(r.mean()))) ** 4
+        w_t[far] = w_n[far]
     fext = np.zeros((n, 2))
     ld_rows = []
     base = int(packing.loads[schema.LOAD].max()) + 1 if len(packing.loads) else 0
@@ -1173,7 +1257,7 @@ def plant_chains(packing: Packing, curves, *, chain_force: float = 1.0,
                   - ly * packing.loads[schema.FX].to_numpy(float))
     bmat = equilibrium_matrix(n, ci, cj, [nvec, tvec], arm_i, arm_j)
     f0 = np.concatenate([fn0, ft0])
-    winv = np.concatenate([1.0 / np.sqrt(weight)] * 2)
+    winv = 1.0 / np.sqrt(np.concatenate([w_n, w_t]))
     rhs_ext = np.concatenate([fext[:, 0], fext[:, 1], text])
     f = f0
     for _ in range(2):          # the second pass removes lsqr's leftover residual
@@ -1192,8 +1276,11 @@ def plant_chains(packing: Packing, curves, *, chain_force: float = 1.0,
     out_l = pd.concat(loads, ignore_index=True) if loads else empty_loads()
     if len(out_l):
         out_l = out_l.astype({schema.LOAD: np.int64, schema.DISK: np.int64})
+    info = {"chain_members": members_out,
+            "frac_tensile": float(np.mean(fn < 0)) if nc else 0.0,
+            "frac_sliding": float(np.mean(np.abs(ft) > 0.5 * np.maximum(fn, 0))) if nc else 0.0}
     out = Packing(disks=out_d, contacts=out_c, walls=list(packing.walls), box=packing.box,
-                  loads=out_l)
+                  loads=out_l, info=info)
     fb = out.force_balance()
     worst = float(max(fb["rel_force"].max(), fb["rel_torque"].max())) if n else 0.0
     if worst > 1e-6:

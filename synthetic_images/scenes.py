@@ -78,6 +78,77 @@ def default_curves(packing: pk.Packing, *, angle_deg: float = 30.0) -> list[np.n
     return out
 
 
+def characteristic_curves(packing: pk.Packing, *, field: str = "grain") -> list[np.ndarray]:
+    """The characteristics predicted from the packing's TRUE geometry, one per ray.
+
+    ``photoelastic.fabric.fabric_tensors`` on the truth disks and contacts, then
+    ``photoelastic.characteristics.trace`` from every load of ``packing.loads`` (its point
+    and force). Returns the rays as (M, 2) arrays of (x, y) px from the load point, in the
+    tracer's order (per load, branch "+" then "-"); rays of a single point are left out.
+    """
+    from photoelastic.characteristics import resolve_loads, trace
+    from photoelastic.fabric import fabric_tensors
+
+    ld = packing.loads
+    if not len(ld):
+        raise ValueError("characteristic_curves: the packing has no load to trace from")
+    fab = fabric_tensors(packing.disks, packing.contacts, walls=packing.walls)
+    spec = [{"x": float(r[schema.X]), "y": float(r[schema.Y]), "fx": float(r[schema.FX]),
+             "fy": float(r[schema.FY])} for _, r in ld.iterrows()]
+    loads = resolve_loads(spec, packing.disks, packing.contacts, walls=packing.walls)
+    cur = trace(packing.disks, packing.contacts, fab, loads, walls=packing.walls, field=field)
+    out = []
+    for _, g in cur.groupby([schema.LOAD, schema.BRANCH], sort=False):
+        xy = g.sort_values(schema.STEP)[[schema.X, schema.Y]].to_numpy(float)
+        if len(xy) >= 2:
+            out.append(xy)
+    return out
+
+
+def rotated(curve: np.ndarray, deg: float) -> np.ndarray:
+    """The curve turned by ``deg`` about its first point ([[c, -s], [s, c]] on (x, y): in
+    image coordinates, y down, positive angles look clockwise)."""
+    a = np.radians(deg)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    c = np.asarray(curve, float)
+    return c[0] + (c - c[0]) @ rot.T
+
+
+def _planted_on_characteristics(packing: pk.Packing, rotate_deg: float, g, pkw: dict, *,
+                                field: str = "grain"):
+    """Chains along the truth-geometry characteristics of the packing's loads.
+
+    The jammed packing's loads only place the prediction: its forces are replaced by the
+    planted ones, on its geometric contact network (all pairs and walls with gap <= 0).
+    The planted load (the sum of the chains' pushes on the load disk) has its own direction, which moves the load point on the rim; the prediction is traced
+    again from that load, and the chains planted along it, so the scene's load and its
+    predicted characteristics agree. ``rotate_deg``: each branch of the final prediction
+    is turned by rotate_deg about the load point, towards the planted load's direction
+    (away from it there is usually no packing: the branches leave a boundary load at
+    50-75 deg from it), before planting: a control, chains planted elsewhere.
+    """
+    d = packing.disks
+    # the geometric contact network (every touching or overlapping pair, what a detector
+    # sees): the jammed packing's own list omits pairs its load opened at fixed positions
+    geo = pk.geometric_contacts(d[schema.X], d[schema.Y], d[schema.R], gap_tol=0.0,
+                                walls=packing.walls)
+    bare = pk.Packing(d, geo, packing.walls, packing.box)
+    curves = characteristic_curves(pk.Packing(d, geo, packing.walls, packing.box,
+                                              packing.loads), field=field)
+    first = pk.plant_chains(bare, curves, rng=np.random.default_rng(0), **pkw)
+    curves = characteristic_curves(first, field=field)
+    if rotate_deg:
+        u = first.loads[[schema.FX, schema.FY]].to_numpy(float).sum(axis=0)
+        out = []
+        for c in curves:
+            v = c[min(len(c) - 1, 2)] - c[0]
+            side = u[0] * v[1] - u[1] * v[0]
+            # turning by +a raises cross(u, v): turn by -sign(cross) a, towards u
+            out.append(rotated(c, -np.sign(side if side != 0 else 1.0) * rotate_deg))
+        curves = out
+    return pk.plant_chains(bare, curves, rng=g, **pkw), curves
+
+
 def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), loads=None,
                  rng=0, **kw) -> tuple[pk.Packing, dict]:
     """The packing of a scene and the parameters that made it (see :func:`make_scene`)."""
@@ -89,16 +160,32 @@ def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), load
         jkw = {k: kw.pop(k) for k in ("fractions", "polydispersity", "aspect", "pressure",
                                       "overlap", "friction", "mu", "margin") if k in kw}
         curves = kw.pop("curves", None)
-        pkw = {k: kw.pop(k) for k in ("chain_force", "background", "width") if k in kw}
+        pkw = {k: kw.pop(k) for k in ("chain_force", "background", "width", "max_turn")
+               if k in kw}
         angle = kw.pop("angle_deg", 30.0)
+        rotate = float(kw.pop("rotate_deg", 0.0))
+        field = kw.pop("field", "grain")
         if kw:
             raise ValueError(f"make_scene({kind!r}): unknown options {sorted(kw)}")
-        if kind == "planted" and loads:
-            raise ValueError("make_scene('planted'): loads come from the curves; give curves")
+        on_char = isinstance(curves, str)
+        if on_char and curves != "characteristics":
+            raise ValueError(f"make_scene('planted'): curves {curves!r} is not a list of "
+                             "arrays or 'characteristics'")
+        if kind == "planted" and loads and not on_char:
+            raise ValueError("make_scene('planted'): loads come from the curves; give curves "
+                             "(or curves='characteristics' to plant along the loads' "
+                             "predicted characteristics)")
+        if on_char and not loads:
+            raise ValueError("make_scene('planted', curves='characteristics') needs loads")
         packing = pk.jammed(n, radii=radii, loads=loads, rng=g, **jkw)
         params.update({"n": n, "radii": list(np.atleast_1d(radii).astype(float)),
                        "loads": loads or [], **jkw, **packing.info})
-        if kind == "planted":
+        if kind == "planted" and on_char:
+            packing, curves = _planted_on_characteristics(packing, rotate, g, pkw, field=field)
+            params.update({"curves_from": "characteristics", "rotate_deg": rotate,
+                           "field": field,
+                           "curves": [c.tolist() for c in curves], **pkw})
+        elif kind == "planted":
             if curves is None:
                 curves = default_curves(packing, angle_deg=angle)
                 params["angle_deg"] = angle
@@ -133,7 +220,12 @@ def make_scene(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), loads=
     rng : int seed (or Generator: a seed is drawn from it). The packing and the render
         use independent child streams, so changing render options keeps the packing.
     **kw : jammed: fractions, polydispersity, aspect, pressure, overlap, friction, mu,
-        margin; planted: also curves, chain_force, background, width, angle_deg;
+        margin; planted: also curves (list of (M, 2) arrays, or "characteristics": the
+        predicted characteristics of ``loads`` from the truth geometry, see
+        ``_planted_on_characteristics``), rotate_deg (with "characteristics": turn each
+        branch by rotate_deg towards the load direction before planting, a control), field
+        (the tracer's field for "characteristics": "grain" or "smooth"), chain_force,
+        background, width, max_turn, angle_deg;
         lattices: nx, ny, r, disorder, origin.
     """
     seed = _seed(rng)

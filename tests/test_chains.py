@@ -190,6 +190,97 @@ def test_load_disk_found_when_missing_and_empty_inputs():
         chains.observed_chains(disks.drop(columns=[schema.G2]), contacts, loads)
 
 
+def _fork(g_a, g_b, r_a=R, r_b=R, force=None):
+    """Load disk 0 at the origin pushing down (+y) to disk 1; disk 1 touches disk 2 (straight
+    on, 0 deg) and disk 3 (turned by 40 deg); both lead on to one more disk each."""
+    pts = [(0, 0), (0, 2 * R), (0, 4 * R),
+           (2 * R * np.sin(np.radians(40)), 2 * R + 2 * R * np.cos(np.radians(40))),
+           (0, 6 * R), (4 * R * np.sin(np.radians(40)), 2 * R + 4 * R * np.cos(np.radians(40)))]
+    # six far, faint disks keep the strong threshold (the mean G^2) below the fork's
+    pts += [(500.0 + 3 * R * k, 500.0) for k in range(6)]
+    xy = np.array(pts, float)
+    disks = pd.DataFrame({schema.ID: np.arange(12), schema.X: xy[:, 0], schema.Y: xy[:, 1],
+                          schema.R: [R, R, r_a, r_b, R, R] + [R] * 6,
+                          schema.G2: [1.0, 1.0, g_a, g_b, 1.0, 1.0] + [0.01] * 6})
+    if force is not None:
+        disks[schema.FORCE] = list(force) + [0.01] * 6
+    pairs = [(0, 1), (1, 2), (1, 3), (2, 4), (3, 5)]
+    contacts = pd.DataFrame({schema.I: [p[0] for p in pairs], schema.J: [p[1] for p in pairs],
+                             schema.X: 0.0, schema.Y: 0.0, schema.KIND: schema.KIND_DISK})
+    loads = pd.DataFrame({schema.LOAD: [0], schema.X: [0.0], schema.Y: [-R], schema.FX: [0.0],
+                          schema.FY: [1.0], schema.DISK: [0]})
+    return disks, contacts, loads
+
+
+def _path(out):
+    return out.sort_values(schema.ORDER)[schema.DISK].tolist()
+
+
+def test_select_aligned_prefers_the_straighter_of_comparable_grains():
+    # disk 3 (40 deg turn) slightly brighter than disk 2 (straight on): Peters takes 3;
+    # "aligned" scores 1.0 * 1 vs 1.1 * (1 + cos 40) / 2 = 0.97 and goes straight
+    disks, contacts, loads = _fork(1.0, 1.1)
+    assert _path(chains.observed_chains(disks, contacts, loads, min_grains=2))[:3] == [0, 1, 3]
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, select="aligned")
+    assert _path(out)[:3] == [0, 1, 2]
+    # a much brighter turned grain still wins: 2.0 * 0.88 > 1.0
+    disks, contacts, loads = _fork(1.0, 2.0)
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, select="aligned")
+    assert _path(out)[:3] == [0, 1, 3]
+
+
+def test_strength_force_ranks_by_calibrated_load_not_g2():
+    # a large disk carrying the larger load has the smaller G^2 (G^2 ~ F / R^2)
+    disks, contacts, loads = _fork(1.0, 0.6, r_a=R, r_b=1.4 * R)
+    assert _path(chains.observed_chains(disks, contacts, loads, min_grains=2))[:3] == [0, 1, 2]
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, strength="force")
+    assert _path(out)[:3] == [0, 1, 3]          # no force column: G^2 r^2, 0.6 x 1.96 > 1
+    force = [1.0, 1.0, 1.0, 0.9, 1.0, 1.0]       # a calibrated force column overrides it
+    disks, contacts, loads = _fork(1.0, 0.6, r_a=R, r_b=1.4 * R, force=force)
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, strength="force")
+    assert _path(out)[:3] == [0, 1, 2]
+
+
+def test_min_ratio_stops_where_the_force_drops():
+    disks, contacts, loads, ld, left, right = planted(length=8)
+    g = disks[schema.G2].to_numpy().copy()
+    g[left[5:]] = 0.3            # still strong (above the mean) but a third of the chain
+    disks[schema.G2] = g
+    plus = lambda out: _path(out.loc[out[schema.BRANCH] == "+"])  # noqa: E731
+    assert plus(chains.observed_chains(disks, contacts, loads)) == [ld, *left]
+    assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.4)) == [ld, *left[:5]]
+    assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.2)) == [ld, *left]
+
+
+def test_chain_stops_at_a_wall_it_runs_into():
+    disks, contacts, loads, ld, left, right = planted(length=8)
+    # a wall contact on the 4th "+" grain, ahead of the chain (on its far side)
+    xy = disks[[schema.X, schema.Y]].to_numpy(float)
+    u = (xy[left[3]] - xy[left[2]]) / np.hypot(*(xy[left[3]] - xy[left[2]]))
+    wx, wy = xy[left[3]] + R * u
+    wall = pd.DataFrame({schema.I: [left[3]], schema.J: [-1], schema.X: [wx], schema.Y: [wy],
+                         schema.KIND: [schema.KIND_WALL], schema.VALID: [True]})
+    with_wall = pd.concat([contacts, wall], ignore_index=True)
+    out = chains.observed_chains(disks, with_wall, loads)
+    assert _path(out.loc[out[schema.BRANCH] == "+"]) == [ld, *left[:4]]
+    out = chains.observed_chains(disks, with_wall, loads, stop_at_walls=False)
+    assert _path(out.loc[out[schema.BRANCH] == "+"]) == [ld, *left]
+    # a wall beside the chain (behind the cone) does not stop it
+    side = wall.assign(**{schema.X: [xy[left[3], 0] + R * u[1]],
+                          schema.Y: [xy[left[3], 1] - R * u[0]]})
+    out = chains.observed_chains(disks, pd.concat([contacts, side], ignore_index=True), loads)
+    assert _path(out.loc[out[schema.BRANCH] == "+"]) == [ld, *left]
+
+
+@pytest.mark.parametrize("kw,match", [({"strength": "area"}, "strength"),
+                                      ({"select": "first"}, "select"),
+                                      ({"min_ratio": 1.5}, "min_ratio")])
+def test_bad_extractor_options_name_the_option(kw, match):
+    disks, contacts, loads, *_ = planted()
+    with pytest.raises(ValueError, match=match):
+        chains.observed_chains(disks, contacts, loads, **kw)
+
+
 @settings(deadline=None, derandomize=True, max_examples=25)
 @given(angle=st.floats(-180, 180), seed=st.integers(0, 1000))
 def test_chain_rules_hold_for_any_load_direction(angle, seed):
@@ -292,9 +383,9 @@ def _planted_scene(seed):
     from photoelastic import photo
 
     packing, _ = scenes.make_packing("planted", n=90, radii=(20.0, 28.0), rng=seed)
-    # f_sigma 500 N/m puts the 1 N chain disks inside the G^2 linear range (at the
-    # default 100 N/m they sit at ~5 centre fringe orders, past the plateau)
-    opts = render.RenderOptions(layout="paired", noise=0.02, f_sigma=500.0)
+    # renderer defaults (f_sigma 100 N/m): the default chain force (packings.CHAIN_FORCE,
+    # 0.15 N) puts chain disks at ~0.7-1 centre fringe orders, inside the linear G^2 range
+    opts = render.RenderOptions(layout="paired", noise=0.02)
     img = render.render(packing, opts, rng=seed)
     disks = photo.disk_columns(packing.disks[[schema.ID, schema.X, schema.Y, schema.R]],
                                photo.g2_map(img.fringe))
@@ -302,10 +393,9 @@ def _planted_scene(seed):
 
 
 def _best_jaccards(packing, out):
-    d = packing.disks
+    """Best grain Jaccard of each planted chain of >= 3 grains (load disk included)."""
     res = []
-    for ch in sorted(set(d["chain"]) - {-1}):
-        truth = set(d.loc[d["chain"] == ch, schema.ID])
+    for truth in packing.info["chain_members"]:
         if len(truth) < 3:
             continue
         res.append(max((jaccard(truth, g[schema.DISK]) for _, g in out.groupby(schema.CHAIN)),
@@ -318,24 +408,26 @@ def test_planted_chain_disks_are_strong(seed):
     packing, disks = _planted_scene(seed)
     strong = chains.strong_network(disks[schema.G2].to_numpy())
     planted = (packing.disks["chain"] >= 0).to_numpy()
-    # the G^2 of the rendered image singles out the planted grains: measured 96-100 %
-    # (a walk may include a grain beside the chain that carries less)
+    # the G^2 of the rendered image singles out the planted grains (measured: all of them)
     assert strong[planted].mean() >= 0.95
-    # chain grains carry the full chain force, the rest 0.05 of it or a share from a
-    # chain neighbour: the medians differ by 3.8-18x on these seeds
+    # chain grains carry the chain force, the background ~0.1 of it: the medians differ
+    # by 24-29x on these seeds
     g = disks[schema.G2].to_numpy()
-    assert np.median(g[planted]) > 3 * np.median(g[~planted])
+    assert np.median(g[planted]) > 10 * np.median(g[~planted])
 
 
-@pytest.mark.xfail(strict=True, reason="target not met: the planted walk follows the known "
-                   "curve while the extractor takes the strongest admissible neighbour; mean "
-                   "Jaccard 0.37 (Peters, 45 deg) to 0.70 (cone 100, memory 5) on n=150 seeds "
-                   "1-12 (scripts/bench_photo.py planted, docs/photo_and_chains.md)")
-@pytest.mark.parametrize("seed", [1, 2, 3])
+# straight +-30 deg rays (default_curves) through jammed packings: the chain follows the
+# ray only as far as a contact path turning <= 45 deg can, and the load that leaves its end
+# lights its neighbours, which the extractor then follows
+@pytest.mark.xfail(strict=True, reason="target not met: best Jaccard 0.86 (seed 1), 0.83 "
+                   "(seed 2), 0.83 and 0.71 (seed 7) with the Peters rule (the extracted chain "
+                   "runs a grain or two past the planted end)")
+@pytest.mark.parametrize("seed", [1, 2, 7])
 def test_planted_chains_recovered_with_jaccard_09(seed):
     packing, disks = _planted_scene(seed)
     out = chains.observed_chains(disks, packing.contacts, packing.loads)
-    assert min(_best_jaccards(packing, out)) >= 0.9
+    js = _best_jaccards(packing, out)
+    assert js and min(js) >= 0.9
 
 
 @pytest.mark.real

@@ -185,11 +185,11 @@ def _ray(x0, y0, angle_deg, length):
 @pytest.mark.parametrize("base", ["jammed", "triangular"])
 def test_planted_chains_mark_the_right_disks(base):
     if base == "jammed":
+        # the load disk as jammed() picks it: a top disk cradled by two below, so both +-30 deg
+        # chains can start; the unloaded packing is what the chains are planted in
+        pl = pk.jammed(150, rng=5, loads=[{"disk": "top-centre", "fx": 0.0, "fy": 1.0}])
+        k = int(pl.loads[schema.DISK].iloc[0])
         p0 = pk.jammed(150, rng=5)
-        x0 = 0.5 * (p0.box[0] + p0.box[2])
-        top = p0.disks[schema.Y] - p0.disks[schema.R]
-        band = (p0.disks[schema.X] - x0).abs() < 30
-        k = int(top[band].idxmin())
         x0, y0 = p0.disks.at[k, schema.X], p0.disks.at[k, schema.Y] - p0.disks.at[k, schema.R]
         length = p0.box[3] - y0
     else:

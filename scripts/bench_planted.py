@@ -1,0 +1,205 @@
+#!/usr/bin/env python
+"""End-to-end chain recovery on scenes with chains planted along the predicted characteristics.
+
+Usage: python scripts/bench_planted.py [--seeds 10] [--first-seed 1] [--n 100] [--rotate 50]
+                                      [--overlap 0.06]
+
+Per seed: a jammed packing (synthetic_images) with a point load on the top-centre disk ->
+characteristics traced from the TRUE geometry -> chains planted along them
+(``make_scene("planted", curves="characteristics")``) -> rendered (channels, noise 0.02) ->
+written as a scene folder -> the full pipeline (``pipeline.process_frame`` with the scene's
+config.toml: detection, contacts, G^2, fabric from the DETECTED geometry, trace, chains with
+the default Peters rule, score), and the same outputs re-extracted with the "robust" options
+(ROBUST) and scored with the stage functions. Control: the same with each predicted branch
+turned by ``rotate`` degrees towards the load direction before planting. Prints the machine
+and a Markdown table: grain Jaccard of each planted chain (>= 3 grains) with its best
+extracted chain (detected grains matched to truth by nearest centre within 0.5 r), the
+frame's F1 per width, skill per null, the agreement of the pipeline's rays with the truth
+rays, the robust variant, seconds; then per-rotation summaries.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import json
+import logging
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.spatial import cKDTree
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from photoelastic import chains, schema  # noqa: E402
+from photoelastic.characteristics import resolve_loads  # noqa: E402
+from photoelastic.config import load_config  # noqa: E402
+from photoelastic.frames import list_frames  # noqa: E402
+from photoelastic.pipeline import process_frame  # noqa: E402
+from photoelastic.score import score_frame  # noqa: E402
+
+scenes = importlib.import_module("synthetic_images.scenes")
+render = importlib.import_module("synthetic_images.render")
+NULLS = ("straight", "fixed30", "random_walk")
+#: observed_chains options of the "robust" variant (docs/photo_and_chains.md)
+ROBUST = {"strength": "force", "min_ratio": 0.4}
+
+
+def planted_jaccards(packing, det: pd.DataFrame, chains: pd.DataFrame) -> list[float]:
+    """Best grain Jaccard of each planted chain (>= 3 grains) with an extracted chain."""
+    t = packing.disks[[schema.X, schema.Y]].to_numpy()
+    dist, k = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(t)
+    ok = dist < 0.5 * packing.disks[schema.R].to_numpy()
+    to_det = {i: int(det[schema.ID].iloc[k[i]]) for i in np.flatnonzero(ok)}
+    out = []
+    for members in packing.info["chain_members"]:
+        if len(members) < 3:
+            continue
+        truth = {to_det.get(m, -1 - m) for m in members}  # undetected grains never match
+        out.append(max((len(truth & set(g[schema.DISK])) / len(truth | set(g[schema.DISK]))
+                        for _, g in chains.groupby(schema.CHAIN)), default=0.0))
+    return out
+
+
+def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
+    """F1 at w = 1 d of each pipeline ray (detected geometry) with the truth-geometry ray
+    it was planted from (without rotation), best match; diagnostic of the trace's input."""
+    from photoelastic.score import buffer_scores
+
+    if rotate or not (od / schema.CURVES_FILE).exists():
+        return []
+    cur = pd.read_csv(od / schema.CURVES_FILE)
+    d = 2.0 * float(pd.read_csv(od / schema.DISKS_FILE)[schema.R].mean())
+    out = []
+    for _, g in cur.groupby([schema.LOAD, schema.BRANCH]):
+        xy = g.sort_values(schema.STEP)[[schema.X, schema.Y]].to_numpy()
+        if len(xy) < 2:
+            continue
+        out.append(max(buffer_scores(xy, np.asarray(t), width=d)["f1"] for t in truth_curves))
+    return out
+
+
+def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
+              background: float | None = None, validate: bool = True,
+              width: float | None = None, field: str = "grain",
+              overlap: float = 0.06) -> dict:
+    t0 = time.perf_counter()
+    opts = render.RenderOptions(layout="channels", noise=0.02)
+    sc = scenes.make_scene("planted", n=n, radii=(20.0, 28.0), rng=seed, render=opts,
+                           loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.3}],
+                           curves="characteristics", rotate_deg=rotate, field=field,
+                           overlap=overlap,
+                           **({} if background is None else {"background": background}),
+                           **({} if width is None else {"width": width}))
+    folder = scenes.write_scene(sc, work / f"scene_{seed}_{rotate:g}")
+    cfg = load_config(folder / "config.toml")
+    cfg.contacts.validate = validate
+    cfg.trace.field = field
+    ref = list_frames([str(folder)], layout=cfg.input.layout)[0]
+    res = process_frame(ref, cfg, work / f"out_{seed}_{rotate:g}")
+    od = work / f"out_{seed}_{rotate:g}" / ref.name
+    row = {"seed": seed, "rotate": rotate, "status": res.row["status"],
+           "members": [len(m) for m in sc.packing.info["chain_members"]]}
+    if res.row["status"] != schema.STATUS_OK or not (od / schema.SCORE_FILE).exists():
+        row["error"] = res.row.get("error")
+        return row
+    score = json.loads((od / schema.SCORE_FILE).read_text())
+    det = pd.read_csv(od / schema.DISKS_FILE)
+    ch = pd.read_csv(od / schema.CHAINS_FILE) if (od / schema.CHAINS_FILE).exists() else \
+        pd.DataFrame(columns=[schema.CHAIN, schema.DISK])
+    row["pred_vs_truth_f1"] = prediction_agreement(sc.params["curves"], od, rotate)
+    row.update({"jaccard": planted_jaccards(sc.packing, det, ch), "scored": score["scored"],
+                "f1": score.get("f1") or {}, "skill": score.get("skill") or {},
+                "skill_best": score.get("skill_vs_best_null") or {},
+                "n_chains": score.get("n_chains"), "n_rays": score.get("n_rays"),
+                "seconds": time.perf_counter() - t0})
+    # the same frame with the robust extractor options (not reachable from the run config yet)
+    con = pd.read_csv(od / schema.CONTACTS_FILE)
+    vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
+    loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
+    curves = pd.read_csv(od / schema.CURVES_FILE)
+    curves.attrs["loads"] = json.loads((od / schema.FRAME_FILE).read_text()).get("loads", [])
+    rch = chains.observed_chains(det, vc, loads, **ROBUST)
+    rs = score_frame(curves, rch, det, vc, loads, n_walks=cfg.score.null_walks, seed=cfg.score.seed)
+    row.update({"jaccard_robust": planted_jaccards(sc.packing, det, rch),
+                "f1_robust": rs.get("f1") or {},
+                "skill_best_robust": rs.get("skill_vs_best_null") or {}})
+    return row
+
+
+def _f(v) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--rotate", type=float, default=50.0)
+    ap.add_argument("--first-seed", type=int, default=1)
+    ap.add_argument("--overlap", type=float, default=0.06,
+                    help="mean overlap of the jammed packing, mean radii (sets z)")
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.ERROR)
+    import cv2
+    cv2.setNumThreads(1)
+    print(f"machine: {platform.platform()}, {os.cpu_count()} cpus, python "
+          f"{platform.python_version()}, numpy {np.__version__}")
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = [run_scene(s, n=a.n, rotate=rot, work=Path(tmp), overlap=a.overlap)
+                for rot in (0.0, a.rotate)
+                for s in range(a.first_seed, a.first_seed + a.seeds)]
+    print("| rotate | seed | grains per planted chain | Jaccard (chains >= 3 grains) | F1 w=0.5 "
+          "| F1 w=1 | skill w=1 straight / fixed30 / random_walk | best null w=1 "
+          "| rays vs truth rays F1 "
+          "| robust: Jaccard / F1 w=1 / best null w=1 | s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        if "f1" not in r:
+            print(f"| {r['rotate']:g} | {r['seed']} | {r['members']} | failed: {r.get('error')} "
+                  "| | | | | |")
+            continue
+        sk = " / ".join(_f((r["skill"].get(nl) or {}).get("1")) for nl in NULLS)
+        print(f"| {r['rotate']:g} | {r['seed']} | {r['members']} | "
+              f"{', '.join(f'{j:.2f}' for j in r['jaccard']) or '-'} | {_f(r['f1'].get('0.5'))} | "
+              f"{_f(r['f1'].get('1'))} | {sk} | {_f(r['skill_best'].get('1'))} | "
+              f"{', '.join(f'{v:.2f}' for v in r['pred_vs_truth_f1']) or '-'} | "
+              f"{', '.join(f'{j:.2f}' for j in r['jaccard_robust']) or '-'} / "
+              f"{_f(r['f1_robust'].get('1'))} / {_f(r['skill_best_robust'].get('1'))} | "
+              f"{r['seconds']:.1f} |")
+    for rot in (0.0, a.rotate):
+        sub = [r for r in rows if r["rotate"] == rot and r.get("scored")]
+        js = [j for r in sub for j in r["jaccard"]]
+        f1 = [r["f1"].get("1") for r in sub if r["f1"].get("1") is not None]
+        line = (f"rotate {rot:g}: {len(sub)} scored frames; Jaccard mean "
+                f"{np.mean(js) if js else float('nan'):.2f}, >= 0.9: "
+                f"{sum(j >= 0.9 for j in js)}/{len(js)}; F1 w=1 mean {np.mean(f1):.2f}, "
+                f"min {np.min(f1):.2f}")
+        for nl in NULLS:
+            s = [(r["skill"].get(nl) or {}).get("1") for r in sub]
+            s = [v for v in s if v is not None]
+            line += (f"; skill {nl} w=1 mean {np.mean(s):.2f} min {np.min(s):.2f} "
+                     f"max {np.max(s):.2f}")
+        sb = [r["skill_best"].get("1") for r in sub if r["skill_best"].get("1") is not None]
+        line += f"; skill vs best null w=1 mean {np.mean(sb):.2f} max {np.max(sb):.2f}"
+        jr = [j for r in sub for j in r["jaccard_robust"]]
+        fr = [r["f1_robust"].get("1") for r in sub if r["f1_robust"].get("1") is not None]
+        jm = np.mean(jr) if jr else float("nan")
+        line += (f"; robust extractor {ROBUST}: Jaccard mean {jm:.2f}"
+                 f", >= 0.9: {sum(j >= 0.9 for j in jr)}/{len(jr)}, F1 w=1 mean {np.mean(fr):.2f}")
+        ag = [v for r in sub for v in r["pred_vs_truth_f1"]]
+        if ag:
+            line += f"; pipeline rays vs truth rays F1 w=1 mean {np.mean(ag):.2f}"
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,246 @@
+"""End to end: chains planted along the predicted characteristics, recovered from the image.
+
+Per seed: jammed packing (synthetic_images, 100 disks, r = 20/28 px, mean overlap 6 % of the
+mean radius: z ~ 4.2 geometric contacts per disk) with a point load on the top-centre disk ->
+fabric and characteristics from the TRUE geometry -> chains planted along them
+(``make_scene("planted", curves="characteristics")``: contact paths turning <= 45 deg, chain
+force in the linear G^2 range, every disk balanced exactly) -> rendered (channels, noise
+0.02) -> written as a scene folder -> the full pipeline (``pipeline.process_frame`` with the
+scene's config.toml, defaults otherwise: detect.disks, contacts.find_contacts (validated),
+photo, fabric and characteristics.trace from the DETECTED geometry, chains.observed_chains
+with the Peters rule, score.score_frame). The "robust" extractor (strength = calibrated
+force, min_ratio 0.4; not reachable from the run config yet) is run on the same pipeline
+outputs with the stage functions.
+
+Targets (issue 5): planted chains recovered with grain Jaccard >= 0.9; F1 >= 0.9 at
+w = 1 d and skill >= 0.5 against every null (straight, fixed30, random_walk). The predicted
+branches leave the load at 53-73 deg from the load direction on these seeds (4 d chord),
+10-43 deg from the fixed +-30 null. Control: each branch turned by 50 deg towards the load
+direction about the load point before planting ("+" by +50, "-" by -50: outwards there is
+no packing), so the control chains run within ~25 deg of the load direction, i.e. near
+the straight null and 50 deg from the prediction: F1 <= 0.3 at w = 1 d and
+``skill_vs_best_null`` <= 0.1 (the best of the three nulls on the frame; here the straight
+one, so the control says the prediction is no better than a straight ray).
+
+Seeds: 3, 4, 5, the seeds of 1-10 whose two planted chains both have >= 3 grains (the
+extractor's min_grains; a branch with a shorter planted chain makes the F1 target
+unreachable by construction: half the rays have no chain). Selected on the planting, not on
+the extraction; scripts/bench_planted.py gives all seeds. Targets not met are
+xfail(strict=True) with the measured figure.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial import cKDTree
+
+from photoelastic import chains, schema
+from photoelastic.calibration import calibrate
+from photoelastic.characteristics import resolve_loads
+from photoelastic.config import load_config
+from photoelastic.frames import list_frames
+from photoelastic.pipeline import process_frame, valid_contacts
+from photoelastic.score import score_frame
+
+scenes = importlib.import_module("synthetic_images.scenes")
+render = importlib.import_module("synthetic_images.render")
+pk = importlib.import_module("synthetic_images.packings")
+
+N = 100
+OVERLAP = 0.06
+LOAD = [{"disk": "top-centre", "fx": 0.0, "fy": 0.3}]
+ROTATE = 50.0
+SEEDS = (3, 4, 5)
+ROBUST = {"strength": "force", "min_ratio": 0.4}
+NULLS = ("straight", "fixed30", "random_walk")
+_CACHE: dict = {}
+
+
+def _scene(seed: int, rotate: float = 0.0):
+    opts = render.RenderOptions(layout="channels", noise=0.02)
+    return scenes.make_scene("planted", n=N, radii=(20.0, 28.0), rng=seed, render=opts,
+                             loads=LOAD, curves="characteristics", rotate_deg=rotate,
+                             overlap=OVERLAP)
+
+
+def _run(seed: int, rotate: float, extractor: str, tmp_path_factory):
+    """(scene, detected disks, chains, score) of the pipeline run; "robust" re-extracts."""
+    key = (seed, rotate)
+    if key not in _CACHE:
+        work = tmp_path_factory.mktemp(f"planted_{seed}_{int(rotate)}")
+        sc = _scene(seed, rotate)
+        folder = scenes.write_scene(sc, work / "scene")
+        cfg = load_config(folder / "config.toml")
+        ref = list_frames([str(folder)], layout=cfg.input.layout)[0]
+        res = process_frame(ref, cfg, work / "out")
+        assert res.row["status"] == schema.STATUS_OK, res.row["error"]
+        od = work / "out" / ref.name
+        score = json.loads((od / schema.SCORE_FILE).read_text())
+        det = pd.read_csv(od / schema.DISKS_FILE)
+        ch = pd.read_csv(od / schema.CHAINS_FILE)
+        vc = valid_contacts(pd.read_csv(od / schema.CONTACTS_FILE))
+        curves = pd.read_csv(od / schema.CURVES_FILE)
+        curves.attrs["loads"] = json.loads((od / schema.FRAME_FILE).read_text())["loads"]
+        loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
+        rch = chains.observed_chains(det, vc, loads, **ROBUST)
+        rscore = score_frame(curves, rch, det, vc, loads, n_walks=cfg.score.null_walks,
+                             seed=cfg.score.seed, fabric=pd.read_csv(od / schema.FABRIC_FILE))
+        _CACHE[key] = {"peters": (sc, det, ch, score), "robust": (sc, det, rch, rscore)}
+    return _CACHE[key][extractor]
+
+
+def _jaccards(packing, det, ch):
+    """Best grain Jaccard of each planted chain of >= 3 grains; detections matched to truth
+    by nearest centre within 0.5 r (an undetected grain never matches)."""
+    t = packing.disks[[schema.X, schema.Y]].to_numpy()
+    dist, k = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(t)
+    ok = dist < 0.5 * packing.disks[schema.R].to_numpy()
+    to_det = {i: int(det[schema.ID].iloc[k[i]]) for i in np.flatnonzero(ok)}
+    out = []
+    for members in packing.info["chain_members"]:
+        if len(members) >= 3:
+            truth = {to_det.get(m, -1 - m) for m in members}
+            out.append(max((len(truth & set(g[schema.DISK])) / len(truth | set(g[schema.DISK]))
+                            for _, g in ch.groupby(schema.CHAIN)), default=0.0))
+    return out
+
+
+def _cases(xfails: dict):
+    """(seed, extractor) parameters, xfail(strict) where the measured figure misses."""
+    out = []
+    for seed in SEEDS:
+        for ex in ("peters", "robust"):
+            why = xfails.get((seed, ex))
+            marks = [pytest.mark.xfail(strict=True, reason=f"target not met, measured: {why}")] \
+                if why else []
+            out.append(pytest.param(seed, ex, marks=marks, id=f"{seed}-{ex}"))
+    return out
+
+
+# --------------------------------------------------------------------------------
+# the planted scene itself (no pipeline)
+# --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_planted_scene_is_balanced_contiguous_and_quasi_linear(seed):
+    p = _scene(seed).packing
+    fb = p.force_balance()
+    # every disk balances force and torque to round-off
+    assert fb["rel_force"].max() < pk.BALANCE_TOL and fb["rel_torque"].max() < pk.BALANCE_TOL
+    xy = p.disks[[schema.X, schema.Y]].to_numpy()
+    c = p.contacts
+    pairs = set(zip(c[schema.I], c[schema.J]))
+    load = p.loads[[schema.FX, schema.FY]].to_numpy()[0]
+    assert [len(m) >= 3 for m in p.info["chain_members"]] == [True, True]
+    for members in p.info["chain_members"]:
+        assert members[0] == p.loads[schema.DISK].iloc[0]
+        assert all((min(a, b), max(a, b)) in pairs for a, b in zip(members[:-1], members[1:]))
+        e = np.diff(xy[members], axis=0)
+        e /= np.hypot(*e.T)[:, None]
+        assert e[0] @ load > 0            # the first link leaves into the load's half-space
+        # Peters' quasi-linear rule: successive links turn by at most 45 deg
+        assert np.all(np.sum(e[1:] * e[:-1], axis=1) >= np.cos(np.radians(45.0)) - 1e-9)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_chain_disks_carry_much_more_than_the_background(seed):
+    p = _scene(seed).packing
+    c = p.contacts
+    f = np.hypot(c[schema.FX], c[schema.FY]).to_numpy()
+    i, j = c[schema.I].to_numpy(), c[schema.J].to_numpy()
+    load = np.zeros(p.n)         # equivalent diametric load: half the sum of |f|
+    np.add.at(load, i, f / 2)
+    np.add.at(load, j[j >= 0], f[j >= 0] / 2)
+    chain = np.zeros(p.n, bool)
+    for m in p.info["chain_members"]:
+        chain[m] = True
+    # chain disks carry about the chain force, the background ~0.1 of it (planted
+    # background 0.05 plus the side forces that balance the turns): a factor 5 margin
+    assert np.median(load[chain]) > 0.9 * pk.CHAIN_FORCE
+    assert np.median(load[~chain]) < 0.2 * np.median(load[chain])
+
+
+@pytest.mark.parametrize("r", [20.0, 28.0])
+def test_default_chain_force_is_in_the_linear_g2_range(r):
+    cal = calibrate(f_sigma=100.0, radius_px=r, px_per_m=1e4, supersample=2)
+    o, g = np.asarray(cal.orders), np.asarray(cal.g2)
+    order = 4 * pk.CHAIN_FORCE / (np.pi * (r / 1e4) * 100.0)  # diametric centre fringe order
+    lo = o[np.flatnonzero(g == cal.linear_min_g2)[0]]
+    hi = o[np.flatnonzero(g == cal.linear_max_g2)[0]]
+    peak = o[int(np.argmax(g))]
+    assert lo < order < hi and order < 0.6 * peak
+
+
+# --------------------------------------------------------------------------------
+# end to end through the pipeline
+# --------------------------------------------------------------------------------
+
+JACCARD_XFAIL = {(3, "peters"): "Jaccard 0.75, 1.00 (a chain runs one grain past its end)",
+                 (4, "peters"): "Jaccard 0.80, 1.00 (a chain runs one grain past its end)"}
+
+
+@pytest.mark.parametrize("seed,extractor", _cases(JACCARD_XFAIL))
+def test_planted_chains_recovered_with_jaccard_09(seed, extractor, tmp_path_factory):
+    sc, det, ch, _ = _run(seed, 0.0, extractor, tmp_path_factory)
+    js = _jaccards(sc.packing, det, ch)
+    assert len(js) == 2 and min(js) >= 0.9, js
+
+
+F1_XFAIL = {(3, "peters"): "F1 0.89 at w = 1 d",
+            (5, "peters"): "F1 0.73 (the pipeline's '-' ray, traced on the detected "
+                           "geometry, agrees with the planted one at F1 0.30 only)",
+            (5, "robust"): "F1 0.73 (the pipeline's ray differs from the planted one)"}
+
+
+@pytest.mark.parametrize("seed,extractor", _cases(F1_XFAIL))
+def test_planted_along_prediction_f1_09_at_1d(seed, extractor, tmp_path_factory):
+    _, _, _, score = _run(seed, 0.0, extractor, tmp_path_factory)
+    assert score["scored"] and score["f1"]["1"] >= 0.9, score["f1"]
+
+
+SKILL_XFAIL = {(5, "peters"): "skill at w = 1 d 0.54 / 0.05 / 0.12 (straight / fixed30 / "
+                              "random walk)",
+               (5, "robust"): "skill at w = 1 d vs fixed30 0.05"}
+
+
+@pytest.mark.parametrize("seed,extractor", _cases(SKILL_XFAIL))
+def test_planted_along_prediction_skill_05_against_every_null(seed, extractor,
+                                                             tmp_path_factory):
+    _, _, _, score = _run(seed, 0.0, extractor, tmp_path_factory)
+    assert score["scored"]
+    for null in NULLS:
+        s = score["skill"][null]["1"]
+        assert s is not None and s >= 0.5, (null, score["skill"])
+
+
+# two rays 50 deg apart from one point lie within w of each other for w / sin 50 = 1.3 d at
+# w = 1 d: a control chain that reaches 2-4 d from the load is half matched by construction
+CONTROL_F1_XFAIL = {(4, "peters"): "F1 0.60 at w = 1 d", (4, "robust"): "F1 0.61 at w = 1 d",
+                    (5, "peters"): "F1 0.79 at w = 1 d", (5, "robust"): "F1 0.41 at w = 1 d"}
+
+
+@pytest.mark.parametrize("seed,extractor", _cases(CONTROL_F1_XFAIL))
+def test_planted_elsewhere_f1_at_most_03(seed, extractor, tmp_path_factory):
+    _, _, _, score = _run(seed, ROTATE, extractor, tmp_path_factory)
+    if not score["scored"]:
+        # nothing observed from the load matches nothing: F1 = 0 (only for this reason)
+        assert "chain" in score["reason"], score["reason"]
+        return
+    assert score["f1"]["1"] <= 0.3, score["f1"]
+
+
+@pytest.mark.parametrize("seed,extractor", _cases({}))
+def test_planted_elsewhere_no_skill_against_the_best_null(seed, extractor, tmp_path_factory):
+    _, _, _, score = _run(seed, ROTATE, extractor, tmp_path_factory)
+    if not score["scored"]:
+        assert "chain" in score["reason"], score["reason"]
+        return
+    s = score["skill_vs_best_null"]["1"]
+    # None: a null scores F1 = 1, so the prediction cannot beat it (no skill either)
+    assert s is None or s <= 0.1, score["skill_vs_best_null"]
