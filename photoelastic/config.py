@@ -99,6 +99,10 @@ class FabricOptions:
                                 "degenerate", lo=0.0)
     smooth: float = opt(0.0, "kernel width of the smoothed P field, in disk diameters "
                         "(0 = off)", lo=0.0)
+    contacts: Literal["valid", "all"] = opt(
+        "valid", "contacts that build the loops: those confirmed by the photoelastic signal, or "
+        "every geometric candidate (for scenes whose weak contacts show no fringes; "
+        "docs/benchmarks.md)")
 
 
 @dataclass
@@ -145,6 +149,14 @@ class ChainOptions:
     cone_deg: float = opt(45.0, "largest turn between successive links, degrees (Peters: 45)",
                           lo=0.0, hi=180.0)
     memory: int = opt(1, "links averaged for the chain's current direction", lo=1, hi=20)
+    strength: Literal["g2", "force"] = opt(
+        "g2", "rank candidate neighbours by disk G^2 (Peters) or by calibrated force (G^2 r^2 "
+        "without a calibration)")
+    select: Literal["strongest", "aligned"] = opt(
+        "strongest", "among admissible neighbours take the strongest, or the best aligned")
+    min_ratio: float = opt(0.0, "admit a neighbour only if it carries at least this fraction of "
+                           "the chain's median strength so far (0 = Peters)", lo=0.0, hi=1.0)
+    stop_at_walls: bool = opt(True, "end a chain at a grain whose wall contact lies ahead")
     min_grains: int = opt(3, "shortest chain kept, grains", lo=2)
 
 

@@ -133,6 +133,7 @@ class FrameState:
     contacts: pd.DataFrame | None = None
     g2map: np.ndarray | None = None
     network: Any = None
+    fabric_contacts: pd.DataFrame | None = None
     fabric: pd.DataFrame | None = None
     phase: dict | None = None
     loads: pd.DataFrame | None = None
@@ -265,11 +266,17 @@ def _stage_fabric(st: FrameState) -> None:
     from . import fabric
     from .network import build_network
     f = st.cfg.fabric
-    vc = valid_contacts(st.contacts)
+    vc = valid_contacts(st.contacts) if f.contacts == "valid" else st.contacts
+    st.fabric_contacts = vc
     st.network = build_network(st.disks, vc, walls=st.walls)
     st.fabric = fabric.fabric_tensors(st.disks, vc, walls=st.walls, loop_centre=f.loop_centre,
                                       degenerate_tol=f.degenerate_tol, network=st.network)
     st.phase = fabric.phase_map(st.fabric, st.disks, vc)
+
+
+def _network_contacts(st: FrameState) -> pd.DataFrame:
+    """The contacts the fabric was built from (valid ones unless fabric.contacts = 'all')."""
+    return st.fabric_contacts if st.fabric_contacts is not None else valid_contacts(st.contacts)
 
 
 def _stage_loads(st: FrameState) -> None:
@@ -277,7 +284,7 @@ def _stage_loads(st: FrameState) -> None:
         raise Skip("no load point in the config ([[loads]])")
     from .characteristics import resolve_loads
     st.loads = resolve_loads([dataclasses.asdict(ld) for ld in st.cfg.loads], st.disks,
-                             valid_contacts(st.contacts), walls=st.walls)
+                             _network_contacts(st), walls=st.walls)
     if st.loads is None or not len(st.loads):
         raise Skip("no load point lies on a detected grain")
 
@@ -285,7 +292,7 @@ def _stage_loads(st: FrameState) -> None:
 def _stage_trace(st: FrameState) -> None:
     from .characteristics import trace
     t = st.cfg.trace
-    st.curves = trace(st.disks, valid_contacts(st.contacts), st.fabric, st.loads, walls=st.walls,
+    st.curves = trace(st.disks, _network_contacts(st), st.fabric, st.loads, walls=st.walls,
                       field=t.field, elliptic=t.elliptic, max_steps=t.max_steps, step=t.step,
                       smooth_width=st.cfg.fabric.smooth or 2.0, network=st.network)
 
@@ -300,7 +307,8 @@ def _stage_chains(st: FrameState) -> None:
     else:
         st.chains = chains.observed_chains(st.disks, valid_contacts(st.contacts), st.loads,
                                            k=c.k, cone_deg=c.cone_deg, min_grains=c.min_grains,
-                                           memory=c.memory)
+                                           memory=c.memory, strength=c.strength, select=c.select,
+                                           min_ratio=c.min_ratio, stop_at_walls=c.stop_at_walls)
 
 
 def _stage_score(st: FrameState) -> None:
