@@ -30,18 +30,22 @@ CHAIN_COLOUR = (255, 40, 40)
 GLYPH_COLOUR = (255, 255, 255)
 
 
-def _base_image(frame) -> np.ndarray:
-    fr = np.nan_to_num(np.asarray(frame.fringe, dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0)
-    pa = np.nan_to_num(np.asarray(frame.particle, dtype=np.float32), nan=0.0, posinf=1.0,
-                       neginf=0.0)
-    if pa is fr or np.shares_memory(pa, fr) or np.array_equal(pa, fr):
-        grey = fr
-    else:
-        grey = 0.5 * fr + 0.5 * pa
+def _base_image(frame, scale: float) -> np.ndarray:
+    """The frame as a grey RGB picture, already downscaled (so big frames stay cheap)."""
+    def prep(a):
+        a = np.nan_to_num(np.asarray(a, dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0)
+        if scale < 1.0:
+            h, w = a.shape
+            a = cv2.resize(a, (max(1, round(w * scale)), max(1, round(h * scale))),
+                           interpolation=cv2.INTER_AREA)
+        return a
+
+    fr = prep(frame.fringe)
+    same = frame.particle is frame.fringe or np.shares_memory(frame.particle, frame.fringe)
+    grey = fr if same else 0.5 * fr + 0.5 * prep(frame.particle)
     lo, hi = np.percentile(grey, [0.5, 99.5]) if grey.size else (0.0, 1.0)
-    scale = 1.0 / (hi - lo) if hi > lo else 1.0
-    g = np.clip((grey - lo) * scale, 0, 1)
-    g8 = (g * 200).astype(np.uint8)  # keep headroom so drawn colours stand out
+    k = 1.0 / (hi - lo) if hi > lo else 1.0
+    g8 = (np.clip((grey - lo) * k, 0, 1) * 200).astype(np.uint8)  # headroom for drawn colours
     return np.dstack([g8, g8, g8])
 
 
@@ -56,13 +60,9 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
                  walls: list | None = None, max_side: int = 1600,
                  px_per_mm: float | None = None) -> np.ndarray:
     """Render the overlay; returns an (H', W', 3) uint8 RGB image."""
-    base = _base_image(frame)
-    h, w = base.shape[:2]
+    h, w = np.asarray(frame.fringe).shape[:2]
     s = min(1.0, max_side / max(h, w, 1))
-    if s < 1.0:
-        base = cv2.resize(base, (max(1, round(w * s)), max(1, round(h * s))),
-                          interpolation=cv2.INTER_AREA)
-    img = np.ascontiguousarray(base)
+    img = np.ascontiguousarray(_base_image(frame, s))
     H, W = img.shape[:2]
     lw = max(1, round(max(H, W) / 800))
     sh = 4  # 4 fractional bits -> coordinates * 16
