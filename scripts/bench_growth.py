@@ -126,16 +126,19 @@ def run_stages(frame: Frame, cfg, *, memory: bool) -> dict:
             base = tracemalloc.get_traced_memory()[0]
             tracemalloc.reset_peak()
         t0 = time.perf_counter()
+        skipped = False
         try:
             pipeline._RUNNERS[stage](st)
         except pipeline.Skip as why:
             log.warning("%s skipped: %s", stage, why)
+            skipped = True
         dt = time.perf_counter() - t0
         if memory:
-            out[stage] = (tracemalloc.get_traced_memory()[1] - base) / 2**20
+            peak = (tracemalloc.get_traced_memory()[1] - base) / 2**20
             tracemalloc.stop()
+            out[stage] = float("nan") if skipped else peak
         else:
-            out[stage] = dt
+            out[stage] = float("nan") if skipped else dt  # a skipped stage did no work
     out["n_disks_found"] = len(st.disks) if st.disks is not None else 0
     return out
 

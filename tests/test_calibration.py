@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import json
 from functools import lru_cache
 
@@ -48,7 +50,7 @@ def test_diametric_field_matches_classic_solution(t, radius):
 
 
 def test_diametric_field_matches_synthetic_images_stress():
-    stress = pytest.importorskip("synthetic_images.stress")
+    stress = importlib.import_module("synthetic_images.stress")
     rng = np.random.default_rng(0)
     radius, f = 40.0, 2.5
     t = rng.uniform(0, 2 * np.pi, 200)
@@ -107,8 +109,8 @@ def test_loads_recovered_inside_linear_range(radius, blur):
     for a in loads:  # fresh loads between the sweep points
         g2, _, _ = measure(cal, a)
         want = a / cal.load_slope  # G^2 units: the linear-law G^2 of load a
-        # target: within 10 % inside the linear range (the curve inverse does ~1 %)
-        assert cal.force(g2) == pytest.approx(want, rel=0.10)
+        # issue target 10 %; the README claims 5 % (the curve inverse does ~1 %)
+        assert cal.force(g2) == pytest.approx(want, rel=0.05)
         # the linear law stays within the 15 % that defines the range
         assert cal.force(g2, method="linear") == pytest.approx(want, rel=0.15)
         assert not cal.saturated(g2)
@@ -202,9 +204,9 @@ def test_bidisperse_disk_columns_pick_their_class():
 @pytest.mark.parametrize("radius", [20.0, 28.0])
 def test_generator_diametric_disks_recovered(radius, noise):
     """Disks rendered by synthetic_images (its own cap, sampling, extinction, noise)."""
-    pd = pytest.importorskip("pandas")
-    render = pytest.importorskip("synthetic_images.render")
-    packings = pytest.importorskip("synthetic_images.packings")
+    pd = importlib.import_module("pandas")
+    render = importlib.import_module("synthetic_images.render")
+    packings = importlib.import_module("synthetic_images.packings")
     from photoelastic import schema
 
     fs, ppm = 100.0, 10000.0
@@ -225,7 +227,7 @@ def test_generator_diametric_disks_recovered(radius, noise):
         fr = render.render(pk, opts, rng=0).fringe
         out = photo.disk_columns(disks, photo.g2_map(fr), calibration=cal, fringe=fr,
                                  noise=None)
-        # target: within 10 % inside the linear range (measured: -4.5 % .. +2 %; the
+        # issue target 10 %; the README claims 5 % (measured: -4.5 % .. +2 %; the
         # generator caps the contacts at 1.5 px and samples pixels its own way)
-        assert out[schema.FORCE].iloc[0] == pytest.approx(f, rel=0.10), order
+        assert out[schema.FORCE].iloc[0] == pytest.approx(f, rel=0.05), order
         assert not out[schema.SATURATED].iloc[0], order

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import functools
 
 import numpy as np
@@ -378,8 +380,8 @@ def test_network_chains_cover_planted_lines():
 
 @functools.lru_cache(maxsize=None)
 def _planted_scene(seed):
-    scenes = pytest.importorskip("synthetic_images.scenes")
-    render = pytest.importorskip("synthetic_images.render")
+    scenes = importlib.import_module("synthetic_images.scenes")
+    render = importlib.import_module("synthetic_images.render")
     from photoelastic import photo
 
     packing, _ = scenes.make_packing("planted", n=90, radii=(20.0, 28.0), rng=seed)
@@ -438,8 +440,7 @@ def test_pegs_frame_network_chain_follows_the_central_column(real_dir):
 
     base = real_dir / "pegs-step09"
     im = cv2.imread(str(base / "pegs2-Step09-0001.tif"))
-    if im is None:
-        pytest.skip("pegs2-Step09-0001.tif not readable")
+    assert im is not None, "pegs2-Step09-0001.tif must be readable"
     cen = np.loadtxt(base / "pegs2-Step09-0001_centers.txt", delimiter=",")
     disks = pd.DataFrame({schema.ID: np.arange(len(cen)), schema.X: cen[:, 0] - 1,
                           schema.Y: cen[:, 1] - 1, schema.R: cen[:, 2]})

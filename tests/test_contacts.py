@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -215,8 +217,8 @@ def test_probe_means_agree_with_photo_contact_g2():
 @pytest.fixture(scope="module")
 def jammed_scenes():
     """Small jammed scenes of the synthetic generator (truth contacts = loaded pairs)."""
-    scenes = pytest.importorskip("synthetic_images.scenes")
-    render = pytest.importorskip("synthetic_images.render")
+    scenes = importlib.import_module("synthetic_images.scenes")
+    render = importlib.import_module("synthetic_images.render")
 
     def make(polarity, seed):
         return scenes.make_scene("jammed", n=60, radii=(20.0, 28.0), render=render.RenderOptions(
@@ -232,8 +234,9 @@ def test_validation_f1_on_synthetic_jammed_scene(jammed_scenes, key):
     out = find_contacts(sc.packing.disks, sc.rendered.fringe, walls=sc.packing.walls)
     assert truth <= pairs_of(out)  # every truth contact is a candidate (truth disks)
     found = pairs_of(valid_only(out))
-    # the issue's target: F1 >= 0.97 at 5 % noise. The misses are the faintest contacts
-    # (< 0.01 N: peak fringe order ~0.2 at 3 px); docs/contacts.md has the figures
+    # F1 >= 0.97 at 5 % noise on these small 60-disk scenes only: on the benchmark's
+    # 100-200 disk scenes F1 is 0.944-0.966, below the issue's 0.97 (docs/contacts.md); the
+    # misses are the faintest contacts (< 0.01 N: peak fringe order ~0.2 at 3 px)
     assert f1_pairs(found, truth) >= 0.97
     # no false contact at all in these scenes: every valid candidate is a truth contact
     assert found <= truth

@@ -287,9 +287,7 @@ def test_radius_range_px():
     (0.20, 0.25),
 ])
 def test_synthetic_images_jammed_targets(noise, centre_tol):
-    si = pytest.importorskip("synthetic_images")
-    if not hasattr(si, "make_scene") or not hasattr(si, "RenderOptions"):
-        pytest.skip("synthetic_images has no make_scene/RenderOptions yet")
+    import synthetic_images as si
     sc = si.make_scene("jammed", n=200, radii=(20.0, 28.0), render=si.RenderOptions(
         layout="paired", noise=noise, blur_sigma=1.0, polarity="dark", bit_depth=8), rng=1)
     truth = sc.packing.disks

@@ -62,9 +62,17 @@ def test_bar_descent_ignores_walls_bar_and_clamp(real_dir):
 def test_incline_flow_fringe_only_finds_hundreds(real_dir):
     grey = _rgb(real_dir / "incline-flow" / "Rawimg.tif")
     det = detect.disks(grey, radius_range=(14, 30))
-    # about 500-600 disks by the source; the empty black top must stay empty
-    assert len(det) >= 350
+    # the empty black top must stay empty; measured 397 (the source says 500-600: the
+    # target is not met, see test_incline_flow_finds_the_source_count)
+    assert len(det) >= 380
     assert (det[schema.Y] > 150).all()
+
+
+@pytest.mark.xfail(strict=True, reason="target: the source's ~500-600 disks; measured 397 "
+                   "(unloaded disks with a dark rim are missed on fringe light alone)")
+def test_incline_flow_finds_the_source_count(real_dir):
+    grey = _rgb(real_dir / "incline-flow" / "Rawimg.tif")
+    assert len(detect.disks(grey, radius_range=(14, 30))) >= 500
 
 
 def test_brightfield_colour_frame_via_chroma(real_dir):

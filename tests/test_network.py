@@ -196,11 +196,8 @@ def test_grain_with_one_disk_and_one_wall_contact_is_kept():
 
 @pytest.fixture(scope="module")
 def jammed_packing():
-    packings = pytest.importorskip("synthetic_images.packings")
-    try:
-        return packings.jammed(60, rng=0)
-    except Exception as exc:  # the generator belongs to another module: report, do not fail
-        pytest.skip(f"synthetic_images.packings.jammed unavailable: {exc}")
+    from synthetic_images import packings
+    return packings.jammed(60, rng=0)
 
 
 def test_jammed_packing_network_fabric_and_trace(jammed_packing):

@@ -197,8 +197,7 @@ def _pegs(real_dir):
 
     base = real_dir / "pegs-step09"
     im = cv2.imread(str(base / "pegs2-Step09-0001.tif"))
-    if im is None:
-        pytest.skip("pegs2-Step09-0001.tif not readable")
+    assert im is not None, "pegs2-Step09-0001.tif must be readable"
     fringe = im[:, :, 1].astype(np.float32) / 255.0  # green channel = fringes
     cen = np.loadtxt(base / "pegs2-Step09-0001_centers.txt", delimiter=",")
     disks = pd.DataFrame({schema.ID: np.arange(len(cen)), schema.X: cen[:, 0] - 1,
@@ -213,7 +212,8 @@ def test_pegs_frame_disk_g2_orders_loaded_and_unloaded_disks(real_dir):
     fringe, disks = _pegs(real_dir)
     g2 = photo.g2_map(fringe)
     cals = [calibrate(f_sigma=None, radius_px=r, px_per_m=None) for r in (51.0, 73.0)]
-    out = photo.disk_columns(disks, g2, calibration=cals, fringe=fringe, i0=0.37)
+    out = photo.disk_columns(disks, g2, calibration=cals, fringe=fringe,
+                             i0=photo.fringe_amplitude(fringe, disks))
     v = out[schema.G2].to_numpy()
     assert np.isfinite(v).all()
     # by eye: disks 15, 16 and 0 show no fringes; 8, 18, 13 (central column, bottom

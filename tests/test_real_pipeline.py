@@ -26,7 +26,7 @@ CASES = [
         strict=True, reason="white-light bright field: contact validation confirms 10 contacts "
         "among 42 disks (the loaded right half has ~60 by eye); the spot statistic is built for "
         "monochromatic fringes (docs/contacts.md)")),
-    ("bar-descent", "bar-descent/frame_150.jpg", (50, 70)),
+    ("bar-descent", "bar-descent/frame_150.jpg", (60, 75)),  # ~66 by eye
 ]
 
 

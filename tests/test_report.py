@@ -59,8 +59,8 @@ def test_untrusted_strings_are_escaped(tmp_path):
 def test_report_is_self_contained_and_lists_failures(tmp_path):
     _fake_run(tmp_path, ["a", "b"])
     html = build_report(tmp_path).read_text()
-    assert "data:image/jpeg;base64," in html and "http://" not in html.replace(
-        "http://www.w3.org/2000/svg", "")
+    assert "data:image/jpeg;base64," in html
+    assert not re.search(r'(src|href)="(https?:)?//', html)  # nothing fetched from elsewhere
     assert "<h2>Failures</h2>" in html and "cannot decode" in html
     assert "<svg" in html                        # plots are inline SVG
     assert 'href="a/overlay.png"' in html        # thumbnails link to the full overlays

@@ -147,7 +147,7 @@ def test_process_pool_gives_the_same_tables_as_one_process(scene_dir, tmp_path):
 
 
 def test_dask_local_cluster_with_two_workers(scene_dir, tmp_path):
-    pytest.importorskip("dask.distributed", reason="dask is in the test extras")
+    import dask.distributed  # noqa: F401  (in the test extras: must be there)
     cfg = _cfg(scene_dir, output={"outputs": ["disks", "contacts"]})
     res = run([str(scene_dir)], cfg, tmp_path / "out", scheduler="local:2", write_report=False)
     assert res.exit_code == 0 and len(res.rows) == 3
@@ -186,6 +186,7 @@ def test_killed_run_leaves_no_half_written_file_and_resumes(scene_dir, tmp_path)
         if len(done) >= 3:
             break
         time.sleep(0.05)
+    assert proc.poll() is None and len(done) < 12, "the run must be killed mid-way"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     for f in out.rglob("*"):
@@ -218,7 +219,7 @@ def test_hostile_file_name_stays_inert_in_the_report(scene_dir, tmp_path):
 
 
 def test_parquet_tables_when_asked(scene_dir, tmp_path):
-    pytest.importorskip("pyarrow", reason="pyarrow is in the test extras")
+    import pyarrow  # noqa: F401  (in the test extras: must be there)
     cfg = _cfg(scene_dir, output={"outputs": ["disks", "contacts", "fabric"],
                                   "table_format": "parquet"})
     res = run([str(_frames(scene_dir)[0])], cfg, tmp_path / "out")

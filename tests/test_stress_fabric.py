@@ -649,8 +649,9 @@ def test_step_halving_converges(field):
             assert sa[common][-1] > 150.0  # most of the ray (~230 px)
             worst = max(worst, seg_dist(pa[common], pb).max())
         dist.append(worst)
-    # Measured 7e-4, 3e-4, 7e-5 px: at least first order, well below a pixel.
-    assert dist[1] < 0.6 * dist[0] and dist[2] < 0.6 * dist[1], dist
+    # Measured 7e-4, 3e-4, 7e-5 px (ratios 0.43, 0.23): converging faster than first order
+    # (the event location by bisection, not RK4's own error, sets the rate), well below a pixel.
+    assert dist[1] < 0.5 * dist[0] and dist[2] < 0.3 * dist[1], dist
     assert dist[-1] < 1e-3
 
 

@@ -278,3 +278,54 @@ def test_unloaded_frictionless_forces_are_the_harmonic_forces():
     dd = c[schema.J] >= 0
     assert np.hypot(c.loc[dd, schema.FX], c.loc[dd, schema.FY]).mean() == pytest.approx(0.1,
                                                                                          rel=0.02)
+
+
+TOP_LOAD = [{"disk": "top-centre", "fx": 0.0, "fy": 0.5}]    # 5x the mean contact force
+
+
+def _assert_jammed(p: pk.Packing, friction: bool, what: str) -> float:
+    """Contacts exist, non-rattlers are constrained, every disk balances; the rattler
+    fraction (disks without contacts or loads) is returned."""
+    assert (p.contacts[schema.J] >= 0).any(), f"{what}: no disk-disk contacts"
+    fb = p.force_balance()
+    nc = fb["ncontacts"].to_numpy()
+    # loads count as contacts, as in the rattler pruning: a frictionless disk needs 3
+    # central forces to balance generically, a frictional one 2
+    need = 2 if friction else 3
+    low = np.flatnonzero((nc > 0) & (nc < need))
+    assert not len(low), f"{what}: disks {low.tolist()} have 1..{need - 1} contacts"
+    assert fb["rel_force"].max() < pk.BALANCE_TOL, what
+    assert fb["rel_torque"].max() < pk.BALANCE_TOL, what
+    fn, _ = _normal_tangential(p)
+    assert (fn > 0).all(), f"{what}: tensile contacts"
+    return float(np.mean(nc == 0))
+
+
+# friction (the default, what scenes use) on more seeds than the frictionless case, so the
+# sweep stays < 15 s on the shared machine; seeds 0-19 of all 12 cases (~50 s) all passed
+# these checks once when this test was written
+@pytest.mark.parametrize("friction,seeds", [(True, range(6)), (False, range(3))])
+@pytest.mark.parametrize("loads", [None, TOP_LOAD], ids=["free", "top-load"])
+@pytest.mark.parametrize("n", [40, 90, 150])
+def test_jammed_packings_are_jammed_across_seeds(n, loads, friction, seeds):
+    rattlers = [_assert_jammed(pk.jammed(n, radii=(20, 28), loads=loads, friction=friction,
+                                         rng=s), friction, f"n={n} seed={s}")
+                for s in seeds]
+    # rattler fraction: bidisperse 2-D jammed packings have a few % rattlers in the bulk
+    # (3.8-4.3 % on average over seeds 0-19 here); in a 40-disk box a few disks by the
+    # walls and corners reach 12.5 % (the measured worst). 20 % per packing and 8 % on
+    # average bound that with room for seeds not measured; an unjammed packing has 100 %.
+    assert max(rattlers) < 0.20, rattlers
+    assert np.mean(rattlers) < 0.08, rattlers
+
+
+@pytest.mark.parametrize("n,seed", [(90, 4), (90, 15), (40, 13)])
+def test_reported_unjammed_seeds_are_jammed(n, seed):
+    # these seeds returned 0 contacts: the balance correction of a packing minimised only
+    # to 3e-3 of its target overlap made weak contacts tensile, and opening them pruned
+    # load-bearing disks as rattlers in cascade
+    p = pk.jammed(n, radii=(20, 28), rng=np.random.default_rng(seed))
+    assert _assert_jammed(p, True, f"n={n} seed={seed}") < 0.20
+    loaded = pk.jammed(n, radii=(20, 28), loads=TOP_LOAD, rng=np.random.default_rng(seed))
+    assert _assert_jammed(loaded, True, f"n={n} seed={seed} loaded") < 0.20
+    assert loaded.info["pressure_used"] == 0.1     # a 5x load needs no pressure raise here
