@@ -9,13 +9,14 @@ Force model of :func:`jammed`: harmonic soft disks (energy k/2 overlap^2) in a w
 minimised by L-BFGS (a small numpy implementation) and compressed until the mean overlap
 reaches its target. The normal forces k x overlap are then corrected by the minimal-norm
 change that balances every disk to round-off (the minimiser leaves ~1e-3 of a typical
-force), and contacts this would make tensile are opened. With ``friction=True`` (the
-default) a random self-stress of the frictional network (zero net force and torque on
-every disk) adds tangential forces within Coulomb's |f_t| <= mu f_n. External loads are
-applied along a quasi-static path of the linear elastic contact network (positions kept;
-contacts open, or slide on the Coulomb cone, as the load grows): relaxing soft disks under
-a point load far above their pressure would let the loaded disk sink through the packing.
-Loads act through the loaded disk's centre, so they exert no torque.
+force; when that change would make a contact tensile, the packing is first minimised
+further, to ~1e-6), and contacts this would still make tensile are opened. With
+``friction=True`` (the default) a random self-stress of the frictional network (zero net
+force and torque on every disk) adds tangential forces within Coulomb's |f_t| <= mu f_n.
+External loads are applied along a quasi-static path of the linear elastic contact
+network (positions kept; contacts open, or slide on the Coulomb cone, as the load grows):
+relaxing soft disks under a point load far above their pressure would let the loaded disk
+sink through the packing. Loads act through the loaded disk's centre, so they exert no torque.
 """
 
 from __future__ import annotations
@@ -842,6 +843,16 @@ def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float 
 
     # force scale from the unloaded packing: internal force = k * overlap with k = 1 px^-1
     ci, cj, cov = _contacts_and_forces(p, r, box, walls, np.zeros(0, int), tol=1e-9 * rmean)
+    if (_balance_normal(len(p), ci, cj, _normals(p, ci, cj, walls), cov, 0 * p) < 0).any():
+        # the balance correction is of the size of the minimiser's residual (gtol, 3e-3 of
+        # the target overlap): it turned weak contacts tensile, and opening them left
+        # load-bearing disks with too few contacts, whose removal as rattlers unbalanced
+        # their neighbours in cascade, down to 0 contacts for some seeds. Polished to 1e-6
+        # the weak contacts are resolved. Only then: packings whose correction keeps every
+        # contact compressive stay as they were (the ground truth of recorded benchmarks).
+        p = _minimise(p, r, box, gtol=1e-6 * target)
+        ci, cj, cov = _contacts_and_forces(p, r, box, walls, np.zeros(0, int),
+                                           tol=1e-9 * rmean)
     dmask = cj >= 0
     if not dmask.any():
         raise ValueError(f"jammed: n={n} gave no contacts (box did not jam)")
@@ -870,6 +881,9 @@ def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float 
     else:
         log.warning("jammed: %d contacts stay tensile after the balance correction (min %.3g)",
                     int(neg.sum()), float(fn.min()))
+    if not (cj >= 0).any():
+        raise ValueError(f"jammed: n={n} lost every contact in the balance correction "
+                         "(the minimised packing is not jammed)")
     cpt, arm_i, arm_j = _arms(p, r, ci, cj, walls)
     ft = np.zeros_like(fn)
     tvec = np.column_stack([-nvec[:, 1], nvec[:, 0]])

@@ -312,9 +312,9 @@ def test_jammed_packings_are_jammed_across_seeds(n, loads, friction, seeds):
                                          rng=s), friction, f"n={n} seed={s}")
                 for s in seeds]
     # rattler fraction: bidisperse 2-D jammed packings have a few % rattlers in the bulk
-    # (3.8-4.3 % on average over seeds 0-19 here); in a 40-disk box a few disks by the
-    # walls and corners reach 12.5 % (the measured worst). 20 % per packing and 8 % on
-    # average bound that with room for seeds not measured; an unjammed packing has 100 %.
+    # (4.1-4.5 % on average over seeds 0-19 of these cases); in a 40-disk box a few disks
+    # by the walls and corners reach 12.5 % (the measured worst). 20 % per packing and 8 %
+    # on average bound that with room for seeds not measured; an unjammed packing has 100 %.
     assert max(rattlers) < 0.20, rattlers
     assert np.mean(rattlers) < 0.08, rattlers
 
