@@ -79,34 +79,81 @@ def g2_map(image: np.ndarray, *, stencil: str = "central4") -> np.ndarray:
     raise ValueError(f"unknown G^2 stencil {stencil!r} (use 'central4' or 'sobel')")
 
 
-def disc_mean(field: np.ndarray, x, y, radius: float) -> np.ndarray:
-    """Mean of ``field`` over discs of one radius (px) centred at points (x, y) (px).
+#: disc_mean sums the kernel at the points directly (instead of filtering the whole
+#: field) while ``4 * points * kernel pixels`` stays below this many times the field size.
+_DIRECT_FACTOR = 2.0
+_DIRECT_CHUNK = 1 << 22  # gathered values per chunk (bounds the temporary memory)
 
-    The field is averaged with a normalised disc kernel once, then sampled bilinearly
-    at the points, so the cost does not grow with the number of points. Points
-    outside the image give NaN.
-    """
-    f = np.asarray(field, dtype=np.float32)
-    x = np.atleast_1d(np.asarray(x, dtype=np.float64))
-    y = np.atleast_1d(np.asarray(y, dtype=np.float64))
+
+def _disc_kernel(radius: float) -> tuple[np.ndarray, int]:
     rad = max(float(radius), 0.5)
     k = int(np.ceil(rad))
     yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
     kernel = (xx * xx + yy * yy <= rad * rad).astype(np.float32)
     kernel /= kernel.sum()
-    smooth = cv2.filter2D(f, cv2.CV_32F, kernel, borderType=cv2.BORDER_REFLECT)
+    return kernel, k
+
+
+def _reflect(i: np.ndarray, n: int) -> np.ndarray:
+    """Indices mirrored as cv2.BORDER_REFLECT (fedcba|abcdef|fedcba), any distance out."""
+    m = np.mod(i, 2 * n)
+    return np.where(m >= n, 2 * n - 1 - m, m)
+
+
+def _filtered_at(f: np.ndarray, kernel: np.ndarray, k: int, rows: np.ndarray,
+                 cols: np.ndarray) -> np.ndarray:
+    """cv2.filter2D(f, kernel, BORDER_REFLECT)[rows, cols] without filtering the whole field.
+
+    Only the kernel's non-zero taps are gathered; sums are float64, so the values agree
+    with the full-frame filter to float32 round-off.
+    """
+    h, w = f.shape
+    flat = np.ascontiguousarray(f).ravel()
+    ky, kx = np.nonzero(kernel)
+    kv = kernel[ky, kx].astype(np.float64)
+    span = np.arange(-k, k + 1)
+    out = np.empty(rows.shape, np.float64)
+    step = max(1, _DIRECT_CHUNK // max(kv.size, 1))
+    for a in range(0, rows.size, step):
+        # mirror the 2k+1 rows and columns of each window, then index its disc taps
+        rr = _reflect(rows[a:a + step, None] + span, h) * w
+        cc = _reflect(cols[a:a + step, None] + span, w)
+        out[a:a + step] = flat.take(rr[:, ky] + cc[:, kx]) @ kv
+    return out
+
+
+def disc_mean(field: np.ndarray, x, y, radius: float) -> np.ndarray:
+    """Mean of ``field`` over discs of one radius (px) centred at points (x, y) (px).
+
+    Defined as the field averaged with a normalised disc kernel (reflected borders),
+    sampled bilinearly at the points. With few points the kernel is summed at the four
+    pixels around each point only; otherwise the field is filtered once, so the cost
+    never exceeds one pass over the field. Points outside the image give NaN.
+    """
+    f = np.asarray(field, dtype=np.float32)
+    x = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    y = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    kernel, k = _disc_kernel(radius)
     h, w = f.shape
     out = np.full(x.shape, np.nan)
     inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
-    if inside.any():
-        xs, ys = x[inside], y[inside]
-        x0 = np.minimum(np.floor(xs).astype(int), w - 2 if w > 1 else 0)
-        y0 = np.minimum(np.floor(ys).astype(int), h - 2 if h > 1 else 0)
-        x1 = np.minimum(x0 + 1, w - 1)
-        y1 = np.minimum(y0 + 1, h - 1)
-        fx, fy = xs - x0, ys - y0
-        out[inside] = ((1 - fx) * (1 - fy) * smooth[y0, x0] + fx * (1 - fy) * smooth[y0, x1]
-                       + (1 - fx) * fy * smooth[y1, x0] + fx * fy * smooth[y1, x1])
+    if not inside.any():
+        return out
+    xs, ys = x[inside], y[inside]
+    x0 = np.minimum(np.floor(xs).astype(int), w - 2 if w > 1 else 0)
+    y0 = np.minimum(np.floor(ys).astype(int), h - 2 if h > 1 else 0)
+    x1 = np.minimum(x0 + 1, w - 1)
+    y1 = np.minimum(y0 + 1, h - 1)
+    fx, fy = xs - x0, ys - y0
+    if 4.0 * xs.size * np.count_nonzero(kernel) <= _DIRECT_FACTOR * f.size:
+        rr = np.concatenate([y0, y0, y1, y1])
+        cc = np.concatenate([x0, x1, x0, x1])
+        s00, s01, s10, s11 = np.split(_filtered_at(f, kernel, k, rr, cc), 4)
+    else:
+        smooth = cv2.filter2D(f, cv2.CV_32F, kernel, borderType=cv2.BORDER_REFLECT)
+        s00, s01, s10, s11 = smooth[y0, x0], smooth[y0, x1], smooth[y1, x0], smooth[y1, x1]
+    out[inside] = ((1 - fx) * (1 - fy) * s00 + fx * (1 - fy) * s01
+                   + (1 - fx) * fy * s10 + fx * fy * s11)
     return out
 
 
@@ -177,30 +224,43 @@ def disk_g2(g2: np.ndarray, disks, *, rim: float = 0.1) -> np.ndarray:
     f = np.asarray(g2)
     if f.ndim != 2:
         raise ValueError(f"disk_g2 expects a 2-D G^2 map, got shape {f.shape}")
-    if hasattr(disks, "columns"):
-        xyr = np.column_stack([np.asarray(disks[c], dtype=np.float64)
-                               for c in (schema.X, schema.Y, schema.R)])
-    else:
-        xyr = np.asarray(disks, dtype=np.float64).reshape(-1, 3)
-    n = len(xyr)
-    out = np.full(n, np.nan)
-    if n == 0:
-        return out
-    h, w = f.shape
-    x, y = xyr[:, 0], xyr[:, 1]
-    ri = inner_radius(xyr[:, 2], rim=rim)
-    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(ri)
-    if not ok.any():
-        return out
-    # A summed-area table turns each disk into one chord sum per row it spans, so the
-    # cost is ~ (image pixels + sum of disk diameters), not the disk areas.
+    xyr = _xyr(disks)
+    chords = _disk_chords(xyr, f.shape, rim=rim)
+    if chords is None:
+        return np.full(len(xyr), np.nan)
     finite = np.isfinite(f)
     all_finite = bool(finite.all())
     dt = np.float64 if f.dtype == np.float64 else np.float32
     vals = f if all_finite else np.where(finite, f, 0.0)
     sat = cv2.integral(np.ascontiguousarray(vals, dtype=dt), sdepth=cv2.CV_64F)
-    if not all_finite:
-        cat = cv2.integral(finite.astype(np.uint8), sdepth=cv2.CV_64F)
+    cat = None if all_finite else cv2.integral(finite.astype(np.uint8), sdepth=cv2.CV_64F)
+    return _chord_means(chords, sat, cat)
+
+
+def _xyr(disks) -> np.ndarray:
+    if hasattr(disks, "columns"):
+        return np.column_stack([np.asarray(disks[c], dtype=np.float64)
+                                for c in (schema.X, schema.Y, schema.R)])
+    return np.asarray(disks, dtype=np.float64).reshape(-1, 3)
+
+
+def _disk_chords(xyr: np.ndarray, shape, *, rim: float):
+    """Row chords of each disk interior (see :func:`disk_g2`), or None when there is none.
+
+    Returns (n, idx, rows, c0, c1, owner): disk count, the indices of the usable disks,
+    and per chord its row, its column span [c0, c1) and its position in ``idx``.
+    """
+    n = len(xyr)
+    if n == 0:
+        return None
+    h, w = shape
+    x, y = xyr[:, 0], xyr[:, 1]
+    ri = inner_radius(xyr[:, 2], rim=rim)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(ri)
+    if not ok.any():
+        return None
+    # A summed-area table turns each disk into one chord sum per row it spans, so the
+    # cost is ~ (image pixels + sum of disk diameters), not the disk areas.
     idx = np.flatnonzero(ok)
     xs, ys, rs = x[idx], y[idx], ri[idx]
     # pixel centres exactly on the circle count as inside despite round-off
@@ -216,16 +276,23 @@ def disk_g2(g2: np.ndarray, disks, *, rim: float = 0.1) -> np.ndarray:
     c0 = np.clip(c0, 0, w)
     c1 = np.clip(c1 + 1, 0, w)  # exclusive end
     keep &= c1 > c0
-    rows, c0, c1, owner = rows[keep], c0[keep], c1[keep], owner[keep]
+    return n, idx, rows[keep], c0[keep], c1[keep], owner[keep]
+
+
+def _chord_means(chords, sat: np.ndarray, cat: np.ndarray | None) -> np.ndarray:
+    """Per-disk means from a summed-area table ``sat`` (and the pixel-count table ``cat``,
+    None when every pixel counts)."""
+    n, idx, rows, c0, c1, owner = chords
+
     def chord(t):  # sum over row `rows`, columns [c0, c1) of the table's source
         return (t[rows + 1, c1] - t[rows + 1, c0]) - (t[rows, c1] - t[rows, c0])
 
+    out = np.full(n, np.nan)
     tot = np.bincount(owner, chord(sat), minlength=len(idx))
-    if all_finite:
+    if cat is None:
         cnt = np.bincount(owner, (c1 - c0).astype(np.float64), minlength=len(idx))
     else:
-        cnt = np.bincount(owner, chord(cat),
-                          minlength=len(idx))
+        cnt = np.bincount(owner, chord(cat), minlength=len(idx))
     with np.errstate(invalid="ignore", divide="ignore"):
         out[idx] = np.where(cnt > 0, tot / np.maximum(cnt, 1.0), np.nan)
     return out
@@ -239,12 +306,53 @@ def noise_sigma(image: np.ndarray) -> float:
     divided by 0.6745 * 6. Edges and fringes raise it only through the median.
     """
     img = np.asarray(image, dtype=np.float32)
-    img = np.where(np.isfinite(img), img, 0.0).astype(np.float32)
     if img.ndim != 2 or min(img.shape) < 3:
         raise ValueError(f"noise_sigma expects a 2-D image of at least 3x3, got {img.shape}")
-    k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
-    resp = cv2.filter2D(img, cv2.CV_32F, k, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
-    return float(np.median(np.abs(resp)) / (0.6745 * 6.0))
+    if not np.isfinite(img).all():
+        img = np.where(np.isfinite(img), img, np.float32(0.0))
+    resp = cv2.filter2D(img, cv2.CV_32F, _NOISE_KERNEL, borderType=cv2.BORDER_REFLECT)
+    a = np.abs(resp[1:-1, 1:-1]).ravel()
+    return float(_exact_median(a) / (0.6745 * 6.0))
+
+
+def _exact_median(a: np.ndarray) -> float:
+    """np.median of a finite 1-D array (which is reordered)."""
+    n = a.size
+    m = n // 2
+    if n % 2:
+        return _order_stats(a, [m])[0]
+    return np.mean(_order_stats(a, [m - 1, m]))  # as np.median: mean of the middle two
+
+
+def _order_stats(a: np.ndarray, ks) -> np.ndarray:
+    """The values of rank ``ks`` (0-based) of a finite 1-D array (which is reordered).
+
+    A strided subsample brackets each rank; only the values inside the bracket are
+    partitioned, which is exact and a few times faster than partitioning all of a 4 MP
+    frame. Falls back to a full partition when a bracket misses.
+    """
+    ks = [int(k) for k in ks]
+    n = a.size
+    if n < 1 << 16:
+        a.partition(ks)
+        return a[ks]
+    sub = np.sort(a[::61])
+    half = 6 * int(np.sqrt(sub.size)) + 2  # ~6 sigma of a sample rank, at least
+    out = np.empty(len(ks), a.dtype)
+    for i, k in enumerate(ks):
+        q = (k * sub.size) // n
+        lo, hi = sub[max(q - half, 0)], sub[min(q + half, sub.size - 1)]
+        below = int(np.count_nonzero(a < lo))
+        mid = a[(a >= lo) & (a <= hi)]
+        if not below <= k < below + mid.size:
+            a.partition(ks)
+            return a[ks]
+        mid.partition(k - below)
+        out[i] = mid[k - below]
+    return out
+
+
+_NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
 
 
 def disk_wavenumber(fringe: np.ndarray, disks, *, rim: float = 0.1, g2: np.ndarray | None = None,
@@ -275,10 +383,31 @@ def disk_wavenumber(fringe: np.ndarray, disks, *, rim: float = 0.1, g2: np.ndarr
     if g2 is None:
         g2 = g2_map(img, stencil=stencil)
     s = noise_sigma(img) if noise is None else float(noise)
-    m1 = disk_g2(img, disks, rim=rim)
-    m2 = disk_g2(img.astype(np.float64) ** 2, disks, rim=rim)
+    return _wavenumber(img, disks, rim=rim, g2_mean=disk_g2(g2, disks, rim=rim),
+                       stencil=stencil, noise=s)
+
+
+def _wavenumber(img: np.ndarray, disks, *, rim: float, g2_mean: np.ndarray, stencil: str,
+                noise: float) -> np.ndarray:
+    """disk_wavenumber from the disks' mean G^2 (shared with disk_columns)."""
+    if img.ndim != 2:
+        raise ValueError(f"disk_wavenumber expects a 2-D fringe image, got shape {img.shape}")
+    s = noise
+    xyr = _xyr(disks)
+    chords = _disk_chords(xyr, img.shape, rim=rim)
+    if chords is None:
+        m1 = m2 = np.full(len(xyr), np.nan)
+    elif np.isfinite(img).all():
+        # one pass gives both tables; float32 squares are exact in float64, so these
+        # equal the integrals of img and img.astype(float64) ** 2
+        sat, sq = cv2.integral2(np.ascontiguousarray(img), sdepth=cv2.CV_64F,
+                                sqdepth=cv2.CV_64F)
+        m1, m2 = _chord_means(chords, sat, None), _chord_means(chords, sq, None)
+    else:
+        m1 = disk_g2(img, disks, rim=rim)
+        m2 = disk_g2(img.astype(np.float64) ** 2, disks, rim=rim)
     var = m2 - m1 * m1 - s * s
-    gg = disk_g2(g2, disks, rim=rim) - (0.375 if stencil == "central4" else 0.25) * s * s
+    gg = g2_mean - (0.375 if stencil == "central4" else 0.25) * s * s
     with np.errstate(invalid="ignore", divide="ignore"):
         k = np.sqrt(np.maximum(gg, 0.0) / var)
         return np.where(var > max(4.0 * s * s, 1e-12), k, np.nan)
@@ -375,12 +504,16 @@ def disk_columns(disks, g2: np.ndarray, *, rim: float = 0.1, calibration=None,
     if not i0 > 0:
         raise ValueError(f"disk_columns: i0 must be positive, got {i0}")
     r = np.asarray(disks[schema.R], dtype=np.float64)
-    wave = (disk_wavenumber(fringe, disks, rim=rim, g2=g2, noise=None, stencil=stencil)
-            if fringe is not None else None)
-    if noise is None:
-        if fringe is None:
-            raise ValueError("disk_columns: noise=None (estimate) needs the fringe image")
-        noise = noise_sigma(fringe)
+    if noise is None and fringe is None:
+        raise ValueError("disk_columns: noise=None (estimate) needs the fringe image")
+    wave = None
+    if fringe is not None:
+        img = np.asarray(fringe, dtype=np.float32)
+        # one noise estimate serves the wavenumber and (noise=None) the G^2 floor
+        s_img = noise_sigma(img)
+        wave = _wavenumber(img, disks, rim=rim, g2_mean=v, stencil=stencil, noise=s_img)
+        if noise is None:
+            noise = s_img
     floor = (0.375 if stencil == "central4" else 0.25) * float(noise) ** 2
     v = np.maximum(v - floor, 0.0) / (i0 * i0)
     cals, which = _pick_calibration(calibration, r)
@@ -514,5 +647,19 @@ def fringe_amplitude(fringe: np.ndarray, disks) -> float:
     v = v[np.isfinite(v)]
     if v.size < 16:
         return 1.0
-    lo, hi = np.percentile(v, [0.5, 99.5])
+    lo, hi = _percentiles(v, (0.5, 99.5))
     return float(max(hi - lo, 1e-3))
+
+
+def _percentiles(v: np.ndarray, qs) -> list[float]:
+    """np.percentile(v, qs) (linear method) of a finite 1-D array, by exact selection."""
+    pos = [q / 100.0 * (v.size - 1) for q in qs]
+    ranks = sorted({int(np.floor(p)) for p in pos} | {min(int(np.floor(p)) + 1, v.size - 1)
+                                                      for p in pos})
+    at = dict(zip(ranks, _order_stats(v, ranks).astype(np.float64)))
+    out = []
+    for p in pos:
+        k = int(np.floor(p))
+        a, b, t = at[k], at[min(k + 1, v.size - 1)], p - k
+        out.append(a + (b - a) * t)
+    return out

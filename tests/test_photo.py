@@ -221,3 +221,174 @@ def test_pegs_frame_disk_g2_orders_loaded_and_unloaded_disks(real_dir):
     assert v[[15, 16, 0]].max() < v.mean() < v[[8, 18, 13, 26]].min()
     # fringe orders stay below one everywhere in this frame: nothing is saturated
     assert not out[schema.SATURATED].any()
+
+
+# --------------------------------------------------------------------------------
+# the fast paths against the full-frame definitions they replace
+# --------------------------------------------------------------------------------
+
+def _filtered_disc_mean(f, x, y, radius):
+    """Reference: disc_mean by its definition, the whole field filtered then sampled."""
+    import cv2
+
+    f = np.asarray(f, np.float32)
+    rad = max(float(radius), 0.5)
+    k = int(np.ceil(rad))
+    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    kern = (xx * xx + yy * yy <= rad * rad).astype(np.float32)
+    kern /= kern.sum()
+    sm = cv2.filter2D(f, cv2.CV_32F, kern, borderType=cv2.BORDER_REFLECT).astype(np.float64)
+    h, w = f.shape
+    out = np.full(np.shape(x), np.nan)
+    for n, (px, py) in enumerate(zip(x, y)):
+        if 0 <= px <= w - 1 and 0 <= py <= h - 1:
+            x0, y0 = min(int(px), max(w - 2, 0)), min(int(py), max(h - 2, 0))
+            x1, y1 = min(x0 + 1, w - 1), min(y0 + 1, h - 1)
+            fx, fy = px - x0, py - y0
+            out[n] = ((1 - fx) * (1 - fy) * sm[y0, x0] + fx * (1 - fy) * sm[y0, x1]
+                      + (1 - fx) * fy * sm[y1, x0] + fx * fy * sm[y1, x1])
+    return out
+
+
+@pytest.mark.parametrize("path", ["direct", "filter"])
+@settings(deadline=None, derandomize=True, max_examples=30)
+@given(h=st.integers(1, 40), w=st.integers(1, 40), radius=st.floats(0.2, 25.0),
+       seed=st.integers(0, 10))
+def test_disc_mean_matches_the_full_frame_filter(path, h, w, radius, seed):
+    rng = np.random.default_rng(seed)
+    f = rng.random((h, w)).astype(np.float32)
+    # points inside, on the last row/column, and outside (NaN)
+    x = np.concatenate([rng.uniform(-1, w, 20), [0.0, w - 1.0, -0.5]])
+    y = np.concatenate([rng.uniform(-1, h, 20), [h - 1.0, 0.0, 0.0]])
+    old = photo._DIRECT_FACTOR
+    photo._DIRECT_FACTOR = np.inf if path == "direct" else 0.0
+    try:
+        got = photo.disc_mean(f, x, y, radius)
+    finally:
+        photo._DIRECT_FACTOR = old
+    want = _filtered_disc_mean(f, x, y, radius)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    # values in [0, 1]: float32 filtering round-off (cv2 may use a DFT for big kernels)
+    np.testing.assert_allclose(got, want, rtol=0, atol=2e-6)
+
+
+def test_contact_columns_direct_probes_match_the_filtered_field(monkeypatch):
+    rng = np.random.default_rng(4)
+    g2 = rng.random((90, 140)).astype(np.float32) ** 3
+    disks = pd.DataFrame({schema.ID: [0, 1, 2], schema.X: [40.0, 80.2, 119.0],
+                          schema.Y: [40.0, 41.0, 70.0], schema.R: [20.0, 20.5, 19.0],
+                          schema.FORCE: [1.0, 2.0, 3.0]})
+    contacts = pd.DataFrame({schema.I: [0, 1, 0, 2], schema.J: [1, 2, -1, -2],
+                             schema.X: [60.1, 100.0, 40.0, 138.0],
+                             schema.Y: [40.5, 56.0, 60.0, 70.0],
+                             schema.KIND: [schema.KIND_DISK, schema.KIND_DISK,
+                                           schema.KIND_WALL, schema.KIND_WALL]})
+    monkeypatch.setattr(photo, "_DIRECT_FACTOR", np.inf)
+    direct = photo.contact_columns(contacts, disks, g2)
+    monkeypatch.setattr(photo, "_DIRECT_FACTOR", 0.0)
+    filtered = photo.contact_columns(contacts, disks, g2)
+    # same probes, float64 sums against cv2's float32 filter: round-off only
+    for col in (schema.G2, schema.FORCE):
+        np.testing.assert_allclose(direct[col], filtered[col], rtol=1e-5)
+
+
+def _median_noise(img):
+    """Reference: noise_sigma as defined, np.median over the whole response."""
+    import cv2
+
+    img = np.where(np.isfinite(img), img, 0.0).astype(np.float32)
+    k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+    resp = cv2.filter2D(img, cv2.CV_32F, k, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
+    return float(np.median(np.abs(resp)) / (0.6745 * 6.0))
+
+
+@pytest.mark.parametrize("shape", [(3, 3), (40, 61), (300, 301), (301, 301)])
+@pytest.mark.parametrize("content", ["noise", "quantised", "nan"])
+def test_noise_sigma_equals_the_full_median(shape, content):
+    rng = np.random.default_rng(2)
+    img = (0.5 + rng.normal(0, 0.05, shape)).astype(np.float32)
+    if content == "quantised":  # 8-bit frames: many ties around the median
+        img = np.round(img * 255) / 255
+    if content == "nan":
+        img[rng.random(shape) < 0.05] = np.nan
+    # the bracketed selection is exact: identical to np.median
+    assert photo.noise_sigma(img) == _median_noise(img)
+
+
+@settings(deadline=None, derandomize=True, max_examples=40)
+@given(n=st.integers(1, 200_000), levels=st.sampled_from([0, 2, 50]), seed=st.integers(0, 5))
+def test_exact_median_is_np_median(n, levels, seed):
+    rng = np.random.default_rng(seed)
+    a = rng.random(n).astype(np.float32)
+    if levels:
+        a = np.floor(a * levels).astype(np.float32)
+    assert float(photo._exact_median(a.copy())) == float(np.median(a))
+
+
+@pytest.mark.parametrize("with_nan", [False, True])
+def test_disk_wavenumber_and_disk_columns_match_separate_means(with_nan):
+    from photoelastic.calibration import calibrate
+
+    rng = np.random.default_rng(5)
+    yy, xx = np.mgrid[:130, :150].astype(np.float64)
+    img = (0.4 * np.sin((xx * 0.7 + yy * 0.3) / 3.0) ** 2 + rng.normal(0, 0.02, xx.shape))
+    img = img.astype(np.float32)
+    if with_nan:
+        img[60:63, 40:90] = np.nan
+    disks = pd.DataFrame({schema.ID: [0, 1, 2], schema.X: [40.0, 100.3, 75.0],
+                          schema.Y: [50.0, 60.7, 129.0], schema.R: [30.0, 25.0, 20.0]})
+    g = photo.g2_map(img)
+    s = _median_noise(img)
+    # reference: the definition with one disk_g2 per moment
+    m1 = photo.disk_g2(img, disks)
+    m2 = photo.disk_g2(img.astype(np.float64) ** 2, disks)
+    var = m2 - m1 * m1 - s * s
+    gg = photo.disk_g2(g, disks) - 0.375 * s * s
+    want = np.where(var > 4 * s * s, np.sqrt(np.maximum(gg, 0) / var), np.nan)
+    got = photo.disk_wavenumber(img, disks, g2=g, noise=None)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    # integral2 and cv2.integral of the float64 squares sum the same numbers: round-off
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    cal = calibrate(f_sigma=None, radius_px=25.0, px_per_m=None)
+    out = photo.disk_columns(disks, g, calibration=cal, fringe=img, noise=None)
+    floor = 0.375 * s * s
+    np.testing.assert_allclose(out[schema.FORCE], cal.force(np.maximum(out[schema.G2] - floor, 0)),
+                               rtol=1e-12)
+    np.testing.assert_array_equal(out[schema.SATURATED],
+                                  cal.saturated(np.maximum(out[schema.G2] - floor, 0),
+                                                wavenumber=want))
+
+
+@pytest.mark.parametrize("n", [100_000, 100_001])
+def test_exact_median_when_the_subsample_misleads(n):
+    # every subsampled value is 0 but most values are 1: the bracket misses, full partition
+    a = np.ones(n, np.float32)
+    a[::61] = 0.0
+    assert float(photo._exact_median(a.copy())) == float(np.median(a)) == 1.0
+
+
+@settings(deadline=None, derandomize=True, max_examples=40)
+@given(n=st.integers(16, 200_000), levels=st.sampled_from([0, 3, 256]), seed=st.integers(0, 5))
+def test_percentiles_match_np_percentile(n, levels, seed):
+    rng = np.random.default_rng(seed)
+    a = rng.random(n).astype(np.float32) ** 2
+    if levels:
+        a = np.floor(a * levels).astype(np.float32) / levels
+    want = np.percentile(a, [0.5, 99.5]).astype(np.float64)
+    # exact order statistics; the interpolation differs from numpy's only in round-off
+    np.testing.assert_allclose(photo._percentiles(a.copy(), (0.5, 99.5)), want, rtol=1e-6,
+                               atol=1e-7)
+
+
+def test_fringe_amplitude_is_the_interior_percentile_spread():
+    from photoelastic.chains import _interior_mask
+
+    rng = np.random.default_rng(6)
+    img = (0.1 + 0.7 * rng.random((320, 300)) ** 2).astype(np.float32)
+    img[5:9, 5:200] = np.nan
+    disks = pd.DataFrame({schema.ID: [0, 1, 2], schema.X: [80.0, 200.0, 150.0],
+                          schema.Y: [80.0, 90.0, 240.0], schema.R: [70.0, 60.0, 75.0]})
+    v = img[_interior_mask(img.shape, disks, rim=0.1)]
+    lo, hi = np.percentile(v[np.isfinite(v)], [0.5, 99.5])
+    # intensities in [0, 1]: float32 round-off of the interpolation only
+    assert photo.fringe_amplitude(img, disks) == pytest.approx(hi - lo, abs=1e-6)
