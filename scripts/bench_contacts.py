@@ -14,6 +14,7 @@ Run: .venv/bin/python scripts/bench_contacts.py [--quick]
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import platform
 import time
@@ -24,7 +25,9 @@ from scipy.spatial import cKDTree
 from photoelastic import detect, schema
 from photoelastic.contacts import CONTRAST, find_contacts
 from photoelastic.photo import g2_map
-from synthetic_images import render, scenes
+from synthetic_images import scenes
+
+render = importlib.import_module("synthetic_images.render")
 
 
 def _pairs(out, idmap=None):
@@ -37,13 +40,18 @@ def _pairs(out, idmap=None):
     return res
 
 
-def _f1(out, truth, idmap=None, threshold=1.0, ignore=frozenset()):
+def _f1(out, truth, idmap=None, threshold=None, ignore=frozenset()):
     """F1, precision, recall of the valid rows against ``truth`` (a set of pairs);
-    pairs in ``ignore`` (truth contacts too faint to see) count neither way."""
+    pairs in ``ignore`` (truth contacts too faint to see) count neither way. With a
+    ``threshold``, rows count as valid by ``contrast > threshold`` alone (a threshold sweep);
+    by default the ``valid`` column decides (every rule of find_contacts)."""
     pairs = _pairs(out, idmap)
     keep = np.array([p not in ignore for p in pairs], dtype=bool)
     hit = np.array([p in truth for p in pairs], dtype=bool)[keep]
-    val = (np.nan_to_num(out[CONTRAST].to_numpy(), nan=-np.inf) > threshold)[keep]
+    if threshold is None:
+        val = out[schema.VALID].to_numpy(dtype=bool)[keep]
+    else:
+        val = (np.nan_to_num(out[CONTRAST].to_numpy(), nan=-np.inf) > threshold)[keep]
     n_truth = len(truth - set(ignore))
     tp = int((val & hit).sum())
     prec = tp / max(int(val.sum()), 1)
