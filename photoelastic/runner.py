@@ -161,12 +161,11 @@ def _executor(jobs: int, scheduler: str | None):
         return (lambda *a: client.submit(_work, *a, pure=False),
                 lambda futs: (f.result() for f in dask_completed(futs)), close)
     if jobs > 1:
-        with _single_threaded_env():
-            pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
-                                       initializer=_worker_init)
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
+                                   initializer=_worker_init)
         return (lambda *a: pool.submit(_work, *a), lambda futs: (f.result() for f in as_completed(futs)),
                 lambda: pool.shutdown(wait=True, cancel_futures=True))
-    return None
+    raise AssertionError("no parallel backend requested")  # pragma: no cover
 
 
 def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = False,
@@ -211,24 +210,27 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
         if progress:
             progress(done, total, res.row)
 
-    executor = None if cfg.run.series else _executor(cfg.run.jobs, scheduler)
-    if executor is None:
+    parallel = bool(pending) and not cfg.run.series and (cfg.run.jobs > 1 or scheduler)
+    if not parallel:
         prior = None
         for ref, key in pending:
             res = process_frame(ref, cfg, out, prior=prior, key=key)
             prior = res.disks if cfg.run.series else None
             finish(ref, res)
     else:
-        submit, completed, close = executor
-        try:
-            futs = {}
-            for ref, key in pending:
-                futs[submit(ref, cfg, str(out), key)] = ref
-            by_name = {r.name: r for r in futs.values()}
-            for res in completed(list(futs)):
-                finish(by_name[res.row["frame"]], res)
-        finally:
-            close()
+        # workers start on the first submit (pool) or with the cluster (dask): they must
+        # inherit one-thread BLAS/OpenMP settings, which are read when numpy loads
+        with _single_threaded_env():
+            submit, completed, close = _executor(cfg.run.jobs, scheduler)
+            try:
+                futs = {}
+                for ref, key in pending:
+                    futs[submit(ref, cfg, str(out), key)] = ref
+                by_name = {r.name: r for r in futs.values()}
+                for res in completed(list(futs)):
+                    finish(by_name[res.row["frame"]], res)
+            finally:
+                close()
 
     ordered = [rows[r.index] for r in refs]
     n_failed = sum(1 for r in ordered if r.get("status") == schema.STATUS_FAILED)

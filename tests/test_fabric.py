@@ -5,49 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from scipy.spatial import ConvexHull, Delaunay, cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 
 from photoelastic import schema as S
 from photoelastic.fabric import (corner_geometry, fabric_tensors, grain_tensors, phase_map)
 from photoelastic.fabric_field import sample_field, smoothed_field
-from photoelastic.network import build_network, contact_points
+from photoelastic.network import build_network
 from photoelastic.walls import box_walls
+from planar_fixtures import frames, lattice_xy, random_planar, touching
 
 # Round-off scale: coordinates ~1e2 px, tensors ~1e2-1e4 px^2.
 EPS = 1e-9
-
-
-def lattice_xy(kind: str, nx: int, ny: int, r: float = 10.0) -> np.ndarray:
-    a = 2 * r
-    if kind == "square":
-        return np.array([(a * i, a * j) for j in range(ny) for i in range(nx)], float)
-    ij = [(i, j) for j in range(ny) for i in range(nx)]
-    if kind == "honeycomb":
-        ij = [(i, j) for i, j in ij if (i - j) % 3 != 0]
-    return np.array([(a * (i + 0.5 * j), a * j * np.sqrt(3) / 2) for i, j in ij], float)
-
-
-def frames(xy, r, i, j):
-    r = np.broadcast_to(np.asarray(r, float), (len(xy),)).copy()
-    c = contact_points(xy[i], r[i], xy[j], r[j])
-    disks = pd.DataFrame({S.ID: np.arange(len(xy)), S.X: xy[:, 0], S.Y: xy[:, 1], S.R: r})
-    con = pd.DataFrame({S.I: i, S.J: j, S.X: c[:, 0], S.Y: c[:, 1], S.KIND: S.KIND_DISK})
-    return disks, con
-
-
-def touching(xy, r=10.0):
-    pairs = cKDTree(xy).query_pairs(2 * r * (1 + 1e-6), output_type="ndarray")
-    return frames(xy, r, pairs[:, 0], pairs[:, 1])
-
-
-def random_planar(side: int, drop: float, seed: int):
-    g = np.random.default_rng(seed)
-    xy = lattice_xy("triangular", side, side) + g.normal(0, 2.0, (side * side, 2))
-    tri = Delaunay(xy)
-    e = np.vstack([tri.simplices[:, [0, 1]], tri.simplices[:, [1, 2]], tri.simplices[:, [0, 2]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    e = e[g.random(len(e)) >= drop]
-    return frames(xy, g.uniform(7.0, 10.0, len(xy)), e[:, 0], e[:, 1])
 
 
 def transform(disks, con, A, b=(0.0, 0.0)):
