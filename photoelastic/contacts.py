@@ -27,6 +27,12 @@ two disks (or a disk and a wall) shows the unloaded background; a touching pair 
 force shows the disks' own fringe level there, so it is rejected where its disks are
 unloaded but not where a fringe of other contacts happens to pass through the point.
 
+Second level (``touch_threshold``): a contact below ~0.01 N barely lifts its spots
+above the unloaded level, like a force-free near miss. A candidate below ``threshold``
+is still valid when it is a touch (gap <= ``touch_gap``), both its disks carry another
+contact above ``threshold``, and its contrast exceeds ``touch_threshold`` noise sigmas
+of the contrast (pixel noise over the spot's pixel count, in contrast units: scale-free).
+
 G^2 in a probe disc just inside each disk at the contact point (``probe``, as in
 :func:`photoelastic.photo.contact_g2`) is reported in column g2 but does not decide:
 G^2 falls as fringes become unresolved near strong contacts, so it does not separate
@@ -318,13 +324,19 @@ SPOT_UNIT = 0.2
 #: noise floor of the fringe range, in pixel-noise standard deviations: keeps frames
 #: without fringes (range = noise) from turning every contact spot into a "fringe".
 NOISE_FLOOR = 4.0
+#: default ``touch_threshold`` of :func:`find_contacts`, in noise sigmas of contrast
+TOUCH_THRESHOLD = 1.0
+#: least contrast of a faint touch whatever the noise: a noiseless (or quantised flat)
+#: frame has a noise sigma of ~0, and a tenth of the main unit is still a real spot
+TOUCH_FLOOR = 0.1
 
 
 def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                   gap_tol: float = 0.03, validate: bool = True, threshold: float = 1.0,
                   walls: Sequence[Wall] | None = None, probe: float = 0.2,
                   g2: np.ndarray | None = None, spot: float = 0.05,
-                  polarity: str = "auto") -> pd.DataFrame:
+                  polarity: str = "auto", touch_threshold: float | None = TOUCH_THRESHOLD,
+                  touch_gap: float = 0.0) -> pd.DataFrame:
     """Contact candidates between disks (and walls), validated by the photoelastic signal.
 
     Parameters
@@ -353,6 +365,14 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     polarity : "dark" (unloaded = dark, dark-field polariscope), "bright" (bright field)
         or "auto": the unloaded level is the fringe level nearer to the background
         between the disks (dark if there is no background in view).
+    touch_threshold : second, lower level for faint contacts (None: off). A candidate
+        below ``threshold`` is still valid when its geometry is a touch (gap <=
+        ``touch_gap``), each of its disks has another contact above ``threshold``
+        (it is loaded), and ``contrast > touch_threshold x`` the noise sigma of
+        ``contrast`` (both spots above the unloaded level by that many noise sigmas).
+    touch_gap : largest surface gap of a touch for ``touch_threshold``, in mean disk
+        diameters (0: overlapping or exactly touching; raise it by the centre error of
+        the disks, e.g. ~0.005 for 0.1 px errors on 20 px disks).
 
     Returns
     -------
@@ -371,6 +391,12 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         raise ValueError(f"probe must be a fraction of the radius in (0, 0.5), got {probe}")
     if not 0 <= spot < 0.5:
         raise ValueError(f"spot must be a fraction of the radius in [0, 0.5), got {spot}")
+    if touch_threshold is not None and not (np.isfinite(touch_threshold)
+                                            and touch_threshold >= 0):
+        raise ValueError(f"touch_threshold must be None or a finite number of noise sigmas "
+                         f">= 0, got {touch_threshold}")
+    if not np.isfinite(touch_gap):
+        raise ValueError(f"touch_gap must be a finite number of diameters, got {touch_gap}")
     ids, x, y, r = _disk_arrays(disks)
     if validate and fringe is None:
         raise ValueError("find_contacts: validate=True needs the fringe image")
@@ -388,6 +414,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
 
     g2c = np.full(nd + nw, np.nan)
     contrast = np.full(nd + nw, np.nan)
+    c_sigma = np.nan
     if fringe is not None:
         img = np.asarray(fringe, dtype=np.float32)
         if img.ndim != 2:
@@ -398,12 +425,17 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         fin = np.isfinite(img)
         if not fin.all():
             img = np.where(fin, img, np.float32(np.median(img[fin]) if fin.any() else 0.0))
-        contrast = _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf, spot=spot,
-                                  polarity=polarity)
+        contrast, c_sigma = _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf,
+                                           spot=spot, polarity=polarity)
         g2c = _probe_g2(img if g2 is None else np.asarray(g2), g2 is None, x, y, r, a, b,
                         xc, yc, wa, wxf, wyf, probe=probe)
     if validate:
         valid = np.nan_to_num(contrast, nan=-np.inf) > threshold
+        if touch_threshold is not None:
+            valid |= _faint_touches(valid, contrast, c_sigma, a, b, wa,
+                                    np.concatenate([gap, wgap]), len(x),
+                                    touch_threshold=touch_threshold,
+                                    touch_px=float(touch_gap) * 2.0 * float(r.mean()))
     else:
         valid = np.ones(nd + nw, dtype=bool)
 
@@ -444,15 +476,40 @@ def _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, spot, polarity):
     m = probe_means(img, cx + depth * dx / d, cy + depth * dy / d, rad)
     dark, bright, sigma = _disk_levels(img, x, y, r, rad=1.0 + spot * float(np.median(r)))
     if not np.isfinite(dark):
-        return np.full(len(wa) + nd, np.nan)
+        return np.full(len(wa) + nd, np.nan), np.nan
     span = max(bright - dark, NOISE_FLOOR * sigma)
     if _unloaded_is_dark(img, x, y, r, dark, bright, polarity):
         u = (m - dark) / span if span > 0 else np.zeros_like(m)
     else:
         u = (bright - m) / span if span > 0 else np.zeros_like(m)
     u = u / SPOT_UNIT
+    # noise sigma of one spot mean in contrast units (white pixel noise, median spot)
+    n_spot = len(_disc_offsets(1.0 + spot * float(np.median(r)))[0])
+    u_sigma = sigma / np.sqrt(n_spot) / span / SPOT_UNIT if span > 0 else np.nan
     # the dimmer side decides: a real contact is loaded in both disks
-    return np.concatenate([np.minimum(u[:nd], u[nd:2 * nd]), u[2 * nd:]])
+    return np.concatenate([np.minimum(u[:nd], u[nd:2 * nd]), u[2 * nd:]]), float(u_sigma)
+
+
+def _faint_touches(strong, contrast, c_sigma, a, b, wa, gap, n_disks, *, touch_threshold,
+                   touch_px):
+    """Candidates below the main threshold accepted as faint contacts (find_contacts).
+
+    A touch (gap <= ``touch_px``) between disks that each carry another contact above
+    the main threshold, whose spots both stand ``touch_threshold`` noise sigmas above
+    the unloaded level (and by at least ``TOUCH_FLOOR``). Only the main-threshold
+    contacts count as "loaded", so the rule does not feed on itself.
+    """
+    nd = len(a)
+    if not np.isfinite(c_sigma) or len(strong) == 0:
+        return np.zeros(len(strong), dtype=bool)
+    side = np.concatenate([a, b, wa])
+    weight = np.concatenate([strong[:nd], strong[:nd], strong[nd:]]).astype(np.int64)
+    n_strong = np.bincount(side, weights=weight, minlength=n_disks)
+    # the candidate itself is weak, so n_strong counts only the disk's other contacts
+    loaded = np.concatenate([(n_strong[a] >= 1) & (n_strong[b] >= 1), n_strong[wa] >= 1])
+    c = np.nan_to_num(contrast, nan=-np.inf)
+    level = max(touch_threshold * c_sigma, TOUCH_FLOOR)
+    return (~strong) & (gap <= touch_px) & loaded & (c > level)
 
 
 def _probe_g2(field, from_image, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, probe):

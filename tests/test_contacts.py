@@ -234,9 +234,9 @@ def test_validation_f1_on_synthetic_jammed_scene(jammed_scenes, key):
     out = find_contacts(sc.packing.disks, sc.rendered.fringe, walls=sc.packing.walls)
     assert truth <= pairs_of(out)  # every truth contact is a candidate (truth disks)
     found = pairs_of(valid_only(out))
-    # F1 >= 0.97 at 5 % noise on these small 60-disk scenes only: on the benchmark's
-    # 100-200 disk scenes F1 is 0.944-0.966, below the issue's 0.97 (docs/contacts.md); the
-    # misses are the faintest contacts (< 0.01 N: peak fringe order ~0.2 at 3 px)
+    # F1 >= 0.97 at 5 % noise (issue target); on the benchmark's 100-200 disk scenes F1
+    # is 0.960-0.983 with truth disks (docs/contacts.md); the misses are the faintest
+    # contacts (< 0.01 N: peak fringe order ~0.2 at 3 px)
     assert f1_pairs(found, truth) >= 0.97
     # no false contact at all in these scenes: every valid candidate is a truth contact
     assert found <= truth
@@ -253,6 +253,65 @@ def test_unloaded_touching_pairs_and_rattlers_are_rejected(noise, polarity):
     assert f1_pairs(pairs_of(valid_only(out)), truth) >= 0.97
     # rattlers (shrunk by 3 px) have no candidate at all
     assert not ({9, 40} & {k for p in pairs_of(out) for k in p})
+
+
+def _faint_lattice(f_row: float, f_cross: float):
+    """The force-chain lattice with the chain pair (19, 20) carrying only ``f_row`` and
+    the between-row pair (19, 26) (26: an odd-row spectator) carrying ``f_cross``,
+    fringe-order px. Returns (disks, loads, shape)."""
+    disks, _, loads, shape = lattice_scene(rng=1)
+    x, y, r = (disks[c].to_numpy() for c in (schema.X, schema.Y, schema.R))
+    c_row = contact_points(x[19], y[19], r[19], x[20], y[20], r[20])
+    c_cross = contact_points(x[19], y[19], r[19], x[26], y[26], r[26])
+    assert abs(np.hypot(x[26] - x[19], y[26] - y[19]) - 40.0) < 1e-9  # 26 touches 19
+    loads = [ld for ld in loads if not (ld[0] in (19, 20) and abs(ld[1] - c_row[0]) < 1e-6)]
+    loads += [(k, *c_row, f_row) for k in (19, 20)] + [(k, *c_cross, f_cross) for k in (19, 26)]
+    return disks, loads, shape
+
+
+def _row(out, i, j):
+    return out.set_index([schema.I, schema.J]).loc[(i, j)]
+
+
+@pytest.mark.parametrize("polarity", ["dark", "bright"])
+@pytest.mark.parametrize("seed", [2, 3])
+def test_faint_touch_between_loaded_disks_is_recovered(polarity, seed):
+    # 0.5 fringe-px: peak fringe order ~0.1, contrast below the main threshold
+    disks, loads, shape = _faint_lattice(0.5, 0.0)
+    img = render_fringe(disks, loads, shape, noise=0.05, polarity=polarity, rng=seed)
+    out = find_contacts(disks, img)
+    faint = _row(out, 19, 20)
+    assert 0.3 < faint[CONTRAST] < 1.0 and bool(faint[schema.VALID])
+    # the first level alone misses it; nothing else changes between the two rules
+    plain = find_contacts(disks, img, touch_threshold=None)
+    assert not bool(_row(plain, 19, 20)[schema.VALID])
+    changed = out[schema.VALID] != plain[schema.VALID]
+    assert changed.sum() == 1
+    # the same spot with a 0.5 px gap (disk 20 fitted 0.5 px small) is not a touch
+    small = disks.copy()
+    small.loc[small[schema.ID] == 20, schema.R] -= 0.5
+    gapped = _row(find_contacts(small, img), 19, 20)
+    assert gapped[schema.GAP] == pytest.approx(0.5) and not bool(gapped[schema.VALID])
+    # ... unless the touch tolerance covers it (0.5 px = 0.0125 diameters)
+    assert bool(_row(find_contacts(small, img, touch_gap=0.013), 19, 20)[schema.VALID])
+
+
+def test_touch_options_are_checked():
+    disks, _, _, _ = lattice_scene(rng=1)
+    with pytest.raises(ValueError, match="touch_threshold"):
+        find_contacts(disks, validate=False, touch_threshold=-1.0)
+    with pytest.raises(ValueError, match="touch_gap"):
+        find_contacts(disks, validate=False, touch_gap=np.nan)
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_faint_touch_with_an_unloaded_disk_is_rejected(seed):
+    # 1 fringe-px on (19, 26): clearly above the unloaded level (contrast > 0.25, ~3
+    # noise sigmas at 5 %) but disk 26 carries no other contact, so it is not "loaded"
+    disks, loads, shape = _faint_lattice(20.0, 1.0)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=seed)
+    cross = _row(find_contacts(disks, img), 19, 26)
+    assert 0.25 < cross[CONTRAST] < 1.0 and not bool(cross[schema.VALID])
 
 
 def test_polarity_auto_matches_explicit_and_inversion():
