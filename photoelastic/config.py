@@ -89,6 +89,12 @@ class ContactOptions:
                            "inside both disks at the contact above the frame's unloaded level, in "
                            "fifths of the frame's fringe range (scale-free; see docs/contacts.md)",
                            lo=0.0)
+    faint_touches: bool = opt(True, "also accept faint touches between loaded disks above the "
+                              "noise (the second validation level, docs/contacts.md)")
+    touch_threshold: float = opt(1.0, "level of a faint touch: spot contrast in noise sigmas",
+                                 lo=0.0)
+    touch_gap: float = opt(0.005, "largest surface gap of a faint touch, in mean disk diameters "
+                           "(absorbs the detector's errors on touching disks)", lo=0.0, hi=0.5)
 
 
 @dataclass

@@ -326,6 +326,11 @@ SPOT_UNIT = 0.2
 NOISE_FLOOR = 4.0
 #: default ``touch_threshold`` of :func:`find_contacts`, in noise sigmas of contrast
 TOUCH_THRESHOLD = 1.0
+#: default ``touch_gap`` of :func:`find_contacts`, mean disk diameters. scripts/bench_contacts.py,
+#: detected disks, 5-20 % noise (bright field at 20 % aside): F1 0.952-0.970 at 0, 0.960-0.979
+#: at 0.005, 0.960-0.981 at 0.01 but then 3 false contacts in 428 with the truth disks
+#: (near misses < 0.5 px between loaded disks) against none at 0.005
+TOUCH_GAP = 0.005
 #: least contrast of a faint touch whatever the noise: a noiseless (or quantised flat)
 #: frame has a noise sigma of ~0, and a tenth of the main unit is still a real spot
 TOUCH_FLOOR = 0.1
@@ -336,7 +341,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                   walls: Sequence[Wall] | None = None, probe: float = 0.2,
                   g2: np.ndarray | None = None, spot: float = 0.05,
                   polarity: str = "auto", touch_threshold: float | None = TOUCH_THRESHOLD,
-                  touch_gap: float = 0.0) -> pd.DataFrame:
+                  touch_gap: float = TOUCH_GAP) -> pd.DataFrame:
     """Contact candidates between disks (and walls), validated by the photoelastic signal.
 
     Parameters
@@ -371,8 +376,9 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         (it is loaded), and ``contrast > touch_threshold x`` the noise sigma of
         ``contrast`` (both spots above the unloaded level by that many noise sigmas).
     touch_gap : largest surface gap of a touch for ``touch_threshold``, in mean disk
-        diameters (0: overlapping or exactly touching; raise it by the centre error of
-        the disks, e.g. ~0.005 for 0.1 px errors on 20 px disks).
+        diameters (0: overlapping or exactly touching). The default :data:`TOUCH_GAP`
+        (0.005, 0.25 px on 20-28 px disks) absorbs part of the detector's errors on
+        touching disks (radius bias ~-0.1 px, centre errors 0.05-0.3 px).
 
     Returns
     -------

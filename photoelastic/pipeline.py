@@ -210,7 +210,9 @@ def _stage_contacts(st: FrameState) -> None:
     from .contacts import find_contacts
     c = st.cfg.contacts
     st.contacts = find_contacts(st.disks, st.frame.fringe, gap_tol=c.gap_tol, validate=c.validate,
-                                threshold=c.threshold, walls=st.walls,
+                                threshold=c.threshold,
+                                touch_threshold=c.touch_threshold if c.faint_touches else None,
+                                touch_gap=c.touch_gap, walls=st.walls,
                                 g2=_g2(st) if c.validate else None)
 
 
