@@ -26,6 +26,11 @@ Algorithm (details, figures and tuning in ``docs/detection.md``):
    product for all rays), with the touching neighbour's rim, whose position along the ray
    is known from its own fit, as a second step in the same fit: the rays at contacts then
    count instead of being dropped (only closed gaps, < 1 px, are left out).
+   The step template's width is the assumed optical blur (``blur``, 1 px) combined with
+   our smoothing and the sampling, or, with ``blur="auto"``, measured on the mean profile
+   of the free rims; the curvature shift of the whole blurred rim is removed.
+   At high noise (> 10 % of the robust range) the coarse vote and the peak-mode passes
+   work on a smoother copy and poor candidates get a second wide fit.
 5. *Quality* = fraction of usable rays (inside the image, not at a closed contact) whose
    edge is a fit inlier with a contrast well above the noise, scaled down when the inliers
    bunch on one side of the usable rim and when part of it steps the wrong way (corners,
@@ -67,6 +72,32 @@ _CLOSED_GAP = 1.0
 # The wide first fit keeps candidates down to this fraction of min_quality: a disk whose
 # coarse circle was poor often fits badly at first and well after the narrow passes.
 _FIRST_PASS_Q = 0.2
+# A ray's edge counts when its contrast exceeds this many standard errors of a ray's
+# contrast, measured as ~0.45 sigma_n for both edge estimators (robust spread over the rays
+# of 20 %-noise synthetic scenes). Two are enough: the quality sums many rays, and a noise
+# ray must also land within the inlier tolerance. (Five times an assumed 0.3 sigma_n, i.e.
+# ~3.3 real standard errors, rejected half the rim of bright-field disks with a per-ray SNR
+# of ~3.5: 15 of 120 disks found on the issue's scene.)
+_TAU_SIGMAS = 2.0
+_RAY_CONTRAST_SE = 0.45
+# Gaussian smoothing (coarse px) before the coarse gradients, used only when the noise
+# (normalised units) exceeds _HIGH_NOISE: there the gradient direction scatters and
+# smears a large disk's vote over r x the angle error, and smoothing at the coarse scale
+# (where ~1 coarse px accuracy is all that is needed) keeps the peak sharp. On clean frames
+# it costs recall instead: it blurs the narrow gaps of touching, fringed disks
+# (brightfield-box: 38 disks with it, 43 without).
+_COARSE_BLUR = 1.0
+_HIGH_NOISE = 0.1
+# Extra smoothing (px) of the image the peak-mode passes (wide and first narrow) see, at the
+# same noise level: there the sharpest drop on a ray is often a noise spike and the circle
+# walks off (bright field, 20 % noise: 195 of 200 found without, 198 with). The model
+# passes, which fit every sample, keep the 1 px image; a symmetric edge does not move under
+# smoothing, so this costs only a little of the peak passes' resolution.
+_PEAK_EXTRA = 1.0
+# blur="auto" uses the measured edge width only within this factor range of the default
+# template: the +-3 px window and the linearised fit are built for edges ~1-2 px wide, and a
+# much wider "edge" is usually not a blurred step (JPEG chroma subsampling, soft ramps).
+_WIDTH_TRUST = (0.67, 1.5)
 # Candidates (the strongest by votes) on which "auto" polarity is decided.
 _POLARITY_VOTERS = 100
 # "auto" also runs the other polarity when its vote is at least this fraction of the winner's.
@@ -122,7 +153,7 @@ def empty_disks() -> pd.DataFrame:
 # ------------------------------------------------------------------------------------------
 
 def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
-          max_disks=None, roi=None, prior=None, rng=None) -> pd.DataFrame:
+          max_disks=None, roi=None, prior=None, blur=1.0, rng=None) -> pd.DataFrame:
     """Find disks in one image, with sub-pixel centres and radii.
 
     Parameters
@@ -152,6 +183,13 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
     prior : DataFrame or None
         Disks of the previous frame of a series (columns x, y, r): refined first, from
         their positions, then the image is searched for new disks.
+    blur : float or "auto"
+        Optical blur of the disk rims (Gaussian sigma, px) that the edge template assumes
+        (1.0). "auto" measures the edge width on the free rims of the detected disks and uses
+        it when within 0.67-1.5 x the default template (else the default; up to ~2 px
+        of optical blur). A wrong template biases touching disks: with 1.0 assumed, radius
+        -0.25 px and centre RMS 0.16 px at 1.5 px true blur; with "auto" -0.09 / 0.07 px.
+        Isolated disks are unbiased either way to ~0.01 px at low noise.
     rng : None, int or numpy.random.Generator
         Accepted for API uniformity; detection is deterministic and does not use it.
 
@@ -168,6 +206,11 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
     if not 0.0 <= float(min_quality) <= 1.0:
         raise ValueError(f"min_quality: expected a value in [0, 1], got {min_quality!r}")
     del rng  # deterministic
+    if isinstance(blur, str):
+        if blur != "auto":
+            raise ValueError(f"blur: expected a sigma in px or 'auto', got {blur!r}")
+    elif not (np.isfinite(blur) and 0.0 <= float(blur) <= 20.0):
+        raise ValueError(f"blur: expected a sigma in px (0..20) or 'auto', got {blur!r}")
 
     img = np.asarray(image)
     if img.ndim == 3:
@@ -195,7 +238,7 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         pri = pri[np.isfinite(pri).all(axis=1) & (pri[:, 2] > 0)]
 
     res = _detect(a, rmin, rmax, polarity=polarity, refine=refine, min_quality=float(min_quality),
-                  prior=pri)
+                  prior=pri, blur=blur)
     if res is None or len(res) == 0:
         return empty_disks()
     x, y, r, q = res.T
@@ -257,14 +300,14 @@ def _noise_sigma(a):
     return float(1.4826 * np.median(np.abs(c)) / 6.0)
 
 
-def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior):
+def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0):
     f = max(1.0, rmin / _COARSE_R)
     sigma_n = _noise_sigma(a)
     sm = cv2.GaussianBlur(a, (0, 0), _SMOOTH)
     pols = ("bright", "dark") if polarity == "auto" else (polarity,)
     w1 = max(3.0, 1.5 * f + 1.0)  # first search window: covers the coarse error
     trials = []
-    shrunk = _shrink(sm, f)
+    shrunk = _shrink(sm, f, blur=_COARSE_BLUR if sigma_n > _HIGH_NOISE else 0.0)
     for pol in pols:
         b = sm if pol == "bright" else 1.0 - sm
         peaks = _coarse_peaks(shrunk, 1 if pol == "bright" else -1, sm.shape, rmin, rmax)
@@ -290,7 +333,7 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior):
             # previous-frame disks first: they win ties in the suppression below
             cand = np.r_[np.c_[prior, np.full(len(prior), np.inf)], cand]
         fit = _fit_polarity(b, cand, rmin, rmax, w1=w1, sigma_n=sigma_n, refine=refine,
-                            min_quality=min_quality)
+                            min_quality=min_quality, blur=blur)
         if rank > 0:
             # The second sign must earn its place: a disk of the minority polarity cut by
             # the border is more often a background hole between disks than a disk.
@@ -309,12 +352,23 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior):
     return fit
 
 
-def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality):
+def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur=1.0):
     """Wide first fit, suppression, narrow contact-masked fits; rows (x, y, r, quality)."""
     if len(cand) == 0:
         return np.zeros((0, 4))
-    fit = _refine(b, cand[:, :3], window=w1, rmin=rmin, rmax=rmax, sigma_n=sigma_n,
+    bp = b if sigma_n <= _HIGH_NOISE else cv2.GaussianBlur(b, (0, 0), _PEAK_EXTRA)
+    fit = _refine(bp, cand[:, :3], window=w1, rmin=rmin, rmax=rmax, sigma_n=sigma_n,
                   masks=None, n_rays=_n_rays(rmax, 64))
+    # At high noise a coarse centre can be off by more than the window (large disks) and
+    # moves only part of the way: a second wide fit from there, for the candidates not yet
+    # good. Not on clean frames: there it lets false candidates grow into real disks' places
+    # (incline-flow: 393 -> 386 disks).
+    redo = (fit[:, 3] < min_quality) & (sigma_n > _HIGH_NOISE)
+    if redo.any():
+        again = _refine(bp, fit[redo, :3], window=w1, rmin=rmin, rmax=rmax, sigma_n=sigma_n,
+                        masks=None, n_rays=_n_rays(rmax, 64))
+        better = again[:, 3] > fit[redo, 3]
+        fit[np.flatnonzero(redo)[better]] = again[better]
     bonus = np.isinf(cand[:, 3]).astype(float)  # prior-seeded candidates first
     keep = fit[:, 3] >= _FIRST_PASS_Q * min_quality
     fit, bonus = fit[keep], bonus[keep]
@@ -322,23 +376,35 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality):
     if not refine or len(fit) == 0:
         return fit[(fit[:, 3] >= min_quality) & (fit[:, 3] > 0)]
     K = _n_rays(rmax)
+    width = _EDGE_SIGMA if blur == "auto" else _template_width(blur)
+    n_model = 0
     for window, model in _NARROW_PASSES:
+        if model and n_model == 1 and blur == "auto":
+            # after a first model pass the circles are close enough to average their rims
+            good = fit[np.argsort(-fit[:, 3], kind="stable")]
+            width = _edge_width(b, good[good[:, 3] >= min_quality, :3])
+            log.debug("edge width %.3f px (template default %.3f)", width, _EDGE_SIGMA)
+            if not _WIDTH_TRUST[0] <= width / _EDGE_SIGMA <= _WIDTH_TRUST[1]:
+                width = _EDGE_SIGMA
+        n_model += model
         # narrow passes from the improved circles, leaving out rays that end at a contact
         # (the model passes fit the neighbour's rim instead, unless the gap is closed)
         entry = _neighbour_entry(fit[:, :3], K, reach=window + 3.0) if model else None
         masks = (entry[0] < _CLOSED_GAP) if model else _contact_masks(fit[:, :3], K)
-        fit = _refine(b, fit[:, :3], window=window, rmin=rmin, rmax=rmax, sigma_n=sigma_n,
-                      masks=masks, n_rays=K, model=model, entry=entry)
+        fit = _refine(b if model else bp, fit[:, :3], window=window, rmin=rmin, rmax=rmax,
+                      sigma_n=sigma_n, masks=masks, n_rays=K, model=model, entry=entry,
+                      width=width)
     # q = 0 marks a failed fit (too little rim, radius out of range): never returned
     fit = fit[(fit[:, 3] >= min_quality) & (fit[:, 3] > 0) & np.isfinite(fit).all(axis=1)]
-    # The steepest point of a smoothed circular step lies ~sigma^2 / (2 R) inside the rim;
-    # the part due to our own smoothing is known and removed (the optics' blur is not).
-    fit[:, 2] += _SMOOTH ** 2 / (2.0 * fit[:, 2])
+    # The step fitted to a blurred circular rim lies ~sigma^2 / (2 R) inside it, sigma the
+    # whole edge width (optics, our smoothing, sampling): the template's width, removed.
+    fit[:, 2] += width ** 2 / (2.0 * fit[:, 2])
     return _suppress(fit[np.argsort(-fit[:, 3], kind="stable")], overlap=0.4)
 
 
-def _shrink(b, f):
-    """Copy of b shrunk by ~f (area average) and its Scharr gradients; (s, gx, gy, fx, fy)."""
+def _shrink(b, f, blur=0.0):
+    """Copy of b shrunk by ~f (area average), smoothed by ``blur`` coarse px, and its Scharr
+    gradients; (s, gx, gy, fx, fy)."""
     H, W = b.shape
     if f > 1:
         w, h = max(3, int(round(W / f))), max(3, int(round(H / f)))
@@ -346,6 +412,8 @@ def _shrink(b, f):
         fx, fy = W / w, H / h
     else:
         s, fx, fy = b, 1.0, 1.0
+    if blur > 0:
+        s = cv2.GaussianBlur(s, (0, 0), blur)
     gx = cv2.Scharr(s, cv2.CV_32F, 1, 0) / 32.0
     gy = cv2.Scharr(s, cv2.CV_32F, 0, 1) / 32.0
     return s, gx, gy, fx, fy
@@ -533,7 +601,7 @@ def _neighbour_entry(circ, n_rays, reach):
 
 
 def _refine(b, circ, *, window, rmin, rmax, sigma_n, masks, n_rays=None, model=False,
-            entry=None):
+            entry=None, width=None):
     """Sub-pixel circle fit to the outward intensity drop on rays; rows (x, y, r, quality).
 
     b is the smoothed bright-disk image; circ (N, 3) starting circles (px); window the half
@@ -563,7 +631,7 @@ def _refine(b, circ, *, window, rmin, rmax, sigma_n, masks, n_rays=None, model=F
     prof = _remap(b, mx, my)
     del mx, my
     if model:
-        rho_e, contrast, ok = _step_model(prof, off, r, window, entry)
+        rho_e, contrast, ok = _step_model(prof, off, r, window, entry, width=width)
     else:
         rho_e, contrast, ok = _peak_edges(prof, off, r, nc)
     usable = np.isfinite(prof[..., nc])  # the ray starts inside the image
@@ -579,8 +647,7 @@ def _refine(b, circ, *, window, rmin, rmax, sigma_n, masks, n_rays=None, model=F
     ok &= usable
     raw_contrast = contrast
     contrast = np.where(ok, contrast, 0.0)
-    # noise of a difference of two 2-sample means of the smoothed image (~0.3 sigma_n)
-    tau_noise = 5.0 * 0.3 * sigma_n
+    tau_noise = _TAU_SIGMAS * _RAY_CONTRAST_SE * sigma_n
     cnt = ok.sum(axis=1)
     cmean = contrast.sum(axis=1) / np.maximum(cnt, 1)
     cref = float(np.median(cmean[cmean > 0])) if (cmean > 0).any() else 0.0
@@ -654,13 +721,21 @@ def _peak_edges(prof, off, r, nc):
     return rho_e, contrast, ok
 
 
-# Width (px) of the blurred-step template in the model fit: our smoothing combined with a
-# typical ~1 px optical blur. A mismatch widens the error a little but does not bias a
-# symmetric edge.
-_EDGE_SIGMA = math.hypot(_SMOOTH, 1.0)
+# Width (px) of the blurred-step template in the model fit: our smoothing, a typical ~1 px
+# optical blur, the pixel's area (variance 1/12) and bilinear sampling (~1/6). On a single
+# edge a mismatch only widens the error, but next to a touching neighbour's rim (the two-step
+# fit) a template narrower than the edge pulls the edge inward: with the old 1.41 px instead
+# of 1.5 px, -0.12 to -0.17 px on contact rays and -0.08 px mean radius bias on touching disks.
+_EDGE_SIGMA = math.sqrt(_SMOOTH ** 2 + 1.0 + 1.0 / 12.0 + 1.0 / 6.0)
 
 
-def _step_model(prof, off, r, window, entry=None):
+def _template_width(blur):
+    """Step-template width (px) for an optical blur sigma (px): with our smoothing, the
+    pixel's area and bilinear sampling."""
+    return math.sqrt(_SMOOTH ** 2 + float(blur) ** 2 + 1.0 / 12.0 + 1.0 / 6.0)
+
+
+def _step_model(prof, off, r, window, entry=None, width=None):
     """Least-squares blurred-step fit on each ray; (rho_e, contrast, ok), all (N, K).
 
     Model: prof(o) = a + C * T(o - delta), T(o) = Phi(-o / w); linearised in delta,
@@ -670,7 +745,7 @@ def _step_model(prof, off, r, window, entry=None):
     from scipy.special import ndtr
     sel = np.abs(off) <= window + 1e-6
     o = off[sel].astype(np.float64)
-    w = _EDGE_SIGMA
+    w = _EDGE_SIGMA if width is None else float(width)
     T = ndtr(-o / w)
     dT = -np.exp(-0.5 * (o / w) ** 2) / (w * math.sqrt(2 * math.pi))
     X = np.stack([np.ones_like(o), T, dT], axis=1)                     # (S', 3)
@@ -702,6 +777,50 @@ def _step_model(prof, off, r, window, entry=None):
     ok &= (C > 0) & (np.abs(delta) <= 1.5)
     rho_e = r[:, None] + np.clip(delta, -1.5, 1.5)
     return rho_e, C, ok
+
+
+def _edge_width(b, circ, *, w0=None, n_disks=300, window=3.0):
+    """Edge width (px, the sigma of the blurred step in b) measured on the free rim.
+
+    The profiles of the rays of the first ``n_disks`` circles (N, 3, the best first) that
+    meet no other circle within ``window + 3`` px are averaged (noise-free enough to fit even at
+    20 % noise; averaging before fitting avoids the bias of per-ray width estimates, which
+    are ratios of noisy coefficients), and the step template is fitted to the mean profile
+    for each width on a grid (level, contrast and shift linear). Returns ``w0`` (default
+    ``_EDGE_SIGMA``) when fewer than 24 rays qualify. A template narrower than the image's
+    edges pulls the edges of touching disks inward (see ``_EDGE_SIGMA``).
+    """
+    from scipy.special import ndtr
+    w0 = _EDGE_SIGMA if w0 is None else float(w0)
+    if len(circ) == 0:
+        return w0
+    K = 32
+    free_all = np.isinf(_neighbour_entry(circ, K, reach=window + 3.0)[0])[:n_disks]
+    circ = circ[:n_disks]  # neighbours were looked up among all of them
+    off = np.arange(-window, window + 1e-6, 0.25).astype(np.float32)
+    t = np.linspace(0, 2 * np.pi, K, endpoint=False)
+    c, s = np.cos(t).astype(np.float32), np.sin(t).astype(np.float32)
+    cx, cy, r = (circ[:, i].astype(np.float32) for i in range(3))
+    rho = r[:, None] + off[None, :]
+    prof = _remap(b, cx[:, None, None] + c[None, :, None] * rho[:, None, :],
+                  cy[:, None, None] + s[None, :, None] * rho[:, None, :])
+    free = free_all & np.isfinite(prof).all(axis=2)
+    if free.sum() < 24:
+        return w0
+    y = prof[free].mean(axis=0).astype(np.float64)                     # (S,)
+    o = off.astype(np.float64)
+    grid = np.arange(0.5 * w0, 4.0 * w0, 0.01)
+    T = ndtr(-o[None, :] / grid[:, None])                               # (G, S)
+    u = o[None, :] / grid[:, None]
+    dT = -np.exp(-0.5 * u * u) / (grid[:, None] * math.sqrt(2 * math.pi))
+    X = np.stack([np.ones_like(T), T, dT], axis=2)                      # (G, S, 3)
+    XtX = np.einsum("gsi,gsj->gij", X, X)
+    Xty = np.einsum("gsi,s->gi", X, y)
+    beta = np.linalg.solve(XtX, Xty[..., None])[..., 0]
+    res = ((np.einsum("gsi,gi->gs", X, beta) - y) ** 2).sum(axis=1)
+    if not beta[np.argmin(res), 1] > 0:
+        return w0
+    return float(grid[np.argmin(res)])
 
 
 def _robust_fit(rho, w0, t, iters=5):

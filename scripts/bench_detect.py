@@ -2,15 +2,19 @@
 
 Usage::
 
-    python scripts/bench_detect.py [--out /tmp/detect_bench] [--quick] [--only synth|real|speed]
+    python scripts/bench_detect.py [--out /tmp/detect_bench] [--quick]
+                                   [--only synth|real|speed] [--baseline OLD_DETECT_PY]
 
-Writes overlays (PNG) of every real frame to --out, prints a table of figures and writes
+--baseline times a saved copy of an earlier ``photoelastic/detect.py`` on the same speed
+cases in the same run (column ``x_baseline`` = this version's time / the baseline's), so a
+change's cost is a ratio measured under the same load. Writes overlays (PNG) of every real frame to --out, prints a table of figures and writes
 them to --out/bench_detect.json. Speed is measured on one core (cv2.setNumThreads(1)).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import logging
 import platform
@@ -163,17 +167,24 @@ def bench_synth(out, quick=False):
                 layout="paired", noise=noise, blur_sigma=1.0, polarity="dark", bit_depth=8),
                 rng=seed)
             truth = sc.packing.disks
+            # bright field: back-lit background 0.9, disks 0.6, so half the contrast of the
+            # dark-field particle image and, at high noise, a background clipped at 1.0
+            bf = make_scene("jammed", n=200, radii=(20.0, 28.0), render=RenderOptions(
+                layout="paired", noise=noise, blur_sigma=1.0, polarity="bright", bit_depth=8),
+                rng=seed)
             signals = {"particle/bright": sc.rendered.particle,
                        "particle/dark (inverted)": 1.0 - sc.rendered.particle,
+                       "particle/bright field (clipped bg)": bf.rendered.particle,
                        "fringe only": sc.rendered.fringe}
             for name, img in signals.items():
                 t = time.perf_counter()
                 det = detect.disks(img, radius_range=(18, 30))
                 dt = time.perf_counter() - t
+                tr = bf.packing.disks if "bright field" in name else truth
                 rows.append({"signal": name, "noise": noise, "seed": seed, "time_s": dt,
-                             **match(det, truth)})
+                             **match(det, tr)})
                 if seed == seeds[0] and noise in (0.05, 0.2):
-                    tag = name.split()[0].replace("/", "_")
+                    tag = name.split(" (")[0].replace("/", "_").replace(" ", "-")
                     overlay(img, det, out / f"synth_{tag}_{noise}.png")
             t = time.perf_counter()
             hb = hough_baseline(sc.rendered.particle, (18, 30))
@@ -213,7 +224,15 @@ def _time(fn, repeat):
     return min(ts), float(np.median(ts)), res
 
 
-def bench_speed(quick=False):
+def load_baseline(path):
+    """An earlier detect.py loaded as photoelastic.detect_baseline (its relative imports work)."""
+    spec = importlib.util.spec_from_file_location("photoelastic.detect_baseline", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def bench_speed(quick=False, baseline=None):
     cv2.setNumThreads(1)
     rep = 3
     rows = []
@@ -226,12 +245,14 @@ def bench_speed(quick=False):
         img, truth = _local_scene(shape, n, radii, rng=1)
         rr = (0.9 * radii[0], 1.1 * radii[1])
         for pol in ("auto", "bright"):
-            tmin, tmed, det = _time(lambda: detect.disks(img, radius_range=rr, polarity=pol), rep)
-            m = match(det, truth)
-            rows.append({"H": shape[0], "W": shape[1], "MP": shape[0] * shape[1] / 1e6,
-                         "disks": len(truth), "r": f"{radii[0]:.0f}/{radii[1]:.0f}",
-                         "polarity": pol, "t_min_s": tmin, "t_median_s": tmed,
-                         "recall": m["recall"], "centre_rms": m.get("centre_rms")})
+            mods = [("", detect)] + ([("baseline ", baseline)] if baseline is not None else [])
+            for tag, mod in mods:
+                tmin, tmed, det = _time(lambda: mod.disks(img, radius_range=rr, polarity=pol), rep)
+                m = match(det, truth)
+                rows.append({"H": shape[0], "W": shape[1], "MP": shape[0] * shape[1] / 1e6,
+                             "disks": len(truth), "r": f"{radii[0]:.0f}/{radii[1]:.0f}",
+                             "polarity": tag + pol, "t_min_s": tmin, "t_median_s": tmed,
+                             "recall": m["recall"], "centre_rms": m.get("centre_rms")})
         tmin, tmed, hb = _time(lambda: hough_baseline(img, rr), rep)
         m = match(hb, truth)
         rows.append({"H": shape[0], "W": shape[1], "MP": shape[0] * shape[1] / 1e6,
@@ -243,6 +264,11 @@ def bench_speed(quick=False):
     hough = df[df.polarity == "cv2 Hough"].set_index(["H", "W", "disks"])["t_min_s"]
     df["x_hough"] = [row.t_min_s / hough.loc[(row.H, row.W, row.disks)]
                      for row in df.itertuples()]
+    if baseline is not None:
+        base = {(row.H, row.W, row.disks, row.polarity.removeprefix("baseline ")): row.t_min_s
+                for row in df.itertuples() if row.polarity.startswith("baseline ")}
+        df["x_baseline"] = [row.t_min_s / base.get((row.H, row.W, row.disks, row.polarity), np.nan)
+                            for row in df.itertuples()]
     print("\nspeed, one core (cv2.setNumThreads(1)), load average "
           f"{' '.join(f'{v:.1f}' for v in __import__('os').getloadavg())}:")
     print(df.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
@@ -254,6 +280,8 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=Path("/tmp/detect_bench"))
     ap.add_argument("--only", choices=["synth", "real", "speed"], default=None)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="an earlier detect.py to time against in the same run")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
     cv2.setNumThreads(1)
@@ -265,7 +293,8 @@ def main(argv=None):
     if args.only in (None, "real"):
         res["real"] = bench_real(args.out)
     if args.only in (None, "speed"):
-        res["speed"] = bench_speed(quick=args.quick)
+        base = load_baseline(args.baseline) if args.baseline else None
+        res["speed"] = bench_speed(quick=args.quick, baseline=base)
     (args.out / "bench_detect.json").write_text(json.dumps(res, indent=1, default=str))
 
 

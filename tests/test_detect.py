@@ -190,10 +190,10 @@ def test_single_disk_subpixel(x, y, r):
     det = detect.disks(img, radius_range=(0.8 * r, 1.25 * r))
     assert len(det) == 1
     row = det.iloc[0]
-    # noise-free: centre to 0.03 px; radius within 0.15 px (the issue's 0.2 px RMS target;
-    # the steepest point of a blurred rim lies slightly inside it: ~-0.1 px at r = 12)
+    # noise-free: centre to 0.03 px; radius to 0.03 px now that the curvature shift of the
+    # whole blurred rim (sigma^2 / 2R, ~0.1 px at r = 12) is removed (measured: <= 0.007 px)
     assert np.hypot(row[schema.X] - x, row[schema.Y] - y) < 0.03
-    assert abs(row[schema.R] - r) < 0.15
+    assert abs(row[schema.R] - r) < 0.03
     assert row[schema.QUALITY] > 0.9 and not row[schema.BORDER]
 
 
@@ -266,6 +266,10 @@ def test_bad_arguments_name_the_problem():
         detect.disks(img, radius_range=(3, 10), polarity="sideways")
     with pytest.raises(ValueError, match="image"):
         detect.disks(np.zeros((2, 2, 2, 2)), radius_range=(3, 10))
+    with pytest.raises(ValueError, match="blur"):
+        detect.disks(img, radius_range=(3, 10), blur="sharp")
+    with pytest.raises(ValueError, match="blur"):
+        detect.disks(img, radius_range=(3, 10), blur=-1.0)
 
 
 def test_radius_range_px():
@@ -312,3 +316,65 @@ def test_chroma_is_zero_on_grey_and_positive_on_colour():
     assert c[0, 0] == 0.0 and abs(c[1, 1] - 0.5) < 1e-6
     with pytest.raises(ValueError, match="rgb"):
         detect.chroma(np.zeros((4, 4), np.float32))
+
+
+@pytest.mark.parametrize("field", ["dark", "bright"])  # synthetic_images' polarity = field
+@pytest.mark.parametrize("noise", [0.05, 0.20])
+def test_paired_particle_image_both_fields(field, noise):
+    # Regression (issue 3, gap 1): on the bright-field particle image (background 0.9, disks
+    # 0.6, so half the dark field's contrast, and at 20 % noise a background clipped at 1.0)
+    # only 6 of 120 disks were found: the per-ray contrast floor was ~3.3 standard errors.
+    import synthetic_images as si
+    sc = si.make_scene("jammed", n=120, radii=(20.0, 28.0), rng=1, render=si.RenderOptions(
+        layout="paired", polarity=field, noise=noise))
+    truth = sc.packing.disks
+    xs, ys, rs = (truth[c].to_numpy(float) for c in (schema.X, schema.Y, schema.R))
+    det = detect.disks(sc.rendered.particle, radius_range=(18, 30))  # polarity auto
+    ti, di = match(det, xs, ys, rs)
+    assert len(ti) >= 0.99 * len(xs) and len(ti) >= 0.99 * len(det), (len(ti), len(det))
+    dx = det[schema.X].to_numpy()[di] - xs[ti]
+    dy = det[schema.Y].to_numpy()[di] - ys[ti]
+    # Centre error scales as noise / contrast: the dark-field targets (0.1 px at 5 %, 0.25 px
+    # at 20 %) times 0.55 / 0.3, the ratio of the two fields' disk contrasts, for bright field.
+    tol = {0.05: 0.10, 0.20: 0.25}[noise] * (0.55 / 0.30 if field == "bright" else 1.0)
+    assert np.sqrt(np.mean(dx ** 2 + dy ** 2)) <= tol
+
+
+def _radius_and_centre_errors(det, xs, ys, rs):
+    ti, di = match(det, xs, ys, rs)
+    inner = _interior(xs[ti], ys[ti], rs[ti], SHAPE)
+    dr = det[schema.R].to_numpy()[di][inner] - rs[ti][inner]
+    dc = np.hypot(det[schema.X].to_numpy()[di] - xs[ti], det[schema.Y].to_numpy()[di] - ys[ti])
+    return dr.mean(), np.sqrt(np.mean(dc[inner] ** 2))
+
+
+def test_radius_bias_of_touching_disks_is_small(packing):
+    # Regression (issue 3, gap 3): the step template was narrower (1.41 px) than the edge it
+    # fits (optics 1 px, our smoothing 1 px, pixel area and bilinear sampling: 1.5 px). On a
+    # single edge that costs nothing, but next to a touching neighbour's rim the two-step fit
+    # then pulls the edge inward: -0.08 px on these disks (-0.12 to -0.17 px on contact rays).
+    xs, ys, rs = packing
+    img = render(xs, ys, rs, SHAPE, noise=0.02, rng=7)
+    bias, _ = _radius_and_centre_errors(detect.disks(img, radius_range=(18, 30)), xs, ys, rs)
+    # isolated disks are now unbiased to < 0.01 px; a few hundredths at contacts remain.
+    # Measured -0.014 px (before: -0.078 px).
+    assert abs(bias) <= 0.04
+
+
+@pytest.mark.parametrize("true_blur", [0.5, 1.5])
+def test_blur_auto_measures_the_edge_width(packing, true_blur):
+    # The default template assumes 1 px of optical blur; other optics bias touching disks
+    # (measured with blur=1.0: radius bias +0.097 / -0.247 px, centre RMS 0.060 / 0.162 px at
+    # true blur 0.5 / 1.5 px). blur="auto" measures the width on the free rims (measured
+    # 1.20 / 1.85 px for true 1.22 / 1.87) and removes most of it.
+    xs, ys, rs = packing
+    img = render(xs, ys, rs, SHAPE, noise=0.02, blur=true_blur, rng=7)
+    fixed = _radius_and_centre_errors(detect.disks(img, radius_range=(18, 30)), xs, ys, rs)
+    auto = _radius_and_centre_errors(detect.disks(img, radius_range=(18, 30), blur="auto"),
+                                     xs, ys, rs)
+    assert abs(auto[0]) <= 0.1 and auto[1] <= 0.08, auto
+    assert abs(auto[0]) < 0.5 * abs(fixed[0]) and auto[1] < 0.5 * fixed[1], (auto, fixed)
+    # the true blur given explicitly works as well (-0.042 / +0.004 px measured)
+    given = _radius_and_centre_errors(
+        detect.disks(img, radius_range=(18, 30), blur=true_blur), xs, ys, rs)
+    assert abs(given[0]) <= 0.06 and given[1] <= 0.06, given

@@ -40,11 +40,59 @@ def test_pegs_all_29_found(pegs):
 
 
 @pytest.mark.xfail(strict=True, reason="target: all 29 within 1.5 px of PeGS2; measured 22/29 "
-                   "(median 1.0 px, max 2.0 px, no common offset)")
+                   "(median 1.0 px, max 2.0 px, no common offset). At the 7 that differ PeGS2's "
+                   "circle sits off the visible rim: mean |rim residual| 1.31 px vs ours 0.84 px "
+                   "(test_pegs_circles_sit_on_the_rim); PeGS2 is the one that is off there")
 def test_pegs_within_1p5_px_of_pegs2(pegs):
     det, ref = pegs
     d, _ = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(ref[:, :2])
     assert (d <= 1.5).all()
+
+
+def rim_residuals(img, circ, *, n_rays=180, window=6.0, gap=4.0):
+    """Per circle, (mean |e|, mean |e - mean e|) px, e = offset along each ray from the circle
+    to the rim's steepest outward drop (1 px-smoothed img, within +-window px).
+
+    Rays whose rim point lies within ``gap`` px of another circle's rim (contacts) are left
+    out. The second figure ignores a common radius offset (PeGS2's radii are whole pixels):
+    it measures how well the circle's centre sits on the rim.
+    """
+    sm = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 1.0)
+    t = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+    c, s = np.cos(t), np.sin(t)
+    off = np.arange(-window, window + 1e-6, 0.25)
+    out = []
+    for i, (x, y, r) in enumerate(circ):
+        rho = r + off
+        mx = (x + c[:, None] * rho[None]).astype(np.float32)
+        my = (y + s[:, None] * rho[None]).astype(np.float32)
+        p = cv2.remap(sm, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                      borderValue=float("nan"))
+        drop = p[:, :-2] - p[:, 2:]
+        k = np.argmax(np.where(np.isnan(drop), -np.inf, drop), axis=1)
+        e = off[1:-1][k]
+        others = np.delete(circ, i, axis=0)
+        near = (np.hypot(x + r * c[:, None] - others[None, :, 0],
+                         y + r * s[:, None] - others[None, :, 1]) - others[None, :, 2]).min(axis=1)
+        use = (near > gap) & np.isfinite(p).all(axis=1)
+        out.append((np.abs(e[use]).mean(), np.abs(e[use] - e[use].mean()).mean()))
+    return np.array(out)
+
+
+def test_pegs_circles_sit_on_the_rim(pegs, real_dir):
+    # Where we and PeGS2 differ by > 1.5 px, who is on the visible rim? The rim in the red
+    # channel is a soft 6-8 px ramp; its steepest point is the edge both methods aim at.
+    det, ref = pegs
+    red = _rgb(real_dir / "pegs-step09" / "pegs2-Step09-0001.tif")[..., 0]
+    d, j = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(ref[:, :2])
+    ours = det[[schema.X, schema.Y, schema.R]].to_numpy()[j]
+    ro, rp = rim_residuals(red, ours), rim_residuals(red, ref[:, :3])
+    far = d > 1.5
+    assert far.sum() >= 1
+    # measured: 0.84 vs 1.31 px at the 7 far disks; 0.79 vs 1.02 px centre-only over all 29
+    assert ro[far, 0].mean() < 0.75 * rp[far, 0].mean()
+    assert ro[far, 1].mean() < 0.75 * rp[far, 1].mean()
+    assert (ro[:, 1] <= rp[:, 1] + 0.05).all()  # ours at least as close on every disk
 
 
 def test_bar_descent_ignores_walls_bar_and_clamp(real_dir):
@@ -62,13 +110,14 @@ def test_bar_descent_ignores_walls_bar_and_clamp(real_dir):
 def test_incline_flow_fringe_only_finds_hundreds(real_dir):
     grey = _rgb(real_dir / "incline-flow" / "Rawimg.tif")
     det = detect.disks(grey, radius_range=(14, 30))
-    # the empty black top must stay empty; measured 397 (the source says 500-600: the
+    # the empty black top must stay empty; measured 393 (397 before the issue-3 edge-width
+    # fix, 410 with blur="auto"; the source says 500-600: the
     # target is not met, see test_incline_flow_finds_the_source_count)
     assert len(det) >= 380
     assert (det[schema.Y] > 150).all()
 
 
-@pytest.mark.xfail(strict=True, reason="target: the source's ~500-600 disks; measured 397 "
+@pytest.mark.xfail(strict=True, reason="target: the source's ~500-600 disks; measured 393 "
                    "(unloaded disks with a dark rim are missed on fringe light alone)")
 def test_incline_flow_finds_the_source_count(real_dir):
     grey = _rgb(real_dir / "incline-flow" / "Rawimg.tif")
