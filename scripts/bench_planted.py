@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """End-to-end chain recovery on scenes with chains planted along the predicted characteristics.
 
-Usage: python scripts/bench_planted.py [--seeds 10] [--first-seed 1] [--n 100] [--rotate 50]
-                                      [--overlap 0.06]
+Usage: python scripts/bench_planted.py [--seeds 30] [--first-seed 1] [--n 100] [--rotate 50]
+                                      [--overlap 0.06] [--turned]
 
 Per seed: a jammed packing (synthetic_images) with a point load on the top-centre disk ->
 characteristics traced from the TRUE geometry -> chains planted along them
@@ -10,12 +10,16 @@ characteristics traced from the TRUE geometry -> chains planted along them
 written as a scene folder -> the full pipeline (``pipeline.process_frame`` with the scene's
 config.toml: detection, contacts, G^2, fabric from the DETECTED geometry, trace, chains with
 the default Peters rule, score), and the same outputs re-extracted with the "robust" options
-(ROBUST) and scored with the stage functions. Control: the same with each predicted branch
-turned by ``rotate`` degrees towards the load direction before planting. Prints the machine
+(ROBUST) and scored with the stage functions. Control: chains planted along two straight
+rays from the load point, one each side of the load direction, as far from the prediction as
+the packing allows (``straight=True``; ``--turned``: the predicted curves turned by
+``rotate`` degrees towards the load direction, the earlier control). Prints the machine
 and a Markdown table: grain Jaccard of each planted chain (>= 3 grains) with its best
 extracted chain (detected grains matched to truth by nearest centre within 0.5 r), the
 frame's F1 per width, skill per null, the agreement of the pipeline's rays with the truth
-rays, the robust variant, seconds; then per-rotation summaries.
+rays, the robust variant, seconds; then per-rotation summaries over all scored frames and
+over those whose two planted chains both have >= 3 grains (the extractor's min_grains: a
+shorter planted chain cannot be recovered, which caps F1 at 0.5 by construction).
 """
 
 from __future__ import annotations
@@ -89,13 +93,15 @@ def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
 def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
               background: float | None = None, validate: bool = True,
               width: float | None = None, field: str = "grain",
-              overlap: float = 0.06) -> dict:
+              overlap: float = 0.06, straight: bool = True,
+              scene_kw: dict | None = None) -> dict:
     t0 = time.perf_counter()
     opts = render.RenderOptions(layout="channels", noise=0.02)
     sc = scenes.make_scene("planted", n=n, radii=(20.0, 28.0), rng=seed, render=opts,
                            loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.3}],
                            curves="characteristics", rotate_deg=rotate, field=field,
-                           overlap=overlap,
+                           overlap=overlap, **({"straight": True} if straight and rotate else {}),
+                           **(scene_kw or {}),
                            **({} if background is None else {"background": background}),
                            **({} if width is None else {"width": width}))
     folder = scenes.write_scene(sc, work / f"scene_{seed}_{rotate:g}")
@@ -140,12 +146,15 @@ def _f(v) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=30)
     ap.add_argument("--n", type=int, default=100)
     ap.add_argument("--rotate", type=float, default=50.0)
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--overlap", type=float, default=0.06,
                     help="mean overlap of the jammed packing, mean radii (sets z)")
+    ap.add_argument("--turned", action="store_true",
+                    help="control: the predicted curves turned by --rotate towards the load "
+                         "(default: straight rays as far from the prediction as possible)")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     import cv2
@@ -153,7 +162,8 @@ def main(argv=None) -> int:
     print(f"machine: {platform.platform()}, {os.cpu_count()} cpus, python "
           f"{platform.python_version()}, numpy {np.__version__}")
     with tempfile.TemporaryDirectory() as tmp:
-        rows = [run_scene(s, n=a.n, rotate=rot, work=Path(tmp), overlap=a.overlap)
+        rows = [run_scene(s, n=a.n, rotate=rot, work=Path(tmp), overlap=a.overlap,
+                          straight=not a.turned)
                 for rot in (0.0, a.rotate)
                 for s in range(a.first_seed, a.first_seed + a.seeds)]
     print("| rotate | seed | grains per planted chain | Jaccard (chains >= 3 grains) | F1 w=0.5 "
@@ -174,11 +184,17 @@ def main(argv=None) -> int:
               f"{', '.join(f'{j:.2f}' for j in r['jaccard_robust']) or '-'} / "
               f"{_f(r['f1_robust'].get('1'))} / {_f(r['skill_best_robust'].get('1'))} | "
               f"{r['seconds']:.1f} |")
-    for rot in (0.0, a.rotate):
-        sub = [r for r in rows if r["rotate"] == rot and r.get("scored")]
+    for rot, qual in ((0.0, False), (0.0, True), (a.rotate, False), (a.rotate, True)):
+        sub = [r for r in rows if r["rotate"] == rot and r.get("scored")
+               and (not qual or min(r["members"]) >= 3)]
+        if not sub:
+            continue
         js = [j for r in sub for j in r["jaccard"]]
         f1 = [r["f1"].get("1") for r in sub if r["f1"].get("1") is not None]
-        line = (f"rotate {rot:g}: {len(sub)} scored frames; Jaccard mean "
+        line = (f"rotate {rot:g}{' (both planted chains >= 3 grains)' if qual else ''}: "
+                f"{len(sub)} scored frames ({', '.join(str(r['seed']) for r in sub)}); "
+                f"F1 w=1 >= 0.9: {sum((r['f1'].get('1') or 0) >= 0.9 for r in sub)}, "
+                f"<= 0.3: {sum((r['f1'].get('1') or 0) <= 0.3 for r in sub)}; Jaccard mean "
                 f"{np.mean(js) if js else float('nan'):.2f}, >= 0.9: "
                 f"{sum(j >= 0.9 for j in js)}/{len(js)}; F1 w=1 mean {np.mean(f1):.2f}, "
                 f"min {np.min(f1):.2f}")

@@ -114,19 +114,55 @@ def rotated(curve: np.ndarray, deg: float) -> np.ndarray:
     return c[0] + (c - c[0]) @ rot.T
 
 
+#: background force of chains planted on characteristics, fraction of the chain force
+#: (scripts/bench_planted.py: all but 0-4 of ~245 contacts validated at 0.2, ~half at 0.05)
+PLANTED_BACKGROUND = 0.2
+#: fixed-point iterations (plant, trace from the planted load) of _planted_on_characteristics
+LOAD_ITERATIONS = 4
+#: degrees: the planted load's direction has converged
+LOAD_TURN_TOL = 0.05
+
+
+def _ray_to_box(start: np.ndarray, direction: np.ndarray, box) -> np.ndarray:
+    """(2, 2) straight segment from ``start`` along ``direction`` to the box's inner face
+    (px; a 1 px margin keeps the end inside)."""
+    u = np.asarray(direction, float) / np.hypot(*direction)
+    x0, y0, x1, y1 = box
+    ts = []
+    for k, (lo, hi) in enumerate(((x0, x1), (y0, y1))):
+        if u[k] > 0:
+            ts.append((hi - 1.0 - start[k]) / u[k])
+        elif u[k] < 0:
+            ts.append((lo + 1.0 - start[k]) / u[k])
+    t = max(min(ts), 1.0)
+    return np.array([start, start + t * u])
+
+
 def _planted_on_characteristics(packing: pk.Packing, rotate_deg: float, g, pkw: dict, *,
-                                field: str = "grain"):
+                                field: str = "grain", straight: bool = False):
     """Chains along the truth-geometry characteristics of the packing's loads.
 
     The jammed packing's loads only place the prediction: its forces are replaced by the
     planted ones, on its geometric contact network (all pairs and walls with gap <= 0).
-    The planted load (the sum of the chains' pushes on the load disk) has its own direction, which moves the load point on the rim; the prediction is traced
-    again from that load, and the chains planted along it, so the scene's load and its
-    predicted characteristics agree. ``rotate_deg``: each branch of the final prediction
-    is turned by rotate_deg about the load point, towards the planted load's direction
-    (away from it there is usually no packing: the branches leave a boundary load at
-    50-75 deg from it), before planting: a control, chains planted elsewhere.
+    The planted load (the sum of the chains' pushes on the load disk) has its own
+    direction, which moves the load point on the rim; the prediction is traced again from
+    that load, and the chains planted along it, so the scene's load and its predicted
+    characteristics agree. ``rotate_deg``: each branch of the final prediction is turned
+    by rotate_deg about the load point, towards the planted load's direction (away from it
+    there is usually no packing: the branches leave a boundary load at 50-75 deg from it),
+    before planting: a control, chains planted elsewhere. ``straight`` (with rotate_deg):
+    the control is instead two straight rays from the load point to the box, one on each
+    side of the load direction, each in the direction farthest from every predicted
+    branch (``_away_rays``; the separation reached is ``info["control_sep_deg"]``, a
+    warning when below rotate_deg). A turned curve keeps the branch's wiggles and usually
+    ends after 2-3 grains, and a branch turned towards the load can land on the other
+    branch: too short or too close for a chain elsewhere to be told from one along the
+    prediction (two rays 50 deg apart stay within 1 d of each other for the first 1.3 d).
     """
+    # a background a detector can see: at plant_chains' default 0.05 of the chain force
+    # (0.004-0.011 N) half the contacts stay below the validation threshold, the pipeline
+    # traces through another network, and its prediction is not the scene's
+    pkw = {"background": PLANTED_BACKGROUND, **pkw}
     d = packing.disks
     # the geometric contact network (every touching or overlapping pair, what a detector
     # sees): the jammed packing's own list omits pairs its load opened at fixed positions
@@ -135,18 +171,88 @@ def _planted_on_characteristics(packing: pk.Packing, rotate_deg: float, g, pkw: 
     bare = pk.Packing(d, geo, packing.walls, packing.box)
     curves = characteristic_curves(pk.Packing(d, geo, packing.walls, packing.box,
                                               packing.loads), field=field)
-    first = pk.plant_chains(bare, curves, rng=np.random.default_rng(0), **pkw)
-    curves = characteristic_curves(first, field=field)
-    if rotate_deg:
-        u = first.loads[[schema.FX, schema.FY]].to_numpy(float).sum(axis=0)
+    # the planted load (the sum of the chains' pushes on the load disk) has its own
+    # direction, which moves the load point on the rim and so the prediction: plant, trace
+    # again from the planted load, until the load stops turning (a fixed point; the
+    # chains keep equal forces, so both are as bright as each other)
+    turn = np.inf
+    planted = pk.plant_chains(bare, curves, rng=np.random.default_rng(0), **pkw)
+    for _ in range(LOAD_ITERATIONS):
+        traced_from = planted.loads[[schema.FX, schema.FY]].to_numpy(float).sum(axis=0)
+        curves = characteristic_curves(planted, field=field)
+        planted = pk.plant_chains(bare, curves, rng=np.random.default_rng(0), **pkw)
+        load_dir = planted.loads[[schema.FX, schema.FY]].to_numpy(float).sum(axis=0)
+        turn = abs(np.degrees(np.arctan2(
+            traced_from[0] * load_dir[1] - traced_from[1] * load_dir[0],
+            traced_from @ load_dir)))
+        if turn < LOAD_TURN_TOL:
+            break
+    sep = None
+    kw = dict(pkw)
+    if rotate_deg and straight and packing.box is not None:
+        curves, sep = _away_rays(curves, load_dir, packing.box)
+        # chain forces whose pushes add up along the prediction's load, so the control
+        # scene has the load (and the prediction) of the scene along the prediction
+        t = np.column_stack([c[1] - c[0] for c in curves])
+        t /= np.hypot(*t)
+        f = np.linalg.solve(t, load_dir / np.hypot(*load_dir))
+        kw["chain_force"] = float(pkw.get("chain_force", pk.CHAIN_FORCE)) * f / f.max()
+        if sep < rotate_deg:
+            log.warning("planted control: the straight rays are only %.0f deg from the "
+                        "prediction (asked %.0f)", sep, rotate_deg)
+    elif rotate_deg:
         out = []
         for c in curves:
             v = c[min(len(c) - 1, 2)] - c[0]
-            side = u[0] * v[1] - u[1] * v[0]
+            side = load_dir[0] * v[1] - load_dir[1] * v[0]
             # turning by +a raises cross(u, v): turn by -sign(cross) a, towards u
             out.append(rotated(c, -np.sign(side if side != 0 else 1.0) * rotate_deg))
         curves = out
-    return pk.plant_chains(bare, curves, rng=g, **pkw), curves
+    out_p = pk.plant_chains(bare, curves, rng=g, **kw)
+    # degrees between the load the prediction was traced from and the scene's load
+    # (along the prediction; the control's load is the sum of its own chains' pushes)
+    out_p.info["load_turn_deg"] = float(turn)
+    if sep is not None:
+        out_p.info["control_sep_deg"] = float(sep)
+    return out_p, curves
+
+
+#: degrees from the load direction a straight control ray may make (beyond ~75 deg it
+#: runs along the loaded boundary)
+CONTROL_CONE = (5.0, 75.0)
+#: degrees, least angle between the two straight control rays
+CONTROL_SPREAD = 30.0
+
+
+def _away_rays(curves, load_dir, box):
+    """Straight control rays from the load point, one on each side of the load direction
+    (each within CONTROL_CONE of it, CONTROL_SPREAD apart, 1 deg grid), placed to make the
+    smallest angle between a ray and a predicted branch's initial direction (its chord
+    over the first two events) as large as possible. Returns the rays and that angle."""
+    u = np.asarray(load_dir, float) / np.hypot(*load_dir)
+    start = np.asarray(curves[0], float)[0]
+    phis = []
+    for c in curves:
+        v = np.asarray(c, float)[min(len(c) - 1, 2)] - np.asarray(c, float)[0]
+        phis.append(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v)))
+    phis = np.array(phis)
+    grid = np.arange(CONTROL_CONE[0], CONTROL_CONE[1] + 0.5, 1.0)
+
+    def far(a):
+        return np.abs((a[:, None] - phis[None, :] + 180.0) % 360.0 - 180.0).min(axis=1)
+
+    fp, fm = far(grid), far(-grid)
+    # the two rays at least CONTROL_SPREAD apart, or one chain blocks the other
+    ok = (grid[:, None] + grid[None, :]) >= CONTROL_SPREAD
+    score = np.where(ok, np.minimum(fp[:, None], fm[None, :]), -np.inf)
+    kp, km = np.unravel_index(int(np.argmax(score)), score.shape)
+    rays, seps = [], [float(fp[kp]), float(fm[km])]
+    for a in (grid[kp], -grid[km]):
+        t = np.radians(a)
+        # u turned by t towards cross(u, v) > 0 (image axes: y down)
+        v = np.array([u[0] * np.cos(t) - u[1] * np.sin(t), u[0] * np.sin(t) + u[1] * np.cos(t)])
+        rays.append(_ray_to_box(start, v, box))
+    return rays, min(seps)
 
 
 def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), loads=None,
@@ -165,6 +271,7 @@ def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), load
         angle = kw.pop("angle_deg", 30.0)
         rotate = float(kw.pop("rotate_deg", 0.0))
         field = kw.pop("field", "grain")
+        straight = bool(kw.pop("straight", False))
         if kw:
             raise ValueError(f"make_scene({kind!r}): unknown options {sorted(kw)}")
         on_char = isinstance(curves, str)
@@ -181,10 +288,12 @@ def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), load
         params.update({"n": n, "radii": list(np.atleast_1d(radii).astype(float)),
                        "loads": loads or [], **jkw, **packing.info})
         if kind == "planted" and on_char:
-            packing, curves = _planted_on_characteristics(packing, rotate, g, pkw, field=field)
+            packing, curves = _planted_on_characteristics(packing, rotate, g, pkw, field=field,
+                                                          straight=straight)
             params.update({"curves_from": "characteristics", "rotate_deg": rotate,
-                           "field": field,
-                           "curves": [c.tolist() for c in curves], **pkw})
+                           "field": field, "straight": straight,
+                           "curves": [c.tolist() for c in curves],
+                           **{"background": PLANTED_BACKGROUND, **pkw}})
         elif kind == "planted":
             if curves is None:
                 curves = default_curves(packing, angle_deg=angle)
@@ -223,7 +332,9 @@ def make_scene(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), loads=
         margin; planted: also curves (list of (M, 2) arrays, or "characteristics": the
         predicted characteristics of ``loads`` from the truth geometry, see
         ``_planted_on_characteristics``), rotate_deg (with "characteristics": turn each
-        branch by rotate_deg towards the load direction before planting, a control), field
+        branch by rotate_deg towards the load direction before planting, a control),
+        straight (with rotate_deg: straight control rays as far from the prediction as
+        the packing allows, see ``_planted_on_characteristics``), field
         (the tracer's field for "characteristics": "grain" or "smooth"), chain_force,
         background, width, max_turn, angle_deg;
         lattices: nx, ny, r, disorder, origin.

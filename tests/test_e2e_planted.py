@@ -4,29 +4,28 @@ Per seed: jammed packing (synthetic_images, 100 disks, r = 20/28 px, mean overla
 mean radius: z ~ 4.2 geometric contacts per disk) with a point load on the top-centre disk ->
 fabric and characteristics from the TRUE geometry -> chains planted along them
 (``make_scene("planted", curves="characteristics")``: contact paths turning <= 45 deg, chain
-force in the linear G^2 range, every disk balanced exactly) -> rendered (channels, noise
-0.02) -> written as a scene folder -> the full pipeline (``pipeline.process_frame`` with the
-scene's config.toml, defaults otherwise: detect.disks, contacts.find_contacts (validated),
-photo, fabric and characteristics.trace from the DETECTED geometry, chains.observed_chains
-with the Peters rule, score.score_frame). The "robust" extractor (strength = calibrated
-force, min_ratio 0.4; not reachable from the run config yet) is run on the same pipeline
-outputs with the stage functions.
+force in the linear G^2 range, background contacts at 0.2 of it so that a detector sees the
+network, every disk balanced exactly; plant and trace again from the planted load until the
+load stops turning) -> rendered (channels, noise 0.02) -> written as a scene folder -> the
+full pipeline (``pipeline.process_frame`` with the scene's config.toml, defaults otherwise:
+detect.disks, contacts.find_contacts (validated), photo, fabric and characteristics.trace
+from the DETECTED geometry, chains.observed_chains with the Peters rule, score.score_frame).
+The "robust" extractor (strength = calibrated force, min_ratio 0.4) is run on the same
+pipeline outputs with the stage functions.
 
 Targets (issue 5): planted chains recovered with grain Jaccard >= 0.9; F1 >= 0.9 at
-w = 1 d and skill >= 0.5 against every null (straight, fixed30, random_walk). The predicted
-branches leave the load at 53-73 deg from the load direction on these seeds (4 d chord),
-10-43 deg from the fixed +-30 null. Control: each branch turned by 50 deg towards the load
-direction about the load point before planting ("+" by +50, "-" by -50: outwards there is
-no packing), so the control chains run within ~25 deg of the load direction, i.e. near
-the straight null and 50 deg from the prediction: F1 <= 0.3 at w = 1 d and
-``skill_vs_best_null`` <= 0.1 (the best of the three nulls on the frame; here the straight
-one, so the control says the prediction is no better than a straight ray).
+w = 1 d and skill >= 0.5 against every null (straight, fixed30, random_walk). Control
+(chains planted elsewhere, ``rotate_deg=50, straight=True``): two straight chains from the
+load point, one each side of the load direction, in the directions farthest from both
+predicted branches (31-38 deg from the nearest on these seeds), with chain forces that add up
+along the load the prediction was traced from (the control scene has the same load and
+prediction): F1 <= 0.3 at w = 1 d and ``skill_vs_best_null`` <= 0.1.
 
-Seeds: 3, 4, 5, the seeds of 1-10 whose two planted chains both have >= 3 grains (the
-extractor's min_grains; a branch with a shorter planted chain makes the F1 target
-unreachable by construction: half the rays have no chain). Selected on the planting, not on
-the extraction; scripts/bench_planted.py gives all seeds. Targets not met are
-xfail(strict=True) with the measured figure.
+Seeds: the first six of 1-30 whose two planted chains both have >= 3 grains (the
+extractor's min_grains: with a shorter planted chain half the rays have no chain, F1 <= 0.5
+by construction), and for the control the first three whose two control chains do.
+Selected on the planting, not on the extraction; scripts/bench_planted.py gives all 30
+(docs/photo_and_chains.md). Targets not met are xfail(strict=True) with the figure.
 """
 
 from __future__ import annotations
@@ -56,7 +55,8 @@ N = 100
 OVERLAP = 0.06
 LOAD = [{"disk": "top-centre", "fx": 0.0, "fy": 0.3}]
 ROTATE = 50.0
-SEEDS = (3, 4, 5)
+SEEDS = (3, 4, 5, 11, 12, 13)
+CONTROL_SEEDS = (2, 3, 4)
 ROBUST = {"strength": "force", "min_ratio": 0.4}
 NULLS = ("straight", "fixed30", "random_walk")
 _CACHE: dict = {}
@@ -66,7 +66,7 @@ def _scene(seed: int, rotate: float = 0.0):
     opts = render.RenderOptions(layout="channels", noise=0.02)
     return scenes.make_scene("planted", n=N, radii=(20.0, 28.0), rng=seed, render=opts,
                              loads=LOAD, curves="characteristics", rotate_deg=rotate,
-                             overlap=OVERLAP)
+                             overlap=OVERLAP, **({"straight": True} if rotate else {}))
 
 
 def _run(seed: int, rotate: float, extractor: str, tmp_path_factory):
@@ -111,10 +111,10 @@ def _jaccards(packing, det, ch):
     return out
 
 
-def _cases(xfails: dict):
+def _cases(xfails: dict, seeds=SEEDS):
     """(seed, extractor) parameters, xfail(strict) where the measured figure misses."""
     out = []
-    for seed in SEEDS:
+    for seed in seeds:
         for ex in ("peters", "robust"):
             why = xfails.get((seed, ex))
             marks = [pytest.mark.xfail(strict=True, reason=f"target not met, measured: {why}")] \
@@ -126,6 +126,30 @@ def _cases(xfails: dict):
 # --------------------------------------------------------------------------------
 # the planted scene itself (no pipeline)
 # --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.xfail(
+    strict=True, reason="the plant-and-trace fixed point oscillates: the scene's load is "
+    "21.4 deg from the one its prediction was traced from")) if s == 12 else s for s in SEEDS])
+def test_planted_scene_load_is_the_load_of_its_prediction(seed):
+    p = _scene(seed).packing
+    assert p.info["load_turn_deg"] < scenes.LOAD_TURN_TOL
+
+
+@pytest.mark.parametrize("seed", CONTROL_SEEDS)
+def test_control_scene_has_the_load_of_the_prediction_and_chains_elsewhere(seed):
+    along, control = _scene(seed).packing, _scene(seed, ROTATE)
+    lo = along.loads[[schema.FX, schema.FY]].to_numpy()[0]
+    lc = control.packing.loads[[schema.FX, schema.FY]].to_numpy()[0]
+    # the control's chain forces are solved to push along the prediction's load: same
+    # direction to round-off, same load disk
+    assert abs(lo[0] * lc[1] - lo[1] * lc[0]) < 1e-9 * np.hypot(*lo) * np.hypot(*lc)
+    assert lo @ lc > 0
+    assert control.packing.loads[schema.DISK].iloc[0] == along.loads[schema.DISK].iloc[0]
+    # the farthest directions the packing allows (one each side of the load, 30 deg apart,
+    # within 5-75 deg of the load): 31-38 deg from the nearest branch on these seeds
+    assert control.packing.info["control_sep_deg"] >= 30.0
+    assert [len(m) >= 3 for m in control.packing.info["chain_members"]] == [True, True]
+
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_planted_scene_is_balanced_contiguous_and_quasi_linear(seed):
@@ -160,10 +184,11 @@ def test_chain_disks_carry_much_more_than_the_background(seed):
     chain = np.zeros(p.n, bool)
     for m in p.info["chain_members"]:
         chain[m] = True
-    # chain disks carry about the chain force, the background ~0.1 of it (planted
-    # background 0.05 plus the side forces that balance the turns): a factor 5 margin
+    # chain disks carry about the chain force; a background disk ~0.3 of it (contacts at
+    # 0.2 of the chain force, ~4.2 per disk, half their sum; measured 0.29-0.35): a chain
+    # disk stands out by more than a factor 2
     assert np.median(load[chain]) > 0.9 * pk.CHAIN_FORCE
-    assert np.median(load[~chain]) < 0.2 * np.median(load[chain])
+    assert np.median(load[~chain]) < 0.5 * np.median(load[chain])
 
 
 @pytest.mark.parametrize("r", [20.0, 28.0])
@@ -181,8 +206,8 @@ def test_default_chain_force_is_in_the_linear_g2_range(r):
 # end to end through the pipeline
 # --------------------------------------------------------------------------------
 
-JACCARD_XFAIL = {(3, "peters"): "Jaccard 0.75, 1.00 (a chain runs one grain past its end)",
-                 (4, "peters"): "Jaccard 0.80, 1.00 (a chain runs one grain past its end)"}
+JACCARD_XFAIL = {(11, "peters"): "Jaccard 0.67, 1.00", (11, "robust"): "Jaccard 0.67, 1.00",
+                 (13, "peters"): "Jaccard 0.75, 0.80", (13, "robust"): "Jaccard 0.75, 0.89"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(JACCARD_XFAIL))
@@ -192,10 +217,11 @@ def test_planted_chains_recovered_with_jaccard_09(seed, extractor, tmp_path_fact
     assert len(js) == 2 and min(js) >= 0.9, js
 
 
-F1_XFAIL = {(3, "peters"): "F1 0.89 at w = 1 d",
-            (5, "peters"): "F1 0.73 (the pipeline's '-' ray, traced on the detected "
-                           "geometry, agrees with the planted one at F1 0.30 only)",
-            (5, "robust"): "F1 0.73 (the pipeline's ray differs from the planted one)"}
+# the pipeline's rays, traced on the detected geometry, agree with the truth-geometry rays
+# at F1 0.99 / 0.27 (seed 11) and 0.27 / 0.33 (seed 13) over their whole length: the grain
+# tracer turns at every grain, and a sub-pixel change can send a ray into another grain
+F1_XFAIL = {(11, "peters"): "F1 0.72 at w = 1 d", (11, "robust"): "F1 0.72 at w = 1 d",
+            (13, "peters"): "F1 0.82 at w = 1 d", (13, "robust"): "F1 0.81 at w = 1 d"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(F1_XFAIL))
@@ -204,9 +230,10 @@ def test_planted_along_prediction_f1_09_at_1d(seed, extractor, tmp_path_factory)
     assert score["scored"] and score["f1"]["1"] >= 0.9, score["f1"]
 
 
-SKILL_XFAIL = {(5, "peters"): "skill at w = 1 d 0.54 / 0.05 / 0.12 (straight / fixed30 / "
-                              "random walk)",
-               (5, "robust"): "skill at w = 1 d vs fixed30 0.05"}
+SKILL_XFAIL = {(11, "peters"): "skill at w = 1 d 0.45 / -0.43 / 0.00 (straight / fixed30 / "
+                               "random walk)",
+               (11, "robust"): "skill at w = 1 d vs the best null -0.43",
+               (13, "robust"): "skill at w = 1 d vs the best null 0.49"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(SKILL_XFAIL))
@@ -219,13 +246,15 @@ def test_planted_along_prediction_skill_05_against_every_null(seed, extractor,
         assert s is not None and s >= 0.5, (null, score["skill"])
 
 
-# two rays 50 deg apart from one point lie within w of each other for w / sin 50 = 1.3 d at
-# w = 1 d: a control chain that reaches 2-4 d from the load is half matched by construction
-CONTROL_F1_XFAIL = {(4, "peters"): "F1 0.60 at w = 1 d", (4, "robust"): "F1 0.61 at w = 1 d",
-                    (5, "peters"): "F1 0.79 at w = 1 d", (5, "robust"): "F1 0.41 at w = 1 d"}
+# two rays 31-38 deg apart from one point lie within w of each other for the first
+# w / sin(angle) = 1.6-1.9 d at w = 1 d, and a planted chain zigzags up to 1 d about its
+# ray: control chains of 3-10 grains are a third to a half matched by construction
+CONTROL_F1_XFAIL = {(2, "peters"): "F1 0.37 at w = 1 d", (2, "robust"): "F1 0.37 at w = 1 d",
+                    (3, "peters"): "F1 0.38 at w = 1 d", (3, "robust"): "F1 0.38 at w = 1 d",
+                    (4, "peters"): "F1 0.50 at w = 1 d", (4, "robust"): "F1 0.50 at w = 1 d"}
 
 
-@pytest.mark.parametrize("seed,extractor", _cases(CONTROL_F1_XFAIL))
+@pytest.mark.parametrize("seed,extractor", _cases(CONTROL_F1_XFAIL, CONTROL_SEEDS))
 def test_planted_elsewhere_f1_at_most_03(seed, extractor, tmp_path_factory):
     _, _, _, score = _run(seed, ROTATE, extractor, tmp_path_factory)
     if not score["scored"]:
@@ -235,7 +264,7 @@ def test_planted_elsewhere_f1_at_most_03(seed, extractor, tmp_path_factory):
     assert score["f1"]["1"] <= 0.3, score["f1"]
 
 
-@pytest.mark.parametrize("seed,extractor", _cases({}))
+@pytest.mark.parametrize("seed,extractor", _cases({}, CONTROL_SEEDS))
 def test_planted_elsewhere_no_skill_against_the_best_null(seed, extractor, tmp_path_factory):
     _, _, _, score = _run(seed, ROTATE, extractor, tmp_path_factory)
     if not score["scored"]:
