@@ -78,7 +78,8 @@ def default_curves(packing: pk.Packing, *, angle_deg: float = 30.0) -> list[np.n
     return out
 
 
-def characteristic_curves(packing: pk.Packing, *, field: str = "grain") -> list[np.ndarray]:
+def characteristic_curves(packing: pk.Packing, *, field: str = "grain",
+                          smooth_width: float = 2.0) -> list[np.ndarray]:
     """The characteristics predicted from the packing's TRUE geometry, one per ray.
 
     ``photoelastic.fabric.fabric_tensors`` on the truth disks and contacts, then
@@ -96,7 +97,8 @@ def characteristic_curves(packing: pk.Packing, *, field: str = "grain") -> list[
     spec = [{"x": float(r[schema.X]), "y": float(r[schema.Y]), "fx": float(r[schema.FX]),
              "fy": float(r[schema.FY])} for _, r in ld.iterrows()]
     loads = resolve_loads(spec, packing.disks, packing.contacts, walls=packing.walls)
-    cur = trace(packing.disks, packing.contacts, fab, loads, walls=packing.walls, field=field)
+    cur = trace(packing.disks, packing.contacts, fab, loads, walls=packing.walls, field=field,
+                smooth_width=smooth_width)
     out = []
     for _, g in cur.groupby([schema.LOAD, schema.BRANCH], sort=False):
         xy = g.sort_values(schema.STEP)[[schema.X, schema.Y]].to_numpy(float)

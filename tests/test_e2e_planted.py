@@ -218,8 +218,9 @@ def test_planted_chains_recovered_with_jaccard_09(seed, extractor, tmp_path_fact
 
 
 # the pipeline's rays, traced on the detected geometry, agree with the truth-geometry rays
-# at F1 0.99 / 0.27 (seed 11) and 0.27 / 0.33 (seed 13) over their whole length: the grain
-# tracer turns at every grain, and a sub-pixel change can send a ray into another grain
+# at F1 0.99 / 0.27 (seed 11) and 0.27 / 0.33 (seed 13) over their whole length: the
+# pipeline misses one disk (seed 11) or four faint contacts < 0.006 N (seed 13), and the
+# missing loops change P around them (docs/photo_and_chains.md)
 F1_XFAIL = {(11, "peters"): "F1 0.72 at w = 1 d", (11, "robust"): "F1 0.72 at w = 1 d",
             (13, "peters"): "F1 0.82 at w = 1 d", (13, "robust"): "F1 0.81 at w = 1 d"}
 
