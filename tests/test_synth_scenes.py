@@ -218,3 +218,28 @@ def test_cli_main_and_demo(tmp_path):
     assert (out / "frame_0002.png").is_file()  # the demo is a short time series
     assert main(["-o", str(tmp_path / "demo2"), "--demo"]) == 0
     assert (tmp_path / "demo2" / "config.toml").read_bytes() == (out / "config.toml").read_bytes()
+
+
+# --------------------------------------------------------------------------------------
+# control rays of planted scenes
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("load_deg", [0.0, 30.0, -75.0])
+def test_away_rays_are_farthest_from_symmetric_branches(load_deg):
+    from synthetic_images.scenes import CONTROL_SPREAD, _away_rays, rotated
+    a = np.radians(load_deg)
+    u = np.array([-np.sin(a), np.cos(a)])      # load direction, "down" turned by load_deg
+    start = np.array([250.0, 250.0])
+    # predicted branches at +-60 deg from the load direction
+    branches = [rotated(np.array([start, start + 100 * u, start + 200 * u]), s) for s in (60, -60)]
+    rays, sep = _away_rays(branches, u, (0.0, 0.0, 500.0, 500.0))
+    ang = [np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v)) for v in
+           (r[1] - r[0] for r in rays)]
+    # the best split of the 30 deg spread is symmetric: +-15 deg, 45 deg from each branch
+    # (1 deg grid)
+    assert sorted(np.round(ang, 6)) == [-CONTROL_SPREAD / 2, CONTROL_SPREAD / 2]
+    assert sep == pytest.approx(45.0)
+    for r in rays:
+        assert np.allclose(r[0], start)
+        assert (r[1] >= 1.0 - 1e-9).all() and (r[1] <= 499.0 + 1e-9).all()  # inside the box
+        assert np.isclose(r[1], 1.0).any() or np.isclose(r[1], 499.0).any()  # reaches it
