@@ -5,9 +5,10 @@ Usage: python scripts/bench_runner.py [--frames 8] [--n 440] [--work DIR]
 
 Writes a folder of ~4-megapixel synthetic frames (one jammed packing of --n bidisperse disks,
 r = 40/55 px, drifting between frames, with a point load), then on this machine:
-  1. runs the whole pipeline with --jobs 1 and --jobs 2 (fresh output folders; one thread per
+  1. runs the whole pipeline with --jobs 1 and --jobs 2 in the order 1, 2, 2, 1 after
+     reading every frame once and one untimed warm-up frame, and averages each (fresh output folders; one thread per
      process for OpenCV and BLAS in both) and reports the throughput ratio;
-  2. orchestration overhead of the --jobs 1 run: wall time minus the sum of every frame's stage
+  2. orchestration overhead of the --jobs 1 runs: wall time minus the sum of every frame's stage
      timings (frame.json, decoding included), as a fraction of the wall time, with and without
      building the report;
   3. a resumed run over the finished frames, as a fraction of the first run's time.
@@ -75,9 +76,16 @@ def main(argv: list[str] | None = None) -> int:
           f"({shape[0] * shape[1] / 1e6:.1f} MP), {a.n} disks; generated in "
           f"{time.perf_counter() - t:.1f} s")
     cfg = load_config(scene / "config.toml")
-    results = {}
-    for jobs in (1, 2):
-        out = work / f"out_j{jobs}"
+    for f in scene.glob("*.png"):      # warm the file cache: neither run reads cold files
+        f.read_bytes()
+    # one untimed frame first: imports and the per-radius force calibration (cached per
+    # process) are paid once per process, not per run
+    cfg.run.jobs = 1
+    run([str(sorted(scene.glob("*.png"))[0])], cfg, work / "warm", write_report=False)
+    results: dict[int, list] = {1: [], 2: []}
+    # ABBA order: a drift of the machine's load over the bench affects both settings alike
+    for rep, jobs in enumerate((1, 2, 2, 1)):
+        out = work / f"out_j{jobs}_{rep}"
         shutil.rmtree(out, ignore_errors=True)
         cfg.run.jobs = jobs
         t = time.perf_counter()
@@ -85,9 +93,10 @@ def main(argv: list[str] | None = None) -> int:
         wall = time.perf_counter() - t
         assert res.exit_code == 0, res.rows
         stages, writes = stage_seconds(out)
-        results[jobs] = (wall, stages, writes)
+        results[jobs].append((wall, stages, writes))
         print(f"jobs={jobs}: {wall:.2f} s wall, {a.frames / wall:.3f} frames/s, "
               f"stage time summed over frames {stages:.2f} s, writing outputs {writes:.2f} s")
+    results = {k: tuple(np.mean(v, axis=0)) for k, v in results.items()}
     w1, s1, wr1 = results[1]
     w2 = results[2][0]
     print(f"throughput ratio jobs2/jobs1: {w1 / w2:.2f} (ideal 2.00 on 2 cores)")
@@ -96,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
           f"({wr1 / a.frames * 1000:.1f} ms per frame)")
     print(f"orchestration overhead (jobs=1, no report; everything but stages and writes): "
           f"{over / w1 * 100:.2f} % of wall time ({over / a.frames * 1000:.1f} ms per frame)")
-    out = work / "out_j1"
+    out = work / "out_j1_0"
     t = time.perf_counter()
     from photoelastic.report import build_report
     build_report(out)
