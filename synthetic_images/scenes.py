@@ -228,7 +228,8 @@ CONTROL_SPREAD = 30.0
 
 def _away_rays(curves, load_dir, box):
     """Straight control rays from the load point, one on each side of the load direction
-    (each within CONTROL_CONE of it, CONTROL_SPREAD apart, 1 deg grid), placed to make the
+    (each within CONTROL_CONE of it and within its upper bound of the inward normal of the
+    nearest box face, CONTROL_SPREAD apart, 1 deg grid), placed to make the
     smallest angle between a ray and a predicted branch's initial direction (its chord
     over the first two events) as large as possible. Returns the rays and that angle."""
     u = np.asarray(load_dir, float) / np.hypot(*load_dir)
@@ -239,9 +240,22 @@ def _away_rays(curves, load_dir, box):
         phis.append(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v)))
     phis = np.array(phis)
     grid = np.arange(CONTROL_CONE[0], CONTROL_CONE[1] + 0.5, 1.0)
+    # inward normal of the box face nearest to the load point: a ray must enter the packing
+    x0, y0, x1, y1 = box
+    faces = [(start[0] - x0, (1.0, 0.0)), (x1 - start[0], (-1.0, 0.0)),
+             (start[1] - y0, (0.0, 1.0)), (y1 - start[1], (0.0, -1.0))]
+    inward = np.array(min(faces)[1])
+
+    def direction(a):
+        t = np.radians(a)
+        # u turned by t towards cross(u, v) > 0 (image axes: y down)
+        return np.stack([u[0] * np.cos(t) - u[1] * np.sin(t),
+                         u[0] * np.sin(t) + u[1] * np.cos(t)], axis=-1)
 
     def far(a):
-        return np.abs((a[:, None] - phis[None, :] + 180.0) % 360.0 - 180.0).min(axis=1)
+        sep = np.abs((a[:, None] - phis[None, :] + 180.0) % 360.0 - 180.0).min(axis=1)
+        enters = direction(a) @ inward >= np.cos(np.radians(CONTROL_CONE[1]))
+        return np.where(enters, sep, -np.inf)
 
     fp, fm = far(grid), far(-grid)
     # the two rays at least CONTROL_SPREAD apart, or one chain blocks the other
@@ -250,10 +264,7 @@ def _away_rays(curves, load_dir, box):
     kp, km = np.unravel_index(int(np.argmax(score)), score.shape)
     rays, seps = [], [float(fp[kp]), float(fm[km])]
     for a in (grid[kp], -grid[km]):
-        t = np.radians(a)
-        # u turned by t towards cross(u, v) > 0 (image axes: y down)
-        v = np.array([u[0] * np.cos(t) - u[1] * np.sin(t), u[0] * np.sin(t) + u[1] * np.cos(t)])
-        rays.append(_ray_to_box(start, v, box))
+        rays.append(_ray_to_box(start, direction(a), box))
     return rays, min(seps)
 
 

@@ -23,7 +23,7 @@ prediction): F1 <= 0.3 at w = 1 d and ``skill_vs_best_null`` <= 0.1.
 
 Seeds: the first six of 1-30 whose two planted chains both have >= 3 grains (the
 extractor's min_grains: with a shorter planted chain half the rays have no chain, F1 <= 0.5
-by construction), and for the control the first three whose two control chains do.
+by construction), and for the control the first six whose two control chains do.
 Selected on the planting, not on the extraction; scripts/bench_planted.py gives all 30
 (docs/photo_and_chains.md). Targets not met are xfail(strict=True) with the figure.
 """
@@ -56,7 +56,7 @@ OVERLAP = 0.06
 LOAD = [{"disk": "top-centre", "fx": 0.0, "fy": 0.3}]
 ROTATE = 50.0
 SEEDS = (3, 4, 5, 11, 12, 13)
-CONTROL_SEEDS = (2, 3, 4)
+CONTROL_SEEDS = (2, 3, 4, 5, 8, 11)
 ROBUST = {"strength": "force", "min_ratio": 0.4}
 NULLS = ("straight", "fixed30", "random_walk")
 _CACHE: dict = {}
@@ -146,7 +146,8 @@ def test_control_scene_has_the_load_of_the_prediction_and_chains_elsewhere(seed)
     assert lo @ lc > 0
     assert control.packing.loads[schema.DISK].iloc[0] == along.loads[schema.DISK].iloc[0]
     # the farthest directions the packing allows (one each side of the load, 30 deg apart,
-    # within 5-75 deg of the load): 31-38 deg from the nearest branch on these seeds
+    # within 5-75 deg of the load and of the inward normal): 30.7-37.7 deg from the nearest
+    # branch on these seeds
     assert control.packing.info["control_sep_deg"] >= 30.0
     assert [len(m) >= 3 for m in control.packing.info["chain_members"]] == [True, True]
 
@@ -248,8 +249,9 @@ def test_planted_along_prediction_skill_05_against_every_null(seed, extractor,
 
 
 # two rays 31-38 deg apart from one point lie within w of each other for the first
-# w / sin(angle) = 1.6-1.9 d at w = 1 d, and a planted chain zigzags up to 1 d about its
-# ray: control chains of 3-10 grains are a third to a half matched by construction
+# w / sin(angle) = 1.6-2.0 d at w = 1 d, and a planted chain zigzags up to 1 d about its
+# ray: a control chain of 3-10 grains is up to a half matched by construction (seeds 5, 8,
+# 11 meet the target at F1 0.17-0.26)
 CONTROL_F1_XFAIL = {(2, "peters"): "F1 0.37 at w = 1 d", (2, "robust"): "F1 0.37 at w = 1 d",
                     (3, "peters"): "F1 0.38 at w = 1 d", (3, "robust"): "F1 0.38 at w = 1 d",
                     (4, "peters"): "F1 0.50 at w = 1 d", (4, "robust"): "F1 0.50 at w = 1 d"}

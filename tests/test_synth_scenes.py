@@ -224,12 +224,12 @@ def test_cli_main_and_demo(tmp_path):
 # control rays of planted scenes
 # --------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("load_deg", [0.0, 30.0, -75.0])
+@pytest.mark.parametrize("load_deg", [0.0, 30.0, -20.0])
 def test_away_rays_are_farthest_from_symmetric_branches(load_deg):
     from synthetic_images.scenes import CONTROL_SPREAD, _away_rays, rotated
     a = np.radians(load_deg)
     u = np.array([-np.sin(a), np.cos(a)])      # load direction, "down" turned by load_deg
-    start = np.array([250.0, 250.0])
+    start = np.array([250.0, 10.0])           # below the top face: rays must point down
     # predicted branches at +-60 deg from the load direction
     branches = [rotated(np.array([start, start + 100 * u, start + 200 * u]), s) for s in (60, -60)]
     rays, sep = _away_rays(branches, u, (0.0, 0.0, 500.0, 500.0))
