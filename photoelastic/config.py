@@ -36,7 +36,7 @@ def opt(default: Any = dataclasses.MISSING, doc: str = "", *, lo: float | None =
 # sections
 # --------------------------------------------------------------------------------
 
-Channel = Literal["grey", "red", "green", "blue", "chroma"]
+Channel = Literal["grey", "red", "green", "blue", "chroma", "colourdev"]
 
 
 @dataclass
@@ -45,7 +45,10 @@ class InputOptions:
         "single", "how the particle and fringe signals are stored: one grey image with both; "
         "two channels of one colour image; or paired files")
     particle_channel: Channel = opt("red", "channel with the particle signal (layout = channels)")
-    fringe_channel: Channel = opt("green", "channel with the fringe signal (layout = channels)")
+    fringe_channel: Channel = opt("green", "channel with the fringe signal (layout = channels); "
+                                  "colourdev = colour distance from the frame's unstressed "
+                                  "colours, for white-light colour fringes (stress bright in "
+                                  "either field; polarity picks the unstressed colours)")
     crosstalk: float = opt(0.0, "fraction of the particle channel subtracted from the fringe "
                            "channel (layout = channels)", lo=0.0, hi=1.0)
     particle_token: str = opt("_unpol", "paired layout: token in a particle-image file name")
@@ -95,6 +98,10 @@ class ContactOptions:
                                  lo=0.0)
     touch_gap: float = opt(0.005, "largest surface gap of a faint touch, in mean disk diameters "
                            "(absorbs the detector's errors on touching disks)", lo=0.0, hi=0.5)
+    inset: float = opt(0.0, "px: validation spots clear each disk's detected rim by this much "
+                       "(and grow by it), for frames whose disks show an optical rim or whose "
+                       "detected radii run short (docs/contacts.md; 0 = at the contact)",
+                       lo=0.0, hi=20.0)
 
 
 @dataclass

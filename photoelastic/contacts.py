@@ -33,6 +33,10 @@ is still valid when it is a touch (gap <= ``touch_gap``), both its disks carry a
 contact above ``threshold``, and its contrast exceeds ``touch_threshold`` noise sigmas
 of the contrast (pixel noise over the spot's pixel count, in contrast units: scale-free).
 
+Rims (``inset``): an optical rim that shows the same with or without load (real frames,
+not the synthetic ones) fills the default spot at a touching contact. With ``inset`` > 0
+px the spot moves ``inset`` px past each disk's detected rim and grows by ``inset``.
+
 G^2 in a probe disc just inside each disk at the contact point (``probe``, as in
 :func:`photoelastic.photo.contact_g2`) is reported in column g2 but does not decide:
 G^2 falls as fringes become unresolved near strong contacts, so it does not separate
@@ -341,7 +345,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                   walls: Sequence[Wall] | None = None, probe: float = 0.2,
                   g2: np.ndarray | None = None, spot: float = 0.05,
                   polarity: str = "auto", touch_threshold: float | None = TOUCH_THRESHOLD,
-                  touch_gap: float = TOUCH_GAP) -> pd.DataFrame:
+                  touch_gap: float = TOUCH_GAP, inset: float = 0.0) -> pd.DataFrame:
     """Contact candidates between disks (and walls), validated by the photoelastic signal.
 
     Parameters
@@ -379,6 +383,14 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         diameters (0: overlapping or exactly touching). The default :data:`TOUCH_GAP`
         (0.005, 0.25 px on 20-28 px disks) absorbs part of the detector's errors on
         touching disks (radius bias ~-0.1 px, centre errors 0.05-0.3 px).
+    inset : px (0: off). Real disks often show an optical rim (a refraction ring a few
+        px wide, dark in bright field, bright in colour-distance images) that looks the
+        same whether the disk is loaded or not, and detected radii may run short of it.
+        With ``inset`` > 0 each spot's near edge lies at least ``inset`` px inside its
+        disk's detected rim (as well as ``SPOT_CLEARANCE`` from the contact point), and
+        the spot radius grows by ``inset`` so that, away from the singularity, it still
+        averages over a fringe period. Set it to the rim width plus the detector's radius
+        shortfall (brightfield-box: 3 px; docs/contacts.md).
 
     Returns
     -------
@@ -403,6 +415,8 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                          f">= 0, got {touch_threshold}")
     if not np.isfinite(touch_gap):
         raise ValueError(f"touch_gap must be a finite number of diameters, got {touch_gap}")
+    if not (np.isfinite(inset) and inset >= 0):
+        raise ValueError(f"inset must be a finite number of px >= 0, got {inset}")
     ids, x, y, r = _disk_arrays(disks)
     if validate and fringe is None:
         raise ValueError("find_contacts: validate=True needs the fringe image")
@@ -432,7 +446,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         if not fin.all():
             img = np.where(fin, img, np.float32(np.median(img[fin]) if fin.any() else 0.0))
         contrast, c_sigma = _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf,
-                                           spot=spot, polarity=polarity)
+                                           spot=spot, polarity=polarity, inset=inset)
         g2c = _probe_g2(img if g2 is None else np.asarray(g2), g2 is None, x, y, r, a, b,
                         xc, yc, wa, wxf, wyf, probe=probe)
     if validate:
@@ -467,20 +481,24 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
 SPOT_CLEARANCE = 0.5
 
 
-def _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, spot, polarity):
+def _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, spot, polarity, inset=0.0):
     """The validation statistic of each disk and wall candidate (module docstring)."""
     nd = len(a)
     side_k = np.concatenate([a, b, wa])
     cx = np.concatenate([xc, xc, wxf])
     cy = np.concatenate([yc, yc, wyf])
     rmin = np.minimum(r[a], r[b])
-    rad = 1.0 + spot * np.concatenate([rmin, rmin, r[wa]])
+    rad = 1.0 + inset + spot * np.concatenate([rmin, rmin, r[wa]])
     dx, dy = x[side_k] - cx, y[side_k] - cy
     d = np.hypot(dx, dy)
     d = np.where(d > 0, d, 1.0)
     depth = rad + SPOT_CLEARANCE
+    if inset > 0:
+        # d - r: distance of the contact point outside the disk's own rim
+        depth = np.maximum(depth, d - r[side_k] + inset + rad)
+    rad_med = 1.0 + inset + spot * float(np.median(r))
     m = probe_means(img, cx + depth * dx / d, cy + depth * dy / d, rad)
-    dark, bright, sigma = _disk_levels(img, x, y, r, rad=1.0 + spot * float(np.median(r)))
+    dark, bright, sigma = _disk_levels(img, x, y, r, rad=rad_med, margin=max(2.0, inset))
     if not np.isfinite(dark):
         return np.full(len(wa) + nd, np.nan), np.nan
     span = max(bright - dark, NOISE_FLOOR * sigma)
@@ -490,7 +508,7 @@ def _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, spot, polarity):
         u = (bright - m) / span if span > 0 else np.zeros_like(m)
     u = u / SPOT_UNIT
     # noise sigma of one spot mean in contrast units (white pixel noise, median spot)
-    n_spot = len(_disc_offsets(1.0 + spot * float(np.median(r)))[0])
+    n_spot = len(_disc_offsets(rad_med)[0])
     u_sigma = sigma / np.sqrt(n_spot) / span / SPOT_UNIT if span > 0 else np.nan
     # the dimmer side decides: a real contact is loaded in both disks
     return np.concatenate([np.minimum(u[:nd], u[nd:2 * nd]), u[2 * nd:]]), float(u_sigma)

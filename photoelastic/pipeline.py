@@ -212,7 +212,7 @@ def _stage_contacts(st: FrameState) -> None:
     st.contacts = find_contacts(st.disks, st.frame.fringe, gap_tol=c.gap_tol, validate=c.validate,
                                 threshold=c.threshold,
                                 touch_threshold=c.touch_threshold if c.faint_touches else None,
-                                touch_gap=c.touch_gap, walls=st.walls,
+                                touch_gap=c.touch_gap, inset=c.inset, walls=st.walls,
                                 g2=_g2(st) if c.validate else None)
 
 

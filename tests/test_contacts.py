@@ -32,6 +32,19 @@ def render_fringe(disks, loads, shape, *, noise=0.05, blur=1.0, polarity="dark",
     import cv2
 
     rng = np.random.default_rng(rng)
+    order, inside = fringe_order(disks, loads, shape)
+    img = extinction + (1 - extinction) * np.sin(np.pi * order) ** 2
+    img = np.where(inside, img, extinction)
+    if polarity == "bright":
+        img = 1.0 - img
+    if blur > 0:
+        img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), blur)
+    img = img + noise * rng.standard_normal(shape)
+    return (np.round(np.clip(img, 0, 1) * 255) / 255).astype(np.float32)
+
+
+def fringe_order(disks, loads, shape):
+    """Fringe order (H, W) of render_fringe's Flamant fields, and the (H, W) disk mask."""
     h, w = shape
     order = np.zeros(shape, np.float64)
     inside = np.zeros(shape, bool)
@@ -56,14 +69,7 @@ def render_fringe(disks, loads, shape, *, noise=0.05, blur=1.0, polarity="dark",
         dev = np.sqrt(((sxx - syy) / 2) ** 2 + sxy ** 2) * 2
         order[ys, xs] = np.where(m, dev, order[ys, xs])
         inside[ys, xs] |= m
-    img = extinction + (1 - extinction) * np.sin(np.pi * order) ** 2
-    img = np.where(inside, img, extinction)
-    if polarity == "bright":
-        img = 1.0 - img
-    if blur > 0:
-        img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), blur)
-    img = img + noise * rng.standard_normal(shape)
-    return (np.round(np.clip(img, 0, 1) * 255) / 255).astype(np.float32)
+    return order, inside
 
 
 def lattice_scene(*, nx=8, ny=7, r=20.0, fmin=4.0, fmax=40.0, rattlers=(), rng=0):
@@ -420,3 +426,100 @@ def test_real_frame_contacts_follow_the_fringes(real_dir):
     # ... and a loaded disk balances only with 2+ contacts: all disks busier than the
     # median have at least two
     assert (deg[act > 1.0] >= 2).all()
+
+
+# --------------------------------------------------------------------------------------
+# inset: spots clear of an optical rim; white-light colour fringes (frames.colourdev)
+# --------------------------------------------------------------------------------------
+
+def add_rim(img, disks, *, width=2.5, level=0.5):
+    """The refraction rim of real disks: a ring of ``width`` px inside every rim that shows
+    at least ``level`` (dark-field units) whatever the load."""
+    yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+    ring = np.zeros(img.shape, bool)
+    for x, y, r in disks[[schema.X, schema.Y, schema.R]].to_numpy():
+        d = np.hypot(xx - x, yy - y)
+        ring |= (d <= r) & (d > r - width)
+    out = img.copy()
+    out[ring] = np.maximum(out[ring], level)
+    return out
+
+
+def test_inset_zero_is_the_default():
+    disks, _, loads, shape = lattice_scene(rng=5)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=6)
+    pd.testing.assert_frame_equal(find_contacts(disks, img, inset=0.0), find_contacts(disks, img))
+    with pytest.raises(ValueError, match="inset"):
+        find_contacts(disks, img, inset=-1.0)
+    with pytest.raises(ValueError, match="inset"):
+        find_contacts(disks, img, inset=np.inf)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("inset", [3.0, 4.0])
+def test_inset_clears_a_bright_rim(seed, inset):
+    disks, truth, loads, shape = lattice_scene(rng=seed)
+    img = add_rim(render_fringe(disks, loads, shape, noise=0.05, rng=seed + 1), disks)
+    # at the contact the 2.5 px rim fills the default spot: every touching pair looks loaded
+    plain = pairs_of(valid_only(find_contacts(disks, img)))
+    assert len(plain - truth) > 2 * len(truth)
+    # spots whose near edge clears the rim see the stress again: nothing false, nothing lost
+    found = pairs_of(valid_only(find_contacts(disks, img, inset=inset)))
+    assert found == truth
+
+
+def colour_bright_field(disks, loads, shape, *, noise, rng):
+    """White-light bright-field RGB frame: a green dye times cos^2 of the fringe order
+    scaled per wavelength (R, G, B ~ 650, 550, 450 nm), a beige back-light, 1 px blur,
+    8-bit. Returns (H, W, 3) float32."""
+    import cv2
+
+    order, inside = fringe_order(disks, loads, shape)
+    dye, light = np.array([76, 108, 99]) / 255, np.array([212, 210, 195]) / 255
+    lam = np.array([550 / 650, 1.0, 550 / 450])
+    rgb = np.where(inside[..., None], dye * np.cos(np.pi * order[..., None] * lam) ** 2, light)
+    rgb = cv2.GaussianBlur(rgb.astype(np.float32), (0, 0), 1.0)
+    rgb = rgb + noise * np.random.default_rng(rng).standard_normal(rgb.shape)
+    return (np.round(np.clip(rgb, 0, 1) * 255) / 255).astype(np.float32)
+
+
+@pytest.mark.parametrize("noise", [0.01, 0.03])
+@pytest.mark.parametrize("seed", [1, 3])
+def test_colour_fringes_validate_through_colourdev(noise, seed):
+    from photoelastic.frames import colour_deviation
+
+    # forces of 2-10 fringe-order px keep the colours resolved (orders up to ~3 away
+    # from the contacts): the regime where white light shows colour fringes at all
+    disks, truth, loads, shape = lattice_scene(rng=seed, fmin=2.0, fmax=10.0)
+    rgb = colour_bright_field(disks, loads, shape, noise=noise, rng=seed)
+    out = find_contacts(disks, colour_deviation(rgb, polarity="bright"))
+    found = pairs_of(valid_only(out))
+    assert len(out) > 2.5 * len(truth)  # between-row touching pairs: unloaded candidates
+    assert f1_pairs(found, truth) >= 0.97 and found <= truth
+
+
+@pytest.mark.real
+def test_real_brightfield_contacts_follow_the_colour_fringes(real_dir):
+    from photoelastic import detect
+    from photoelastic.frames import list_frames, load_frame
+
+    ref = list_frames([real_dir / "brightfield-box" / "image.jpg"])[0]
+    frame = load_frame(ref, layout="channels", particle_channel="chroma",
+                       fringe_channel="colourdev", polarity="bright")
+    disks = detect.disks(frame.particle, radius_range=(28, 45))
+    # detected radii run ~2 px short of the rims here: touching disks show 3-5 px gaps
+    out = find_contacts(disks, frame.fringe, gap_tol=0.1, inset=3.0)
+    by_id = disks.set_index(schema.ID)
+    xi, yi = (by_id.loc[out[schema.I], c].to_numpy() for c in (schema.X, schema.Y))
+    xj, yj = (by_id.loc[out[schema.J], c].to_numpy() for c in (schema.X, schema.Y))
+    # the upper left of the frame (x < 340 px, y < 640 px) holds fringe-free disks only
+    calm = (xi < 340) & (xj < 340) & (yi < 640) & (yj < 640)
+    assert calm.sum() >= 10
+    assert not out[schema.VALID][calm].any()
+    # the fringe-laden rest: most candidates there carry load (21 of 29 on 2026-12-14; the
+    # detection misses or shrinks several fringe-laden disks, so there are few candidates)
+    busy = ~calm
+    assert out[schema.VALID][busy].sum() >= 15
+    # the default spot on the same candidates sits on the rims: it accepts 13 of the 20 calm ones
+    plain = find_contacts(disks, frame.fringe, gap_tol=0.1)
+    assert plain[schema.VALID][calm].mean() > 0.5

@@ -636,3 +636,135 @@ def test_chroma_channel_separates_coloured_disks_from_a_white_background(tmp_pat
     fr = load_frame(ref, layout="channels", particle_channel="chroma", fringe_channel="grey")
     assert fr.particle[0, 0] == 0.0
     assert abs(fr.particle[10, 10] - 120 / 255) < 1e-6
+
+
+# --------------------------------------------------------------------------------
+# colourdev: colour distance from the frame's unstressed colours
+# --------------------------------------------------------------------------------
+
+BACKLIGHT = np.array([212, 210, 195]) / 255   # beige back-light (bright field)
+DISK = np.array([76, 108, 99]) / 255          # unloaded green disk
+
+
+def colour_scene(noise: float, seed: int = 0):
+    """(60, 80, 3) float RGB: back-light, two unloaded disks and a stressed disk whose pixels
+    run through a continuum of colours (no colour holds more than ~0.3 % of the frame)."""
+    rng = np.random.default_rng(seed)
+    h, w = 60, 80
+    yy, xx = np.mgrid[0:h, 0:w]
+    rgb = np.broadcast_to(BACKLIGHT, (h, w, 3)).copy()
+    unloaded = ((xx - 15) ** 2 + (yy - 15) ** 2 <= 12 ** 2) | \
+               ((xx - 15) ** 2 + (yy - 44) ** 2 <= 12 ** 2)
+    rgb[unloaded] = DISK
+    stressed = (xx - 55) ** 2 + (yy - 30) ** 2 <= 16 ** 2
+    # white-light isochromatics: the disk colour times cos^2 of the order scaled per
+    # wavelength (R, G, B ~ 650, 550, 450 nm); the order falls off as 1/rho from a
+    # contact on the disk's left edge, like a Flamant field
+    rho = np.hypot(xx[stressed] - 39, yy[stressed] - 30)
+    order = 40.0 / (rho + 2.0)
+    lam = np.array([550 / 650, 1.0, 550 / 450])
+    rgb[stressed] = DISK * np.cos(np.pi * order[:, None] * lam) ** 2
+    rgb = rgb + noise * rng.standard_normal(rgb.shape)
+    return rgb.astype(np.float32), unloaded, stressed
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.01, 0.03])
+def test_unstressed_colours_are_the_backlight_and_the_unloaded_disk(noise):
+    from photoelastic.frames import unstressed_colours
+
+    rgb, _, _ = colour_scene(noise)
+    found = unstressed_colours(rgb)
+    assert len(found) == 2, found
+    # the back-light holds the most pixels; the mean of a mode's pixels is unbiased by noise
+    # (to a few sigma / sqrt(n) with n > 400 pixels) up to the bin cube's clipping: 0.01
+    np.testing.assert_allclose(found[0], BACKLIGHT, atol=0.01)
+    np.testing.assert_allclose(found[1], DISK, atol=0.01)
+
+
+def test_colour_deviation_is_the_distance_to_the_nearest_reference():
+    from photoelastic.frames import colour_deviation
+
+    rgb, unloaded, stressed = colour_scene(0.0)
+    dev = colour_deviation(rgb)
+    assert dev.shape == rgb.shape[:2] and dev.dtype == np.float32
+    # noiseless: exactly the reference colours, so zero deviation off the stressed disk
+    assert np.abs(dev[~stressed]).max() < 1e-6
+    ref = np.array([BACKLIGHT, DISK])
+    dist = np.linalg.norm(rgb[stressed][:, None, :] - ref[None], axis=2)
+    want = dist.min(axis=1) / np.sqrt(3)
+    np.testing.assert_allclose(dev[stressed], want, atol=1e-6)
+    # a dark fringe (order 1/2 at green) lies far from both references
+    assert dev[stressed].max() > 0.15
+
+
+@pytest.mark.parametrize("hue", ["green", "purple"])
+def test_colourdev_makes_stress_bright_whatever_the_disk_colour(tmp_path, hue):
+    from photoelastic.frames import colour_deviation
+
+    rgb, unloaded, stressed = colour_scene(0.01, seed=3)
+    if hue == "purple":  # the same frame with another disk dye: channels permuted
+        rgb = rgb[:, :, [1, 2, 0]]
+    img = np.round(np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+    path = write(tmp_path / "bf.png", img, "png")
+    fr = load_frame(one_ref(path), layout="channels", particle_channel="chroma",
+                    fringe_channel="colourdev", polarity="bright")
+    np.testing.assert_allclose(fr.fringe, colour_deviation(img.astype(np.float32) / 255),
+                               atol=1e-6)
+    # stressed pixels stand out: their median is above every unloaded pixel but a few
+    assert np.median(fr.fringe[stressed]) > np.quantile(fr.fringe[unloaded], 0.99)
+    assert np.median(fr.fringe[unloaded]) < 0.03  # noise 0.01 per channel, 8-bit
+
+
+def test_dark_field_colour_deviation_is_the_distance_from_extinction():
+    from photoelastic.frames import colour_deviation, unstressed_colours
+
+    rgb, unloaded, stressed = colour_scene(0.0)
+    # dark field: everything unstressed is extinct; stress shows the complementary colours
+    dark = np.zeros_like(rgb)
+    dark[stressed] = DISK - rgb[stressed]
+    # (the mode's mean takes in the few stressed pixels within 2 bins of black)
+    np.testing.assert_allclose(unstressed_colours(dark, polarity="dark"), [[0, 0, 0]],
+                               atol=1e-3)
+    np.testing.assert_allclose(colour_deviation(dark, polarity="dark"),
+                               np.linalg.norm(dark, axis=2) / np.sqrt(3), atol=1e-3)
+    with pytest.raises(ValueError, match="polarity"):
+        unstressed_colours(dark, polarity="grey")
+
+
+def test_colour_deviation_keeps_non_finite_pixels_and_checks_shapes():
+    from photoelastic.frames import colour_deviation, unstressed_colours
+
+    rgb, _, _ = colour_scene(0.0)
+    rgb[3, 4, 1] = np.nan
+    dev = colour_deviation(rgb)
+    assert np.isnan(dev[3, 4]) and np.isfinite(np.delete(dev.ravel(), 3 * 80 + 4)).all()
+    with pytest.raises(ValueError, match="RGB"):
+        colour_deviation(rgb[:, :, 0])
+    with pytest.raises(ValueError, match="colours"):
+        colour_deviation(rgb, colours=np.zeros((2, 4)))
+    assert unstressed_colours(np.full((4, 4, 3), np.nan)).shape == (0, 3)
+    # a frame with no dominant colour falls back to its median colour
+    rng = np.random.default_rng(0)
+    spread = rng.uniform(0, 1, (40, 40, 3)).astype(np.float32)
+    one = unstressed_colours(spread)
+    assert one.shape == (1, 3)
+    np.testing.assert_allclose(one[0], np.median(spread.reshape(-1, 3), axis=0))
+
+
+@pytest.mark.real
+def test_real_brightfield_colourdev_separates_loaded_from_unloaded_disks(real_dir):
+    fr = load_frame(one_ref(real_dir / "brightfield-box" / "image.jpg"), layout="channels",
+                    particle_channel="chroma", fringe_channel="colourdev", polarity="bright")
+    yy, xx = np.mgrid[0:fr.fringe.shape[0], 0:fr.fringe.shape[1]]
+
+    def disc(x, y):  # mean over a 25 px disc (disks have r ~ 33 px)
+        return fr.fringe[(xx - x) ** 2 + (yy - y) ** 2 <= 25 ** 2].mean()
+    # disk centres (rounded) of fringe-free disks of the upper left and of disks with
+    # dense fringes (right half, bottom row), as seen on the frame
+    unloaded = [disc(x, y) for x, y in [(103, 439), (172, 440), (362, 452), (135, 498),
+                                        (204, 504), (84, 544), (121, 601), (257, 605)]]
+    loaded = [disc(x, y) for x, y in [(609, 458), (671, 476), (673, 544), (478, 613),
+                                      (670, 610), (43, 670), (174, 671), (654, 677)]]
+    # measured: unloaded 0.03-0.08 (surface texture), loaded 0.13-0.20
+    assert max(unloaded) < min(loaded)
+    assert np.median(loaded) > 2.5 * np.median(unloaded)

@@ -22,10 +22,7 @@ CASES = [
     ("pegs-step09", "pegs-step09/pegs2-Step09-0001.tif", (29, 29)),
     ("pegs-step09", "pegs-step09/pegs-Step09-0001.jpg", (29, 29)),
     ("incline-flow", "incline-flow/Rawimg.tif", (300, 650)),
-    pytest.param("brightfield-box", "brightfield-box/image.jpg", (38, 46), marks=pytest.mark.xfail(
-        strict=True, reason="white-light bright field: contact validation confirms 10 contacts "
-        "among 42 disks (the loaded right half has ~60 by eye); the spot statistic is built for "
-        "monochromatic fringes (docs/contacts.md)")),
+    ("brightfield-box", "brightfield-box/image.jpg", (38, 46)),
     ("bar-descent", "bar-descent/frame_150.jpg", (60, 75)),  # ~66 by eye
 ]
 
