@@ -23,7 +23,7 @@ REGIME_COLOURS = {
 }
 DISK_COLOUR = (80, 200, 255)         # disks when there is no fabric
 CONTACT_COLOUR = (60, 230, 60)
-WALL_COLOUR = (255, 230, 0)
+WALL_COLOUR = (205, 133, 63)        # brown: apart from the yellow '-' branch
 LOAD_COLOUR = (255, 0, 255)
 CURVE_COLOURS = {schema.BRANCH_PLUS: (0, 255, 255), schema.BRANCH_MINUS: (255, 255, 0)}
 CHAIN_COLOUR = (255, 40, 40)
@@ -160,7 +160,8 @@ def _legend(img, lw, with_regimes: bool) -> None:
     items += [("contact", CONTACT_COLOUR), ("load", LOAD_COLOUR),
               ("predicted +", CURVE_COLOURS[schema.BRANCH_PLUS]),
               ("predicted -", CURVE_COLOURS[schema.BRANCH_MINUS]),
-              ("observed chain", CHAIN_COLOUR), ("P axes (+ / -)", GLYPH_COLOUR)]
+              ("observed chain", CHAIN_COLOUR), ("wall", WALL_COLOUR),
+              ("P axes (+ / -)", GLYPH_COLOUR)]
     fs = 0.4 * lw
     lh = int(16 * lw)
     wbox, hbox = int(150 * lw), lh * len(items) + 8
