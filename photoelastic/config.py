@@ -71,6 +71,12 @@ class DetectOptions:
         "decides per frame (giving it saves ~20 % of detection time)")
     refine: bool = opt(True, "sub-pixel edge refinement of centres and radii")
     min_quality: float = opt(0.3, "drop candidates whose edge quality is below this", lo=0.0, hi=1.0)
+    blur: float = opt(1.0, "optical blur of the disk rims (Gaussian sigma, px) the edge template "
+                      "assumes; a wrong value biases touching disks (docs/detection.md)",
+                      lo=0.0, hi=20.0)
+    blur_auto: bool = opt(False, "measure the rim blur per frame instead (used when within "
+                          "0.67-1.5 x the template; off by default: real rims are often not "
+                          "blurred steps)")
 
 
 @dataclass

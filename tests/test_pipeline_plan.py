@@ -31,3 +31,28 @@ def test_dependencies_come_first(out):
     for k, stage in enumerate(p):
         for dep in STAGES[stage]:
             assert dep in p[:k]
+
+
+@pytest.mark.parametrize("blur_auto, expected", [(False, 1.7), (True, "auto")])
+def test_detect_stage_passes_the_config_options(monkeypatch, blur_auto, expected):
+    import numpy as np
+
+    from photoelastic import detect, pipeline
+    from photoelastic.config import Config
+
+    seen = {}
+
+    def fake(image, **kw):
+        seen.update(kw)
+        return detect.empty_disks()
+
+    monkeypatch.setattr(detect, "disks", fake)
+    cfg = Config()
+    cfg.detect.radius_min, cfg.detect.radius_max = 5.0, 8.0
+    cfg.detect.blur, cfg.detect.blur_auto, cfg.detect.min_quality = 1.7, blur_auto, 0.4
+    img = np.zeros((20, 20), np.float32)
+    frame = type("F", (), {"particle": img, "fringe": img})()
+    st = type("S", (), {"cfg": cfg, "frame": frame, "prior": None})()
+    pipeline._stage_detect(st)
+    assert seen["blur"] == expected and seen["min_quality"] == 0.4
+    assert seen["radius_range"] == (5.0, 8.0)
