@@ -34,7 +34,12 @@ Algorithm (details, figures and tuning in ``docs/detection.md``):
 5. *Quality* = fraction of usable rays (inside the image, not at a closed contact) whose
    edge is a fit inlier with a contrast well above the noise, scaled down when the inliers
    bunch on one side of the usable rim and when part of it steps the wrong way (corners,
-   bars, clamps). Disks cut by the image border are kept and flagged in ``border``.
+   bars, clamps). Disks cut by the image border are kept and flagged in ``border``. A rim
+   that is a band of light rather than a step (dark-field frames) keeps the quality the
+   peak pass gave it when the step model fits it worse.
+6. *Holes* (dark-field frames, where the darkest pixels are the background): "disks" whose
+   interior is at the background's level (a patch of background ringed by lit disks) are
+   removed.
 
 :func:`chroma` gives the particle signal of bright-field colour frames (coloured disks on
 a neutral back-light).
@@ -348,6 +353,10 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0):
         # After refinement both members of a moderate overlap are usually real disks, one
         # with a slightly wrong radius: only a gross overlap (a duplicate) is removed here.
         fit = _suppress(fit[np.argsort(-fit[:, 3], kind="stable")], overlap=0.4)
+    if len(fit):
+        # dark-field frames: a ring of lit disks round a patch of background fits as a
+        # "dark disk"; its interior is at the background's level, a real disk's is not
+        fit = fit[~_holes(sm, fit)]
     log.debug("detected %d disks", len(fit))
     return fit
 
@@ -394,6 +403,15 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
         fit = _refine(b if model else bp, fit[:, :3], window=window, rmin=rmin, rmax=rmax,
                       sigma_n=sigma_n, masks=masks, n_rays=K, model=model, entry=entry,
                       width=width)
+        if not model:
+            q_peak = fit[:, 3].copy()
+        else:
+            # A rim that is a bright band (dark-field frames: the light scattered at the
+            # disk's edge) rather than a step fits the step template on few rays, though the
+            # peak pass sees its outer drop all round (incline-flow, a lit disk: 0.75 peak,
+            # 0.36 model). The model pass keeps the position (on steps it is the better
+            # estimator), the quality is the better of the two evidences.
+            fit[:, 3] = np.where(fit[:, 3] > 0, np.maximum(fit[:, 3], q_peak), 0.0)
     # q = 0 marks a failed fit (too little rim, radius out of range): never returned
     fit = fit[(fit[:, 3] >= min_quality) & (fit[:, 3] > 0) & np.isfinite(fit).all(axis=1)]
     # The step fitted to a blurred circular rim lies ~sigma^2 / (2 R) inside it, sigma the
@@ -877,3 +895,92 @@ def _suppress(fit, overlap=0.15):
         if keep[a]:
             keep[j[starts[a]:ends[a]]] = False
     return fit[keep]
+
+
+
+# ------------------------------------------------------------------------------------------
+# dark-field frames: "disks" that are holes in the background
+# ------------------------------------------------------------------------------------------
+
+# A pixel is "void" (the black background between disks) below this fraction of the median
+# interior level of the disks found (normalised units): on incline-flow the void pixels sit
+# at 0-0.03, the disk interiors at 0.3 (median) down to 0.03, the threshold lands at 0.10,
+# in the histogram's valley at 0.05-0.1.
+_VOID_FRAC = 0.35
+# The void is the background (a dark-field frame) when at least this fraction of the void
+# pixels in the box of the disks found lies outside every disk that is not a hole. Measured:
+# incline-flow 0.95, pegs-step09 red 1.00, brightfield-box chroma 0.92 (a neutral background
+# is ~0 there too), synthetic particle 1.00 and fringe-only 0.93; bright field:
+# brightfield-box red 0.50, bar-descent 0.43 (or too few void pixels to judge).
+_VOID_OUTSIDE = 0.85
+# A disk whose interior median lies within this fraction of the way from the void's level
+# to the void threshold is the background seen through a ring of lit neighbours
+# (incline-flow: 10 such "disks" at 0.000-0.001; the dimmest real disks at 0.36-0.42 of the
+# way, then 0.7 and up).
+_HOLE_FRAC = 0.25
+# More holes than this fraction of the disks means the dark "disks" are the disks (bright
+# field), not holes in a dark-field background.
+_MAX_HOLES = 0.25
+
+
+def _interior_median(b, fit):
+    """(N,) median of b on 6 rings x 16 rays within 0.7 r of each circle (NaN if none inside)."""
+    n = len(fit)
+    fr = np.linspace(0.0, 0.7, 6, dtype=np.float32)
+    t = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    c, s = np.cos(t).astype(np.float32), np.sin(t).astype(np.float32)
+    cx, cy, r = (fit[:, i].astype(np.float32) for i in range(3))
+    rr = r[:, None, None] * fr[None, None, :]
+    inner = _remap(b, cx[:, None, None] + c[None, :, None] * rr,
+                   cy[:, None, None] + s[None, :, None] * rr).reshape(n, -1)
+    fin = np.isfinite(inner)
+    cnt = fin.sum(axis=1)
+    srt = np.sort(np.where(fin, inner, np.inf), axis=1)  # samples outside the image last
+    med = np.take_along_axis(srt, (np.maximum(cnt - 1, 0) // 2)[:, None], 1)[:, 0]
+    return np.where(cnt > 0, med, np.nan)
+
+
+def _holes(b, fit):
+    """(N,) bool: rows of ``fit`` (x, y, r, ...) whose interior is at the level of the black
+    background of a dark-field frame (holes between lit disks, not disks). All False unless
+    the frame is dark-field: the darkest pixels ("void") lie outside the disks that are not
+    holes, and holes are a minority (in bright field the dark pixels are the disks).
+    """
+    n = len(fit)
+    no = np.zeros(n, bool)
+    if n < 3:
+        return no
+    H, W = b.shape
+    med = _interior_median(b, fit)
+    fin = np.isfinite(med)
+    level = float(np.median(med[fin])) if fin.any() else 0.0
+    if not level > 0:
+        return no
+    t_void = _VOID_FRAC * level
+    cx, cy, r = fit[:, 0], fit[:, 1], fit[:, 2]
+    x0, x1 = int(max(0, (cx - r).min())), int(min(W, (cx + r).max() + 1))
+    y0, y1 = int(max(0, (cy - r).min())), int(min(H, (cy + r).max() + 1))
+    if x1 <= x0 or y1 <= y0:
+        return no
+    # pixel statistics on a subsample (a fraction and a median need no more than ~250k)
+    st = max(1, int(math.sqrt((x1 - x0) * (y1 - y0) / 250_000)))
+    sub = b[y0:y1:st, x0:x1:st]
+    box = sub < t_void
+    nvoid = int(box.sum())
+    if nvoid < 0.01 * box.size:
+        return no
+    v0 = float(np.median(sub[box]))
+    hole = fin & (med < v0 + _HOLE_FRAC * (t_void - v0))
+    if hole.mean() > _MAX_HOLES:
+        return no
+    inside = np.zeros(box.shape, np.uint8)
+    sc = 16.0 / st  # cv2.circle with 4 fractional bits, on the subsample's grid
+    for px, py, pr in zip(cx[~hole] - x0, cy[~hole] - y0, r[~hole]):
+        cv2.circle(inside, (int(round(px * sc)), int(round(py * sc))), int(round(pr * sc)),
+                   1, -1, cv2.LINE_8, 4)
+    frac_out = int((box & (inside == 0)).sum()) / nvoid
+    log.debug("void < %.3f: %.3f of the box, %.3f of it outside the disks; %d holes", t_void,
+              nvoid / box.size, frac_out, int(hole.sum()))
+    if frac_out < _VOID_OUTSIDE:
+        return no
+    return hole

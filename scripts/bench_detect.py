@@ -181,8 +181,9 @@ def bench_synth(out, quick=False):
                 det = detect.disks(img, radius_range=(18, 30))
                 dt = time.perf_counter() - t
                 tr = bf.packing.disks if "bright field" in name else truth
+                extra = fringe_misses(det, truth, seed) if name == "fringe only" else {}
                 rows.append({"signal": name, "noise": noise, "seed": seed, "time_s": dt,
-                             **match(det, tr)})
+                             **match(det, tr), **extra})
                 if seed == seeds[0] and noise in (0.05, 0.2):
                     tag = name.split(" (")[0].replace("/", "_").replace(" ", "-")
                     overlay(img, det, out / f"synth_{tag}_{noise}.png")
@@ -198,7 +199,37 @@ def bench_synth(out, quick=False):
     print("\nsynthetic jammed scenes, 200 bidisperse disks r = 20/28 px, blur 1 px "
           f"(worst of {len(seeds)} seeds):")
     print(agg.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+    fr = df[df.signal == "fringe only"].groupby("noise").agg(
+        missed=("missed", "sum"), missed_rim_lit=("missed_rim_lit", "sum"),
+        missed_rim_dark=("missed_rim_dark", "sum"), found_rim_lit=("found_rim_lit", "mean"))
+    print("\nfringe-only misses (all seeds): rim lit = > 25 % of the rim (0.85 r) above 0.1 "
+          "on the noise-free fringe render; rim dark = < 5 %")
+    print(fr.to_string(float_format=lambda v: f"{v:.3f}"))
     return agg.to_dict(orient="records")
+
+
+def fringe_misses(det, truth, seed):
+    """Of the disks missed on the fringe-only image, how many show fringe light at the rim
+    (on the noise-free render of the same scene): dict of counts."""
+    from synthetic_images import RenderOptions, make_scene
+    clean = make_scene("jammed", n=200, radii=(20.0, 28.0), render=RenderOptions(
+        layout="paired", noise=0.0, blur_sigma=1.0, polarity="dark", bit_depth=8), rng=seed)
+    f = clean.rendered.fringe.astype(np.float32)
+    xs, ys, rs = (truth[c].to_numpy(float) for c in (schema.X, schema.Y, schema.R))
+    t = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    mx = (xs[:, None] + 0.85 * rs[:, None] * np.cos(t)).astype(np.float32)
+    my = (ys[:, None] + 0.85 * rs[:, None] * np.sin(t)).astype(np.float32)
+    rim = cv2.remap(f, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=float("nan"))
+    lit = np.nanmean(rim > 0.1, axis=1)
+    if len(det):
+        d, _ = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(np.c_[xs, ys])
+        found = d < 0.5 * rs
+    else:
+        found = np.zeros(len(xs), bool)
+    return {"missed": int((~found).sum()), "missed_rim_lit": int((~found & (lit > 0.25)).sum()),
+            "missed_rim_dark": int((~found & (lit < 0.05)).sum()),
+            "found_rim_lit": float(lit[found].mean()) if found.any() else float("nan")}
 
 
 # ---------------------------------------------------------------------------------------

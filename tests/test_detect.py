@@ -378,3 +378,62 @@ def test_blur_auto_measures_the_edge_width(packing, true_blur):
     given = _radius_and_centre_errors(
         detect.disks(img, radius_range=(18, 30), blur=true_blur), xs, ys, rs)
     assert abs(given[0]) <= 0.06 and given[1] <= 0.06, given
+
+
+# ---------------------------------------------------------------------------------------
+# dark-field frames seen by their own light (incline-flow): holes, banded rims
+# ---------------------------------------------------------------------------------------
+
+def banded(xs, ys, rs, shape, *, band=4.0, rim=0.6, core=0.25, bg=0.02, noise=0.01, rng=0):
+    """Float32 image (H, W) with the look of incline-flow: each disk a lit core (``core``)
+    inside a brighter band (``rim``, ``band`` px wide) at its edge, on a black background."""
+    outer = render(xs, ys, rs, shape, fg=1.0, bg=0.0, noise=0.0)
+    inner = render(xs, ys, rs - band, shape, fg=1.0, bg=0.0, noise=0.0)
+    img = bg + (rim - bg) * outer - (rim - core) * inner
+    return (img + np.random.default_rng(rng).normal(0, noise, shape)).astype(np.float32)
+
+
+def _smoothed(img):
+    a = detect._normalise(img)
+    return cv2.GaussianBlur(a, (0, 0), 1.0)
+
+
+@pytest.mark.parametrize("look", ["plain", "banded"])
+def test_holes_in_a_dark_field_background_are_flagged(look):
+    # A ring of lit disks round a patch of background fits as a "dark disk" (incline-flow:
+    # 10 of 393 before); its interior is at the background's level. Circles placed on the
+    # background must be flagged, every real disk kept.
+    xs, ys, rs = touching_packing(40, (18.0, 24.0), SHAPE, rng=5, gap=(0.0, 1.0))
+    img = banded(xs, ys, rs, SHAPE) if look == "banded" else render(xs, ys, rs, SHAPE, noise=0.01)
+    sm = _smoothed(img)
+    real = np.c_[xs, ys, rs]
+    # background spots: grid points at least 1.5 r from every disk edge
+    gx, gy = np.meshgrid(np.arange(20, SHAPE[1] - 20, 10.0), np.arange(20, SHAPE[0] - 20, 10.0))
+    g = np.c_[gx.ravel(), gy.ravel()]
+    clear = (np.hypot(g[:, None, 0] - xs, g[:, None, 1] - ys) - rs).min(axis=1) > 15.0
+    holes = np.c_[g[clear], np.full(clear.sum(), 12.0)]
+    # a minority, as in a real frame (a majority of void "disks" means bright field)
+    holes = holes[np.linspace(0, len(holes) - 1, len(xs) // 5).astype(int)]
+    assert len(holes) >= 5
+    flagged = detect._holes(sm, np.r_[real, holes])
+    assert not flagged[:len(real)].any()
+    assert flagged[len(real):].all()
+
+
+def test_bright_field_is_not_taken_for_dark_field():
+    # In bright field the darkest pixels are the disks: the hole filter must stay off.
+    xs, ys, rs = touching_packing(40, (18.0, 24.0), SHAPE, rng=5, gap=(0.0, 1.0))
+    img = render(xs, ys, rs, SHAPE, fg=0.35, bg=0.9, noise=0.02)  # dark disks, back-lit
+    assert not detect._holes(_smoothed(img), np.c_[xs, ys, rs]).any()
+
+
+@pytest.mark.xfail(strict=True, reason="banded dark-field rims: 'auto' picks the dark sign "
+                   "(its vote is stronger) and fits the band's inner edge, radius -4.3 px; the "
+                   "bright sign alone gives +0.3 px. Which edge is the disk's on incline-flow is "
+                   "not settled (see docs/detection.md, issue-3 fringe-only work)")
+def test_banded_rims_radius_is_the_outer_edge():
+    xs, ys, rs = touching_packing(40, (18.0, 24.0), SHAPE, rng=5, gap=(0.0, 1.0))
+    det = detect.disks(banded(xs, ys, rs, SHAPE), radius_range=(16, 27))
+    ti, di = match(det, xs, ys, rs)
+    assert len(ti) >= 0.95 * len(xs)
+    assert abs(np.median(det[schema.R].to_numpy()[di] - rs[ti])) < 1.0

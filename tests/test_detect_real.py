@@ -5,6 +5,8 @@ None of the frames has ground truth; PeGS2's detections of pegs-step09 are a pee
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 import pytest
@@ -107,21 +109,50 @@ def test_bar_descent_ignores_walls_bar_and_clamp(real_dir):
     assert 60 <= len(inner) <= 75  # ~66 disks by eye
 
 
+@functools.lru_cache(maxsize=1)
+def _incline_cached(path):
+    grey = _rgb(path)
+    return grey, detect.disks(grey, radius_range=(14, 30))
+
+
+def _incline(real_dir):
+    """(grey image, disks) of incline-flow, detected once for the tests below."""
+    return _incline_cached(real_dir / "incline-flow" / "Rawimg.tif")
+
+
 def test_incline_flow_fringe_only_finds_hundreds(real_dir):
-    grey = _rgb(real_dir / "incline-flow" / "Rawimg.tif")
-    det = detect.disks(grey, radius_range=(14, 30))
-    # the empty black top must stay empty; measured 393 (397 before the issue-3 edge-width
-    # fix, 410 with blur="auto"; the source says 500-600: the
-    # target is not met, see test_incline_flow_finds_the_source_count)
-    assert len(det) >= 380
+    grey, det = _incline(real_dir)
+    # the empty black top must stay empty; measured 396 (393 before the fringe-only work of
+    # issue 3, of which 10 were holes in the background; 397 before the edge-width fix)
+    assert len(det) >= 385
     assert (det[schema.Y] > 150).all()
+    # No "disk" is a hole between disks: its interior (median within 0.7 r, 1 px-smoothed)
+    # would sit at the black background's level. Measured: holes 0.000, the dimmest real
+    # disks 0.031 (of full scale).
+    sm = cv2.GaussianBlur(grey, (0, 0), 1.0)
+    yy, xx = np.mgrid[:grey.shape[0], :grey.shape[1]]
+    med = [np.median(sm[(xx - d.x) ** 2 + (yy - d.y) ** 2 < (0.7 * d.r) ** 2])
+           for d in det.itertuples()]
+    assert min(med) > 0.01
 
 
-@pytest.mark.xfail(strict=True, reason="target: the source's ~500-600 disks; measured 393 "
-                   "(unloaded disks with a dark rim are missed on fringe light alone)")
+def test_incline_flow_region_counted_by_eye(real_dir):
+    # x in [400, 600), y in [400, 600): 21 disk centres by eye (unloaded disks), all found and
+    # nothing else (overlay checked at 3x); one disk of slack for a centre on the box edge.
+    _, det = _incline(real_dir)
+    inbox = det[schema.X].between(400, 600, inclusive="left") \
+        & det[schema.Y].between(400, 600, inclusive="left")
+    assert 20 <= inbox.sum() <= 22
+
+
+@pytest.mark.xfail(strict=True, reason="target: the source's ~500-600 disks; measured 396. The "
+                   "frame holds only ~405-415: after detection the lit area no circle covers "
+                   "has room for 10-16 more disk cores (bright loaded disks in the force-chain "
+                   "region), and 4 regions of 200x200 px counted by eye hold 19-25 disks each "
+                   "over a ~0.72 Mpx packed area; see docs/detection.md")
 def test_incline_flow_finds_the_source_count(real_dir):
-    grey = _rgb(real_dir / "incline-flow" / "Rawimg.tif")
-    assert len(detect.disks(grey, radius_range=(14, 30))) >= 500
+    _, det = _incline(real_dir)
+    assert len(det) >= 500
 
 
 def test_brightfield_colour_frame_via_chroma(real_dir):
