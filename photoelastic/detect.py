@@ -103,6 +103,13 @@ _PEAK_EXTRA = 1.0
 # template: the +-3 px window and the linearised fit are built for edges ~1-2 px wide, and a
 # much wider "edge" is usually not a blurred step (JPEG chroma subsampling, soft ramps).
 _WIDTH_TRUST = (0.67, 1.5)
+# Greedy suppression after the wide first fit: two circles clash when they overlap by more
+# than this fraction of the smaller radius + 1 px. Pressed disks can overlap in the image
+# by a fifth of a radius (synthetic jammed scenes at 6 % mean overlap: up to 5.7 px on 20 px
+# disks, and 0.15 dropped 2-3 disks in 100 there); brightfield-box's red channel: 29 -> 39
+# fringed disks found at 0.25, incline-flow 396 -> 399 (12 new, 9 re-fitted or lost); the
+# particle-image figures of scripts/bench_detect.py are unchanged.
+_FIRST_OVERLAP = 0.25
 # Candidates (the strongest by votes) on which "auto" polarity is decided.
 _POLARITY_VOTERS = 100
 # "auto" also runs the other polarity when its vote is at least this fraction of the winner's.
@@ -868,7 +875,7 @@ def _robust_fit(rho, w0, t, iters=5):
     return p
 
 
-def _suppress(fit, overlap=0.15):
+def _suppress(fit, overlap=_FIRST_OVERLAP):
     """Greedy non-overlap suppression of rows already sorted best first.
 
     Two circles clash when they overlap by more than ``overlap`` x the smaller radius + 1 px.

@@ -307,6 +307,20 @@ def test_synthetic_images_jammed_targets(noise, centre_tol):
     assert np.sqrt(np.mean(dr ** 2)) <= 0.2  # radius RMS target
 
 
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_strongly_pressed_disks_are_all_found(seed):
+    # 6 % mean overlap: the deepest overlaps reach 4-6 px on 20 px disks (a fifth of a
+    # radius); a first suppression at 0.15 r + 1 px dropped 2 of these 500 disks
+    import synthetic_images as si
+    sc = si.make_scene("jammed", n=100, radii=(20.0, 28.0), overlap=0.06, rng=seed,
+                       render=si.RenderOptions(layout="paired", noise=0.02))
+    truth = sc.packing.disks
+    xs, ys, rs = (truth[c].to_numpy(float) for c in (schema.X, schema.Y, schema.R))
+    det = detect.disks(sc.rendered.particle, radius_range=(18, 31))
+    ti, di = match(det, xs, ys, rs)
+    assert len(ti) == len(xs) == len(det)
+
+
 def test_chroma_is_zero_on_grey_and_positive_on_colour():
     rgb = np.zeros((4, 4, 3), np.float32)
     rgb[..., :] = 0.7                  # neutral back-light

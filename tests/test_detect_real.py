@@ -122,8 +122,9 @@ def _incline(real_dir):
 
 def test_incline_flow_fringe_only_finds_hundreds(real_dir):
     grey, det = _incline(real_dir)
-    # the empty black top must stay empty; measured 396 (393 before the fringe-only work of
-    # issue 3, of which 10 were holes in the background; 397 before the edge-width fix)
+    # the empty black top must stay empty; measured 399 (396 before the first-pass
+    # suppression change, 393 before the fringe-only work of issue 3, of which 10 were holes
+    # in the background; 397 before the edge-width fix)
     assert len(det) >= 385
     assert (det[schema.Y] > 150).all()
     # No "disk" is a hole between disks: its interior (median within 0.7 r, 1 px-smoothed)
@@ -145,7 +146,7 @@ def test_incline_flow_region_counted_by_eye(real_dir):
     assert 20 <= inbox.sum() <= 22
 
 
-@pytest.mark.xfail(strict=True, reason="target: the source's ~500-600 disks; measured 396. The "
+@pytest.mark.xfail(strict=True, reason="target: the source's ~500-600 disks; measured 399. The "
                    "frame holds only ~405-415: after detection the lit area no circle covers "
                    "has room for 10-16 more disk cores (bright loaded disks in the force-chain "
                    "region), and 4 regions of 200x200 px counted by eye hold 19-25 disks each "
