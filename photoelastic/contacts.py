@@ -331,9 +331,10 @@ NOISE_FLOOR = 4.0
 #: default ``touch_threshold`` of :func:`find_contacts`, in noise sigmas of contrast
 TOUCH_THRESHOLD = 1.0
 #: default ``touch_gap`` of :func:`find_contacts`, mean disk diameters. scripts/bench_contacts.py,
-#: detected disks, 5-20 % noise (bright field at 20 % aside): F1 0.952-0.970 at 0, 0.960-0.979
-#: at 0.005, 0.960-0.981 at 0.01 but then 3 false contacts in 428 with the truth disks
-#: (near misses < 0.5 px between loaded disks) against none at 0.005
+#: detected disks, 5-20 % noise (bright field at 20 % aside), measured before the detector's
+#: touching-disk radius fix: F1 0.952-0.970 at 0, 0.960-0.979 at 0.005, 0.960-0.981 at 0.01,
+#: with 1-2 false contacts in 428 from truth disks at 0.005 and 3 at 0.01 (near misses
+#: < 0.5 px between loaded disks); after the fix, at 0.005: 0.956-0.981
 TOUCH_GAP = 0.005
 #: least contrast of a faint touch whatever the noise: a noiseless (or quantised flat)
 #: frame has a noise sigma of ~0, and a tenth of the main unit is still a real spot
