@@ -74,6 +74,9 @@ class DetectOptions:
     blur: float = opt(1.0, "optical blur of the disk rims (Gaussian sigma, px) the edge template "
                       "assumes; a wrong value biases touching disks (docs/detection.md)",
                       lo=0.0, hi=20.0)
+    downscale: float = opt(1.0, "detect on the frame shrunk by this factor (throughput; "
+                           "results in full-resolution px; 0.5: centre error ~0.15 px instead "
+                           "of ~0.05, docs/benchmarks.md)", lo=0.05, hi=1.0)
     blur_auto: bool = opt(False, "measure the rim blur per frame instead (used when within "
                           "0.67-1.5 x the template; off by default: real rims are often not "
                           "blurred steps)")

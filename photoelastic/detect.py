@@ -165,7 +165,8 @@ def empty_disks() -> pd.DataFrame:
 # ------------------------------------------------------------------------------------------
 
 def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
-          max_disks=None, roi=None, prior=None, blur=1.0, rng=None) -> pd.DataFrame:
+          max_disks=None, roi=None, prior=None, blur=1.0, downscale=1.0,
+          rng=None) -> pd.DataFrame:
     """Find disks in one image, with sub-pixel centres and radii.
 
     Parameters
@@ -202,6 +203,12 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         of optical blur). A wrong template biases touching disks: with 1.0 assumed, radius
         -0.25 px and centre RMS 0.16 px at 1.5 px true blur; with "auto" -0.09 / 0.07 px.
         Isolated disks are unbiased either way to ~0.01 px at low noise.
+    downscale : float in (0, 1]
+        Detect on the image (or ROI) shrunk by this factor (``cv2.INTER_AREA``), for
+        throughput; centres and radii are mapped back to this image's px (pixel centres:
+        x + 0.5 = (x_small + 0.5) / factor). 0.5 on jammed scenes with r 20-28 px: ~35 %
+        less detection time, centre RMS 0.15 px and radius RMS 0.20 px instead of 0.055
+        and 0.046 (docs/benchmarks.md). Keep the shrunk radii above ~7 px.
     rng : None, int or numpy.random.Generator
         Accepted for API uniformity; detection is deterministic and does not use it.
 
@@ -223,6 +230,8 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
             raise ValueError(f"blur: expected a sigma in px or 'auto', got {blur!r}")
     elif not (np.isfinite(blur) and 0.0 <= float(blur) <= 20.0):
         raise ValueError(f"blur: expected a sigma in px (0..20) or 'auto', got {blur!r}")
+    if not (np.isfinite(downscale) and 0.0 < float(downscale) <= 1.0):
+        raise ValueError(f"downscale: expected a factor in (0, 1], got {downscale!r}")
 
     img = np.asarray(image)
     if img.ndim == 3:
@@ -238,25 +247,36 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
             return empty_disks()
         img, x_off, y_off = img[y0:y1, x0:x1], x0, y0
 
+    sx = sy = 1.0
+    srmin, srmax = rmin, rmax
+    if downscale < 1.0:
+        h, w = img.shape
+        img = cv2.resize(np.asarray(img, np.float32),
+                         (max(1, round(w * downscale)), max(1, round(h * downscale))),
+                         interpolation=cv2.INTER_AREA)
+        sx, sy = img.shape[1] / w, img.shape[0] / h
+        srmin, srmax = max(2.0, rmin * downscale), max(2.0, rmax * downscale)
     a = _normalise(img)
     if a is None or min(a.shape) < 3:
         return empty_disks()
 
     pri = None
     if prior is not None and len(prior):
-        pri = np.c_[np.asarray(prior[schema.X], float) - x_off,
-                    np.asarray(prior[schema.Y], float) - y_off,
-                    np.asarray(prior[schema.R], float)]
+        pri = np.c_[(np.asarray(prior[schema.X], float) - x_off + 0.5) * sx - 0.5,
+                    (np.asarray(prior[schema.Y], float) - y_off + 0.5) * sy - 0.5,
+                    np.asarray(prior[schema.R], float) * np.sqrt(sx * sy)]
         pri = pri[np.isfinite(pri).all(axis=1) & (pri[:, 2] > 0)]
 
-    res = _detect(a, rmin, rmax, polarity=polarity, refine=refine, min_quality=float(min_quality),
-                  prior=pri, blur=blur)
+    res = _detect(a, srmin, srmax, polarity=polarity, refine=refine,
+                  min_quality=float(min_quality), prior=pri, blur=blur)
     if res is None or len(res) == 0:
         return empty_disks()
     x, y, r, q = res.T
     H, W = a.shape
     # Cut by the border when the circle leaves the box of pixel centres by > a quarter pixel.
     border = (x - r < -0.25) | (y - r < -0.25) | (x + r > W - 0.75) | (y + r > H - 0.75)
+    if downscale < 1.0:
+        x, y, r = (x + 0.5) / sx - 0.5, (y + 0.5) / sy - 0.5, r / np.sqrt(sx * sy)
     df = pd.DataFrame({schema.X: x + x_off, schema.Y: y + y_off, schema.R: r,
                        schema.QUALITY: np.clip(q, 0.0, 1.0), schema.BORDER: border})
     if max_disks is not None and len(df) > max_disks:

@@ -23,9 +23,9 @@ scored against the truth:
 
 Times are the per-stage figures of ``frame.json`` (median over scenes); end to end is the
 frame's total (load + stages + writing). The first run of a scene warms the calibration
-cache of the pipeline and is discarded. Knobs without a config option are emulated here
-and say so (``downscale``: detection on a cv2.INTER_AREA-downscaled particle image,
-coordinates and radii mapped back; every other stage sees the full-resolution image).
+cache of the pipeline and is discarded. ``downscale``: ``detect.downscale`` (detection on a
+cv2.INTER_AREA-downscaled image, coordinates and radii mapped back; every other stage sees
+the full-resolution image).
 
 ``near_front``: no other setting is more than 10 % faster (timing noise on a shared machine)
 and at least as good in every error. ``--kind jammed`` runs jammed packings with a
@@ -38,7 +38,6 @@ Pareto front joined, default circled) and time_error.json (machine, versions, se
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import logging
 import sys
@@ -52,7 +51,7 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from photoelastic import detect, pipeline, schema  # noqa: E402
+from photoelastic import pipeline, schema  # noqa: E402
 from photoelastic.characteristics import directions  # noqa: E402
 from photoelastic.config import config_from_dict, config_to_dict, load_config  # noqa: E402
 from photoelastic.fabric import fabric_tensors  # noqa: E402
@@ -63,19 +62,19 @@ from synthetic_images import RenderOptions, make_scene, write_scene  # noqa: E40
 
 log = logging.getLogger("bench_time_error")
 
-# name -> (config overrides, detection downscale factor (benchmark-side emulation) or None)
-SETTINGS: dict[str, tuple[dict, float | None]] = {
-    "default": ({}, None),
-    "no_refine": ({"detect": {"refine": False}}, None),
-    "detect_on_fringe": ({"detect": {"signal": "fringe"}}, None),
-    "downscale_0.5": ({}, 0.5),
-    "downscale_0.5_no_refine": ({"detect": {"refine": False}}, 0.5),
-    "no_validation": ({"contacts": {"validate": False}}, None),
-    "sobel": ({"photo": {"stencil": "sobel"}}, None),
-    "smooth_step_0.1": ({"trace": {"field": "smooth", "step": 0.1}}, None),
-    "smooth_step_0.25": ({"trace": {"field": "smooth", "step": 0.25}}, None),
-    "smooth_step_0.5": ({"trace": {"field": "smooth", "step": 0.5}}, None),
-    "ridge_chains": ({"chains": {"method": "ridge"}}, None),
+# name -> config overrides
+SETTINGS: dict[str, dict] = {
+    "default": {},
+    "no_refine": {"detect": {"refine": False}},
+    "detect_on_fringe": {"detect": {"signal": "fringe"}},
+    "downscale_0.5": {"detect": {"downscale": 0.5}},
+    "downscale_0.5_no_refine": {"detect": {"refine": False, "downscale": 0.5}},
+    "no_validation": {"contacts": {"validate": False}},
+    "sobel": {"photo": {"stencil": "sobel"}},
+    "smooth_step_0.1": {"trace": {"field": "smooth", "step": 0.1}},
+    "smooth_step_0.25": {"trace": {"field": "smooth", "step": 0.25}},
+    "smooth_step_0.5": {"trace": {"field": "smooth", "step": 0.5}},
+    "ridge_chains": {"chains": {"method": "ridge"}},
 }
 ERRORS = ("centre_rms_px", "radius_rms_px", "contact_1mF1", "P_rel_err", "angle_err_deg",
           "chain_1mF1")
@@ -86,39 +85,6 @@ NEAR = 0.10             # relative time within which a setting counts as near th
 # ---------------------------------------------------------------------------------------
 # the emulated knob
 # ---------------------------------------------------------------------------------------
-
-@contextlib.contextmanager
-def downscaled_detection(factor: float | None):
-    """Patch ``detect.disks`` to run on an image downscaled by ``factor`` (benchmark only)."""
-    if factor is None:
-        yield
-        return
-    original = detect.disks
-
-    def small(image, *, radius_range, **kw):
-        img = np.asarray(image, np.float32)
-        h, w = img.shape[:2]
-        sm = cv2.resize(img, (max(1, round(w * factor)), max(1, round(h * factor))),
-                        interpolation=cv2.INTER_AREA)
-        sx, sy = sm.shape[1] / w, sm.shape[0] / h
-        lo, hi = radius_range
-        kw.pop("prior", None)
-        if kw.get("roi") is not None:
-            x0, y0, x1, y1 = kw["roi"]
-            kw["roi"] = (x0 * sx, y0 * sy, x1 * sx, y1 * sy)
-        out = original(sm, radius_range=(max(2.0, lo * factor), max(2.0, hi * factor)), **kw)
-        # pixel centres: x_small + 0.5 = (x + 0.5) * s
-        out[schema.X] = (out[schema.X] + 0.5) / sx - 0.5
-        out[schema.Y] = (out[schema.Y] + 0.5) / sy - 0.5
-        out[schema.R] = out[schema.R] / np.sqrt(sx * sy)
-        return out
-
-    detect.disks = small
-    try:
-        yield
-    finally:
-        detect.disks = original
-
 
 # ---------------------------------------------------------------------------------------
 # errors against the truth
@@ -238,11 +204,10 @@ def config_for(base_cfg, overrides: dict):
     return config_from_dict(d)
 
 
-def run_setting(ref, cfg, factor, out_dir: Path) -> tuple[dict, Path]:
-    with downscaled_detection(factor):
-        t0 = time.perf_counter()
-        res = pipeline.process_frame(ref, cfg, out_dir)
-        total = time.perf_counter() - t0
+def run_setting(ref, cfg, out_dir: Path) -> tuple[dict, Path]:
+    t0 = time.perf_counter()
+    res = pipeline.process_frame(ref, cfg, out_dir)
+    total = time.perf_counter() - t0
     folder = out_dir / ref.name
     info = json.loads((folder / schema.FRAME_FILE).read_text())
     if res.row["status"] != schema.STATUS_OK:
@@ -360,10 +325,10 @@ def main(argv: list[str] | None = None) -> int:
         seeds.append(seed)
         base = load_config(folder / "config.toml")
         ref = list_frames([str(folder / "frame_0000.png")], layout=base.input.layout)[0]
-        run_setting(ref, config_for(base, {}), None, a.out / "warm")   # calibration cache
+        run_setting(ref, config_for(base, {}), a.out / "warm")   # calibration cache
         for name in names:
-            over, factor = SETTINGS[name]
-            runs = [run_setting(ref, config_for(base, over), factor, a.out / name / str(seed))
+            over = SETTINGS[name]
+            runs = [run_setting(ref, config_for(base, over), a.out / name / str(seed))
                     for _ in range(a.repeat)]
             res_dir = runs[0][1]
             # the fastest of the repeats: the machine is shared, slow outliers are other jobs
@@ -398,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     plot(med, a.out / "time_error.png")
     meta = {"machine": machine(), "versions": versions(), "seeds": seeds, "kind": a.kind, "repeat": a.repeat,
             "n": a.n, "noise": a.noise, "cv2_threads": a.threads, "settings":
-            {k: {"overrides": v[0], "downscale_emulated": v[1]} for k, v in SETTINGS.items()
+            {k: {"overrides": v} for k, v in SETTINGS.items()
              if k in names},
             "scene": f"{a.kind}, radii (20, 28) px, channels layout, blur 1 px",
             "seconds": round(time.perf_counter() - t_start, 1)}

@@ -270,6 +270,37 @@ def test_bad_arguments_name_the_problem():
         detect.disks(img, radius_range=(3, 10), blur="sharp")
     with pytest.raises(ValueError, match="blur"):
         detect.disks(img, radius_range=(3, 10), blur=-1.0)
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="downscale"):
+            detect.disks(img, radius_range=(3, 10), downscale=bad)
+
+
+@pytest.mark.parametrize("roi", [None, (30, 20, 380, 290)])
+def test_downscaled_detection_maps_back_to_full_resolution(packing, roi):
+    xs, ys, rs = packing
+    img = render(xs, ys, rs, SHAPE, rng=6)
+    full = detect.disks(img, radius_range=(18, 30), roi=roi)
+    half = detect.disks(img, radius_range=(18, 30), roi=roi, downscale=0.5)
+    # disks cut by the border (a third of these) are fitted on a short rim arc and may
+    # differ by pixels between resolutions: compare the whole ones
+    full = full[~full[schema.BORDER]]
+    ti, di = match(half, full[schema.X].to_numpy(), full[schema.Y].to_numpy(),
+                   full[schema.R].to_numpy())
+    assert len(ti) == len(full)
+    d = np.hypot(half[schema.X].to_numpy()[di] - full[schema.X].to_numpy()[ti],
+                 half[schema.Y].to_numpy()[di] - full[schema.Y].to_numpy()[ti])
+    dr = half[schema.R].to_numpy()[di] - full[schema.R].to_numpy()[ti]
+    # r 20-26 px -> 10-13 px: the shrunk fit is ~3x less precise (docs/benchmarks.md:
+    # centre RMS 0.15 px, radius RMS 0.2 px on jammed scenes), and a mapping error of half
+    # a pixel (the pixel-centre convention) would show as a common offset
+    assert np.sqrt(np.mean(d ** 2)) < 0.3 and np.sqrt(np.mean(dr ** 2)) < 0.3
+    assert abs(np.mean(half[schema.X].to_numpy()[di] - full[schema.X].to_numpy()[ti])) < 0.1
+    assert abs(np.mean(half[schema.Y].to_numpy()[di] - full[schema.Y].to_numpy()[ti])) < 0.1
+    # a prior given in full-resolution px seeds the shrunk search
+    again = detect.disks(img, radius_range=(18, 30), roi=roi, downscale=0.5, prior=full)
+    ta, _ = match(again, full[schema.X].to_numpy(), full[schema.Y].to_numpy(),
+                  full[schema.R].to_numpy())
+    assert len(ta) == len(full)
 
 
 def test_radius_range_px():

@@ -50,9 +50,10 @@ def test_detect_stage_passes_the_config_options(monkeypatch, blur_auto, expected
     cfg = Config()
     cfg.detect.radius_min, cfg.detect.radius_max = 5.0, 8.0
     cfg.detect.blur, cfg.detect.blur_auto, cfg.detect.min_quality = 1.7, blur_auto, 0.4
+    cfg.detect.downscale = 0.5
     img = np.zeros((20, 20), np.float32)
     frame = type("F", (), {"particle": img, "fringe": img})()
     st = type("S", (), {"cfg": cfg, "frame": frame, "prior": None})()
     pipeline._stage_detect(st)
-    assert seen["blur"] == expected and seen["min_quality"] == 0.4
+    assert seen["blur"] == expected and seen["min_quality"] == 0.4 and seen["downscale"] == 0.5
     assert seen["radius_range"] == (5.0, 8.0)
