@@ -187,16 +187,41 @@ def _stage_walls(st: FrameState) -> None:
                                   bottom=w.bottom, image=detection_image(st), disks=st.disks)
 
 
+def _g2_box(st: FrameState, shape) -> tuple[int, int, int, int] | None:
+    """The part of the frame the G^2 map is needed in: the ROI grown by the largest radius
+    (a disk centred inside it reaches that far) plus the stencil's pixel; None: all."""
+    roi = st.cfg.run.roi
+    if roi is None:
+        return None
+    rr = radius_range(st.cfg)
+    pad = int(np.ceil(rr[1] if rr else 0.0)) + 2
+    h, w = shape
+    x0, y0, x1, y1 = (int(round(v)) for v in roi)
+    box = (max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad))
+    return box if box[2] > box[0] and box[3] > box[1] else None
+
+
 def _g2(st: FrameState) -> np.ndarray:
     if st.g2map is None:
         from . import photo
         fringe = st.frame.fringe
         ref = st.cfg.photo.reference
+        refimg = _reference_fringe(ref, st.cfg) if ref else None
+        box = _g2_box(st, fringe.shape)
+        x0, y0, x1, y1 = box if box else (0, 0, fringe.shape[1], fringe.shape[0])
+        part = fringe[y0:y1, x0:x1]
         if ref:  # the difference's G^2 isolates the response to the load
-            st.g2map = photo.reference_difference(fringe, _reference_fringe(ref, st.cfg),
-                                                  stencil=st.cfg.photo.stencil)
+            g2 = photo.reference_difference(part, refimg[y0:y1, x0:x1],
+                                            stencil=st.cfg.photo.stencil)
         else:
-            st.g2map = photo.g2_map(fringe, stencil=st.cfg.photo.stencil)
+            g2 = photo.g2_map(part, stencil=st.cfg.photo.stencil)
+        if box:
+            # only the ROI (and the disks reaching out of it) is analysed: outside it the
+            # map is 0 and costs no computation
+            st.g2map = np.zeros(fringe.shape, np.float32)
+            st.g2map[y0:y1, x0:x1] = g2
+        else:
+            st.g2map = g2
     return st.g2map
 
 

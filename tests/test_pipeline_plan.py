@@ -57,3 +57,24 @@ def test_detect_stage_passes_the_config_options(monkeypatch, blur_auto, expected
     pipeline._stage_detect(st)
     assert seen["blur"] == expected and seen["min_quality"] == 0.4 and seen["downscale"] == 0.5
     assert seen["radius_range"] == (5.0, 8.0)
+
+
+def test_g2_map_is_computed_only_where_the_roi_needs_it():
+    import numpy as np
+
+    from photoelastic import pipeline
+    from photoelastic.config import Config
+
+    rng = np.random.default_rng(0)
+    img = rng.random((120, 160)).astype(np.float32)
+    frame = type("F", (), {"particle": img, "fringe": img})()
+    cfg = Config()
+    cfg.detect.radius_min, cfg.detect.radius_max = 5.0, 8.0
+    full = pipeline._g2(pipeline.FrameState(frame=frame, cfg=cfg))
+    cfg.run.roi = [40, 30, 100, 80]
+    part = pipeline._g2(pipeline.FrameState(frame=frame, cfg=cfg))
+    # box = roi grown by rmax + 2 = 10 px: (30, 20, 110, 90); inside it, one pixel in from
+    # its edge (the stencil's reach), the map is the full frame's to round-off
+    assert np.array_equal(part[21:89, 31:109], full[21:89, 31:109])
+    assert not part[:20].any() and not part[:, :30].any() and not part[90:].any()
+    assert part.shape == full.shape

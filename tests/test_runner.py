@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -232,3 +234,29 @@ def test_parquet_tables_when_asked(scene_dir, tmp_path):
     assert "disks.parquet" in info["outputs"]
     again = run([str(_frames(scene_dir)[0])], cfg, tmp_path / "out")  # resume sees parquet files
     assert again.n_skipped == 1
+
+
+def test_roi_run_matches_the_full_run_inside_the_roi(scene_dir, tmp_path):
+    frame = _frames(scene_dir)[0]
+    run([str(frame)], _cfg(scene_dir), tmp_path / "full", write_report=False)
+    full = pd.read_csv(tmp_path / "full" / frame.stem / schema.DISKS_FILE)
+    h, w = cv2.imread(str(frame)).shape[:2]
+    roi = [0, 0, w // 2, h]
+    cfg = _cfg(scene_dir, run={"roi": roi})
+    res = run([str(frame)], cfg, tmp_path / "roi", write_report=False)
+    assert res.exit_code == 0
+    part = pd.read_csv(tmp_path / "roi" / frame.stem / schema.DISKS_FILE)
+    # a disk cut by the ROI's edge keeps the centre of its whole circle, maybe just outside
+    assert len(part) and (part[schema.X] - part[schema.R] < w // 2).all()
+    # whole disks well inside the ROI: the same disks and G^2. Detection normalises the
+    # crop by its own intensity percentiles, so the fits move (measured: <= 0.035 px,
+    # radii <= 0.017 px) and with them the disk means of G^2, which is steep near the
+    # contacts (measured: <= 1.0 %; 3 % allowed). The map itself equals the full frame's
+    # inside the ROI exactly (test_pipeline_plan).
+    inner = full[(full[schema.X] + full[schema.R] < w // 2 - 3) & ~full[schema.BORDER]]
+    assert len(inner) >= 5
+    for _, row in inner.iterrows():
+        d = np.hypot(part[schema.X] - row[schema.X], part[schema.Y] - row[schema.Y])
+        k = int(np.argmin(d))
+        assert d.iloc[k] < 0.05 and abs(part[schema.R].iloc[k] - row[schema.R]) < 0.05
+        assert part[schema.G2].iloc[k] == pytest.approx(row[schema.G2], rel=0.03)
