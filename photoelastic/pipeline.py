@@ -207,6 +207,9 @@ def _g2(st: FrameState) -> np.ndarray:
         fringe = st.frame.fringe
         ref = st.cfg.photo.reference
         refimg = _reference_fringe(ref, st.cfg) if ref else None
+        if refimg is not None and refimg.shape != fringe.shape:
+            raise ValueError(f"photo.reference: {ref} is {refimg.shape[1]}x{refimg.shape[0]} "
+                             f"px, the frame {fringe.shape[1]}x{fringe.shape[0]}")
         box = _g2_box(st, fringe.shape)
         x0, y0, x1, y1 = box if box else (0, 0, fringe.shape[1], fringe.shape[0])
         part = fringe[y0:y1, x0:x1]

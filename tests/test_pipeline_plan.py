@@ -78,3 +78,25 @@ def test_g2_map_is_computed_only_where_the_roi_needs_it():
     assert np.array_equal(part[21:89, 31:109], full[21:89, 31:109])
     assert not part[:20].any() and not part[:, :30].any() and not part[90:].any()
     assert part.shape == full.shape
+
+
+def test_a_reference_frame_of_another_size_is_named(tmp_path):
+    import cv2
+    import numpy as np
+
+    from photoelastic import pipeline
+    from photoelastic.config import Config
+
+    ref = tmp_path / "unloaded.png"
+    cv2.imwrite(str(ref), np.zeros((50, 70), np.uint8))
+    img = np.zeros((60, 80), np.float32)
+    frame = type("F", (), {"particle": img, "fringe": img})()
+    cfg = Config()
+    cfg.detect.radius_min, cfg.detect.radius_max = 5.0, 8.0
+    cfg.photo.reference = str(ref)
+    with pytest.raises(ValueError, match="photo.reference: .*unloaded.png is 70x50 px, the "
+                                         "frame 80x60"):
+        pipeline._g2(pipeline.FrameState(frame=frame, cfg=cfg))
+    cfg.run.roi = [10, 10, 40, 40]   # a ROI does not hide the mismatch
+    with pytest.raises(ValueError, match="photo.reference"):
+        pipeline._g2(pipeline.FrameState(frame=frame, cfg=cfg))
