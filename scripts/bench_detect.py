@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from photoelastic import detect, schema  # noqa: E402
+from synthetic_images.truth import match_disks  # noqa: E402
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
 log = logging.getLogger("bench_detect")
@@ -125,14 +126,7 @@ def match(det, truth):
     out = {"n_true": len(xs), "n_det": len(det)}
     if len(det) == 0:
         return {**out, "recall": 0.0, "precision": 0.0}
-    d, j = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(np.c_[xs, ys])
-    used, ti, di = set(), [], []
-    for k in np.argsort(d):
-        if d[k] < 0.5 * rs[k] and j[k] not in used:
-            used.add(j[k])
-            ti.append(k)
-            di.append(j[k])
-    ti, di = np.array(ti, int), np.array(di, int)
+    ti, di = match_disks(det, xs, ys, rs)
     dx = det[schema.X].to_numpy()[di] - xs[ti]
     dy = det[schema.Y].to_numpy()[di] - ys[ti]
     dr = det[schema.R].to_numpy()[di] - rs[ti]

@@ -38,7 +38,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -48,28 +47,13 @@ from photoelastic.config import load_config  # noqa: E402
 from photoelastic.frames import list_frames  # noqa: E402
 from photoelastic.pipeline import process_frame  # noqa: E402
 from photoelastic.score import score_frame  # noqa: E402
+from synthetic_images.truth import planted_jaccards  # noqa: E402
 
 scenes = importlib.import_module("synthetic_images.scenes")
 render = importlib.import_module("synthetic_images.render")
 NULLS = ("straight", "fixed30", "random_walk")
 #: observed_chains options of the "robust" variant (docs/photo_and_chains.md)
 ROBUST = {"strength": "force", "min_ratio": 0.4}
-
-
-def planted_jaccards(packing, det: pd.DataFrame, chains: pd.DataFrame) -> list[float]:
-    """Best grain Jaccard of each planted chain (>= 3 grains) with an extracted chain."""
-    t = packing.disks[[schema.X, schema.Y]].to_numpy()
-    dist, k = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(t)
-    ok = dist < 0.5 * packing.disks[schema.R].to_numpy()
-    to_det = {i: int(det[schema.ID].iloc[k[i]]) for i in np.flatnonzero(ok)}
-    out = []
-    for members in packing.info["chain_members"]:
-        if len(members) < 3:
-            continue
-        truth = {to_det.get(m, -1 - m) for m in members}  # undetected grains never match
-        out.append(max((len(truth & set(g[schema.DISK])) / len(truth | set(g[schema.DISK]))
-                        for _, g in chains.groupby(schema.CHAIN)), default=0.0))
-    return out
 
 
 def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:

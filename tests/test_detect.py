@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from photoelastic import detect, schema
+from synthetic_images.truth import match_disks as match
 
 # ---------------------------------------------------------------------------------------
 # local scene renderer
@@ -70,20 +71,6 @@ def render(xs, ys, rs, shape, *, fg=0.65, bg=0.05, blur=1.0, noise=0.05, rng=0):
     if blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur)
     return (img + rng.normal(0, noise, shape)).astype(np.float32)
-
-
-def match(det, xs, ys, rs):
-    """One-to-one nearest-neighbour match within 0.5 r: (truth idx, det idx) arrays."""
-    if len(det) == 0:
-        return np.zeros(0, int), np.zeros(0, int)
-    d, j = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(np.c_[xs, ys])
-    used, ti, di = set(), [], []
-    for k in np.argsort(d):
-        if d[k] < 0.5 * rs[k] and j[k] not in used:
-            used.add(j[k])
-            ti.append(k)
-            di.append(j[k])
-    return np.array(ti, int), np.array(di, int)
 
 
 SHAPE = (300, 420)

@@ -37,7 +37,6 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from scipy.spatial import cKDTree
 
 from photoelastic import chains, schema
 from photoelastic.calibration import calibrate
@@ -46,6 +45,7 @@ from photoelastic.config import load_config
 from photoelastic.frames import list_frames
 from photoelastic.pipeline import process_frame, valid_contacts
 from photoelastic.score import score_frame
+from synthetic_images.truth import planted_jaccards
 
 scenes = importlib.import_module("synthetic_images.scenes")
 render = importlib.import_module("synthetic_images.render")
@@ -93,22 +93,6 @@ def _run(seed: int, rotate: float, extractor: str, tmp_path_factory):
                              seed=cfg.score.seed, fabric=pd.read_csv(od / schema.FABRIC_FILE))
         _CACHE[key] = {"peters": (sc, det, ch, score), "robust": (sc, det, rch, rscore)}
     return _CACHE[key][extractor]
-
-
-def _jaccards(packing, det, ch):
-    """Best grain Jaccard of each planted chain of >= 3 grains; detections matched to truth
-    by nearest centre within 0.5 r (an undetected grain never matches)."""
-    t = packing.disks[[schema.X, schema.Y]].to_numpy()
-    dist, k = cKDTree(det[[schema.X, schema.Y]].to_numpy()).query(t)
-    ok = dist < 0.5 * packing.disks[schema.R].to_numpy()
-    to_det = {i: int(det[schema.ID].iloc[k[i]]) for i in np.flatnonzero(ok)}
-    out = []
-    for members in packing.info["chain_members"]:
-        if len(members) >= 3:
-            truth = {to_det.get(m, -1 - m) for m in members}
-            out.append(max((len(truth & set(g[schema.DISK])) / len(truth | set(g[schema.DISK]))
-                            for _, g in ch.groupby(schema.CHAIN)), default=0.0))
-    return out
 
 
 def _cases(xfails: dict, seeds=SEEDS):
@@ -214,7 +198,7 @@ JACCARD_XFAIL = {(11, "peters"): "Jaccard 0.67, 1.00", (11, "robust"): "Jaccard 
 @pytest.mark.parametrize("seed,extractor", _cases(JACCARD_XFAIL))
 def test_planted_chains_recovered_with_jaccard_09(seed, extractor, tmp_path_factory):
     sc, det, ch, _ = _run(seed, 0.0, extractor, tmp_path_factory)
-    js = _jaccards(sc.packing, det, ch)
+    js = planted_jaccards(sc.packing, det, ch)
     assert len(js) == 2 and min(js) >= 0.9, js
 
 

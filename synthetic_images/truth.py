@@ -1,0 +1,71 @@
+"""Detections against the ground truth of a scene: the matching the tests and benchmarks share.
+
+Matching is by nearest neighbour, never by order: a detection matches the truth disk whose
+centre is nearest, within half that disk's radius, each detection at most once (closest pairs
+first).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy.spatial import cKDTree
+
+from photoelastic import schema
+
+__all__ = ["match_disks", "planted_jaccards"]
+
+
+def match_disks(det: pd.DataFrame, xs, ys, rs) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one nearest-neighbour match of detections to truth disks.
+
+    Parameters
+    ----------
+    det : DataFrame with ``x, y`` (px), the detections.
+    xs, ys, rs : (N,) truth centres and radii, px.
+
+    Returns
+    -------
+    (ti, di): int arrays of equal length, truth row ``ti[k]`` matched to detection row
+    ``di[k]`` (positions, not ids); pairs within 0.5 r of the truth radius only.
+    """
+    xs, ys, rs = (np.asarray(v, float) for v in (xs, ys, rs))
+    if len(det) == 0 or len(xs) == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    d, j = cKDTree(det[[schema.X, schema.Y]].to_numpy(float)).query(np.c_[xs, ys])
+    used, ti, di = set(), [], []
+    for k in np.argsort(d, kind="stable"):
+        if d[k] < 0.5 * rs[k] and j[k] not in used:
+            used.add(j[k])
+            ti.append(k)
+            di.append(j[k])
+    return np.array(ti, int), np.array(di, int)
+
+
+def planted_jaccards(packing, det: pd.DataFrame, chains: pd.DataFrame,
+                     min_grains: int = 3) -> list[float]:
+    """Best grain Jaccard of each planted chain with an extracted chain.
+
+    Parameters
+    ----------
+    packing : the scene's Packing (``info["chain_members"]``: truth disk ids per chain).
+    det : detected disks (``id, x, y``); matched to truth with :func:`match_disks`.
+    chains : extracted chains (``chain, disk``, detected ids).
+    min_grains : planted chains shorter than this are left out (the extractor's minimum).
+
+    Returns
+    -------
+    One value in [0, 1] per planted chain of >= ``min_grains`` grains; an undetected truth
+    grain never matches.
+    """
+    t = packing.disks
+    ti, di = match_disks(det, t[schema.X], t[schema.Y], t[schema.R])
+    to_det = dict(zip(ti.tolist(), det[schema.ID].to_numpy()[di].tolist()))
+    out = []
+    for members in packing.info["chain_members"]:
+        if len(members) < min_grains:
+            continue
+        truth = {to_det.get(m, -1 - m) for m in members}
+        out.append(max((len(truth & set(g[schema.DISK])) / len(truth | set(g[schema.DISK]))
+                        for _, g in chains.groupby(schema.CHAIN)), default=0.0))
+    return out
