@@ -8,7 +8,11 @@ contacts by their (i, j) pair; wall contacts count too (j = wall id).
 Speed: find_contacts on a ~4-megapixel frame with ~500 disks of radius ~50 px, with
 and without a precomputed G^2 map (median of several runs, one core).
 
-Run: .venv/bin/python scripts/bench_contacts.py [--quick]
+Sweep (--sweep SEEDS): the faint-touch level (touch_threshold 0..4 sigmas and the second
+level off) over the same scene kinds for several seeds, truth and detected disks: mean and
+least F1 per noise level (how TOUCH_THRESHOLD was chosen and checked, docs/contacts.md).
+
+Run: .venv/bin/python scripts/bench_contacts.py [--quick] [--sweep 1,2,3]
 """
 
 from __future__ import annotations
@@ -128,12 +132,60 @@ def speed(quick: bool) -> None:
     print(f"(photo.g2_map of the frame, for reference: {t_g2 * 1e3:.0f} ms)")
 
 
+SWEEP_LEVELS = (None, 0.0, 1.0, 2.0, 3.0, 4.0)
+
+
+def sweep(seeds: list[int]) -> None:
+    rows = []
+    for seed in seeds:
+        for radii, n in [((20.0, 28.0), 200), ((40.0, 60.0), 100)]:
+            for noise in (0.05, 0.1, 0.2):
+                for pol in ("dark", "bright"):
+                    sc = scenes.make_scene("jammed", n=n, radii=radii,
+                                           render=render.RenderOptions(
+                                               layout="paired", noise=noise, blur_sigma=1.0,
+                                               polarity=pol, bit_depth=8), rng=seed)
+                    truth, td = set(_pairs(sc.packing.contacts)), sc.packing.disks
+                    dd = detect.disks(sc.rendered.particle,
+                                      radius_range=(0.8 * radii[0], 1.2 * radii[1]))
+                    dist, k = cKDTree(td[[schema.X, schema.Y]].to_numpy()).query(
+                        dd[[schema.X, schema.Y]].to_numpy())
+                    ok = dist < 0.5 * radii[0]
+                    idmap = dict(zip(dd[schema.ID].to_numpy()[ok],
+                                     td[schema.ID].to_numpy()[k[ok]]))
+                    for src, disks, im in (("truth", td, None), ("detected", dd, idmap)):
+                        for level in SWEEP_LEVELS:
+                            out = find_contacts(disks, sc.rendered.fringe,
+                                                walls=sc.packing.walls, touch_threshold=level)
+                            f1, p, _ = _f1(out, truth, im)
+                            rows.append((src, noise, level, f1, p))
+    print(f"faint-touch level sweep, seeds {seeds}: mean F1 (least F1, least precision) over "
+          f"{2 * 2 * len(seeds)} scenes per cell")
+    print("| disks | noise | " + " | ".join("off" if v is None else f"{v:g} sigma"
+                                           for v in SWEEP_LEVELS) + " |")
+    print("|---|---|" + "---|" * len(SWEEP_LEVELS))
+    for src in ("truth", "detected"):
+        for noise in (0.05, 0.1, 0.2):
+            cells = []
+            for level in SWEEP_LEVELS:
+                sel = [(f, p) for s_, nz, lv, f, p in rows
+                       if s_ == src and nz == noise and lv == level]
+                f1s, ps = np.array(sel).T
+                cells.append(f"{f1s.mean():.4f} ({f1s.min():.3f}, {ps.min():.3f})")
+            print(f"| {src} | {noise:.2f} | " + " | ".join(cells) + " |", flush=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small scenes only")
+    ap.add_argument("--sweep", metavar="SEEDS", default=None,
+                    help="comma-separated seeds: sweep the faint-touch level instead")
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cpus, numpy {np.__version__}")
+    if args.sweep:
+        sweep([int(v) for v in args.sweep.split(",")])
+        return 0
     speed(args.quick)
     accuracy(args.quick)
     return 0

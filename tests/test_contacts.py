@@ -261,15 +261,16 @@ def test_unloaded_touching_pairs_and_rattlers_are_rejected(noise, polarity):
     assert not ({9, 40} & {k for p in pairs_of(out) for k in p})
 
 
-def _faint_lattice(f_row: float, f_cross: float):
-    """The force-chain lattice with the chain pair (19, 20) carrying only ``f_row`` and
-    the between-row pair (19, 26) (26: an odd-row spectator) carrying ``f_cross``,
-    fringe-order px. Returns (disks, loads, shape)."""
-    disks, _, loads, shape = lattice_scene(rng=1)
+def _faint_lattice(f_row: float, f_cross: float, r: float = 20.0, f_chain=(4.0, 40.0)):
+    """The force-chain lattice (disk radius ``r`` px, chain forces uniform in ``f_chain``)
+    with the chain pair (19, 20) carrying only ``f_row`` and the between-row pair (19, 26)
+    (26: an odd-row spectator) carrying ``f_cross``, fringe-order px. Returns (disks,
+    loads, shape)."""
+    disks, _, loads, shape = lattice_scene(r=r, fmin=f_chain[0], fmax=f_chain[1], rng=1)
     x, y, r = (disks[c].to_numpy() for c in (schema.X, schema.Y, schema.R))
     c_row = contact_points(x[19], y[19], r[19], x[20], y[20], r[20])
     c_cross = contact_points(x[19], y[19], r[19], x[26], y[26], r[26])
-    assert abs(np.hypot(x[26] - x[19], y[26] - y[19]) - 40.0) < 1e-9  # 26 touches 19
+    assert abs(np.hypot(x[26] - x[19], y[26] - y[19]) - 2 * r[19]) < 1e-9  # 26 touches 19
     loads = [ld for ld in loads if not (ld[0] in (19, 20) and abs(ld[1] - c_row[0]) < 1e-6)]
     loads += [(k, *c_row, f_row) for k in (19, 20)] + [(k, *c_cross, f_cross) for k in (19, 26)]
     return disks, loads, shape
@@ -300,6 +301,23 @@ def test_faint_touch_between_loaded_disks_is_recovered(polarity, seed):
     assert gapped[schema.GAP] == pytest.approx(0.5) and not bool(gapped[schema.VALID])
     # ... unless the touch tolerance covers it (0.5 px = 0.0125 diameters)
     assert bool(_row(find_contacts(small, img, touch_gap=0.013), 19, 20)[schema.VALID])
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_faint_touch_on_large_disks_is_recovered(seed):
+    # 0.5 fringe-px on 50 px disks: below the main threshold (contrast < 1), recovered by
+    # the second level; chain forces of 2-3 fringe-px load both disks (first level)
+    # without lighting the pair's point 100 px away (order < 0.02), so the same touching
+    # pair without load stays rejected
+    weak = dict(r=50.0, f_chain=(2.0, 3.0))
+    disks, loads, shape = _faint_lattice(0.5, 0.0, **weak)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=seed)
+    faint = _row(find_contacts(disks, img), 19, 20)
+    assert faint[CONTRAST] < 1.0 and bool(faint[schema.VALID])
+    # the same touching pair without load is not a contact
+    disks0, loads0, _ = _faint_lattice(0.0, 0.0, **weak)
+    img0 = render_fringe(disks0, loads0, shape, noise=0.05, rng=seed)
+    assert not bool(_row(find_contacts(disks0, img0), 19, 20)[schema.VALID])
 
 
 def test_touch_options_are_checked():
