@@ -31,6 +31,7 @@ _API = {
     "read_image": ("frames", "read_image"),
     "FrameError": ("frames", "FrameError"),
     "detect_disks": ("detect", "disks"),
+    "estimate_radius_range": ("radius", "estimate_radius_range"),
     "find_contacts": ("contacts", "find_contacts"),
     "valid_only": ("contacts", "valid_only"),
     "Wall": ("walls", "Wall"),

@@ -1,4 +1,4 @@
-"""Command line: ``photoelastic run | synth | report | config``.
+"""Command line: ``photoelastic run | synth | report | config | radius``.
 
 The CLI owns the console (logging set-up, progress bars); the library only logs.
 Exit codes: 0 success, 1 at least one frame failed, 2 usage or configuration error.
@@ -47,6 +47,10 @@ def _parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("config", help="print the config reference, or check a config file")
     c.add_argument("--check", metavar="FILE", help="validate FILE and print the resolved config")
+
+    rad = sub.add_parser("radius", help="estimate the disk radius range of a frame")
+    rad.add_argument("input", metavar="INPUT", help="an image file (or a folder: its first frame)")
+    rad.add_argument("--config", help="TOML config file (input layout, channels, polarity)")
     return p
 
 
@@ -160,6 +164,36 @@ def _cmd_config(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_radius(a: argparse.Namespace) -> int:
+    from .config import ConfigError, load_config
+    from .frames import FrameError, list_frames
+    from .pipeline import estimate_radius
+    try:
+        cfg = load_config(a.config)
+        refs = list_frames([a.input], layout=cfg.input.layout,
+                           particle_token=cfg.input.particle_token,
+                           fringe_token=cfg.input.fringe_token)
+        est = estimate_radius(refs[0], cfg)
+    except (ConfigError, FrameError, ValueError) as exc:
+        print(f"photoelastic: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{refs[0].name}: radius bands tried (score = quality-weighted share of the image "
+          f"the band's disks cover)")
+    print("   band px      disks  counted  score")
+    for b in est["bands"]:
+        mark = " <- best" if est["band"] == (b["lo"], b["hi"]) else ""
+        print(f"  {b['lo']:6.1f}-{b['hi']:<6.1f} {b['found']:6d} {b['counted']:8d}  "
+              f"{b['score']:.3f}{mark}")
+    if est["radius_min"] is None:
+        print("no disks found: give detect.radius_min and radius_max by hand")
+        return 1
+    print(f"estimate: {est['n']} disks, median radius {est['median']:.1f} px")
+    print("[detect]")
+    print(f"radius_min = {est['radius_min']:.1f}")
+    print(f"radius_max = {est['radius_max']:.1f}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser()
@@ -169,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         a = parser.parse_args(argv)
     _setup_logging(getattr(a, "quiet", False), getattr(a, "verbose", False))
     handlers = {"run": _cmd_run, "synth": _cmd_synth, "report": _cmd_report,
-                "config": _cmd_config}
+                "config": _cmd_config, "radius": _cmd_radius}
     return handlers[a.command](a)
 
 

@@ -64,6 +64,9 @@ class DetectOptions:
     radius_min: float | None = opt(None, "smallest disk radius, px (or set radius_mm)", lo=2.0)
     radius_max: float | None = opt(None, "largest disk radius, px (or set radius_mm)", lo=2.0)
     radius_mm: list[float] | None = opt(None, "[min, max] disk radius in mm (needs input.px_per_mm)")
+    radius_auto: bool = opt(False, "with no radius given: estimate the range from the run's first "
+                            "frame, once, and use it for every frame (`photoelastic radius "
+                            "FRAME` shows the estimate; docs/detection.md)")
     signal: Literal["auto", "particle", "fringe"] = opt(
         "auto", "image used to find disks: auto = the particle signal when the layout has one")
     polarity: Literal["auto", "bright", "dark"] = opt(

@@ -157,6 +157,52 @@ def radius_range(cfg: Config) -> tuple[float, float] | None:
     return None
 
 
+#: frames tried in turn by resolve_radius when the first ones cannot be read
+RADIUS_TRIES = 3
+
+
+def estimate_radius(ref, cfg: Config) -> dict:
+    """:func:`photoelastic.radius.estimate_radius_range` on the detection image of the frame
+    ``ref`` (inside ``run.roi`` when set), with the configured input and detection polarity."""
+    from .frames import load_frame
+    from .radius import estimate_radius_range
+    frame = load_frame(ref, **dataclasses.asdict(cfg.input))
+    img = detection_image(FrameState(frame=frame, cfg=cfg))
+    if cfg.run.roi is not None:
+        x0, y0, x1, y1 = (int(round(v)) for v in cfg.run.roi)
+        img = img[max(y0, 0):y1, max(x0, 0):x1]
+    return estimate_radius_range(img, polarity=cfg.detect.polarity)
+
+
+def resolve_radius(cfg: Config, refs) -> Config:
+    """``cfg`` itself when it gives a radius range; else (``detect.radius_auto``) a copy with
+    ``radius_min/max`` estimated on the first readable frame of ``refs`` (of the first
+    ``RADIUS_TRIES``). Raises ValueError naming the frame when nothing disk-like is found."""
+    if radius_range(cfg) is not None or not cfg.detect.radius_auto or not refs:
+        return cfg
+    from .frames import FrameError
+    est, ref = None, None
+    for ref in refs[:RADIUS_TRIES]:  # a bad first file is named by its own frame later
+        try:
+            est = estimate_radius(ref, cfg)
+            break
+        except FrameError as exc:
+            log.warning("detect.radius_auto: %s", exc)
+    if est is None:
+        raise ValueError(f"detect.radius_auto: none of the first {RADIUS_TRIES} frame(s) could "
+                         f"be read to estimate the radius from; set detect.radius_min and "
+                         f"radius_max")
+    if est["radius_min"] is None:
+        raise ValueError(f"detect.radius_auto: no disks found in {ref.name} to estimate the "
+                         f"radius from; set detect.radius_min and radius_max")
+    log.info("detect.radius_auto: radius range %.1f-%.1f px estimated on %s (%d disks, "
+             "median %.1f px)", est["radius_min"], est["radius_max"], ref.name, est["n"],
+             est["median"])
+    detect_opts = dataclasses.replace(cfg.detect, radius_min=round(est["radius_min"], 2),
+                                      radius_max=round(est["radius_max"], 2))
+    return dataclasses.replace(cfg, detect=detect_opts)
+
+
 def detection_image(st: FrameState) -> np.ndarray:
     sig = st.cfg.detect.signal
     if sig == "auto":

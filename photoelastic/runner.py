@@ -26,7 +26,7 @@ import pandas as pd
 
 from . import __version__, schema
 from .config import Config, config_to_dict
-from .pipeline import FrameResult, expand_outputs, frame_key, process_frame
+from .pipeline import FrameResult, expand_outputs, frame_key, process_frame, resolve_radius
 from .sinks import FolderSink
 
 log = logging.getLogger(__name__)
@@ -118,9 +118,11 @@ def check_runnable(cfg: Config) -> None:
         rr = radius_range(cfg)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    if rr is None:
+    if rr is None and not cfg.detect.radius_auto:
         raise ConfigError("detect.radius_min: the disk radius range is required (radius_min and "
-                          "radius_max in px, or radius_mm with input.px_per_mm)")
+                          "radius_max in px, or radius_mm with input.px_per_mm), or set "
+                          "detect.radius_auto = true to estimate it from the first frame "
+                          "(`photoelastic radius FRAME` shows the estimate)")
     if cfg.walls.mode == "config" and all(v is None for v in (
             cfg.walls.left, cfg.walls.right, cfg.walls.top, cfg.walls.bottom)):
         raise ConfigError("walls.mode: 'config' needs at least one of walls.left/right/top/bottom")
@@ -184,6 +186,7 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     out = Path(out_dir)
     refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
                        fringe_token=cfg.input.fringe_token)
+    cfg = resolve_radius(cfg, refs)
     out.mkdir(parents=True, exist_ok=True)
     _remove_stale_parts(out)
     requested = expand_outputs(cfg.output.outputs)
