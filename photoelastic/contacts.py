@@ -33,6 +33,13 @@ is still valid when it is a touch (gap <= ``touch_gap``), both its disks carry a
 contact above ``threshold``, and its contrast exceeds ``touch_threshold`` noise sigmas
 of the contrast (pixel noise over the spot's pixel count, in contrast units: scale-free).
 
+Pressed pairs (``press_gap``, with the second level): a candidate whose detected overlap
+exceeds ``press_gap`` mean diameters (default 0.02, ~1 px on 20-28 px disks: ten times
+the detector's gap error at 5 % noise, twice it at 20 %) is a contact whose disks are
+deformed, so it is valid unless its signal denies it: its contrast must exceed
+``touch_threshold`` noise sigmas (no "loaded" condition: a disk whose contacts are all
+faint has none above ``threshold``).
+
 Rims (``inset``): an optical rim that shows the same with or without load (real frames,
 not the synthetic ones) fills the default spot at a touching contact. With ``inset`` > 0
 px the spot moves ``inset`` px past each disk's detected rim and grows by ``inset``.
@@ -339,6 +346,8 @@ TOUCH_GAP = 0.005
 #: least contrast of a faint touch whatever the noise: a noiseless (or quantised flat)
 #: frame has a noise sigma of ~0, and a tenth of the main unit is still a real spot
 TOUCH_FLOOR = 0.1
+#: default ``press_gap`` of :func:`find_contacts`, mean disk diameters
+PRESS_GAP = 0.02
 
 
 def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
@@ -346,7 +355,8 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                   walls: Sequence[Wall] | None = None, probe: float = 0.2,
                   g2: np.ndarray | None = None, spot: float = 0.05,
                   polarity: str = "auto", touch_threshold: float | None = TOUCH_THRESHOLD,
-                  touch_gap: float = TOUCH_GAP, inset: float = 0.0) -> pd.DataFrame:
+                  touch_gap: float = TOUCH_GAP, inset: float = 0.0,
+                  press_gap: float | None = PRESS_GAP) -> pd.DataFrame:
     """Contact candidates between disks (and walls), validated by the photoelastic signal.
 
     Parameters
@@ -384,6 +394,10 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         diameters (0: overlapping or exactly touching). The default :data:`TOUCH_GAP`
         (0.005, 0.25 px on 20-28 px disks) absorbs part of the detector's errors on
         touching disks (radius bias ~-0.1 px, centre errors 0.05-0.3 px).
+    press_gap : mean disk diameters (None or 0: off; only with ``touch_threshold``). A
+        candidate overlapping by more than this (gap <= -press_gap) is valid when its
+        contrast exceeds ``touch_threshold`` noise sigmas, whatever its disks' other
+        contacts (module docstring).
     inset : px (0: off). Real disks often show an optical rim (a refraction ring a few
         px wide, dark in bright field, bright in colour-distance images) that looks the
         same whether the disk is loaded or not, and detected radii may run short of it.
@@ -418,6 +432,8 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         raise ValueError(f"touch_gap must be a finite number of diameters, got {touch_gap}")
     if not (np.isfinite(inset) and inset >= 0):
         raise ValueError(f"inset must be a finite number of px >= 0, got {inset}")
+    if press_gap is not None and not (np.isfinite(press_gap) and press_gap >= 0):
+        raise ValueError(f"press_gap must be None or a number of diameters >= 0, got {press_gap}")
     ids, x, y, r = _disk_arrays(disks)
     if validate and fringe is None:
         raise ValueError("find_contacts: validate=True needs the fringe image")
@@ -453,10 +469,18 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     if validate:
         valid = np.nan_to_num(contrast, nan=-np.inf) > threshold
         if touch_threshold is not None:
-            valid |= _faint_touches(valid, contrast, c_sigma, a, b, wa,
+            strong = valid.copy()
+            valid |= _faint_touches(strong, contrast, c_sigma, a, b, wa,
                                     np.concatenate([gap, wgap]), len(x),
                                     touch_threshold=touch_threshold,
                                     touch_px=float(touch_gap) * 2.0 * float(r.mean()))
+            if press_gap:
+                # pressed pairs: an overlap far beyond the detector's errors is a contact
+                # whatever its neighbours carry; the signal must only not deny it
+                pressed = np.concatenate([gap, wgap]) <= -float(press_gap) * 2.0 * float(r.mean())
+                c = np.nan_to_num(contrast, nan=-np.inf)
+                level = touch_threshold * c_sigma if np.isfinite(c_sigma) else np.inf
+                valid |= pressed & (c > level)
     else:
         valid = np.ones(nd + nw, dtype=bool)
 

@@ -289,6 +289,7 @@ def _stage_contacts(st: FrameState) -> None:
                                 threshold=c.threshold,
                                 touch_threshold=c.touch_threshold if c.faint_touches else None,
                                 touch_gap=c.touch_gap, inset=c.inset, walls=st.walls,
+                                press_gap=c.press_gap,
                                 g2=_g2(st) if c.validate else None)
 
 

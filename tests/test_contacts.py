@@ -338,6 +338,48 @@ def test_faint_touch_with_an_unloaded_disk_is_rejected(seed):
     assert 0.25 < cross[CONTRAST] < 1.0 and not bool(cross[schema.VALID])
 
 
+def _pressed(disks, i, j, by_px):
+    """``disks`` with disk j grown by ``by_px`` towards i (a detected overlap)."""
+    out = disks.copy()
+    out.loc[out[schema.ID] == j, schema.R] += by_px
+    return out
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_pressed_pair_is_a_contact_even_next_to_an_unloaded_disk(seed):
+    # the faint (19, 26) touch of the test above (disk 26 otherwise unloaded), detected
+    # with 1.5 px of overlap (> press_gap 0.02 x 40 px = 0.8 px): a contact
+    disks, loads, shape = _faint_lattice(20.0, 1.0)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=seed)
+    pressed = _row(find_contacts(_pressed(disks, 19, 26, 1.5), img), 19, 26)
+    assert pressed[schema.GAP] == pytest.approx(-1.5) and bool(pressed[schema.VALID])
+    # off, or with an overlap below press_gap, the faint-touch rule rejects it again
+    off = find_contacts(_pressed(disks, 19, 26, 1.5), img, press_gap=None)
+    assert not bool(_row(off, 19, 26)[schema.VALID])
+    assert not bool(_row(find_contacts(_pressed(disks, 19, 26, 0.5), img), 19, 26)[schema.VALID])
+
+
+def test_pressed_pair_without_load_is_rejected_as_often_as_noise_allows():
+    # a 3 px overlap (> 0.02 x 100 px) on the weak-chain lattice of 50 px disks (2-3
+    # fringe-px chains, 2.5 on (19, 20): nothing lights the (19, 26) point): with no force
+    # on the pair the spots sit at the unloaded level, and the 1-sigma level would pass
+    # ~16 % of noise draws if the level estimate were exact; more than 8 of 20 (p < 0.01
+    # at 16 %) would mean the rule takes geometry for a contact whatever the signal
+    # (measured 2026-12-14: 0 of 20; with 1 fringe-px on the pair 20 of 20)
+    disks, loads, shape = _faint_lattice(2.5, 0.0, r=50.0, f_chain=(2.0, 3.0))
+    grown = _pressed(disks, 19, 26, 3.0)
+    hits = sum(bool(_row(find_contacts(grown, render_fringe(disks, loads, shape, noise=0.05,
+                                                            rng=100 + k)), 19, 26)[schema.VALID])
+               for k in range(20))
+    assert hits <= 8, hits
+
+
+def test_press_gap_is_checked():
+    disks, _, _, _ = lattice_scene(rng=1)
+    with pytest.raises(ValueError, match="press_gap"):
+        find_contacts(disks, validate=False, press_gap=-0.1)
+
+
 def test_polarity_auto_matches_explicit_and_inversion():
     disks, truth, loads, shape = lattice_scene(rng=3)
     img = render_fringe(disks, loads, shape, noise=0.05, rng=4)

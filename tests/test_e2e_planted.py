@@ -202,12 +202,12 @@ def test_planted_chains_recovered_with_jaccard_09(seed, extractor, tmp_path_fact
     assert len(js) == 2 and min(js) >= 0.9, js
 
 
-# the pipeline's rays, traced on the detected geometry, agree with the truth-geometry rays
-# at F1 0.99 / 0.27 (seed 11) and 0.27 / 0.33 (seed 13) over their whole length: the
-# pipeline misses 3-4 faint contacts < 0.007 N (and finds one extra on seed 11), and the
-# missing loops change P around them (docs/photo_and_chains.md)
-F1_XFAIL = {(11, "peters"): "F1 0.72 at w = 1 d", (11, "robust"): "F1 0.72 at w = 1 d",
-            (13, "peters"): "F1 0.82 at w = 1 d", (13, "robust"): "F1 0.81 at w = 1 d"}
+# seed 11: the pipeline's rays, traced on the detected geometry, agree with the truth-
+# geometry rays at F1 0.99 / 0.27 over their whole length: the pipeline misses faint
+# contacts < 0.007 N, and the missing loops change P around them
+# (docs/photo_and_chains.md). Seed 13 (0.27 / 0.33, F1 0.82) meets the targets since
+# pressed pairs are contacts (contacts.press_gap, 2026-12-14): 1.00 / 0.33, F1 0.92.
+F1_XFAIL = {(11, "peters"): "F1 0.72 at w = 1 d", (11, "robust"): "F1 0.72 at w = 1 d"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(F1_XFAIL))
@@ -216,10 +216,9 @@ def test_planted_along_prediction_f1_09_at_1d(seed, extractor, tmp_path_factory)
     assert score["scored"] and score["f1"]["1"] >= 0.9, score["f1"]
 
 
-SKILL_XFAIL = {(11, "peters"): "skill at w = 1 d 0.43 / -0.47 / 0.08 (straight / fixed30 / "
+SKILL_XFAIL = {(11, "peters"): "skill at w = 1 d 0.43 / -0.47 / -0.03 (straight / fixed30 / "
                                "random walk)",
-               (11, "robust"): "skill at w = 1 d vs the best null -0.47",
-               (13, "robust"): "skill at w = 1 d vs the best null 0.49"}
+               (11, "robust"): "skill at w = 1 d vs the best null -0.47"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(SKILL_XFAIL))
@@ -234,11 +233,11 @@ def test_planted_along_prediction_skill_05_against_every_null(seed, extractor,
 
 # two rays 31-38 deg apart from one point lie within w of each other for the first
 # w / sin(angle) = 1.6-2.0 d at w = 1 d, and a planted chain zigzags up to 1 d about its
-# ray: a control chain of 3-10 grains is up to a half matched by construction (seeds 5 and
-# 8 meet the target at F1 0.23-0.29)
-CONTROL_F1_XFAIL = {(2, "peters"): "F1 0.37 at w = 1 d", (2, "robust"): "F1 0.37 at w = 1 d",
-                    (3, "peters"): "F1 0.38 at w = 1 d", (3, "robust"): "F1 0.38 at w = 1 d",
-                    (4, "peters"): "F1 0.50 at w = 1 d", (4, "robust"): "F1 0.50 at w = 1 d",
+# ray: a control chain of 3-10 grains is up to a half matched by construction (seeds 2, 3
+# and 8 meet the target at F1 0.09-0.26; seed 5 peters misses by 0.01, its robust
+# extraction meets it at 0.29)
+CONTROL_F1_XFAIL = {(4, "peters"): "F1 0.50 at w = 1 d", (4, "robust"): "F1 0.50 at w = 1 d",
+                    (5, "peters"): "F1 0.31 at w = 1 d",
                     (11, "peters"): "F1 0.33 at w = 1 d", (11, "robust"): "F1 0.33 at w = 1 d"}
 
 
