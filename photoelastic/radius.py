@@ -11,9 +11,12 @@ At the wrong scale the detector still returns circles (fringes, texture and gaps
 small bands; clusters of disks at large ones), but their edges fit poorly or they cover
 little: the true band wins. Disks whose radius sits at a band's edge (within 5 %) are
 left out of its score, since the true radius is then outside the band. The range returned
-spans the radii found in the winning band and in an adjacent band scoring at least
-``NEIGHBOUR_SHARE`` of it (a bidisperse or polydisperse packing may straddle two bands),
-widened by ``MARGIN``.
+spans the 2nd-98th percentile radii found in the winning band and in an adjacent band that
+scores at least ``NEIGHBOUR_SHARE`` of it or towards which ``EDGE_SHARE`` of the winner's
+disks (by quality x area) sit at its edge (a bidisperse or polydisperse packing may
+straddle two bands), widened by ``MARGIN``. Below ``MIN_SCORE`` there is no range. A
+mixture whose radii differ by more than ~2x gets the range of the disks that cover most of
+the image (docs/detection.md).
 
 Cost: each band is detected on the frame shrunk so that its lower bound is ``SHRUNK_RMIN``
 px (never enlarged), and on at most ``PIXEL_BUDGET`` shrunk pixels (a central crop
@@ -23,6 +26,7 @@ beyond that): a frame of any size takes a few seconds.
 from __future__ import annotations
 
 import logging
+import time
 
 import numpy as np
 
@@ -50,7 +54,7 @@ MARGIN = 0.1
 EDGE = 0.05
 
 
-def _bands(h: int, w: int, r_floor: float, r_ceiling: float) -> list[tuple[float, float]]:
+def _bands(r_floor: float, r_ceiling: float) -> list[tuple[float, float]]:
     out, lo = [], r_floor
     while 2.0 * lo <= r_ceiling:
         out.append((lo, 2.0 * lo))
@@ -92,8 +96,6 @@ def estimate_radius_range(image, *, polarity: str = "auto",
     ``band`` (the winning band's (lo, hi) px) and ``bands``: one dict per band tried
     (lo, hi, found, counted, score, seconds).
     """
-    import time
-
     img = np.asarray(image, dtype=np.float32)
     if img.ndim == 3:
         img = img.mean(axis=2)
@@ -112,7 +114,7 @@ def estimate_radius_range(image, *, polarity: str = "auto",
             raise ValueError(f"bounds: expected 1 <= smallest <= largest / 2 radius px, got "
                              f"{bounds!r}")
     rows, radii, edges = [], [], []
-    for lo, hi in _bands(h, w, float(lo_b), float(hi_b)):
+    for lo, hi in _bands(float(lo_b), float(hi_b)):
         scale = min(1.0, SHRUNK_RMIN / lo)
         part = _central_crop(img, scale)
         t0 = time.perf_counter()
