@@ -110,9 +110,10 @@ class ContactOptions:
                                  lo=0.0)
     touch_gap: float = opt(0.005, "largest surface gap of a faint touch, in mean disk diameters "
                            "(absorbs the detector's errors on touching disks)", lo=0.0, hi=0.5)
-    press_gap: float = opt(0.02, "overlap (mean disk diameters) beyond which a detected pair is "
-                           "pressed: valid unless its spots sit below the faint level (0 = off; "
-                           "docs/contacts.md)", lo=0.0, hi=0.5)
+    press_gap: float = opt(0.02, "overlap (mean disk diameters) beyond which a detected disk pair "
+                           "is pressed: valid when its spots stand touch_threshold noise sigmas "
+                           "above the unloaded level, loaded neighbours or not (0 = off; off "
+                           "too with faint_touches = false; docs/contacts.md)", lo=0.0, hi=0.5)
     inset: float = opt(0.0, "px: validation spots clear each disk's detected rim by this much "
                        "(and grow by it), for frames whose disks show an optical rim or whose "
                        "detected radii run short (docs/contacts.md; 0 = at the contact)",

@@ -33,12 +33,14 @@ is still valid when it is a touch (gap <= ``touch_gap``), both its disks carry a
 contact above ``threshold``, and its contrast exceeds ``touch_threshold`` noise sigmas
 of the contrast (pixel noise over the spot's pixel count, in contrast units: scale-free).
 
-Pressed pairs (``press_gap``, with the second level): a candidate whose detected overlap
+Pressed pairs (``press_gap``, with the second level): a disk pair whose detected overlap
 exceeds ``press_gap`` mean diameters (default 0.02, ~1 px on 20-28 px disks: ten times
-the detector's gap error at 5 % noise, twice it at 20 %) is a contact whose disks are
-deformed, so it is valid unless its signal denies it: its contrast must exceed
-``touch_threshold`` noise sigmas (no "loaded" condition: a disk whose contacts are all
-faint has none above ``threshold``).
+the detector's gap error at 5 % noise, twice it at 20 %) has deformed disks, so it is
+valid when its contrast exceeds ``touch_threshold`` noise sigmas (without ``TOUCH_FLOOR``:
+the overlap is the evidence, the signal must only not deny it) and without the "loaded"
+condition (a disk whose contacts are all faint has none above ``threshold``). Like the
+faint touches, it cannot tell a force-free pressed pair from a loaded one where another
+contact's fringes light the contact point.
 
 Rims (``inset``): an optical rim that shows the same with or without load (real frames,
 not the synthetic ones) fills the default spot at a touching contact. With ``inset`` > 0
@@ -395,9 +397,9 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         (0.005, 0.25 px on 20-28 px disks) absorbs part of the detector's errors on
         touching disks (radius bias ~-0.1 px, centre errors 0.05-0.3 px).
     press_gap : mean disk diameters (None or 0: off; only with ``touch_threshold``). A
-        candidate overlapping by more than this (gap <= -press_gap) is valid when its
+        disk pair overlapping by more than this (gap <= -press_gap) is valid when its
         contrast exceeds ``touch_threshold`` noise sigmas, whatever its disks' other
-        contacts (module docstring).
+        contacts (module docstring). Wall candidates are left to the other rules.
     inset : px (0: off). Real disks often show an optical rim (a refraction ring a few
         px wide, dark in bright field, bright in colour-distance images) that looks the
         same whether the disk is loaded or not, and detected radii may run short of it.
@@ -476,8 +478,11 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                                     touch_px=float(touch_gap) * 2.0 * float(r.mean()))
             if press_gap:
                 # pressed pairs: an overlap far beyond the detector's errors is a contact
-                # whatever its neighbours carry; the signal must only not deny it
-                pressed = np.concatenate([gap, wgap]) <= -float(press_gap) * 2.0 * float(r.mean())
+                # whatever its neighbours carry, so the signal must only stand above the
+                # noise (no TOUCH_FLOOR: the overlap, not the spot, is the evidence).
+                # Disk pairs only: a wall's position is not known to a detector's accuracy
+                pressed = np.concatenate([gap <= -float(press_gap) * 2.0 * float(r.mean()),
+                                          np.zeros(nw, bool)])
                 c = np.nan_to_num(contrast, nan=-np.inf)
                 level = touch_threshold * c_sigma if np.isfinite(c_sigma) else np.inf
                 valid |= pressed & (c > level)

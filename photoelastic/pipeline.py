@@ -169,37 +169,47 @@ def estimate_radius(ref, cfg: Config) -> dict:
     frame = load_frame(ref, **dataclasses.asdict(cfg.input))
     img = detection_image(FrameState(frame=frame, cfg=cfg))
     if cfg.run.roi is not None:
+        # the clamping of detect.disks(roi=)
         x0, y0, x1, y1 = (int(round(v)) for v in cfg.run.roi)
-        img = img[max(y0, 0):y1, max(x0, 0):x1]
+        x0, y0 = max(x0, 0), max(y0, 0)
+        x1, y1 = min(x1, img.shape[1]), min(y1, img.shape[0])
+        img = img[y0:max(y1, y0), x0:max(x1, x0)]
     return estimate_radius_range(img, polarity=cfg.detect.polarity)
 
 
-def resolve_radius(cfg: Config, refs) -> Config:
+def resolve_radius(cfg: Config, refs, previous: tuple[float, float] | None = None) -> Config:
     """``cfg`` itself when it gives a radius range; else (``detect.radius_auto``) a copy with
-    ``radius_min/max`` estimated on the first readable frame of ``refs`` (of the first
-    ``RADIUS_TRIES``). Raises ValueError naming the frame when nothing disk-like is found."""
+    ``radius_min/max`` set: to ``previous`` when given (the range an earlier run of the
+    same output folder estimated, so that resumed frames keep their keys), else estimated
+    on the first readable frame of ``refs`` (of the first ``RADIUS_TRIES``). Raises
+    ValueError naming the frames when none can be read or nothing disk-like is found."""
     if radius_range(cfg) is not None or not cfg.detect.radius_auto or not refs:
         return cfg
-    from .frames import FrameError
-    est, ref = None, None
-    for ref in refs[:RADIUS_TRIES]:  # a bad first file is named by its own frame later
-        try:
-            est = estimate_radius(ref, cfg)
-            break
-        except FrameError as exc:
-            log.warning("detect.radius_auto: %s", exc)
-    if est is None:
-        raise ValueError(f"detect.radius_auto: none of the first {RADIUS_TRIES} frame(s) could "
-                         f"be read to estimate the radius from; set detect.radius_min and "
-                         f"radius_max")
-    if est["radius_min"] is None:
-        raise ValueError(f"detect.radius_auto: no disks found in {ref.name} to estimate the "
-                         f"radius from; set detect.radius_min and radius_max")
-    log.info("detect.radius_auto: radius range %.1f-%.1f px estimated on %s (%d disks, "
-             "median %.1f px)", est["radius_min"], est["radius_max"], ref.name, est["n"],
-             est["median"])
-    detect_opts = dataclasses.replace(cfg.detect, radius_min=round(est["radius_min"], 2),
-                                      radius_max=round(est["radius_max"], 2))
+    if previous is not None:
+        rmin, rmax = (float(v) for v in previous)
+        log.info("detect.radius_auto: radius range %.1f-%.1f px of the earlier run reused",
+                 rmin, rmax)
+    else:
+        from .frames import FrameError
+        est, ref, tried = None, None, refs[:RADIUS_TRIES]
+        for ref in tried:  # a bad file is also named by its own frame later
+            try:
+                est = estimate_radius(ref, cfg)
+                break
+            except FrameError as exc:
+                log.warning("detect.radius_auto: %s", exc)
+        if est is None:
+            names = ", ".join(r.name for r in tried)
+            raise ValueError(f"detect.radius_auto: no frame could be read to estimate the "
+                             f"radius from ({names}); set detect.radius_min and radius_max")
+        if est["radius_min"] is None:
+            raise ValueError(f"detect.radius_auto: no disks found in {ref.name} to estimate "
+                             f"the radius from; set detect.radius_min and radius_max")
+        log.info("detect.radius_auto: radius range %.1f-%.1f px estimated on %s (%d disks, "
+                 "median %.1f px)", est["radius_min"], est["radius_max"], ref.name, est["n"],
+                 est["median"])
+        rmin, rmax = round(est["radius_min"], 2), round(est["radius_max"], 2)
+    detect_opts = dataclasses.replace(cfg.detect, radius_min=rmin, radius_max=rmax)
     return dataclasses.replace(cfg, detect=detect_opts)
 
 

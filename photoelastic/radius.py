@@ -19,8 +19,11 @@ mixture whose radii differ by more than ~2x gets the range of the disks that cov
 the image (docs/detection.md).
 
 Cost: each band is detected on the frame shrunk so that its lower bound is ``SHRUNK_RMIN``
-px (never enlarged), and on at most ``PIXEL_BUDGET`` shrunk pixels (a central crop
-beyond that): a frame of any size takes a few seconds.
+px (never enlarged), and on at most ``PIXEL_BUDGET`` shrunk pixels (beyond that, the
+crop of that size where the image varies most: the packing, not an empty margin): a frame
+of any size takes a few seconds. A packing that covers a small part of a large frame
+dilutes the large bands' scores, not the small ones' (which see the crop): check the band
+table (``photoelastic radius``) on such frames.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from __future__ import annotations
 import logging
 import time
 
+import cv2
 import numpy as np
 
 from . import detect, schema
@@ -38,7 +42,7 @@ log = logging.getLogger(__name__)
 R_FLOOR = 4.0
 #: radius (px) each band's lower bound is shrunk to
 SHRUNK_RMIN = 8.0
-#: most pixels (after shrinking) a band is detected on; a central crop beyond that
+#: most pixels (after shrinking) a band is detected on; a textured crop beyond that
 PIXEL_BUDGET = 500_000
 #: an adjacent band whose score is at least this share of the best joins the range
 NEIGHBOUR_SHARE = 0.6
@@ -62,15 +66,33 @@ def _bands(r_floor: float, r_ceiling: float) -> list[tuple[float, float]]:
     return out
 
 
-def _central_crop(img: np.ndarray, scale: float) -> np.ndarray:
-    """The central part of ``img`` holding at most PIXEL_BUDGET pixels once shrunk."""
+def _textured_crop(img: np.ndarray, scale: float) -> np.ndarray:
+    """The part of ``img`` holding at most PIXEL_BUDGET pixels once shrunk, placed where
+    the image varies most (the packing, not an empty margin or a black background)."""
     h, w = img.shape
     budget = PIXEL_BUDGET / (scale * scale)  # in pixels of img
     if h * w <= budget:
         return img
-    ch = min(h, int(np.sqrt(budget)))
+    side = int(np.sqrt(budget))
+    ch = min(h, max(side, int(budget // w)))
     cw = min(w, int(budget // ch))
-    y0, x0 = (h - ch) // 2, (w - cw) // 2
+    # local variance over crop-sized windows, on a ~256 px thumbnail
+    f = min(1.0, 256.0 / max(h, w))
+    small = cv2.resize(img, (max(int(w * f), 1), max(int(h * f), 1)),
+                       interpolation=cv2.INTER_AREA).astype(np.float32)
+    kh, kw = max(int(ch * f), 1), max(int(cw * f), 1)
+    m = cv2.blur(small, (kw, kh), borderType=cv2.BORDER_REPLICATE)
+    m2 = cv2.blur(small * small, (kw, kh), borderType=cv2.BORDER_REPLICATE)
+    var = m2 - m * m
+    # window centres that keep the crop inside the image
+    sh, sw = var.shape
+    y_lo, y_hi = kh // 2, max(sh - (kh - kh // 2), kh // 2 + 1)
+    x_lo, x_hi = kw // 2, max(sw - (kw - kw // 2), kw // 2 + 1)
+    sub = var[y_lo:y_hi, x_lo:x_hi]
+    iy, ix = np.unravel_index(int(np.argmax(sub)), sub.shape)
+    cy, cx = (iy + y_lo + 0.5) / f, (ix + x_lo + 0.5) / f
+    y0 = int(np.clip(round(cy - ch / 2), 0, h - ch))
+    x0 = int(np.clip(round(cx - cw / 2), 0, w - cw))
     return img[y0:y0 + ch, x0:x0 + cw]
 
 
@@ -116,7 +138,7 @@ def estimate_radius_range(image, *, polarity: str = "auto",
     rows, radii, edges = [], [], []
     for lo, hi in _bands(float(lo_b), float(hi_b)):
         scale = min(1.0, SHRUNK_RMIN / lo)
-        part = _central_crop(img, scale)
+        part = _textured_crop(img, scale)
         t0 = time.perf_counter()
         d = detect.disks(part, radius_range=(lo, hi), polarity=polarity, downscale=scale)
         r = d[schema.R].to_numpy()

@@ -128,6 +128,17 @@ def check_runnable(cfg: Config) -> None:
         raise ConfigError("walls.mode: 'config' needs at least one of walls.left/right/top/bottom")
 
 
+def _previous_radius(out: Path) -> tuple[float, float] | None:
+    """The radius range an earlier ``detect.radius_auto`` run recorded in out/run.json."""
+    try:
+        det = json.loads((out / schema.RUN_FILE).read_text(encoding="utf-8"))["config"]["detect"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if det.get("radius_auto") and det.get("radius_min") and det.get("radius_max"):
+        return float(det["radius_min"]), float(det["radius_max"])
+    return None
+
+
 def _remove_stale_parts(out: Path) -> None:
     """Temporary files a killed run left behind (never under a final name)."""
     for part in list(out.glob(".*.part")) + list(out.glob("*/.*.part")):
@@ -186,7 +197,7 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     out = Path(out_dir)
     refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
                        fringe_token=cfg.input.fringe_token)
-    cfg = resolve_radius(cfg, refs)
+    cfg = resolve_radius(cfg, refs, previous=None if force else _previous_radius(out))
     out.mkdir(parents=True, exist_ok=True)
     _remove_stale_parts(out)
     requested = expand_outputs(cfg.output.outputs)

@@ -14,7 +14,7 @@ from photoelastic import schema
 from photoelastic.contacts import (CONTRAST, OUTPUT_COLUMNS, contact_points, find_contacts,
                                    probe_means, valid_only)
 from photoelastic.photo import contact_g2, g2_map
-from photoelastic.walls import box_walls
+from photoelastic.walls import Wall, box_walls
 
 
 # --------------------------------------------------------------------------------------
@@ -345,33 +345,66 @@ def _pressed(disks, i, j, by_px):
     return out
 
 
-@pytest.mark.parametrize("seed", [2, 3])
-def test_pressed_pair_is_a_contact_even_next_to_an_unloaded_disk(seed):
-    # the faint (19, 26) touch of the test above (disk 26 otherwise unloaded), detected
-    # with 1.5 px of overlap (> press_gap 0.02 x 40 px = 0.8 px): a contact
-    disks, loads, shape = _faint_lattice(20.0, 1.0)
-    img = render_fringe(disks, loads, shape, noise=0.05, rng=seed)
-    pressed = _row(find_contacts(_pressed(disks, 19, 26, 1.5), img), 19, 26)
-    assert pressed[schema.GAP] == pytest.approx(-1.5) and bool(pressed[schema.VALID])
-    # off, or with an overlap below press_gap, the faint-touch rule rejects it again
-    off = find_contacts(_pressed(disks, 19, 26, 1.5), img, press_gap=None)
-    assert not bool(_row(off, 19, 26)[schema.VALID])
-    assert not bool(_row(find_contacts(_pressed(disks, 19, 26, 0.5), img), 19, 26)[schema.VALID])
+# the weak-chain lattice of 50 px disks: 2-3 fringe-px chains, 2.5 on (19, 20), so no
+# other contact's fringes reach the (19, 26) point (on the 20 px lattice with 4-40 fringe-px
+# chains they do, and a force-free pressed pair there passes like a force-free touch:
+# the documented hard case, docs/contacts.md)
+WEAK = dict(r=50.0, f_chain=(2.0, 3.0))
+
+
+def _valid_count(f, overlap, draws=20, **kw):
+    """Noise draws (of ``draws``) in which the (19, 26) pair of the weak lattice, carrying
+    ``f`` fringe-px and detected with ``overlap`` px of overlap, is valid."""
+    disks, loads, shape = _faint_lattice(2.5, f, **WEAK)
+    grown = _pressed(disks, 19, 26, overlap) if overlap else disks
+    return sum(bool(_row(find_contacts(grown, render_fringe(
+        disks, loads, shape, noise=0.05, rng=100 + k), **kw), 19, 26)[schema.VALID])
+        for k in range(draws))
+
+
+def test_pressed_pair_is_a_contact_even_next_to_an_unloaded_disk():
+    # 0.6 fringe-px on (19, 26), disk 26 otherwise unloaded: below the main threshold and
+    # rejected as a touch (26 is not "loaded"), valid with 3 px of detected overlap
+    # (> press_gap 0.02 x 100 px = 2 px); rejected again with 1 px (below press_gap) or
+    # with the rule off. Counts over 20 noise draws (measured 2026-12-14: 0, 17, 0, 0);
+    # the bounds leave room for the draws' spread (a binomial sd of ~2)
+    assert _valid_count(0.6, 0.0) <= 4
+    assert _valid_count(0.6, 3.0) >= 13
+    assert _valid_count(0.6, 1.0) <= 4
+    assert _valid_count(0.6, 3.0, press_gap=None) <= 4
 
 
 def test_pressed_pair_without_load_is_rejected_as_often_as_noise_allows():
-    # a 3 px overlap (> 0.02 x 100 px) on the weak-chain lattice of 50 px disks (2-3
-    # fringe-px chains, 2.5 on (19, 20): nothing lights the (19, 26) point): with no force
-    # on the pair the spots sit at the unloaded level, and the 1-sigma level would pass
-    # ~16 % of noise draws if the level estimate were exact; more than 8 of 20 (p < 0.01
-    # at 16 %) would mean the rule takes geometry for a contact whatever the signal
-    # (measured 2026-12-14: 0 of 20; with 1 fringe-px on the pair 20 of 20)
-    disks, loads, shape = _faint_lattice(2.5, 0.0, r=50.0, f_chain=(2.0, 3.0))
-    grown = _pressed(disks, 19, 26, 3.0)
-    hits = sum(bool(_row(find_contacts(grown, render_fringe(disks, loads, shape, noise=0.05,
-                                                            rng=100 + k)), 19, 26)[schema.VALID])
-               for k in range(20))
-    assert hits <= 8, hits
+    # the same 3 px overlap with no force: its spots sit at the unloaded level, and the
+    # 1-sigma level on the smaller of two spots passes noise alone in well under 16 % of
+    # frames; more than 8 of 20 (p < 0.01 at 16 %) would mean
+    # the rule takes geometry for a contact whatever the signal. With 1 fringe-px the same
+    # draws pass (measured 2026-12-14: 0 of 20 without force, 20 of 20 with)
+    assert _valid_count(0.0, 3.0) <= 8
+    assert _valid_count(1.0, 3.0) >= 18
+
+
+def test_pressed_wall_candidates_are_left_to_the_other_rules():
+    # a wall's position is not known to the detector's accuracy, so an apparent overlap
+    # with a wall does not count as pressing: spectator disk 26 pushed on a wall 3 px
+    # inside its rim by 0.6 fringe-px (below the main threshold, 26 otherwise unloaded)
+    # stays rejected, as it would be at gap 0; a disk pair in its place would be valid
+    # (test above)
+    disks, loads, shape = _faint_lattice(2.5, 0.0, **WEAK)
+    x, y, r = (disks[c].to_numpy() for c in (schema.X, schema.Y, schema.R))
+    k = 26
+    loads = loads + [(k, float(x[k]), float(y[k] + r[k]), 0.6)]
+    wall = Wall(id=-1, x0=0.0, y0=float(y[k] + r[k] - 3.0), nx=0.0, ny=-1.0, name="bottom")
+    rows = []
+    for seed in range(10):
+        out = find_contacts(disks, render_fringe(disks, loads, shape, noise=0.05,
+                                                 rng=200 + seed), walls=[wall])
+        rows.append(out[(out[schema.I] == k) & (out[schema.J] == -1)].iloc[0])
+    assert all(row[schema.GAP] == pytest.approx(-3.0) for row in rows)
+    # the wall spot does see the load (most draws above the faint level) ...
+    assert sum(row[CONTRAST] > 0.1 for row in rows) >= 7
+    # ... but no draw makes it a contact
+    assert not any(bool(row[schema.VALID]) for row in rows)
 
 
 def test_press_gap_is_checked():

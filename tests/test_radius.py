@@ -55,6 +55,18 @@ def test_estimate_on_noisy_frames_still_covers_the_radii():
     assert est["radius_min"] <= 0.97 * 20.0 and est["radius_max"] >= 1.03 * 28.0, est
 
 
+def test_a_packing_in_a_corner_of_a_large_frame_is_found():
+    # the small bands see a crop of the frame: it must be where the disks are, not the
+    # (empty) centre
+    sc = _scene((20.0, 28.0), 200, "dark", 0.05)
+    p = sc.rendered.particle
+    big = np.full((2400, 2400), float(np.median(p[:20, :20])), np.float32)
+    big[-p.shape[0]:, :p.shape[1]] = p
+    est = estimate_radius_range(big)
+    assert est["radius_min"] <= 0.97 * 20.0 and est["radius_max"] >= 1.03 * 28.0, est
+    assert est["radius_max"] / est["radius_min"] < 2.5
+
+
 @pytest.mark.parametrize("image", [np.zeros((300, 300), np.float32),
                                    np.random.default_rng(0).random((300, 300)),
                                    np.zeros((20, 20), np.float32)],
@@ -71,25 +83,44 @@ def test_bounds_are_checked():
         estimate_radius_range(np.zeros(10))
 
 
-def _write_scene(tmp_path):
-    sc = _scene((20.0, 28.0), 120, "dark", 0.05)
+def _write_scene(tmp_path, name="frame", seed=1):
+    sc = _scene((20.0, 28.0), 120, "dark", 0.05, seed=seed)
     img = (np.clip(sc.rendered.particle, 0, 1) * 255).astype(np.uint8)
-    cv2.imwrite(str(tmp_path / "frame.png"), img)
-    return sc, tmp_path / "frame.png"
+    cv2.imwrite(str(tmp_path / f"{name}.png"), img)
+    return sc, tmp_path / f"{name}.png"
 
 
-def test_radius_auto_run_estimates_once_and_records_the_range(tmp_path):
-    sc, frame = _write_scene(tmp_path)
+def test_radius_auto_run_estimates_once_and_records_the_range(tmp_path, monkeypatch):
+    import photoelastic.pipeline as pl
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    scs = [_write_scene(frames, f"f{k}", seed=k + 1)[0] for k in range(2)]
+    calls = []
+    real = pl.estimate_radius
+    monkeypatch.setattr(pl, "estimate_radius", lambda ref, cfg: calls.append(ref.name)
+                        or real(ref, cfg))
     cfg = tmp_path / "c.toml"
     cfg.write_text('[detect]\nradius_auto = true\n[output]\noutputs = ["disks"]\n')
     out = tmp_path / "out"
-    assert main(["run", str(frame), "-o", str(out), "--config", str(cfg), "-q",
+    assert main(["run", str(frames), "-o", str(out), "--config", str(cfg), "-q",
                  "--no-report"]) == 0
+    assert calls == ["f0"]  # once per run, on the first frame
     run = json.loads((out / schema.RUN_FILE).read_text())
     rmin, rmax = run["config"]["detect"]["radius_min"], run["config"]["detect"]["radius_max"]
     assert rmin <= 0.97 * 20.0 and rmax >= 1.03 * 28.0
-    disks = pd.read_csv(out / "frame" / "disks.csv")
-    assert _rp(disks, sc.packing.disks)[0] >= 0.995
+    for k, sc in enumerate(scs):
+        disks = pd.read_csv(out / f"f{k}" / schema.DISKS_FILE)
+        assert _rp(disks, sc.packing.disks)[0] >= 0.995
+    # a rerun into the same folder reuses the recorded range: no new estimate, every
+    # frame resumed; --force estimates again
+    assert main(["run", str(frames), "-o", str(out), "--config", str(cfg), "-q",
+                 "--no-report"]) == 0
+    assert calls == ["f0"]
+    rows = pd.read_csv(out / schema.SUMMARY_FILE)
+    assert rows["resumed"].all()
+    assert main(["run", str(frames), "-o", str(out), "--config", str(cfg), "-q",
+                 "--no-report", "--force"]) == 0
+    assert calls == ["f0", "f0"]
 
 
 def test_radius_auto_on_a_frame_without_disks_is_named(tmp_path, capsys):
@@ -155,3 +186,7 @@ def test_real_brightfield_box_estimate_holds_its_disks(real_dir):
     r = by_cfg[schema.R].to_numpy()
     assert est["radius_min"] <= np.quantile(r, 0.1) and est["radius_max"] >= r.max()
     assert abs(len(by_est) - len(by_cfg)) <= 0.1 * len(by_cfg)
+    # most of the config's disks are the same disks (measured 36 of 41; set after seeing
+    # that figure: the 5 lost are fringed large disks, see the comment above)
+    ti, _ = match_disks(by_est, by_cfg[schema.X], by_cfg[schema.Y], by_cfg[schema.R])
+    assert len(ti) >= 0.85 * len(by_cfg)
