@@ -471,8 +471,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     if validate:
         valid = np.nan_to_num(contrast, nan=-np.inf) > threshold
         if touch_threshold is not None:
-            strong = valid.copy()
-            valid |= _faint_touches(strong, contrast, c_sigma, a, b, wa,
+            valid |= _faint_touches(valid, contrast, c_sigma, a, b, wa,
                                     np.concatenate([gap, wgap]), len(x),
                                     touch_threshold=touch_threshold,
                                     touch_px=float(touch_gap) * 2.0 * float(r.mean()))

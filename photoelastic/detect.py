@@ -240,11 +240,10 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         raise ValueError(f"image: expected a (H, W) array, got shape {np.shape(image)}")
     x_off, y_off = 0, 0
     if roi is not None:
-        x0, y0, x1, y1 = (int(round(v)) for v in roi)
-        x0, y0 = max(x0, 0), max(y0, 0)
-        x1, y1 = min(x1, img.shape[1]), min(y1, img.shape[0])
-        if x1 <= x0 or y1 <= y0:
+        box = roi_bounds(roi, img.shape)
+        if box is None:
             return empty_disks()
+        x0, y0, x1, y1 = box
         img, x_off, y_off = img[y0:y1, x0:x1], x0, y0
 
     sx = sy = 1.0
@@ -291,6 +290,15 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
 # ------------------------------------------------------------------------------------------
 # stages
 # ------------------------------------------------------------------------------------------
+
+def roi_bounds(roi, shape) -> tuple[int, int, int, int] | None:
+    """``roi`` (x0, y0, x1, y1), px, x1/y1 exclusive, rounded and clipped to an image of
+    ``shape`` (H, W); None when nothing of it is inside."""
+    x0, y0, x1, y1 = (int(round(v)) for v in roi)
+    x0, y0 = max(x0, 0), max(y0, 0)
+    x1, y1 = min(x1, shape[1]), min(y1, shape[0])
+    return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
 
 def _check_radius_range(radius_range):
     try:

@@ -164,16 +164,15 @@ RADIUS_TRIES = 3
 def estimate_radius(ref, cfg: Config) -> dict:
     """:func:`photoelastic.radius.estimate_radius_range` on the detection image of the frame
     ``ref`` (inside ``run.roi`` when set), with the configured input and detection polarity."""
+    from .detect import roi_bounds
     from .frames import load_frame
     from .radius import estimate_radius_range
     frame = load_frame(ref, **dataclasses.asdict(cfg.input))
     img = detection_image(FrameState(frame=frame, cfg=cfg))
     if cfg.run.roi is not None:
-        # the clamping of detect.disks(roi=)
-        x0, y0, x1, y1 = (int(round(v)) for v in cfg.run.roi)
-        x0, y0 = max(x0, 0), max(y0, 0)
-        x1, y1 = min(x1, img.shape[1]), min(y1, img.shape[0])
-        img = img[y0:max(y1, y0), x0:max(x1, x0)]
+        box = roi_bounds(cfg.run.roi, img.shape)
+        x0, y0, x1, y1 = box if box else (0, 0, 0, 0)
+        img = img[y0:y1, x0:x1]
     return estimate_radius_range(img, polarity=cfg.detect.polarity)
 
 

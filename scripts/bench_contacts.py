@@ -3,7 +3,7 @@
 Accuracy: synthetic jammed scenes (synthetic_images, bidisperse touching disks, blur
 1 px, 8-bit), noise 5 %..20 %, dark and bright field, with the truth disks and with
 the disks found by photoelastic.detect on the particle image. Detected disks are
-matched to truth disks by nearest neighbour (within half the smaller radius), and
+matched one-to-one to truth disks by nearest neighbour (within half their radius), and
 contacts by their (i, j) pair; wall contacts count too (j = wall id).
 Speed: find_contacts on a ~4-megapixel frame with ~500 disks of radius ~50 px, with
 and without a precomputed G^2 map (median of several runs, one core).
@@ -24,12 +24,12 @@ import platform
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from photoelastic import detect, schema
 from photoelastic.contacts import CONTRAST, find_contacts
 from photoelastic.photo import g2_map
 from synthetic_images import scenes
+from synthetic_images.truth import match_disks
 
 render = importlib.import_module("synthetic_images.render")
 
@@ -73,6 +73,23 @@ def _faint(sc, min_order_px=1.0):
     return {p for p, v in zip(pairs, f_px) if v < min_order_px}
 
 
+def _scene(radii, n, noise, pol, seed):
+    return scenes.make_scene("jammed", n=n, radii=radii, render=render.RenderOptions(
+        layout="paired", noise=noise, blur_sigma=1.0, polarity=pol, bit_depth=8), rng=seed)
+
+
+def _detected(sc, radii):
+    """Disks detected on the scene's particle image, the map of their ids to truth ids
+    (synthetic_images.truth.match_disks) and the matched centre errors, px."""
+    td = sc.packing.disks
+    dd = detect.disks(sc.rendered.particle, radius_range=(0.8 * radii[0], 1.2 * radii[1]))
+    ti, di = match_disks(dd, td[schema.X], td[schema.Y], td[schema.R])
+    idmap = dict(zip(dd[schema.ID].to_numpy()[di].tolist(), td[schema.ID].to_numpy()[ti].tolist()))
+    err = np.hypot(dd[schema.X].to_numpy()[di] - td[schema.X].to_numpy()[ti],
+                   dd[schema.Y].to_numpy()[di] - td[schema.Y].to_numpy()[ti])
+    return dd, idmap, err
+
+
 def accuracy(quick: bool) -> None:
     print("| radii px | n | noise | field | disks | F1 | precision | recall | F1 visible |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -80,9 +97,7 @@ def accuracy(quick: bool) -> None:
     for radii, n in cases:
         for noise in (0.05, 0.1, 0.2):
             for pol in ("dark", "bright"):
-                sc = scenes.make_scene("jammed", n=n, radii=radii, render=render.RenderOptions(
-                    layout="paired", noise=noise, blur_sigma=1.0, polarity=pol, bit_depth=8),
-                    rng=1)
+                sc = _scene(radii, n, noise, pol, 1)
                 truth = set(_pairs(sc.packing.contacts))
                 faint = _faint(sc)
                 img, td = sc.rendered.fringe, sc.packing.disks
@@ -92,22 +107,17 @@ def accuracy(quick: bool) -> None:
                 print(f"| {radii[0]:.0f}/{radii[1]:.0f} | {n} | {noise:.2f} | {pol} | truth | "
                       f"{f1:.3f} | {p:.3f} | {r:.3f} | {f1v:.3f} "
                       f"({len(faint)}/{len(truth)} faint) |")
-                dd = detect.disks(sc.rendered.particle, radius_range=(0.8 * radii[0],
-                                                                      1.2 * radii[1]))
-                dist, k = cKDTree(td[[schema.X, schema.Y]].to_numpy()).query(
-                    dd[[schema.X, schema.Y]].to_numpy())
-                ok = dist < 0.5 * radii[0]
-                if not ok.any():
+                dd, idmap, err = _detected(sc, radii)
+                if not idmap:
                     print(f"| {radii[0]:.0f}/{radii[1]:.0f} | {n} | {noise:.2f} | {pol} | "
                           f"detected: none matched ({len(dd)} found) | - | - | - | - |")
                     continue
-                idmap = dict(zip(dd[schema.ID].to_numpy()[ok], td[schema.ID].to_numpy()[k[ok]]))
                 out = find_contacts(dd, img, walls=sc.packing.walls)
                 f1, p, r = _f1(out, truth, idmap)
                 f1v = _f1(out, truth, idmap, ignore=faint)[0]
                 print(f"| {radii[0]:.0f}/{radii[1]:.0f} | {n} | {noise:.2f} | {pol} | detected "
-                      f"({int(ok.sum())}/{len(td)}, median centre error "
-                      f"{np.median(dist[ok]):.2f} px) | {f1:.3f} | {p:.3f} | {r:.3f} | "
+                      f"({len(idmap)}/{len(td)}, median centre error "
+                      f"{np.median(err):.2f} px) | {f1:.3f} | {p:.3f} | {r:.3f} | "
                       f"{f1v:.3f} |", flush=True)
 
 
@@ -141,18 +151,9 @@ def sweep(seeds: list[int]) -> None:
         for radii, n in [((20.0, 28.0), 200), ((40.0, 60.0), 100)]:
             for noise in (0.05, 0.1, 0.2):
                 for pol in ("dark", "bright"):
-                    sc = scenes.make_scene("jammed", n=n, radii=radii,
-                                           render=render.RenderOptions(
-                                               layout="paired", noise=noise, blur_sigma=1.0,
-                                               polarity=pol, bit_depth=8), rng=seed)
+                    sc = _scene(radii, n, noise, pol, seed)
                     truth, td = set(_pairs(sc.packing.contacts)), sc.packing.disks
-                    dd = detect.disks(sc.rendered.particle,
-                                      radius_range=(0.8 * radii[0], 1.2 * radii[1]))
-                    dist, k = cKDTree(td[[schema.X, schema.Y]].to_numpy()).query(
-                        dd[[schema.X, schema.Y]].to_numpy())
-                    ok = dist < 0.5 * radii[0]
-                    idmap = dict(zip(dd[schema.ID].to_numpy()[ok],
-                                     td[schema.ID].to_numpy()[k[ok]]))
+                    dd, idmap, _ = _detected(sc, radii)
                     for src, disks, im in (("truth", td, None), ("detected", dd, idmap)):
                         for level in SWEEP_LEVELS:
                             out = find_contacts(disks, sc.rendered.fringe,
