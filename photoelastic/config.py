@@ -118,6 +118,17 @@ class ContactOptions:
                        "(and grow by it), for frames whose disks show an optical rim or whose "
                        "detected radii run short (docs/contacts.md; 0 = at the contact)",
                        lo=0.0, hi=20.0)
+    force_fit: bool = opt(False, "third validation level: fit every candidate's force to the "
+                          "whole fringe pattern of each disk with a candidate still not valid, "
+                          "and accept candidates whose force the fit needs (for noisy frames; "
+                          "~0.1 s per fitted disk; docs/contacts.md)")
+    fit_threshold: float = opt(9.0, "force-fit evidence level: drop of the fit's residual when the "
+                               "candidate's force is freed, in the disk's residual variance, on "
+                               "each of its disks")
+    fit_blur: float = opt(1.0, "px: Gaussian blur (PSF sigma) of the force fit's model",
+                          lo=0.0, hi=10.0)
+    fit_cap: float = opt(1.5, "px: contact width of the force fit's model (caps the 1/rho stress "
+                         "singularity)", lo=0.1, hi=20.0)
 
 
 @dataclass

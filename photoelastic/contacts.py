@@ -62,6 +62,7 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 from . import schema
+from .forcefit import FIT_MAX_FORCE, FIT_THRESHOLD, fit_disks
 from .walls import Wall
 
 log = logging.getLogger(__name__)
@@ -70,7 +71,13 @@ log = logging.getLogger(__name__)
 #: in background units; see the module docstring). Candidate for ``schema``.
 CONTRAST = schema.CONTRAST
 
-#: columns of :func:`find_contacts` output, in order.
+#: column of the force-fit evidence (third level, ``force_fit``; docs/contacts.md)
+FIT_EVIDENCE = schema.FIT_EVIDENCE
+#: column of the force fit's normal force of a tested candidate, fringe-px (the larger over
+#: its disks; F = fit_force x f_sigma / px_per_m)
+FIT_FORCE = schema.FIT_FORCE
+
+#: columns of :func:`find_contacts` output, in order (plus FIT_EVIDENCE with force_fit).
 OUTPUT_COLUMNS = (schema.I, schema.J, schema.X, schema.Y, schema.KIND, schema.GAP,
                   schema.VALID, schema.G2, CONTRAST)
 
@@ -358,7 +365,9 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                   g2: np.ndarray | None = None, spot: float = 0.05,
                   polarity: str = "auto", touch_threshold: float | None = TOUCH_THRESHOLD,
                   touch_gap: float = TOUCH_GAP, inset: float = 0.0,
-                  press_gap: float | None = PRESS_GAP) -> pd.DataFrame:
+                  press_gap: float | None = PRESS_GAP, force_fit: bool = False,
+                  fit_threshold: float = FIT_THRESHOLD, fit_blur: float = 1.0,
+                  fit_cap: float = 1.5, rng=0) -> pd.DataFrame:
     """Contact candidates between disks (and walls), validated by the photoelastic signal.
 
     Parameters
@@ -408,6 +417,17 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         the spot radius grows by ``inset`` so that, away from the singularity, it still
         averages over a fringe period. Set it to the rim width plus the detector's radius
         shortfall (brightfield-box: 3 px; docs/contacts.md).
+    force_fit : third level (:mod:`photoelastic.forcefit`): fit the normal and tangential
+        forces of every candidate of each disk that has a candidate still not valid to
+        the disk's whole fringe pattern; such a candidate becomes valid when its
+        evidence (the drop of the residual when its force is freed, in the disk's
+        residual variance) exceeds ``fit_threshold`` on each of its disks. Costs about
+        0.1 s per fitted disk of r 20-28 px (docs/contacts.md); off by default.
+    fit_threshold : evidence level of the third level (default 9: "3 sigma").
+    fit_blur : Gaussian PSF sigma of the fit's model, px (the rig's blur).
+    fit_cap : contact width of the fit's model (the length capping the 1/rho stress
+        singularity), px.
+    rng : seed or Generator of the force fit's random restarts (default 0: reproducible).
 
     Returns
     -------
@@ -418,7 +438,8 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     px (negative = overlap); g2: the smaller of the probe G^2 of the contact
     (intensity^2 / px^2); contrast: the validation statistic (NaN without a fringe
     image or where the spot leaves the image: such a candidate is not valid when
-    ``validate``).
+    ``validate``); with ``force_fit``, also fit_evidence: the smaller evidence over the
+    contact's disks (NaN where not tested: candidates valid by the other levels).
     """
     if not np.isfinite(gap_tol) or gap_tol <= -1.0:
         raise ValueError(f"gap_tol must be a finite number of diameters > -1, got {gap_tol}")
@@ -436,6 +457,12 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         raise ValueError(f"inset must be a finite number of px >= 0, got {inset}")
     if press_gap is not None and not (np.isfinite(press_gap) and press_gap >= 0):
         raise ValueError(f"press_gap must be None or a number of diameters >= 0, got {press_gap}")
+    if not np.isfinite(fit_threshold):
+        raise ValueError(f"fit_threshold must be a finite number, got {fit_threshold}")
+    if not (np.isfinite(fit_blur) and fit_blur >= 0):
+        raise ValueError(f"fit_blur must be a finite number of px >= 0, got {fit_blur}")
+    if not (np.isfinite(fit_cap) and fit_cap > 0):
+        raise ValueError(f"fit_cap must be a finite number of px > 0, got {fit_cap}")
     ids, x, y, r = _disk_arrays(disks)
     if validate and fringe is None:
         raise ValueError("find_contacts: validate=True needs the fringe image")
@@ -487,6 +514,15 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                 valid |= pressed & (c > level)
     else:
         valid = np.ones(nd + nw, dtype=bool)
+    evidence = None
+    if force_fit and validate:
+        evidence, fit_force = _fit_evidence(img, x, y, r, a, b, wa, np.concatenate([xc, wxf]),
+                                            np.concatenate([yc, wyf]), valid, blur=fit_blur,
+                                            cap=fit_cap, rng=rng)
+        # the fit may only add faint contacts: a stronger force would have lit the spot
+        # (first level), so a large fitted force on a dark spot is the model's mismatch
+        faint = np.nan_to_num(fit_force, nan=np.inf) <= FIT_MAX_FORCE
+        valid = valid | ((np.nan_to_num(evidence, nan=-np.inf) > fit_threshold) & faint)
 
     ii = np.concatenate([ids[a], ids[wa]])
     jj = np.concatenate([ids[b], wid])
@@ -500,6 +536,9 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         schema.GAP: np.concatenate([gap, wgap]),
         schema.VALID: valid, schema.G2: g2c, CONTRAST: contrast,
     })
+    if evidence is not None:
+        out[FIT_EVIDENCE] = evidence
+        out[FIT_FORCE] = fit_force
     out["_w"] = np.arange(nd + nw) >= nd
     out = out.sort_values(["_w", schema.I, schema.J], kind="stable").drop(columns="_w")
     return out.reset_index(drop=True)
@@ -563,6 +602,57 @@ def _faint_touches(strong, contrast, c_sigma, a, b, wa, gap, n_disks, *, touch_t
     c = np.nan_to_num(contrast, nan=-np.inf)
     level = max(touch_threshold * c_sigma, TOUCH_FLOOR)
     return (~strong) & (gap <= touch_px) & loaded & (c > level)
+
+
+def _fit_evidence(img, x, y, r, a, b, wa, px, py, valid, *, blur, cap, rng):
+    """Force-fit evidence of each candidate not yet valid (NaN for the others).
+
+    Every disk with such a candidate is fitted with all its candidates (px, py: the
+    contact points of the disk rows, then the wall rows); the evidence of a candidate
+    is the smaller over its disks (one for a wall).
+    """
+    nd = len(a)
+    n = nd + len(wa)
+    row = np.concatenate([np.arange(nd), np.arange(nd), nd + np.arange(len(wa))])
+    disk = np.concatenate([a, b, wa])
+    todo = ~valid[row]
+    fit = np.unique(disk[todo])
+    out = np.full(n, np.nan)
+    if not len(fit):
+        return out, out.copy()
+    sel = np.isin(disk, fit)
+    row, disk = row[sel], disk[sel]
+    order = np.argsort(disk, kind="stable")
+    row, disk = row[order], disk[order]
+    slot = np.arange(len(disk)) - np.searchsorted(disk, disk)
+    q = np.searchsorted(fit, disk)
+    k = int(slot.max()) + 1
+    ang = np.full((len(fit), k), np.nan)
+    ang[q, slot] = np.arctan2(py[row] - y[disk], px[row] - x[disk])
+    test = np.zeros((len(fit), k), bool)
+    test[q, slot] = ~valid[row]
+    known = np.zeros((len(fit), k), bool)
+    known[q, slot] = valid[row]
+    # a disk with no confirmed contact starts from equal loads on all its candidates
+    none = ~known.any(1)
+    known[none] = np.isfinite(ang[none])
+    fits = fit_disks(img, x[fit], y[fit], r[fit], ang, test, known=known, blur=blur, cap=cap,
+                     rng=rng)
+    ev = fits.evidence[q, slot]
+    fn = fits.forces[q, slot, 0]
+    t = test[q, slot]
+    # the smaller evidence over a contact's disks (a disk not fitted gives NaN), and the
+    # larger fitted normal force
+    worst = np.full(n, np.inf)
+    np.minimum.at(worst, row[t], np.nan_to_num(ev[t], nan=-np.inf))
+    force = np.full(n, -np.inf)
+    np.maximum.at(force, row[t], np.nan_to_num(fn[t], nan=np.inf))
+    tested = (worst < np.inf) & (worst > -np.inf)
+    out[tested] = worst[tested]
+    f_out = np.full(n, np.nan)
+    ok = tested & np.isfinite(force)
+    f_out[ok] = force[ok]
+    return out, f_out
 
 
 def _probe_g2(field, from_image, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, probe):

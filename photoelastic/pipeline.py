@@ -298,8 +298,9 @@ def _stage_contacts(st: FrameState) -> None:
                                 threshold=c.threshold,
                                 touch_threshold=c.touch_threshold if c.faint_touches else None,
                                 touch_gap=c.touch_gap, inset=c.inset, walls=st.walls,
-                                press_gap=c.press_gap,
-                                g2=_g2(st) if c.validate else None)
+                                press_gap=c.press_gap, force_fit=c.force_fit,
+                                fit_threshold=c.fit_threshold, fit_blur=c.fit_blur,
+                                fit_cap=c.fit_cap, g2=_g2(st) if c.validate else None)
 
 
 def valid_contacts(contacts: pd.DataFrame) -> pd.DataFrame:

@@ -51,6 +51,8 @@ KIND_WALL = "wall"
 GAP = "gap"          # px, surface separation (negative = overlap)
 VALID = "valid"      # bool, confirmed by the photoelastic signal
 CONTRAST = "contrast"  # validation statistic (docs/contacts.md), valid when > contacts.threshold
+FIT_EVIDENCE = "fit_evidence"  # force-fit evidence, with contacts.force_fit (docs/contacts.md)
+FIT_FORCE = "fit_force"  # force fit's normal force of a tested candidate, fringe-px
 FX = "fx"            # force on disk i exerted by j (or by the wall), x component
 FY = "fy"            # ... y component (truth files; measured files when available)
 

@@ -12,7 +12,11 @@ Sweep (--sweep SEEDS): the faint-touch level (touch_threshold 0..4 sigmas and th
 level off) over the same scene kinds for several seeds, truth and detected disks: mean and
 least F1 per noise level (how TOUCH_THRESHOLD was chosen and checked, docs/contacts.md).
 
-Run: .venv/bin/python scripts/bench_contacts.py [--quick] [--sweep 1,2,3]
+Force fit (--fit SEEDS): F1 without and with the third validation level
+(``force_fit``, photoelastic.forcefit) on the same scene kinds, detected disks, and the time
+the fit adds per frame.
+
+Run: .venv/bin/python scripts/bench_contacts.py [--quick] [--sweep 1,2,3] [--fit 1,2,3]
 """
 
 from __future__ import annotations
@@ -176,16 +180,73 @@ def sweep(seeds: list[int]) -> None:
             print(f"| {src} | {noise:.2f} | " + " | ".join(cells) + " |", flush=True)
 
 
+def fit_table(seeds: list[int], quick: bool) -> None:
+    """F1 of detected disks' contacts without and with force_fit, per scene kind."""
+    cases = [((20.0, 28.0), 200), ((40.0, 60.0), 100)] if not quick else [((20.0, 28.0), 120)]
+    rows = []
+    print("| radii px | noise | field | seed | F1 | F1 force_fit | false contacts | with fit | "
+          "fitted disks | fit s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for radii, n in cases:
+        for noise in (0.05, 0.1, 0.2):
+            for pol in ("dark", "bright"):
+                for seed in seeds:
+                    sc = _scene(radii, n, noise, pol, seed)
+                    truth = set(_pairs(sc.packing.contacts))
+                    dd, idmap, _ = _detected(sc, radii)
+                    base = find_contacts(dd, sc.rendered.fringe, walls=sc.packing.walls)
+                    t0 = time.perf_counter()
+                    fit = find_contacts(dd, sc.rendered.fringe, walls=sc.packing.walls,
+                                        force_fit=True)
+                    dt = time.perf_counter() - t0
+                    f0, p0, _ = _f1(base, truth, idmap)
+                    f1, p1, _ = _f1(fit, truth, idmap)
+                    fp0 = _false(base, truth, idmap)
+                    fp1 = _false(fit, truth, idmap)
+                    nfit = _fitted_disks(fit)
+                    rows.append((radii, noise, pol, f0, f1, fp0, fp1))
+                    print(f"| {radii[0]:.0f}/{radii[1]:.0f} | {noise:.2f} | {pol} | {seed} | "
+                          f"{f0:.4f} | {f1:.4f} | {fp0} | {fp1} | {nfit} | {dt:.1f} |",
+                          flush=True)
+    print()
+    print("| radii px | noise | mean F1 | mean F1 force_fit | least F1 force_fit | "
+          "false contacts per scene (without, with) |")
+    print("|---|---|---|---|---|---|")
+    for radii, _ in cases:
+        for noise in (0.05, 0.1, 0.2):
+            sel = np.array([(f0, f1, a, b) for rd, nz, _, f0, f1, a, b in rows
+                            if rd == radii and nz == noise])
+            print(f"| {radii[0]:.0f}/{radii[1]:.0f} | {noise:.2f} | {sel[:, 0].mean():.4f} | "
+                  f"{sel[:, 1].mean():.4f} | {sel[:, 1].min():.4f} | "
+                  f"{sel[:, 2].mean():.2f}, {sel[:, 3].mean():.2f} |")
+
+
+def _false(out, truth, idmap):
+    val = out[schema.VALID].to_numpy(dtype=bool)
+    return int(sum(1 for p, v in zip(_pairs(out, idmap), val) if v and p not in truth))
+
+
+def _fitted_disks(out):
+    from photoelastic.contacts import FIT_EVIDENCE
+    t = out[out[FIT_EVIDENCE].notna()]
+    return len(set(t[schema.I]) | set(t.loc[t[schema.J] >= 0, schema.J]))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small scenes only")
     ap.add_argument("--sweep", metavar="SEEDS", default=None,
                     help="comma-separated seeds: sweep the faint-touch level instead")
+    ap.add_argument("--fit", metavar="SEEDS", default=None,
+                    help="comma-separated seeds: F1 without and with force_fit instead")
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cpus, numpy {np.__version__}")
     if args.sweep:
         sweep([int(v) for v in args.sweep.split(",")])
+        return 0
+    if args.fit:
+        fit_table([int(v) for v in args.fit.split(",")], args.quick)
         return 0
     speed(args.quick)
     accuracy(args.quick)

@@ -78,7 +78,7 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
               background: float | None = None, validate: bool = True,
               width: float | None = None, field: str = "grain",
               overlap: float = 0.06, straight: bool = True,
-              scene_kw: dict | None = None) -> dict:
+              scene_kw: dict | None = None, force_fit: bool = False) -> dict:
     t0 = time.perf_counter()
     opts = render.RenderOptions(layout="channels", noise=0.02)
     sc = scenes.make_scene("planted", n=n, radii=(20.0, 28.0), rng=seed, render=opts,
@@ -91,6 +91,7 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
     folder = scenes.write_scene(sc, work / f"scene_{seed}_{rotate:g}")
     cfg = load_config(folder / "config.toml")
     cfg.contacts.validate = validate
+    cfg.contacts.force_fit = force_fit
     cfg.trace.field = field
     ref = list_frames([str(folder)], layout=cfg.input.layout)[0]
     res = process_frame(ref, cfg, work / f"out_{seed}_{rotate:g}")
@@ -139,6 +140,8 @@ def main(argv=None) -> int:
     ap.add_argument("--turned", action="store_true",
                     help="control: the predicted curves turned by --rotate towards the load "
                          "(default: straight rays as far from the prediction as possible)")
+    ap.add_argument("--force-fit", action="store_true",
+                    help="validate contacts with the force fit too (contacts.force_fit)")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     import cv2
@@ -147,7 +150,7 @@ def main(argv=None) -> int:
           f"{platform.python_version()}, numpy {np.__version__}")
     with tempfile.TemporaryDirectory() as tmp:
         rows = [run_scene(s, n=a.n, rotate=rot, work=Path(tmp), overlap=a.overlap,
-                          straight=not a.turned)
+                          straight=not a.turned, force_fit=a.force_fit)
                 for rot in (0.0, a.rotate)
                 for s in range(a.first_seed, a.first_seed + a.seeds)]
     print("| rotate | seed | grains per planted chain | Jaccard (chains >= 3 grains) | F1 w=0.5 "
