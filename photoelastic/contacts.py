@@ -77,10 +77,22 @@ FIT_EVIDENCE = schema.FIT_EVIDENCE
 #: its disks; F = fit_force x f_sigma / px_per_m)
 FIT_FORCE = schema.FIT_FORCE
 
-#: columns of :func:`find_contacts` output, in order (plus FIT_EVIDENCE with force_fit).
+#: columns of :func:`find_contacts` output, in order (plus FIT_EVIDENCE and FIT_FORCE
+#: with force_fit).
 OUTPUT_COLUMNS = (schema.I, schema.J, schema.X, schema.Y, schema.KIND, schema.GAP,
                   schema.VALID, schema.G2, CONTRAST)
 
+
+
+def _fit_columns(out: pd.DataFrame, force_fit: bool) -> pd.DataFrame:
+    """With ``force_fit`` every table has the fit columns (NaN where nothing was fitted:
+    no candidates, ``validate=False``, candidates the other levels took), so every frame
+    of a run writes the same columns."""
+    if force_fit:
+        for col in (FIT_EVIDENCE, FIT_FORCE):
+            if col not in out.columns:
+                out[col] = np.full(len(out), np.nan)
+    return out
 
 
 def _empty() -> pd.DataFrame:
@@ -421,8 +433,10 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         forces of every candidate of each disk that has a candidate still not valid to
         the disk's whole fringe pattern; such a candidate becomes valid when its
         evidence (the drop of the residual when its force is freed, in the disk's
-        residual variance) exceeds ``fit_threshold`` on each of its disks. Costs about
-        0.1 s per fitted disk of r 20-28 px (docs/contacts.md); off by default.
+        residual variance) exceeds ``fit_threshold`` on each of its disks and its fitted
+        normal force is faint (at most ``forcefit.FIT_MAX_FORCE`` fringe-px on both).
+        Never removes a contact. Costs about 0.1 s per fitted disk (docs/contacts.md);
+        off by default.
     fit_threshold : evidence level of the third level (default 9: "3 sigma").
     fit_blur : Gaussian PSF sigma of the fit's model, px (the rig's blur).
     fit_cap : contact width of the fit's model (the length capping the 1/rho stress
@@ -468,7 +482,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         raise ValueError("find_contacts: validate=True needs the fringe image")
     walls = list(walls or [])
     if len(ids) == 0:
-        return _empty()
+        return _fit_columns(_empty(), force_fit)
     tol_px = float(gap_tol) * 2.0 * float(r.mean())
 
     a, b, gap = disk_candidates(x, y, r, tol_px=tol_px)
@@ -476,7 +490,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     wa, wid, wgap, wxf, wyf = wall_candidates(x, y, r, walls, tol_px=tol_px)
     nd, nw = len(a), len(wa)
     if nd + nw == 0:
-        return _empty()
+        return _fit_columns(_empty(), force_fit)
 
     g2c = np.full(nd + nw, np.nan)
     contrast = np.full(nd + nw, np.nan)
@@ -541,7 +555,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         out[FIT_FORCE] = fit_force
     out["_w"] = np.arange(nd + nw) >= nd
     out = out.sort_values(["_w", schema.I, schema.J], kind="stable").drop(columns="_w")
-    return out.reset_index(drop=True)
+    return _fit_columns(out.reset_index(drop=True), force_fit)
 
 
 #: gap (px) between the contact point and the near edge of each disk's spot: the two
@@ -633,9 +647,6 @@ def _fit_evidence(img, x, y, r, a, b, wa, px, py, valid, *, blur, cap, rng):
     test[q, slot] = ~valid[row]
     known = np.zeros((len(fit), k), bool)
     known[q, slot] = valid[row]
-    # a disk with no confirmed contact starts from equal loads on all its candidates
-    none = ~known.any(1)
-    known[none] = np.isfinite(ang[none])
     fits = fit_disks(img, x[fit], y[fit], r[fit], ang, test, known=known, blur=blur, cap=cap,
                      rng=rng)
     ev = fits.evidence[q, slot]

@@ -8,7 +8,7 @@ faint contact's stress adds to it linearly (Flamant superposition): the image ch
 *first* order, ``dI = pi sin(2 pi N_0) dN``, over the whole region where its 1/rho field
 reaches. A fit of every candidate's force to the whole disk collects that signal.
 
-Model (THEORY.md section 3). Inside a disk of radius R, loaded at candidate contact k (polar
+Model (the project's THEORY.md, section 3: ``../shared/THEORY.md``). Inside a disk of radius R, loaded at candidate contact k (polar
 angle ``a_k``) by a normal force ``n_k >= 0`` (pressing in) and a tangential force ``t_k``
 with ``|t_k| <= mu n_k`` (Coulomb), the principal-stress difference ``sd(x)`` is the
 Flamant superposition (the isotropic rim correction changes no difference of principal
@@ -26,17 +26,18 @@ Evidence of contact k: the fit with ``q_k`` free against the fit with ``q_k = 0`
 
     evidence = (RSS_0 - RSS_1) / s^2,   s^2 = RSS_1 / (pixels - parameters),
 
-a likelihood-ratio statistic in units of the disk's own residual variance (so a disk the
-model fits badly, a real frame's optics, gives weaker evidence, not stronger). It is
-scale-free like the spot contrast. Under no force it is of order 1 (two parameters, one
-bounded); :mod:`photoelastic.contacts` takes a contact as valid above ``FIT_THRESHOLD``
-(9, "3 sigma") on each of its disks.
+a nested likelihood-ratio statistic (the free fit starts from the held-out optimum, so both
+costs come from one basin) in units of the disk's own residual variance, divided by the
+residuals' correlation factor (so a disk the model fits badly, a real frame's optics, gives
+weaker evidence, not stronger). It is scale-free like the spot contrast. Without force it
+stayed below 3.3 in the tests' 10 noise draws; :mod:`photoelastic.contacts` takes a contact
+as valid above ``FIT_THRESHOLD`` (9, "3 sigma") on each of its disks.
 
 Fitting: Levenberg-Marquardt on all fitted disks at once (numpy batches of equal patch
 size), started from the best of a grid of equal loads on the contacts the spot statistic
 already confirmed, then from random perturbations of it (``rng``). The sin^2 model has
 local minima; a disk caught in a worse one has a larger ``s^2`` and gives weaker evidence.
-Speed (docs/contacts.md): 60-120 ms per fitted disk on one core.
+Speed (docs/contacts.md): 80-130 ms per fitted disk on one core.
 """
 
 from __future__ import annotations
@@ -225,7 +226,9 @@ class _Batch:
             H *= fmask[:, :, None] * fmask[:, None, :]
             g = g * fmask
             diag = np.diagonal(H, axis1=1, axis2=2)
-            reg = H + (lam[:, None] * diag + 1e-9 + (1.0 - fmask))[:, :, None] * np.eye(H.shape[1])
+            top = np.maximum(diag.max(1, keepdims=True), 1e-30)
+            reg = H + (lam[:, None] * diag + 1e-9 * top + (1.0 - fmask))[:, :, None] \
+                * np.eye(H.shape[1])
             step = -np.linalg.solve(reg, g[:, :, None])[:, :, 0] * fmask
             new = _project(th + step, k, mu)
             c_new = self.cost(new)
@@ -255,8 +258,16 @@ def _patches(img, x, y, r, side, rim):
     ly = (rows - y[:, None]).astype(np.float32)
     dist = np.hypot(lx, ly)
     w_in = (dist <= r[:, None] - 0.5).astype(np.float32)
-    w_fit = ((dist <= r[:, None] - rim) & inframe).astype(np.float32)
-    return vals * w_fit, w_in, w_fit, lx, ly
+    fit = (dist <= r[:, None] - rim) & inframe & np.isfinite(vals)
+    vals = np.where(fit, vals, 0.0)
+    # each patch to zero mean and unit spread over its fitted pixels: the fit is affine-
+    # invariant in exact arithmetic, and this keeps its round-off floors relative and
+    # float32 far from overflow whatever the image's scale
+    n = np.maximum(fit.sum(1), 1)
+    mean = vals.sum(1) / n
+    spread = np.sqrt((((vals - mean[:, None]) * fit) ** 2).sum(1) / n)
+    vals = np.where(fit, (vals - mean[:, None]) / np.where(spread > 0, spread, 1.0)[:, None], 0.0)
+    return vals.astype(np.float32), w_in, fit.astype(np.float32), lx, ly
 
 
 def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: float = 1.0,
@@ -294,6 +305,10 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
     k = ang.shape[1]
     test = np.asarray(test, dtype=bool) & np.isfinite(ang)
     known = np.isfinite(ang) if known is None else (np.asarray(known, bool) & np.isfinite(ang))
+    # a disk with no known contact starts from equal loads on all its candidates (at zero
+    # load the model's Jacobian vanishes and the fit could not move)
+    none = ~known.any(1)
+    known[none] = np.isfinite(ang[none])
     g = np.random.default_rng(rng)
     forces = np.full((d, k, 2), np.nan)
     evidence = np.full((d, k), np.nan)
@@ -375,27 +390,35 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
     th, cost = batch.fit(th, free, iters=iters, mu=mu, k=k)
     n_free = free.sum(1)
     npx = w_fit.sum(1)
+    # a disk with fewer fitted pixels than a few per parameter is not fitted
+    ok = npx >= 4 * (n_free + 2)
     s2 = cost / np.maximum(npx - n_free - 2, 1)
     # forces in fringe-px of the working image; ``unit`` original px per working px
-    forces[idx] = np.where(free[:, :k, None], np.stack([th[:, :k], th[:, k:]], -1) * unit,
-                           np.nan)
-    rss[idx] = cost
+    forces[idx] = np.where(free[:, :k, None] & ok[:, None, None],
+                           np.stack([th[:, :k], th[:, k:]], -1) * unit, np.nan)
+    rss[idx] = np.where(ok, cost, np.nan)
     pixels[idx] = npx
     m, _ = batch.model(th, jac=False)
     f_corr = _correlation(batch.residual(m)[0], w_fit, side)
-    corr[idx] = f_corr
-    # 3. each tested contact: refit with its force held at zero
-    dq, kq = np.nonzero(test[idx])
+    corr[idx] = np.where(ok, f_corr, np.nan)
+    # 3. each tested contact: the nested likelihood ratio. Refit with its force held at
+    # zero (longer: an under-converged restricted fit would inflate the evidence), then
+    # free it again from that optimum, so both costs come from the same basin
+    dq, kq = np.nonzero(test[idx] & ok[:, None])
     if not len(dq):
         return
-    sub = _Batch(vals[dq], w_in[dq], w_fit[dq], A[dq], B[dq], blur)
-    fr = free[dq].copy()
-    fr[np.arange(len(dq)), kq] = False
-    fr[np.arange(len(dq)), k + kq] = False
-    init = th[dq].copy()
-    init[~fr] = 0.0
-    _, c0 = sub.fit(init, fr, iters=iters, mu=mu, k=k)
-    # a noiseless patch fitted exactly has no residual variance: floor it at round-off
-    # of the image's level so that equal costs give zero evidence, not 0 / 0
-    floor = 1e-12 * np.maximum((w_fit * vals * vals).sum(1) / np.maximum(npx, 1), 1e-30)
-    evidence[idx[dq], kq] = (c0 - cost[dq]) / np.maximum(s2[dq] * f_corr[dq], floor[dq])
+    per = max(1, _BATCH // (side * side * 2 * k))
+    floor = 1e-12 * np.ones(nd)          # patches have unit spread (_patches)
+    for s0 in range(0, len(dq), per):
+        d_, k_ = dq[s0:s0 + per], kq[s0:s0 + per]
+        e = np.arange(len(d_))
+        sub = _Batch(vals[d_], w_in[d_], w_fit[d_], A[d_], B[d_], blur)
+        fr = free[d_].copy()
+        fr[e, k_] = False
+        fr[e, k + k_] = False
+        init = th[d_].copy()
+        init[~fr] = 0.0
+        t0, c0 = sub.fit(init, fr, iters=2 * iters, mu=mu, k=k)
+        _, c1 = sub.fit(t0, free[d_], iters=iters, mu=mu, k=k)
+        den = np.maximum(s2[d_] * f_corr[d_], floor[d_])
+        evidence[idx[d_], k_] = (c0 - np.minimum(c1, c0)) / den

@@ -144,6 +144,11 @@ def speed(quick: bool) -> None:
         print(f"find_contacts {name}: median {np.median(ts) * 1e3:.1f} ms over 7 runs "
               f"({len(out)} candidates)")
     print(f"(photo.g2_map of the frame, for reference: {t_g2 * 1e3:.0f} ms)")
+    t0 = time.perf_counter()
+    out = find_contacts(d, img, walls=sc.packing.walls, g2=g2, force_fit=True)
+    t_fit = time.perf_counter() - t0
+    print(f"find_contacts with force_fit (one run): {t_fit:.1f} s, "
+          f"{_fitted_disks(out)} disks fitted, {int(out[schema.VALID].sum())} valid")
 
 
 SWEEP_LEVELS = (None, 0.0, 1.0, 2.0, 3.0, 4.0)

@@ -35,7 +35,8 @@ def _lattice_fit(f_row, *, noise, seed, gain=1.0, offset=0.0, invert=False):
         slot.append(int(np.flatnonzero(pair)[0]))
     test = np.zeros((2, k), bool)
     test[0, slot[0]] = test[1, slot[1]] = True
-    fits = fit_disks(img, x[sel], y[sel], r[sel], ang, test, rng=0)
+    # as find_contacts does: the tested candidate is not among the known (loaded) ones
+    fits = fit_disks(img, x[sel], y[sel], r[sel], ang, test, known=~test, rng=0)
     return fits, slot
 
 
@@ -49,8 +50,7 @@ def _pair(fits, slot):
 def test_faint_contact_force_and_evidence_on_a_loaded_disk():
     # 0.5 fringe-px: peak fringe order ~0.1, below the spot statistic's first level; the
     # chains of both disks make the fringe order non-zero there, so the faint field
-    # changes the image to first order. 10 noise draws at 5 %; measured: evidence
-    # 10.8-33.5, mean force 0.40-0.59; without force evidence < 3.3 and force < 0.25
+    # changes the image to first order. 10 noise draws at 5 %
     faint = [_pair(*_lattice_fit(0.5, noise=0.05, seed=300 + k)) for k in range(10)]
     free = [_pair(*_lattice_fit(0.0, noise=0.05, seed=300 + k)) for k in range(10)]
     assert sum(ev > FIT_THRESHOLD for ev, _ in faint) >= 9
@@ -116,27 +116,40 @@ def test_fit_disks_inputs():
     assert not (flat.evidence > FIT_THRESHOLD).any()
 
 
-def test_find_contacts_force_fit_adds_only_faint_fitted_contacts():
-    # the 20 px force-chain lattice at 20 % noise: chains of 4-40 fringe-px, force-free
-    # touching pairs between rows, and a faint (19, 20)
-    disks, loads, shape = _faint_lattice(0.8, 0.0)
-    img = render_fringe(disks, loads, shape, noise=0.2, rng=5)
-    plain = find_contacts(disks, img)
-    fit = find_contacts(disks, img, force_fit=True)
+def test_find_contacts_force_fit_adds_the_faint_contact_and_only_it():
+    # the weak-chain lattice (50 px disks, 2-3 fringe-px chains) with 0.5 fringe-px on
+    # (19, 20), the second level off so that only the spot's first level and the fit
+    # decide; rows 1-3 of the lattice only (disks 8-31), to keep the fit small
+    disks, loads, shape = _faint_lattice(0.5, 0.0, **WEAK)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=301)
+    sub = disks[disks[schema.ID].between(8, 31)].reset_index(drop=True)
+    plain = find_contacts(sub, img, touch_threshold=None)
+    fit = find_contacts(sub, img, touch_threshold=None, force_fit=True)
     assert FIT_EVIDENCE not in plain.columns and FIT_FORCE not in plain.columns
     same = [c for c in plain.columns if c != schema.VALID]
     pd.testing.assert_frame_equal(fit[same], plain[same])
-    added = fit[schema.VALID].to_numpy() & ~plain[schema.VALID].to_numpy()
-    # every added contact was tested, beat the threshold and fitted as faint
-    assert (fit.loc[added, FIT_EVIDENCE] > FIT_THRESHOLD).all()
-    assert (fit.loc[added, FIT_FORCE] <= FIT_MAX_FORCE).all()
-    # the fit never removes a contact, and only candidates not valid before are tested
-    assert not (plain[schema.VALID].to_numpy() & ~fit[schema.VALID].to_numpy()).any()
-    assert fit.loc[plain[schema.VALID].to_numpy(), FIT_EVIDENCE].isna().all()
-    # no force-free between-row pair is taken (truth: only the row pairs carry force)
-    _, truth, _, _ = lattice_scene(rng=1)
+    before = plain[schema.VALID].to_numpy()
+    after = fit[schema.VALID].to_numpy()
+    added = after & ~before
     pairs = set(zip(fit.loc[added, schema.I], fit.loc[added, schema.J]))
-    assert pairs <= truth | {(19, 20)}
+    # the faint touch is the one contact added (truth: the chain pairs and (19, 20); the
+    # between-row touches carry nothing)
+    assert pairs == {(19, 20)}
+    row = fit[(fit[schema.I] == 19) & (fit[schema.J] == 20)].iloc[0]
+    assert row[FIT_EVIDENCE] > FIT_THRESHOLD
+    assert row[FIT_FORCE] == pytest.approx(0.5, abs=0.2)   # as in the fit_disks test
+    # the fit never removes a contact, and only candidates not valid before are tested
+    assert not (before & ~after).any()
+    assert fit.loc[before, FIT_EVIDENCE].isna().all()
+    assert fit.loc[~before, FIT_EVIDENCE].notna().all()
+
+
+def test_force_fit_columns_are_always_there():
+    disks, _, _, _ = lattice_scene(rng=1)
+    for df in (find_contacts(disks, validate=False, force_fit=True),
+               find_contacts(disks.iloc[:1], np.zeros((300, 300), np.float32), force_fit=True)):
+        assert {FIT_EVIDENCE, FIT_FORCE} <= set(df.columns)
+        assert df[FIT_EVIDENCE].isna().all()
 
 
 def test_force_fit_options_are_checked():
@@ -172,4 +185,5 @@ def test_pipeline_passes_the_force_fit_options(tmp_path):
     assert FIT_EVIDENCE in tables[True].columns and FIT_EVIDENCE not in tables[False].columns
     before, after = (tables[k][schema.VALID].to_numpy(bool) for k in (False, True))
     assert not (before & ~after).any()
+    assert (after & ~before).sum() >= 1     # measured: 1
     assert tables[True][FIT_EVIDENCE].notna().any()
