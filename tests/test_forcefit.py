@@ -138,6 +138,7 @@ def test_find_contacts_force_fit_adds_the_faint_contact_and_only_it():
     row = fit[(fit[schema.I] == 19) & (fit[schema.J] == 20)].iloc[0]
     assert row[FIT_EVIDENCE] > FIT_THRESHOLD
     assert row[FIT_FORCE] == pytest.approx(0.5, abs=0.2)   # as in the fit_disks test
+    assert (fit.loc[added, FIT_FORCE] <= FIT_MAX_FORCE).all()
     # the fit never removes a contact, and only candidates not valid before are tested
     assert not (before & ~after).any()
     assert fit.loc[before, FIT_EVIDENCE].isna().all()
