@@ -30,7 +30,7 @@ a nested likelihood-ratio statistic (the free fit starts from the held-out optim
 costs come from one basin) in units of the disk's own residual variance, divided by the
 residuals' correlation factor (so a disk the model fits badly, a real frame's optics, gives
 weaker evidence, not stronger). It is scale-free like the spot contrast. Without force it
-stayed below 3.3 in the tests' 10 noise draws; :mod:`photoelastic.contacts` takes a contact
+stayed at 0.0-0.8 in the tests' 10 noise draws; :mod:`photoelastic.contacts` takes a contact
 as valid above ``FIT_THRESHOLD`` (9, "3 sigma") on each of its disks.
 
 Fitting: Levenberg-Marquardt on all fitted disks at once (numpy batches of equal patch
@@ -66,8 +66,11 @@ FIT_RIM = 2.0
 FIT_RADIUS = 32.0
 #: elements of one numpy batch (entries x pixels x parameters): ~16 MB in float32
 _BATCH = 1 << 22
-#: equal-load starting scales, fringe-px
-_SCALES = np.geomspace(0.5, 40.0, 12)  # (of the working image)
+#: equal-load starting scales
+_SCALES = np.geomspace(0.5, 40.0, 12)  # fringe-px of the working (block-averaged) image
+#: residual variance floor (patches have unit spread, _patches): an exactly fitted,
+#: noiseless patch gives zero evidence, not 0 / 0
+_VAR_FLOOR = 1e-12
 #: channels per OpenCV call (OpenCV 5 accepts at most 128)
 _CHANNELS = 128
 
@@ -81,7 +84,8 @@ class DiskFits:
     forces : (D, K, 2) fitted (normal, tangential) force per contact, fringe-px; NaN rows
         pad disks with fewer than K contacts, and disks that were not fitted.
     evidence : (D, K) evidence of each tested contact (NaN: not tested).
-    rss : (D,) residual sum of squares of the full fit (image units squared).
+    rss : (D,) residual sum of squares of the full fit, in units of the patch's spread
+        squared (each patch is normalised to zero mean and unit spread).
     pixels : (D,) number of pixels fitted (of the block-averaged image for disks larger
         than ``FIT_RADIUS``).
     correlation : (D,) residual correlation factor of the full fit, >= 1: the pixels per
@@ -185,7 +189,8 @@ class _Batch:
         return out[:, :, 0], out[:, :, 1:]
 
     def residual(self, m):
-        """Offset and gain profiled out per disk: residuals (D, P), their (1, m) centring."""
+        """Offset and gain profiled out per disk: residuals (D, P), gain (D,), the centred
+        model mc (D, P) and its sum of squares var (D,)."""
         w = self.w_fit
         n = np.maximum(self.n, 1.0)
         mm = (w * m).sum(1) / n
@@ -195,7 +200,7 @@ class _Batch:
         cov = (mc * (self.y - my[:, None])).sum(1)
         gain = np.where(var > 1e-12, cov / np.maximum(var, 1e-12), 0.0)
         res = w * (my[:, None] + gain[:, None] * (m - mm[:, None]) - self.y)
-        return res, gain, mm, mc, var
+        return res, gain, mc, var
 
     def cost(self, th):
         m, _ = self.model(th, jac=False)
@@ -207,7 +212,7 @@ class _Batch:
         th = _project(th.astype(np.float64), k, mu)
         lam = np.full(len(th), 1e-2)
         m, J = self.model(th, jac=True)
-        res, gain, mm, mc, var = self.residual(m)
+        res, gain, mc, var = self.residual(m)
         cost = (res * res).sum(1)
         fmask = free.astype(np.float64)
         for _ in range(iters):
@@ -238,7 +243,7 @@ class _Batch:
             if not ok.any() and (lam > 1e6).all():
                 break
             m, J = self.model(th, jac=True)
-            res, gain, mm, mc, var = self.residual(m)
+            res, gain, mc, var = self.residual(m)
             cost = (res * res).sum(1)
         return th, cost
 
@@ -289,7 +294,8 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
     mu : Coulomb bound |t| <= mu n of the fitted tangential forces.
     rim : px left out inside each detected rim.
     restarts : random restarts of the fit after the best starting scale.
-    iters : Levenberg-Marquardt iterations per stage.
+    iters : Levenberg-Marquardt iterations per stage (twice that for the fit with a
+        tested force held at zero).
     rng : seed or Generator of the restarts.
 
     Returns
@@ -408,7 +414,6 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
     if not len(dq):
         return
     per = max(1, _BATCH // (side * side * 2 * k))
-    floor = 1e-12 * np.ones(nd)          # patches have unit spread (_patches)
     for s0 in range(0, len(dq), per):
         d_, k_ = dq[s0:s0 + per], kq[s0:s0 + per]
         e = np.arange(len(d_))
@@ -420,5 +425,5 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
         init[~fr] = 0.0
         t0, c0 = sub.fit(init, fr, iters=2 * iters, mu=mu, k=k)
         _, c1 = sub.fit(t0, free[d_], iters=iters, mu=mu, k=k)
-        den = np.maximum(s2[d_] * f_corr[d_], floor[d_])
+        den = np.maximum(s2[d_] * f_corr[d_], _VAR_FLOOR)
         evidence[idx[d_], k_] = (c0 - np.minimum(c1, c0)) / den

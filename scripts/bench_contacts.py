@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from photoelastic import detect, schema
-from photoelastic.contacts import CONTRAST, find_contacts
+from photoelastic.contacts import CONTRAST, FIT_EVIDENCE, find_contacts
 from photoelastic.photo import g2_map
 from synthetic_images import scenes
 from synthetic_images.truth import match_disks
@@ -232,7 +232,6 @@ def _false(out, truth, idmap):
 
 
 def _fitted_disks(out):
-    from photoelastic.contacts import FIT_EVIDENCE
     t = out[out[FIT_EVIDENCE].notna()]
     return len(set(t[schema.I]) | set(t.loc[t[schema.J] >= 0, schema.J]))
 
