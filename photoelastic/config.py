@@ -83,6 +83,11 @@ class DetectOptions:
     blur_auto: bool = opt(False, "measure the rim blur per frame instead (used when within "
                           "0.67-1.5 x the template; off by default: real rims are often not "
                           "blurred steps)")
+    pixel_fit: Literal["auto", "on", "off"] = opt(
+        "auto", "last refinement: a blurred-disk model fitted to every rim pixel (touching "
+        "rims added, clipping modelled); auto = when the noise is >= 0.12 of the rim "
+        "contrast, where it halves the centre error at 20 % noise for ~1-1.5x the "
+        "detection time (docs/detection.md)")
 
 
 @dataclass

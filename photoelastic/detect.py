@@ -55,7 +55,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-from . import schema
+from . import diskfit, schema
 
 log = logging.getLogger(__name__)
 
@@ -116,6 +116,15 @@ _POLARITY_VOTERS = 100
 _SECOND_POLARITY = 0.6
 
 
+# Pixel fit ("auto"): run when the pixel noise is at least this fraction of the rim
+# contrast. Below it the ray fit is already within ~0.06 px (jammed scenes, r 20-44 px) and
+# the pixel fit, ~2-3x the cost of the rest of detection, gains ~0.02 px; above it the ray
+# fit's error grows ~2x faster with noise than the pixel fit's (docs/detection.md).
+_PIXEL_FIT_NOISE = 0.12
+# Floor of the pixel fit's edge width (px): the pixel's own area, sigma sqrt(1/12).
+_MIN_PIXEL_WIDTH = 0.3
+
+
 def radius_range_px(radius_mm, px_per_mm: float) -> tuple[float, float]:
     """Convert a radius or radius range in millimetres to pixels.
 
@@ -165,7 +174,7 @@ def empty_disks() -> pd.DataFrame:
 # ------------------------------------------------------------------------------------------
 
 def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
-          max_disks=None, roi=None, prior=None, blur=1.0, downscale=1.0,
+          max_disks=None, roi=None, prior=None, blur=1.0, downscale=1.0, pixel_fit="auto",
           rng=None) -> pd.DataFrame:
     """Find disks in one image, with sub-pixel centres and radii.
 
@@ -209,6 +218,14 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         x + 0.5 = (x_small + 0.5) / factor). 0.5 on jammed scenes with r 20-28 px: ~35 %
         less detection time, centre RMS 0.15 px and radius RMS 0.20 px instead of 0.055
         and 0.046 (docs/benchmarks.md). Keep the shrunk radii above ~7 px.
+    pixel_fit : {"auto", True, False}
+        Last refinement: a least-squares fit of a blurred-disk intensity model to every
+        pixel of a band around each rim (touching disks' rims added, sensor clipping
+        modelled; :mod:`photoelastic.diskfit`). On jammed scenes at 20 % noise it cuts the
+        centre RMS from 0.22 to 0.15 px (half-contrast bright field: 0.47 to ~0.27 px) and
+        removes the -0.09 px radius bias of clipped frames; it costs ~1-1.5x the rest of
+        detection. "auto" runs it when the pixel noise is >= 0.12 of the median rim
+        contrast, where it pays (docs/detection.md). Needs ``refine``.
     rng : None, int or numpy.random.Generator
         Accepted for API uniformity; detection is deterministic and does not use it.
 
@@ -232,6 +249,8 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         raise ValueError(f"blur: expected a sigma in px (0..20) or 'auto', got {blur!r}")
     if not (np.isfinite(downscale) and 0.0 < float(downscale) <= 1.0):
         raise ValueError(f"downscale: expected a factor in (0, 1], got {downscale!r}")
+    if not (pixel_fit == "auto" or isinstance(pixel_fit, (bool, np.bool_))):
+        raise ValueError(f"pixel_fit: expected 'auto', True or False, got {pixel_fit!r}")
 
     img = np.asarray(image)
     if img.ndim == 3:
@@ -267,7 +286,7 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         pri = pri[np.isfinite(pri).all(axis=1) & (pri[:, 2] > 0)]
 
     res = _detect(a, srmin, srmax, polarity=polarity, refine=refine,
-                  min_quality=float(min_quality), prior=pri, blur=blur)
+                  min_quality=float(min_quality), prior=pri, blur=blur, pixel_fit=pixel_fit)
     if res is None or len(res) == 0:
         return empty_disks()
     x, y, r, q = res.T
@@ -340,7 +359,8 @@ def _noise_sigma(a):
     return float(1.4826 * np.median(np.abs(c)) / 6.0)
 
 
-def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0):
+def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0,
+            pixel_fit="auto"):
     f = max(1.0, rmin / _COARSE_R)
     sigma_n = _noise_sigma(a)
     sm = cv2.GaussianBlur(a, (0, 0), _SMOOTH)
@@ -373,7 +393,8 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0):
             # previous-frame disks first: they win ties in the suppression below
             cand = np.r_[np.c_[prior, np.full(len(prior), np.inf)], cand]
         fit = _fit_polarity(b, cand, rmin, rmax, w1=w1, sigma_n=sigma_n, refine=refine,
-                            min_quality=min_quality, blur=blur)
+                            min_quality=min_quality, blur=blur,
+                            raw=a if pol == "bright" else 1.0 - a, pixel_fit=pixel_fit)
         if rank > 0:
             # The second sign must earn its place: a disk of the minority polarity cut by
             # the border is more often a background hole between disks than a disk.
@@ -396,8 +417,11 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0):
     return fit
 
 
-def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur=1.0):
-    """Wide first fit, suppression, narrow contact-masked fits; rows (x, y, r, quality)."""
+def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur=1.0,
+                  raw=None, pixel_fit="auto"):
+    """Wide first fit, suppression, narrow contact-masked fits, then (``pixel_fit``) the
+    pixel-level fit of :mod:`photoelastic.diskfit` on ``raw`` (b unsmoothed); rows
+    (x, y, r, quality)."""
     if len(cand) == 0:
         return np.zeros((0, 4))
     bp = b if sigma_n <= _HIGH_NOISE else cv2.GaussianBlur(b, (0, 0), _PEAK_EXTRA)
@@ -437,10 +461,11 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
         masks = (entry[0] < _CLOSED_GAP) if model else _contact_masks(fit[:, :3], K)
         fit = _refine(b if model else bp, fit[:, :3], window=window, rmin=rmin, rmax=rmax,
                       sigma_n=sigma_n, masks=masks, n_rays=K, model=model, entry=entry,
-                      width=width)
+                      width=width, with_contrast=model)
         if not model:
             q_peak = fit[:, 3].copy()
         else:
+            fit, contrast = fit
             # A rim that is a bright band (dark-field frames: the light scattered at the
             # disk's edge) rather than a step fits the step template on few rays, though the
             # peak pass sees its outer drop all round (incline-flow, a lit disk: 0.75 peak,
@@ -448,11 +473,29 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
             # estimator), the quality is the better of the two evidences.
             fit[:, 3] = np.where(fit[:, 3] > 0, np.maximum(fit[:, 3], q_peak), 0.0)
     # q = 0 marks a failed fit (too little rim, radius out of range): never returned
-    fit = fit[(fit[:, 3] >= min_quality) & (fit[:, 3] > 0) & np.isfinite(fit).all(axis=1)]
+    kept = (fit[:, 3] >= min_quality) & (fit[:, 3] > 0) & np.isfinite(fit).all(axis=1)
+    fit, contrast = fit[kept], contrast[kept]
     # The step fitted to a blurred circular rim lies ~sigma^2 / (2 R) inside it, sigma the
-    # whole edge width (optics, our smoothing, sampling): the template's width, removed.
-    fit[:, 2] += width ** 2 / (2.0 * fit[:, 2])
+    # whole edge width: for the ray fit the template's (optics, our smoothing, sampling),
+    # for the pixel fit the optics' and the pixel's.
+    corr = np.full(len(fit), width ** 2)
+    if raw is not None and len(fit) and _pixel_fit_wanted(pixel_fit, sigma_n, contrast):
+        w_pix = math.sqrt(max(width ** 2 - _SMOOTH ** 2 - 1.0 / 6.0, _MIN_PIXEL_WIDTH ** 2))
+        new, ok = diskfit.fit_circles(raw, fit[:, :3], width=w_pix, sigma_n=sigma_n)
+        fit[ok, :3] = new[ok]
+        corr[ok] = w_pix ** 2
+        log.debug("pixel fit: %d of %d disks", int(ok.sum()), len(ok))
+    fit[:, 2] += corr / (2.0 * fit[:, 2])
     return _suppress(fit[np.argsort(-fit[:, 3], kind="stable")], overlap=0.4)
+
+
+def _pixel_fit_wanted(pixel_fit, sigma_n, contrast):
+    """Whether to run the pixel fit: always, never, or ("auto") when the frame's noise is
+    at least ``_PIXEL_FIT_NOISE`` of the disks' median rim contrast."""
+    if pixel_fit != "auto":
+        return bool(pixel_fit)
+    c = contrast[contrast > 0]
+    return bool(len(c)) and sigma_n >= _PIXEL_FIT_NOISE * float(np.median(c))
 
 
 def _shrink(b, f, blur=0.0):
@@ -654,7 +697,7 @@ def _neighbour_entry(circ, n_rays, reach):
 
 
 def _refine(b, circ, *, window, rmin, rmax, sigma_n, masks, n_rays=None, model=False,
-            entry=None, width=None):
+            entry=None, width=None, with_contrast=False):
     """Sub-pixel circle fit to the outward intensity drop on rays; rows (x, y, r, quality).
 
     b is the smoothed bright-disk image; circ (N, 3) starting circles (px); window the half
@@ -662,7 +705,8 @@ def _refine(b, circ, *, window, rmin, rmax, sigma_n, masks, n_rays=None, model=F
     out (contacts) or None; n_rays K (default from rmax). model=False takes the edge on each
     ray at the sub-pixel peak of the intensity drop (robust to a far start); model=True fits
     a blurred step (level, contrast, shift) to all samples within +-window by linear least
-    squares (efficient at high noise, for starts already within ~1 px).
+    squares (for starts already within ~1 px). with_contrast: also return (N,) the mean
+    step contrast of each disk's usable rays (0 where none).
     """
     n = len(circ)
     K = _n_rays(rmax) if n_rays is None else n_rays
@@ -744,6 +788,8 @@ def _refine(b, circ, *, window, rmin, rmax, sigma_n, masks, n_rays=None, model=F
     R = np.where(np.isfinite(R), R, circ[:, 2])
     nx = np.where(np.isfinite(nx), nx, circ[:, 0])
     ny = np.where(np.isfinite(ny), ny, circ[:, 1])
+    if with_contrast:
+        return np.c_[nx, ny, R, q], cmean
     return np.c_[nx, ny, R, q]
 
 

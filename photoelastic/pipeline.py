@@ -226,7 +226,8 @@ def _stage_detect(st: FrameState) -> None:
         polarity=st.cfg.detect.polarity,
         min_quality=st.cfg.detect.min_quality, roi=st.cfg.run.roi, prior=st.prior,
         blur="auto" if st.cfg.detect.blur_auto else st.cfg.detect.blur,
-        downscale=st.cfg.detect.downscale)
+        downscale=st.cfg.detect.downscale,
+        pixel_fit={"auto": "auto", "on": True, "off": False}[st.cfg.detect.pixel_fit])
     if st.prior is not None and len(st.prior) and schema.TRACK in st.prior:
         from .tracking import link
         st.disks[schema.TRACK] = link(st.prior, st.disks,

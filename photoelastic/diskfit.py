@@ -1,0 +1,283 @@
+"""Final sub-pixel disk fit on the pixels themselves (a blurred-disk intensity model).
+
+The ray-based edge fits in :mod:`photoelastic.detect` estimate a level, a contrast and a
+shift on every ray and then a circle through the shifts. At high noise that is far from
+efficient: each ray spends its few samples on its own level and contrast, and the shift is a
+ratio of two noisy coefficients. Here every pixel of a band around the rim enters one
+least-squares fit per disk of
+
+    I(p) = a + C * min(Phi_i(p) + sum_j Phi_j(p), 1),  Phi_k(p) = Phi((R_k - |p - c_k|) / w)
+
+(``Phi`` the normal CDF, ``w`` the edge width: optical blur and the pixel's area; j runs
+over the other disks whose bands hold p, at their current circles, so the blurred rims of
+touching disks add as the optics add them), in the five unknowns (cx, cy, R, a, C) of each
+disk: the maximum-likelihood estimate under white Gaussian noise, solved by a few
+Jacobi-style Gauss-Newton steps from the ray fit's circles. Where the sensor clips, the model
+is the clipped mean E[clip(I + noise)]. Pixels inside another disk's interior are left out,
+and residuals are Tukey-weighted against the frame's noise level, so fringes, text or a
+neighbour the detector missed do not pull the circle.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from scipy.special import ndtr
+
+# Half width of the band fitted around each rim, in edge widths: beyond 3 w the model is
+# flat and the pixels only measure a and C.
+_BAND = 3.0
+# Tukey's biweight constant, in noise sigmas (95 % efficiency under Gaussian noise).
+_TUKEY = 4.685
+# A step that moves the circle by more than this (px) from its start is not trusted: the
+# ray fit is within ~1 px, so a larger move means the model does not describe the rim.
+_MAX_MOVE = 1.5
+# A disk's fitted contrast must exceed this many of its standard errors to be used.
+_MIN_SNR = 5.0
+
+
+def _band_pixels(shape, circ, half):
+    """Flat pixel lists of the band |rho - r| <= half around each circle, grouped by disk.
+
+    Returns (disk, x, y): int arrays (M,), sorted by disk.
+    """
+    H, W = shape
+    out_d, out_x, out_y = [], [], []
+    ix = np.round(circ[:, 0]).astype(int)
+    iy = np.round(circ[:, 1]).astype(int)
+    r_int = np.round(circ[:, 2]).astype(int)
+    for R in np.unique(r_int):
+        sel = np.flatnonzero(r_int == R)
+        # offsets that can lie in the band for any sub-pixel centre (|frac| <= 0.5) and
+        # radius (|R - round(R)| <= 0.5): the band widened by 0.5 + sqrt(0.5)
+        m = int(math.ceil(R + half + 1.3))
+        g = np.arange(-m, m + 1)
+        gx, gy = np.meshgrid(g, g)
+        rr = np.hypot(gx, gy)
+        tpl = np.abs(rr - R) <= half + 1.21
+        gx, gy = gx[tpl], gy[tpl]
+        px = ix[sel, None] + gx[None]
+        py = iy[sel, None] + gy[None]
+        ex = px - circ[sel, 0, None]
+        ey = py - circ[sel, 1, None]
+        rho = np.sqrt(ex * ex + ey * ey)
+        keep = (np.abs(rho - circ[sel, 2, None]) <= half) & (px >= 0) & (px < W) \
+            & (py >= 0) & (py < H)
+        d = np.broadcast_to(sel[:, None], px.shape)
+        out_d.append(d[keep])
+        out_x.append(px[keep])
+        out_y.append(py[keep])
+    d = np.concatenate(out_d)
+    order = np.argsort(d, kind="stable")
+    return d[order], np.concatenate(out_x)[order], np.concatenate(out_y)[order]
+
+
+def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
+    """Refine circles by a least-squares blurred-disk fit on the pixels of their rims.
+
+    Parameters
+    ----------
+    image : array (H, W) float32
+        Disks brighter than the background (flip it first for dark disks), unsmoothed.
+    circ : array (N, 3)
+        Starting circles (x, y, r), px, within ~1 px of the rim.
+    width : float
+        Edge width (px): the Gaussian sigma of the rim's step, optics and pixel area.
+    sigma_n : float
+        Pixel noise std (image units), the scale of the robust weights and of the clipping
+        model.
+    iters : int
+        Gauss-Newton steps.
+    band : float or None
+        Half width (px) of the band of pixels fitted around each rim (default
+        ``_BAND`` x width + 0.5).
+
+    Returns
+    -------
+    fitted : array (N, 3)
+        (x, y, R), px: R is the model's radius (the step of an unblurred disk).
+    ok : array (N,) bool
+        False where the fit was not used (too few pixels, no positive contrast, a move
+        beyond ``_MAX_MOVE``); those rows hold the start.
+    """
+    circ = np.asarray(circ, float)
+    n = len(circ)
+    out = circ.copy()
+    ok = np.zeros(n, bool)
+    if n == 0:
+        return out, ok
+    img = np.asarray(image, np.float32)
+    H, W = img.shape
+    w = float(width)
+    half = _BAND * w + 0.5 if band is None else float(band)
+    d, px, py = _band_pixels(img.shape, circ, half)
+    # pixels inside another disk's interior say nothing about this disk's rim
+    inner = np.zeros((H, W), np.int32)
+    for k in range(n):
+        x, y, r = circ[k]
+        rad = r - half - 0.5
+        if rad > 0:
+            cv2.circle(inner, (int(round(x * 16)), int(round(y * 16))), int(round(rad * 16)),
+                       int(k) + 1, -1, cv2.LINE_8, 4)
+    flat = py * W + px
+    own = inner.ravel()[flat]
+    val = img.ravel()[flat]
+    keep = ((own == 0) | (own == d + 1)) & np.isfinite(val)
+    d, px, py, val, flat = d[keep], px[keep], py[keep], val[keep], flat[keep]
+    M = len(d)
+    if M == 0:
+        return out, ok
+    # pixels in two or more bands (near contacts): their model is the sum of the disks
+    order = np.argsort(flat, kind="stable")
+    fs = flat[order]
+    dup = np.zeros(M, bool)
+    same = fs[1:] == fs[:-1]
+    dup[order[1:][same]] = True
+    dup[order[:-1][same]] = True
+    shared = np.flatnonzero(dup)
+    sh_inv = np.unique(flat[shared], return_inverse=True)[1]
+    pxf, pyf = px.astype(np.float32), py.astype(np.float32)
+    counts = np.bincount(d, minlength=n)
+    has = counts > 0
+    seg = np.searchsorted(d, np.arange(n))[has]
+    cx, cy, R = (circ[:, i].astype(np.float32) for i in range(3))
+    scale = np.float32(max(float(sigma_n), 1e-3) * _TUKEY)
+    wt = np.ones(M, np.float32)
+    inv_w = np.float32(1.0 / w)
+    kg = np.float32(1.0 / (w * math.sqrt(2 * math.pi)))
+    clip = _clip_levels(img)
+    sig = np.float32(max(float(sigma_n), 1e-3))
+    a = C = None
+    iu, ju = np.triu_indices(5)
+    sums = np.empty((20, M), np.float32)
+    for it in range(iters):
+        ex = pxf - np.repeat(cx, counts)
+        ey = pyf - np.repeat(cy, counts)
+        rho = np.sqrt(ex * ex + ey * ey)
+        u = (np.repeat(R, counts) - rho) * inv_w
+        T = ndtr(u)
+        # touching disks add their blurred coverages (the optics blur the sum); where the
+        # sum passes 1 (overlapping disks of a synthetic scene) the pixel is saturated
+        U = T.copy()
+        free = None
+        if len(shared):
+            Ssh = np.bincount(sh_inv, weights=T[shared])[sh_inv].astype(np.float32)
+            U[shared] = np.minimum(Ssh, 1.0)
+            free = np.ones(M, np.float32)
+            free[shared] = Ssh < 1.0
+        if a is None:
+            a, C = _linear_ac(U, val, wt, seg, has, n)  # the linear unknowns at the start
+        Cd = np.repeat(C.astype(np.float32), counts)
+        m = np.repeat(a.astype(np.float32), counts) + Cd * U
+        dm = None
+        if clip is not None:
+            # a clipped sensor records E[clip(m + noise)], not m: without this the clipped
+            # side's level is biased by up to ~0.4 sigma and the rim moves towards it
+            m, dm = _clipped_mean(m, clip, sig)
+        res = val - m
+        z = res / scale
+        z *= z
+        wt = np.maximum(1.0 - z, 0.0)
+        wt *= wt
+        g = np.exp(np.float32(-0.5) * u * u)
+        g *= kg
+        g *= Cd                                                          # d model / d R
+        if dm is not None:
+            g *= dm
+        if free is not None:
+            g *= free
+        gr = g / np.maximum(rho, np.float32(1e-6))
+        jc = U if dm is None else U * dm
+        J = (gr * ex, gr * ey, g, dm, jc)       # dm None: the constant column of ones
+        cols = [J[0] * wt, J[1] * wt, J[2] * wt, wt if dm is None else dm * wt, J[4] * wt]
+        for q, (i, j) in enumerate(zip(iu, ju)):
+            if J[j] is None:
+                sums[q] = cols[i]
+            else:
+                np.multiply(cols[i], J[j], out=sums[q])
+        for i in range(5):
+            np.multiply(cols[i], res, out=sums[15 + i])
+        tot = np.zeros((20, n))
+        tot[:, has] = np.add.reduceat(sums, seg, axis=1)
+        A = np.zeros((n, 5, 5))
+        A[:, iu, ju] = tot[:15].T
+        A[:, ju, iu] = tot[:15].T
+        b = tot[15:].T
+        A += 1e-9 * np.eye(5) * (1.0 + np.trace(A, axis1=1, axis2=2))[:, None, None]
+        Ainv = np.linalg.inv(A)
+        step = (Ainv @ b[..., None])[..., 0]
+        step = np.where(np.isfinite(step), step, 0.0)
+        cx += step[:, 0].astype(np.float32)
+        cy += step[:, 1].astype(np.float32)
+        R += step[:, 2].astype(np.float32)
+        a = a + step[:, 3]
+        C = C + step[:, 4]
+    cx, cy, R = (v.astype(float) for v in (cx, cy, R))
+    move = np.hypot(cx - circ[:, 0], cy - circ[:, 1])
+    enough = counts >= 20
+    if iters > 0:
+        # the contrast must be measured, not merely positive: > _MIN_SNR standard errors
+        se_c = float(sig) * np.sqrt(np.maximum(Ainv[:, 4, 4], 0.0))
+        enough &= C > _MIN_SNR * se_c
+    ok = enough & (C > 0) & (move <= _MAX_MOVE) & (np.abs(R - circ[:, 2]) <= _MAX_MOVE) \
+        & np.isfinite(cx) & np.isfinite(cy) & np.isfinite(R)
+    out[ok] = np.c_[cx, cy, R][ok]
+    return out, ok
+
+
+def _clip_levels(img):
+    """(lo, hi) of a sensor's clipping when >= 0.1 % of the pixels sit at the image's
+    extreme value on that side (+-inf on a side that is not clipped), or None."""
+    v = img[np.isfinite(img)]
+    if v.size == 0:
+        return None
+    step = max(1, v.size // 250_000)
+    sub = v[::step]
+    lo, hi = float(sub.min()), float(sub.max())
+    lo_c = (sub <= lo).mean() >= 1e-3
+    hi_c = (sub >= hi).mean() >= 1e-3
+    if not (lo_c or hi_c):
+        return None
+    return (lo if lo_c else -np.inf, hi if hi_c else np.inf)
+
+
+def _clipped_mean(m, clip, sig):
+    """E[clip(m + e)] for e ~ N(0, sig^2) and its derivative in m (float32 arrays).
+
+    Exact: clip(x) = x + (lo - x)+ - (x - hi)+ for lo <= hi, and each ramp's mean is
+    closed-form; the derivative is P(lo < m + e < hi).
+    """
+    lo, hi = clip
+    e = np.zeros_like(m)
+    dm = np.ones_like(m)
+    if np.isfinite(lo):
+        al = (m - np.float32(lo)) / sig
+        Pl = ndtr(al)
+        # E[max(X, lo)] = lo + (m - lo) Phi(al) + sig phi(al)
+        e += (np.float32(lo) - m) * (1 - Pl) + sig * _phi(al)
+        dm -= 1 - Pl
+    if np.isfinite(hi):
+        bh = (np.float32(hi) - m) / sig
+        Ph = ndtr(bh)
+        e -= (m - np.float32(hi)) * (1 - Ph) + sig * _phi(bh)
+        dm -= 1 - Ph
+    return m + e, dm
+
+
+def _phi(x):
+    return np.exp(np.float32(-0.5) * x * x) * np.float32(1.0 / math.sqrt(2 * math.pi))
+
+
+def _linear_ac(T, val, wt, seg, has, n):
+    """Per-disk weighted linear fit val ~ a + C T; (a, C) arrays (n,)."""
+    cols = np.stack([wt, wt * T, wt * T * T, wt * val, wt * T * val])
+    s = np.zeros((5, n))
+    s[:, has] = np.add.reduceat(cols, seg, axis=1)
+    s0, s1, s2, sy, sty = s
+    det = s0 * s2 - s1 * s1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        C = np.where(det > 1e-12, (s0 * sty - s1 * sy) / det, 1.0)
+        a = np.where(s0 > 0, (sy - C * s1) / s0, 0.0)
+    return a, C

@@ -1,0 +1,182 @@
+"""The pixel-level disk fit (photoelastic.diskfit) and its use in detect.disks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.special import ndtr
+
+from photoelastic import detect, diskfit, schema
+from synthetic_images.truth import match_disks as match
+from test_detect import SHAPE, _interior, render, touching_packing
+
+# The tests' renderer: 4x4-supersampled coverage blurred by a 1 px Gaussian, so the edge
+# width the fit must assume is that blur and the pixel's area.
+WIDTH = math.sqrt(1.0 + 1.0 / 12.0)
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return touching_packing(70, (20.0, 26.0), SHAPE, rng=3)
+
+
+def _errors(det, xs, ys, rs, shape=SHAPE):
+    ti, di = match(det, xs, ys, rs)
+    inner = _interior(xs[ti], ys[ti], rs[ti], shape)
+    dx = det[schema.X].to_numpy()[di] - xs[ti]
+    dy = det[schema.Y].to_numpy()[di] - ys[ti]
+    dr = det[schema.R].to_numpy()[di] - rs[ti]
+    return len(ti), dx[inner], dy[inner], dr[inner]
+
+
+def test_noise_free_disk_recovered_from_an_offset_start():
+    x, y, r = 40.3, 37.8, 21.6
+    img = render([x], [y], [r], (80, 84), noise=0.0)
+    start = np.array([[x + 0.6, y - 0.5, r + 0.5]])
+    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=4)
+    assert ok.all()
+    # the model's R is the step of the unblurred disk; a blurred circle's half level lies
+    # w^2 / (2 R) inside it (detect adds that back): 0.025 px here
+    assert math.hypot(out[0, 0] - x, out[0, 1] - y) < 0.01
+    assert abs(out[0, 2] + WIDTH ** 2 / (2 * out[0, 2]) - r) < 0.02
+
+
+def test_touching_rims_add_rather_than_mask():
+    # A row of three disks touching exactly and a fourth 0.5 px off: within 4 px of each
+    # contact a rim's band holds the neighbour's blurred edge, and no pixel of the contact
+    # is left out. The sum model fits all four to the renderer's round-off.
+    xs = np.array([25.0, 25.0 + 20.0 + 18.0, 25.0 + 20.0 + 36.0 + 19.0,
+                   25.0 + 20.0 + 36.0 + 38.0 + 17.5])
+    ys, rs = np.array([40.2, 40.7, 39.9, 40.3]), np.array([20.0, 18.0, 19.0, 17.0])
+    img = render(xs, ys, rs, (80, 180), noise=0.0)
+    start = np.c_[xs + 0.3, ys - 0.3, rs + 0.3]
+    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=4)
+    assert ok.all()
+    assert np.hypot(out[:, 0] - xs, out[:, 1] - ys).max() < 0.02
+    assert np.abs(out[:, 2] + WIDTH ** 2 / (2 * out[:, 2]) - rs).max() < 0.03
+
+
+def test_flat_patch_and_far_start_are_not_used():
+    img = np.full((60, 60), 0.3, np.float32)
+    start = np.array([[30.0, 30.0, 15.0]])
+    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.02)
+    assert not ok.any() and np.array_equal(out, start)
+    out, ok = diskfit.fit_circles(img, np.zeros((0, 3)), width=WIDTH, sigma_n=0.02)
+    assert out.shape == (0, 3) and ok.shape == (0,)
+
+
+@pytest.mark.parametrize("shift", [(3, 0), (-4, 7)])
+def test_integer_shift_equivariance(packing, shift):
+    xs, ys, rs = packing
+    pad = 12
+    big = render(xs + pad, ys + pad, rs, (SHAPE[0] + 2 * pad, SHAPE[1] + 2 * pad), noise=0.1,
+                 rng=5)
+    sx, sy = shift
+    a = big[pad:-pad, pad:-pad]
+    b = big[pad - sy:big.shape[0] - pad - sy, pad - sx:big.shape[1] - pad - sx]
+    inner = _interior(xs, ys, rs, SHAPE, margin=12.0)
+    circ = np.c_[xs, ys, rs][inner] + [0.2, -0.1, 0.1]
+    fa, oka = diskfit.fit_circles(a, circ, width=WIDTH, sigma_n=0.1)
+    fb, okb = diskfit.fit_circles(b, circ + [sx, sy, 0.0], width=WIDTH, sigma_n=0.1)
+    assert oka.all() and okb.all()
+    # same pixels, same model: only float32 round-off in the shifted coordinates differs
+    np.testing.assert_allclose(fb - [sx, sy, 0.0], fa, atol=2e-3)
+
+
+@pytest.mark.parametrize("polarity", ["bright", "dark"])
+def test_pixel_fit_beats_the_ray_fit_at_high_noise(packing, polarity):
+    xs, ys, rs = packing
+    rms = {}
+    for pf in (False, True):
+        e = []
+        for seed in (11, 12):
+            img = render(xs, ys, rs, SHAPE, noise=0.2, rng=seed)
+            if polarity == "dark":
+                img = 1.0 - img
+            n, dx, dy, dr = _errors(detect.disks(img, radius_range=(18, 30), pixel_fit=pf),
+                                    xs, ys, rs)
+            assert n >= 0.98 * len(xs)
+            e.append(dx ** 2 + dy ** 2)
+        rms[pf] = float(np.sqrt(np.mean(np.concatenate(e))))
+    # measured on these draws: ray fit 0.174 px, pixel fit 0.113 px (both polarities); the
+    # bounds leave ~15 % for platform round-off in the ray fit's candidate set
+    assert rms[True] <= 0.75 * rms[False], rms
+    assert rms[True] <= 0.16, rms
+
+
+def test_clipped_background_leaves_no_radius_bias(monkeypatch):
+    # Bright field: back-light 0.9, disks 0.6, 20 % noise, clipped at 1 like a saturated
+    # sensor (~10 % of the pixels). A model of the unclipped mean reads the background low
+    # and pulls every rim outwards-dark; the clipped-mean model does not.
+    xs, ys, rs = touching_packing(70, (20.0, 26.0), SHAPE, rng=8)
+    imgs = [np.clip(render(xs, ys, rs, SHAPE, fg=0.6, bg=0.9, noise=0.2, rng=seed), 0, 1)
+            for seed in range(20, 28)]
+
+    def bias():
+        out = []
+        for img in imgs:
+            n, dx, dy, dr = _errors(detect.disks(img, radius_range=(18, 30), pixel_fit=True),
+                                    xs, ys, rs)
+            # half contrast at 20 % noise: the detector misses ~1 % (1-2 here, border disks)
+            assert n >= len(xs) - 3
+            out.append(dr.mean())
+        return float(np.mean(out))
+
+    with_clip = bias()
+    monkeypatch.setattr(diskfit, "_clip_levels", lambda img: None)
+    without = bias()
+    # measured: -0.024 and -0.105 px, each +-0.011 (standard error over the 8 draws of
+    # ~37 interior disks)
+    assert abs(with_clip) < 0.05, with_clip
+    assert without < with_clip - 0.04, (without, with_clip)
+
+
+def test_auto_runs_only_on_noisy_frames(packing):
+    xs, ys, rs = packing
+    clean = render(xs, ys, rs, SHAPE, noise=0.02, rng=1)
+    noisy = render(xs, ys, rs, SHAPE, noise=0.2, rng=1)
+    kw = dict(radius_range=(18, 30))
+    # noise / contrast: 0.02 / 0.6 = 0.03 (off) and 0.2 / 0.6 = 0.33 (on)
+    assert detect.disks(clean, **kw).equals(detect.disks(clean, pixel_fit=False, **kw))
+    on = detect.disks(noisy, pixel_fit=True, **kw)
+    assert detect.disks(noisy, **kw).equals(on)
+    assert not on.equals(detect.disks(noisy, pixel_fit=False, **kw))
+
+
+def test_pixel_fit_option_checked():
+    with pytest.raises(ValueError, match="pixel_fit"):
+        detect.disks(np.zeros((50, 50), np.float32), radius_range=(5, 8), pixel_fit="yes")
+
+
+@settings(deadline=None, derandomize=True, max_examples=60)
+@given(m=st.floats(-0.5, 1.5), sig=st.floats(0.02, 0.4),
+       lo=st.sampled_from([-np.inf, 0.0, 0.1]), hi=st.sampled_from([np.inf, 1.0, 0.9]))
+def test_clipped_mean_is_the_mean_of_the_clipped_normal(m, sig, lo, hi):
+    # exact by quadrature over the normal density (the closed form's only approximation is
+    # float32 round-off), and the derivative by central differences
+    mm = np.array([m], np.float32)
+    e, dm = diskfit._clipped_mean(mm, (lo, hi), np.float32(sig))
+    z = np.linspace(-9, 9, 20001)
+    pdf = np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+    ref = np.trapezoid(np.clip(m + sig * z, lo, hi) * pdf, z)
+    assert abs(float(e[0]) - ref) < 2e-5 + 1e-5 * abs(ref)
+    h = 1e-3
+    ep, _ = diskfit._clipped_mean(np.array([m + h], np.float64), (lo, hi), sig)
+    em, _ = diskfit._clipped_mean(np.array([m - h], np.float64), (lo, hi), sig)
+    assert abs(float(dm[0]) - float(ep[0] - em[0]) / (2 * h)) < 2e-3
+    # the analytic derivative is P(lo < X < hi)
+    p = ndtr((hi - m) / sig) - ndtr((lo - m) / sig)
+    assert abs(float(dm[0]) - p) < 1e-5
+
+
+def test_clip_levels():
+    img = np.linspace(0, 1, 10_000, dtype=np.float32).reshape(100, 100)
+    assert diskfit._clip_levels(img) is None
+    img[:5] = 1.0
+    assert diskfit._clip_levels(img) == (-np.inf, 1.0)
+    img[-5:] = 0.0
+    assert diskfit._clip_levels(img) == (0.0, 1.0)
