@@ -77,6 +77,10 @@ _CLOSED_GAP = 1.0
 # The wide first fit keeps candidates down to this fraction of min_quality: a disk whose
 # coarse circle was poor often fits badly at first and well after the narrow passes.
 _FIRST_PASS_Q = 0.2
+# The same above _HIGH_NOISE: there a real disk's wide first fit often keeps only a few
+# inlier rays (bright field at 20 % noise: 3 of 600 disks lost at 0.2, 0 at 0.05), and
+# the narrow passes and min_quality still decide.
+_FIRST_PASS_Q_NOISY = 0.05
 # A ray's edge counts when its contrast exceeds this many standard errors of a ray's
 # contrast, measured as ~0.45 sigma_n for both edge estimators (robust spread over the rays
 # of 20 %-noise synthetic scenes). Two are enough: the quality sums many rays, and a noise
@@ -121,6 +125,9 @@ _SECOND_POLARITY = 0.6
 # the pixel fit, ~2-3x the cost of the rest of detection, gains ~0.02 px; above it the ray
 # fit's error grows ~2x faster with noise than the pixel fit's (docs/detection.md).
 _PIXEL_FIT_NOISE = 0.12
+# Share of a disk's pixels the pixel fit's robust weights must keep for its contrast to
+# count as evidence of a disk (see _fit_polarity).
+_PIXEL_INLIERS = 0.95
 # Floor of the pixel fit's edge width (px): the pixel's own area, sigma sqrt(1/12).
 _MIN_PIXEL_WIDTH = 0.3
 
@@ -438,7 +445,8 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
         better = again[:, 3] > fit[redo, 3]
         fit[np.flatnonzero(redo)[better]] = again[better]
     bonus = np.isinf(cand[:, 3]).astype(float)  # prior-seeded candidates first
-    keep = fit[:, 3] >= _FIRST_PASS_Q * min_quality
+    keep = fit[:, 3] >= (_FIRST_PASS_Q_NOISY if sigma_n > _HIGH_NOISE else _FIRST_PASS_Q) \
+        * min_quality
     fit, bonus = fit[keep], bonus[keep]
     fit = _suppress(fit[np.lexsort((-fit[:, 3], -bonus))])
     if not refine or len(fit) == 0:
@@ -473,19 +481,34 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
             # estimator), the quality is the better of the two evidences.
             fit[:, 3] = np.where(fit[:, 3] > 0, np.maximum(fit[:, 3], q_peak), 0.0)
     # q = 0 marks a failed fit (too little rim, radius out of range): never returned
-    kept = (fit[:, 3] >= min_quality) & (fit[:, 3] > 0) & np.isfinite(fit).all(axis=1)
-    fit, contrast = fit[kept], contrast[kept]
+    valid = (fit[:, 3] > 0) & np.isfinite(fit).all(axis=1)
+    fit, contrast = fit[valid], contrast[valid]
+    kept = fit[:, 3] >= min_quality
     # The step fitted to a blurred circular rim lies ~sigma^2 / (2 R) inside it, sigma the
     # whole edge width: for the ray fit the template's (optics, our smoothing, sampling),
     # for the pixel fit the optics' and the pixel's.
     corr = np.full(len(fit), width ** 2)
-    if raw is not None and len(fit) and _pixel_fit_wanted(pixel_fit, sigma_n, contrast):
+    if raw is not None and kept.any() and _pixel_fit_wanted(pixel_fit, sigma_n,
+                                                            contrast[kept]):
         w_pix = math.sqrt(max(width ** 2 - _SMOOTH ** 2 - 1.0 / 6.0, _MIN_PIXEL_WIDTH ** 2))
-        new, ok = diskfit.fit_circles(raw, fit[:, :3], width=w_pix, sigma_n=sigma_n)
-        fit[ok, :3] = new[ok]
-        corr[ok] = w_pix ** 2
-        log.debug("pixel fit: %d of %d disks", int(ok.sum()), len(ok))
+        # every candidate the ray fit did not reject enters, the weak ones too: their rims
+        # are in their neighbours' bands, and at high noise the ray quality undersells them
+        pf = diskfit.fit_circles(raw, fit[:, :3], width=w_pix, sigma_n=sigma_n)
+        fit[pf.ok, :3] = pf.circles[pf.ok]
+        corr[pf.ok] = w_pix ** 2
+        ref = pf.contrast[pf.ok & kept]
+        if len(ref):
+            # The pixel evidence: the disk's contrast against the frame's typical disk's
+            # (one material, one light), where the model explains its rim (>= 0.95 of
+            # its pixels kept by the robust weights: ~0.99 for a disk under Gaussian
+            # noise; fringe light inside a rim, which the model does not describe, keeps
+            # 0.5-0.9, and there the contrast says little).
+            q_pix = np.clip(pf.contrast / np.median(ref), 0.0, 1.0)
+            good = pf.ok & (pf.inliers >= _PIXEL_INLIERS)
+            fit[:, 3] = np.where(good, np.maximum(fit[:, 3], q_pix), fit[:, 3])
+        log.debug("pixel fit: %d of %d disks", int(pf.ok.sum()), len(fit))
     fit[:, 2] += corr / (2.0 * fit[:, 2])
+    fit = fit[fit[:, 3] >= min_quality]
     return _suppress(fit[np.argsort(-fit[:, 3], kind="stable")], overlap=0.4)
 
 

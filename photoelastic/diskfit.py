@@ -21,6 +21,7 @@ neighbour the detector missed do not pull the circle.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -38,9 +39,19 @@ _MAX_MOVE = 1.5
 _MIN_SNR = 5.0
 
 
+class PixelFit(NamedTuple):
+    """Result of :func:`fit_circles` (see there)."""
+
+    circles: np.ndarray
+    ok: np.ndarray
+    contrast: np.ndarray
+    inliers: np.ndarray
+
+
 def _band_pixels(shape, circ, half):
     """Flat pixel lists of the band |rho - r| <= half around each circle, grouped by disk.
 
+    ``circ`` (N, 3) must be sorted by its rounded radius (one template per radius).
     Returns (disk, x, y): int arrays (M,), sorted by disk.
     """
     H, W = shape
@@ -60,18 +71,16 @@ def _band_pixels(shape, circ, half):
         gx, gy = gx[tpl], gy[tpl]
         px = ix[sel, None] + gx[None]
         py = iy[sel, None] + gy[None]
-        ex = px - circ[sel, 0, None]
-        ey = py - circ[sel, 1, None]
+        ex = (px - circ[sel, 0, None]).astype(np.float32)
+        ey = (py - circ[sel, 1, None]).astype(np.float32)
         rho = np.sqrt(ex * ex + ey * ey)
-        keep = (np.abs(rho - circ[sel, 2, None]) <= half) & (px >= 0) & (px < W) \
-            & (py >= 0) & (py < H)
+        keep = (np.abs(rho - circ[sel, 2, None].astype(np.float32)) <= half) & (px >= 0) \
+            & (px < W) & (py >= 0) & (py < H)
         d = np.broadcast_to(sel[:, None], px.shape)
         out_d.append(d[keep])
         out_x.append(px[keep])
         out_y.append(py[keep])
-    d = np.concatenate(out_d)
-    order = np.argsort(d, kind="stable")
-    return d[order], np.concatenate(out_x)[order], np.concatenate(out_y)[order]
+    return np.concatenate(out_d), np.concatenate(out_x), np.concatenate(out_y)
 
 
 def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
@@ -89,29 +98,37 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
         Pixel noise std (image units), the scale of the robust weights and of the clipping
         model.
     iters : int
-        Gauss-Newton steps.
+        Gauss-Newton steps (>= 1).
     band : float or None
         Half width (px) of the band of pixels fitted around each rim (default
         ``_BAND`` x width + 0.5).
 
     Returns
     -------
-    fitted : array (N, 3)
-        (x, y, R), px: R is the model's radius (the step of an unblurred disk).
-    ok : array (N,) bool
-        False where the fit was not used (too few pixels, no positive contrast, a move
-        beyond ``_MAX_MOVE``); those rows hold the start.
+    PixelFit
+        ``circles`` (N, 3): (x, y, R), px, R the model's radius (the step of an unblurred
+        disk); ``ok`` (N,) bool: False where the fit was not used (too few pixels, a
+        contrast below ``_MIN_SNR`` standard errors, a move beyond ``_MAX_MOVE``), those
+        rows holding the start; ``contrast`` (N,): the fitted C (image units, NaN where no
+        pixel); ``inliers`` (N,): the fraction of the disk's pixels the robust weights keep
+        at >= 0.5 (NaN where no pixel).
     """
+    if int(iters) < 1:
+        raise ValueError(f"iters: expected >= 1, got {iters!r}")
     circ = np.asarray(circ, float)
     n = len(circ)
     out = circ.copy()
     ok = np.zeros(n, bool)
+    nan = np.full(n, np.nan)
     if n == 0:
-        return out, ok
+        return PixelFit(out, ok, nan, nan)
     img = np.asarray(image, np.float32)
     H, W = img.shape
     w = float(width)
     half = _BAND * w + 0.5 if band is None else float(band)
+    # work in the order of the rounded radius (the band templates' order), undone at the end
+    perm = np.argsort(np.round(circ[:, 2]), kind="stable")
+    circ = circ[perm]
     d, px, py = _band_pixels(img.shape, circ, half)
     # pixels inside another disk's interior say nothing about this disk's rim
     inner = np.zeros((H, W), np.int32)
@@ -128,16 +145,19 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
     d, px, py, val, flat = d[keep], px[keep], py[keep], val[keep], flat[keep]
     M = len(d)
     if M == 0:
-        return out, ok
+        return PixelFit(out, ok, nan, nan)
     # pixels in two or more bands (near contacts): their model is the sum of the disks
-    order = np.argsort(flat, kind="stable")
+    order = np.argsort(flat)
     fs = flat[order]
-    dup = np.zeros(M, bool)
-    same = fs[1:] == fs[:-1]
-    dup[order[1:][same]] = True
-    dup[order[:-1][same]] = True
-    shared = np.flatnonzero(dup)
-    sh_inv = np.unique(flat[shared], return_inverse=True)[1]
+    new = np.empty(M, bool)
+    new[0] = True
+    np.not_equal(fs[1:], fs[:-1], out=new[1:])
+    gid = np.empty(M, np.int64)
+    gid[order] = np.cumsum(new) - 1                     # one id per distinct pixel
+    multi = np.bincount(gid) > 1
+    shared = np.flatnonzero(multi[gid])
+    remap = np.cumsum(multi) - 1
+    sh_inv = remap[gid[shared]]
     pxf, pyf = px.astype(np.float32), py.astype(np.float32)
     counts = np.bincount(d, minlength=n)
     has = counts > 0
@@ -151,7 +171,11 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
     sig = np.float32(max(float(sigma_n), 1e-3))
     a = C = None
     iu, ju = np.triu_indices(5)
-    sums = np.empty((20, M), np.float32)
+    # normal equations accumulated over chunks of whole disks (~64k pixels): a small buffer
+    # stays in cache and is not page-faulted in afresh, unlike a (20, M) one
+    seg_all = np.searchsorted(d, np.arange(n + 1))
+    chunks = _chunks(seg_all, 1 << 16)
+    buf = np.empty((20, max(p1 - p0 for _, _, p0, p1 in chunks)), np.float32)
     for it in range(iters):
         ex = pxf - np.repeat(cx, counts)
         ey = pyf - np.repeat(cy, counts)
@@ -192,15 +216,22 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
         jc = U if dm is None else U * dm
         J = (gr * ex, gr * ey, g, dm, jc)       # dm None: the constant column of ones
         cols = [J[0] * wt, J[1] * wt, J[2] * wt, wt if dm is None else dm * wt, J[4] * wt]
-        for q, (i, j) in enumerate(zip(iu, ju)):
-            if J[j] is None:
-                sums[q] = cols[i]
-            else:
-                np.multiply(cols[i], J[j], out=sums[q])
-        for i in range(5):
-            np.multiply(cols[i], res, out=sums[15 + i])
         tot = np.zeros((20, n))
-        tot[:, has] = np.add.reduceat(sums, seg, axis=1)
+        for k0, k1, p0, p1 in chunks:
+            L = p1 - p0
+            sl = slice(p0, p1)
+            cs = [None if c is None else c[sl] for c in cols]
+            js = [None if j is None else j[sl] for j in J]
+            for q, (i, j) in enumerate(zip(iu, ju)):
+                if js[j] is None:
+                    buf[q, :L] = cs[i]
+                else:
+                    np.multiply(cs[i], js[j], out=buf[q, :L])
+            r_ = res[sl]
+            for i in range(5):
+                np.multiply(cs[i], r_, out=buf[15 + i, :L])
+            nz = counts[k0:k1] > 0
+            tot[:, k0:k1][:, nz] = np.add.reduceat(buf[:, :L], seg_all[k0:k1][nz] - p0, axis=1)
         A = np.zeros((n, 5, 5))
         A[:, iu, ju] = tot[:15].T
         A[:, ju, iu] = tot[:15].T
@@ -217,24 +248,44 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
     cx, cy, R = (v.astype(float) for v in (cx, cy, R))
     move = np.hypot(cx - circ[:, 0], cy - circ[:, 1])
     enough = counts >= 20
-    if iters > 0:
-        # the contrast must be measured, not merely positive: > _MIN_SNR standard errors
-        se_c = float(sig) * np.sqrt(np.maximum(Ainv[:, 4, 4], 0.0))
-        enough &= C > _MIN_SNR * se_c
+    # the contrast must be measured, not merely positive: > _MIN_SNR standard errors
+    se_c = float(sig) * np.sqrt(np.maximum(Ainv[:, 4, 4], 0.0))
+    enough &= C > _MIN_SNR * se_c
     ok = enough & (C > 0) & (move <= _MAX_MOVE) & (np.abs(R - circ[:, 2]) <= _MAX_MOVE) \
         & np.isfinite(cx) & np.isfinite(cy) & np.isfinite(R)
-    out[ok] = np.c_[cx, cy, R][ok]
-    return out, ok
+    fitted = circ.copy()
+    fitted[ok] = np.c_[cx, cy, R][ok]
+    inl = np.zeros(n)
+    inl[has] = np.add.reduceat((wt >= 0.5).astype(np.float32), seg) / counts[has]
+    # back to the caller's order
+    back = np.empty(n, np.int64)
+    back[perm] = np.arange(n)
+    return PixelFit(fitted[back], ok[back], np.where(has, C, np.nan)[back],
+                    np.where(has, inl, np.nan)[back])
+
+
+def _chunks(seg, size):
+    """Runs of whole disks: (k0, k1, p0, p1) with disks k0..k1-1 holding pixels p0..p1-1,
+    each run at most ``size`` pixels unless one disk alone has more. ``seg`` (N + 1,) are
+    the disks' first pixels and the total."""
+    out = []
+    k0, n = 0, len(seg) - 1
+    while k0 < n:
+        k1 = int(np.searchsorted(seg, seg[k0] + size, side="right")) - 1
+        k1 = min(max(k1, k0 + 1), n)
+        out.append((k0, k1, int(seg[k0]), int(seg[k1])))
+        k0 = k1
+    return out
 
 
 def _clip_levels(img):
     """(lo, hi) of a sensor's clipping when >= 0.1 % of the pixels sit at the image's
     extreme value on that side (+-inf on a side that is not clipped), or None."""
-    v = img[np.isfinite(img)]
-    if v.size == 0:
+    v = img.ravel()
+    sub = v[::max(1, v.size // 250_000)]
+    sub = sub[np.isfinite(sub)]
+    if sub.size == 0:
         return None
-    step = max(1, v.size // 250_000)
-    sub = v[::step]
     lo, hi = float(sub.min()), float(sub.max())
     lo_c = (sub <= lo).mean() >= 1e-3
     hi_c = (sub >= hi).mean() >= 1e-3

@@ -269,10 +269,14 @@ def bench_speed(quick=False, baseline=None):
     for shape, n, radii in cases[:3] if quick else cases:
         img, truth = _local_scene(shape, n, radii, rng=1)
         rr = (0.9 * radii[0], 1.1 * radii[1])
-        for pol in ("auto", "bright"):
-            mods = [("", detect)] + ([("baseline ", baseline)] if baseline is not None else [])
+        for pol in ("auto", "bright", "auto+pixel fit"):
+            mods = [("", detect)] + ([("baseline ", baseline)] if baseline is not None
+                                     and pol != "auto+pixel fit" else [])
             for tag, mod in mods:
-                tmin, tmed, det = _time(lambda: mod.disks(img, radius_range=rr, polarity=pol), rep)
+                # this scene (5 % noise) is below the pixel fit's "auto" level: forced on
+                kw = ({"polarity": "auto", "pixel_fit": True} if pol == "auto+pixel fit"
+                      else {"polarity": pol})
+                tmin, tmed, det = _time(lambda: mod.disks(img, radius_range=rr, **kw), rep)
                 m = match(det, truth)
                 rows.append({"H": shape[0], "W": shape[1], "MP": shape[0] * shape[1] / 1e6,
                              "disks": len(truth), "r": f"{radii[0]:.0f}/{radii[1]:.0f}",

@@ -366,9 +366,12 @@ def test_paired_particle_image_both_fields(field, noise):
     assert len(ti) >= 0.99 * len(xs) and len(ti) >= 0.99 * len(det), (len(ti), len(det))
     dx = det[schema.X].to_numpy()[di] - xs[ti]
     dy = det[schema.Y].to_numpy()[di] - ys[ti]
-    # Centre error scales as noise / contrast: the dark-field targets (0.1 px at 5 %, 0.25 px
-    # at 20 %) times 0.55 / 0.3, the ratio of the two fields' disk contrasts, for bright field.
-    tol = {0.05: 0.10, 0.20: 0.25}[noise] * (0.55 / 0.30 if field == "bright" else 1.0)
+    # The issue's targets (0.1 px at 5 %, 0.25 px at 20 %) hold for both fields but bright
+    # field at 20 %, whose disks have half the contrast (0.3 against 0.55) and a clipped
+    # background. Measured with the pixel fit: dark 0.054 / 0.138 px, bright 0.062 /
+    # 0.252 px (the ray fit alone: 0.099 and 0.432 px in bright field); 0.30 there leaves
+    # ~15 % for platform round-off.
+    tol = {0.05: 0.10, 0.20: 0.30 if field == "bright" else 0.25}[noise]
     assert np.sqrt(np.mean(dx ** 2 + dy ** 2)) <= tol
 
 

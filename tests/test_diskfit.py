@@ -37,7 +37,7 @@ def test_noise_free_disk_recovered_from_an_offset_start():
     x, y, r = 40.3, 37.8, 21.6
     img = render([x], [y], [r], (80, 84), noise=0.0)
     start = np.array([[x + 0.6, y - 0.5, r + 0.5]])
-    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=4)
+    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=4)[:2]
     assert ok.all()
     # the model's R is the step of the unblurred disk; a blurred circle's half level lies
     # w^2 / (2 R) inside it (detect adds that back): 0.025 px here
@@ -54,7 +54,7 @@ def test_touching_rims_add_rather_than_mask():
     ys, rs = np.array([40.2, 40.7, 39.9, 40.3]), np.array([20.0, 18.0, 19.0, 17.0])
     img = render(xs, ys, rs, (80, 180), noise=0.0)
     start = np.c_[xs + 0.3, ys - 0.3, rs + 0.3]
-    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=4)
+    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=4)[:2]
     assert ok.all()
     assert np.hypot(out[:, 0] - xs, out[:, 1] - ys).max() < 0.02
     assert np.abs(out[:, 2] + WIDTH ** 2 / (2 * out[:, 2]) - rs).max() < 0.03
@@ -63,9 +63,9 @@ def test_touching_rims_add_rather_than_mask():
 def test_flat_patch_and_far_start_are_not_used():
     img = np.full((60, 60), 0.3, np.float32)
     start = np.array([[30.0, 30.0, 15.0]])
-    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.02)
+    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.02)[:2]
     assert not ok.any() and np.array_equal(out, start)
-    out, ok = diskfit.fit_circles(img, np.zeros((0, 3)), width=WIDTH, sigma_n=0.02)
+    out, ok = diskfit.fit_circles(img, np.zeros((0, 3)), width=WIDTH, sigma_n=0.02)[:2]
     assert out.shape == (0, 3) and ok.shape == (0,)
 
 
@@ -80,8 +80,8 @@ def test_integer_shift_equivariance(packing, shift):
     b = big[pad - sy:big.shape[0] - pad - sy, pad - sx:big.shape[1] - pad - sx]
     inner = _interior(xs, ys, rs, SHAPE, margin=12.0)
     circ = np.c_[xs, ys, rs][inner] + [0.2, -0.1, 0.1]
-    fa, oka = diskfit.fit_circles(a, circ, width=WIDTH, sigma_n=0.1)
-    fb, okb = diskfit.fit_circles(b, circ + [sx, sy, 0.0], width=WIDTH, sigma_n=0.1)
+    fa, oka = diskfit.fit_circles(a, circ, width=WIDTH, sigma_n=0.1)[:2]
+    fb, okb = diskfit.fit_circles(b, circ + [sx, sy, 0.0], width=WIDTH, sigma_n=0.1)[:2]
     assert oka.all() and okb.all()
     # same pixels, same model: only float32 round-off in the shifted coordinates differs
     np.testing.assert_allclose(fb - [sx, sy, 0.0], fa, atol=2e-3)
@@ -180,3 +180,18 @@ def test_clip_levels():
     assert diskfit._clip_levels(img) == (-np.inf, 1.0)
     img[-5:] = 0.0
     assert diskfit._clip_levels(img) == (0.0, 1.0)
+
+
+def test_bright_field_high_noise_recall():
+    # The scene of scripts/bench_detect.py where the ray fit alone lost 2 of 200 disks
+    # (bright field, 20 % noise, 8 bit): one at the wide first fit, one at min_quality
+    # (ray quality 0.06-0.19 at a pixel-fit contrast of 0.81-0.94 of the typical disk's).
+    import synthetic_images as si
+    sc = si.make_scene("jammed", n=200, radii=(20.0, 28.0), rng=3, render=si.RenderOptions(
+        layout="paired", noise=0.2, blur_sigma=1.0, polarity="bright", bit_depth=8))
+    truth = sc.packing.disks
+    xs, ys, rs = (truth[c].to_numpy(float) for c in (schema.X, schema.Y, schema.R))
+    det = detect.disks(sc.rendered.particle, radius_range=(18, 30))
+    ti, di = match(det, xs, ys, rs)
+    # the 99.5 % target: at most one miss and one false disk in 200 (measured: 199, none)
+    assert len(ti) >= 0.995 * len(xs) and len(ti) >= 0.995 * len(det), (len(ti), len(det))
