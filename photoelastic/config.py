@@ -86,8 +86,8 @@ class DetectOptions:
     pixel_fit: Literal["auto", "on", "off"] = opt(
         "auto", "last refinement: a blurred-disk model fitted to every rim pixel (touching "
         "rims added, clipping modelled); auto = when the noise is >= 0.12 of the rim "
-        "contrast, where it halves the centre error at 20 % noise for ~1-1.5x the "
-        "detection time (docs/detection.md)")
+        "contrast (20 % noise: centre error 0.22 -> 0.15 px, ~2x the detection time; "
+        "docs/detection.md)")
 
 
 @dataclass

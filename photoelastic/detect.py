@@ -228,11 +228,13 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
     pixel_fit : {"auto", True, False}
         Last refinement: a least-squares fit of a blurred-disk intensity model to every
         pixel of a band around each rim (touching disks' rims added, sensor clipping
-        modelled; :mod:`photoelastic.diskfit`). On jammed scenes at 20 % noise it cuts the
-        centre RMS from 0.22 to 0.15 px (half-contrast bright field: 0.47 to ~0.27 px) and
-        removes the -0.09 px radius bias of clipped frames; it costs ~1-1.5x the rest of
-        detection. "auto" runs it when the pixel noise is >= 0.12 of the median rim
-        contrast, where it pays (docs/detection.md). Needs ``refine``.
+        modelled; :mod:`photoelastic.diskfit`), whose contrast also counts as evidence for
+        disks the ray fit found weak. On jammed scenes (r 20/28 px) at 20 % noise it cuts
+        the centre RMS from 0.22 to 0.15 px (half-contrast bright field: 0.47 to 0.29 px,
+        recall 0.990 to 0.995) and the radius bias from -0.09 to -0.02 px; it about
+        doubles the detection time (4 MP, 520 disks: 0.24 -> 0.48 s). "auto" runs it when
+        the pixel noise is >= 0.12 of the median rim contrast (docs/detection.md).
+        Needs ``refine``.
     rng : None, int or numpy.random.Generator
         Accepted for API uniformity; detection is deterministic and does not use it.
 
