@@ -142,6 +142,9 @@ def main(argv=None) -> int:
                          "(default: straight rays as far from the prediction as possible)")
     ap.add_argument("--force-fit", action="store_true",
                     help="validate contacts with the force fit too (contacts.force_fit)")
+    ap.add_argument("--min-force", type=float, default=None,
+                    help="plant with this floor on every contact's normal force (units of "
+                         "the chain force; plant_chains' min_force)")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     import cv2
@@ -150,7 +153,9 @@ def main(argv=None) -> int:
           f"{platform.python_version()}, numpy {np.__version__}")
     with tempfile.TemporaryDirectory() as tmp:
         rows = [run_scene(s, n=a.n, rotate=rot, work=Path(tmp), overlap=a.overlap,
-                          straight=not a.turned, force_fit=a.force_fit)
+                          straight=not a.turned, force_fit=a.force_fit,
+                          scene_kw=None if a.min_force is None
+                          else {"min_force": a.min_force})
                 for rot in (0.0, a.rotate)
                 for s in range(a.first_seed, a.first_seed + a.seeds)]
     print("| rotate | seed | grains per planted chain | Jaccard (chains >= 3 grains) | F1 w=0.5 "

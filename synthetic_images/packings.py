@@ -1087,10 +1087,65 @@ def contact_geometry(packing: Packing):
 CHAIN_FORCE = 0.15
 
 
+# plant_chains' min_force: rounds of the active set (each pins the normal forces still
+# below the floor), and the weight of the balance equations against the force changes in
+# the fallback bounded least squares (at 1e6 the final projection still moved some
+# normal forces 4e-6 below the floor on the planted scenes, at 1e8 none).
+_FLOOR_ROUNDS = 30
+_FLOOR_PENALTY = 1e8
+
+
+def _balanced(bmat, f0, winv, rhs_ext):
+    """f closest to f0 in the norm weighted by 1 / winv^2 with bmat f + rhs_ext = 0."""
+    f = f0
+    for _ in range(2):          # the second pass removes lsqr's leftover residual
+        resid = bmat @ f + rhs_ext
+        f = f - winv * _lsqr(bmat @ scipy.sparse.diags(winv), resid)
+    return f
+
+
+def _floored(bmat, f0, winv, rhs_ext, nc, floor):
+    """A balanced f near f0 (weighted) with every normal force (the first nc) >= floor.
+
+    First an active set: normal forces the balance leaves below the floor are pinned at it
+    (their columns dropped from the correction) and the rest re-balanced, until none is
+    below (fast; exact balance whenever the pinned set leaves it solvable). If it does
+    not, a bounded least squares (scipy's BVLS) of the weighted change plus the balance
+    equations at weight _FLOOR_PENALTY, then the smallest change that makes the balance
+    exact. Where even that cannot hold the floor the balance wins (info["min_fn"]).
+    """
+    f = _balanced(bmat, f0, winv, rhs_ext)
+    pinned = np.zeros(nc, bool)
+    for _ in range(_FLOOR_ROUNDS):
+        low = f[:nc] < floor * (1.0 - 1e-9)
+        if not (low & ~pinned).any():
+            break
+        pinned |= low
+        fp = f0.copy()
+        fp[:nc][pinned] = floor
+        wp = winv.copy()
+        wp[:nc][pinned] = 0.0
+        f = _balanced(bmat, fp, wp, rhs_ext)
+    resid = np.abs(bmat @ f + rhs_ext).max()
+    scale = max(float(np.abs(rhs_ext).max()), float(np.abs(f0).max()), 1e-300)
+    if resid <= 1e-9 * scale and (f[:nc] >= floor * (1.0 - 1e-6)).all():
+        return f
+    from scipy.optimize import lsq_linear
+    b = bmat.toarray() if scipy.sparse.issparse(bmat) else np.asarray(bmat)
+    m = len(f0)
+    rho = _FLOOR_PENALTY / (float(np.abs(b).max()) or 1.0)
+    a = np.vstack([np.diag(1.0 / winv), rho * b])
+    rhs = np.concatenate([f0 / winv, -rho * rhs_ext])
+    lo = np.full(m, -np.inf)
+    lo[:nc] = floor
+    sol = lsq_linear(a, rhs, bounds=(lo, np.full(m, np.inf)), method="bvls")
+    return _balanced(bmat, sol.x, winv, rhs_ext)
+
+
 def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
                  background: float = 0.05, width: float | None = None, rng=None,
                  chain_weight: float = 100.0, max_turn: float = 45.0,
-                 link_forces: bool = True) -> Packing:
+                 link_forces: bool = True, min_force: float | None = None) -> Packing:
     """Plant force chains along curves: strong forces on a contact path that follows each.
 
     Parameters
@@ -1120,6 +1175,11 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
     link_forces : chain contacts start with ``chain_force`` along the link (a normal force
         between the two centres; default). False: along the curve's local direction (the
         earlier behaviour; tangential components up to chain_force sin(max_turn)).
+    min_force : a floor on every contact's normal force after balancing, in units of the
+        mean chain force (None: no floor, the least squares' result; see ``_floored``):
+        every contact of the network then carries a compressive force, as a contact a
+        detector is to see must. Where the geometry makes the floor infeasible the balance
+        wins (``info["min_fn"]``, in the same units, says by how much).
 
     Returns
     -------
@@ -1273,10 +1333,9 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
     f0 = np.concatenate([fn0, ft0])
     winv = 1.0 / np.sqrt(np.concatenate([w_n, w_t]))
     rhs_ext = np.concatenate([fext[:, 0], fext[:, 1], text])
-    f = f0
-    for _ in range(2):          # the second pass removes lsqr's leftover residual
-        resid = bmat @ f + rhs_ext
-        f = f - winv * _lsqr(bmat @ scipy.sparse.diags(winv), resid)
+    f = _balanced(bmat, f0, winv, rhs_ext)
+    if min_force is not None and nc:
+        f = _floored(bmat, f0, winv, rhs_ext, nc, float(min_force) * f_scale)
     fn, ft = f[:nc], f[nc:]
     force = fn[:, None] * nvec + ft[:, None] * tvec
     out_c = c.copy()
@@ -1292,6 +1351,7 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
         out_l = out_l.astype({schema.LOAD: np.int64, schema.DISK: np.int64})
     info = {"chain_members": members_out,
             "frac_tensile": float(np.mean(fn < 0)) if nc else 0.0,
+            "min_fn": float(fn.min() / f_scale) if nc else 0.0,
             "frac_sliding": float(np.mean(np.abs(ft) > 0.5 * np.maximum(fn, 0))) if nc else 0.0}
     out = Packing(disks=out_d, contacts=out_c, walls=list(packing.walls), box=packing.box,
                   loads=out_l, info=info)

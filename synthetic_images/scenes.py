@@ -119,6 +119,13 @@ def rotated(curve: np.ndarray, deg: float) -> np.ndarray:
 #: background force of chains planted on characteristics, fraction of the chain force
 #: (scripts/bench_planted.py: all but 0-4 of ~245 contacts validated at 0.2, ~half at 0.05)
 PLANTED_BACKGROUND = 0.2
+# Floor of every contact's normal force on scenes planted along the characteristics, in
+# units of the chain force (0.015 N at the default chain force, 1.5 fringe-px at the
+# renderer's defaults): without it the least-squares balance left 9-13 of ~245 contacts
+# below 0.01 N and 2-5 % pulling (seeds 11, 24, 27), the pipeline could not validate 1-3
+# of them, and it traced through another network than the prediction's (docs/
+# photo_and_chains.md).
+PLANTED_MIN_FORCE = 0.1
 #: fixed-point iterations (plant, trace from the planted load) of _planted_on_characteristics
 LOAD_ITERATIONS = 4
 #: degrees: the planted load's direction has converged
@@ -163,8 +170,9 @@ def _planted_on_characteristics(packing: pk.Packing, rotate_deg: float, g, pkw: 
     """
     # a background a detector can see: at plant_chains' default 0.05 of the chain force
     # (0.004-0.011 N) half the contacts stay below the validation threshold, the pipeline
-    # traces through another network, and its prediction is not the scene's
-    pkw = {"background": PLANTED_BACKGROUND, **pkw}
+    # traces through another network, and its prediction is not the scene's; and a floor,
+    # so the balance leaves no contact of that network near zero or pulling
+    pkw = {"background": PLANTED_BACKGROUND, "min_force": PLANTED_MIN_FORCE, **pkw}
     d = packing.disks
     # the geometric contact network (every touching or overlapping pair, what a detector
     # sees): the jammed packing's own list omits pairs its load opened at fixed positions
@@ -279,8 +287,8 @@ def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), load
         jkw = {k: kw.pop(k) for k in ("fractions", "polydispersity", "aspect", "pressure",
                                       "overlap", "friction", "mu", "margin") if k in kw}
         curves = kw.pop("curves", None)
-        pkw = {k: kw.pop(k) for k in ("chain_force", "background", "width", "max_turn")
-               if k in kw}
+        pkw = {k: kw.pop(k) for k in ("chain_force", "background", "width", "max_turn",
+                                      "min_force") if k in kw}
         angle = kw.pop("angle_deg", 30.0)
         rotate = float(kw.pop("rotate_deg", 0.0))
         field = kw.pop("field", "grain")
@@ -306,7 +314,8 @@ def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), load
             params.update({"curves_from": "characteristics", "rotate_deg": rotate,
                            "field": field, "straight": straight,
                            "curves": [c.tolist() for c in curves],
-                           **{"background": PLANTED_BACKGROUND, **pkw}})
+                           **{"background": PLANTED_BACKGROUND,
+                              "min_force": PLANTED_MIN_FORCE, **pkw}})
         elif kind == "planted":
             if curves is None:
                 curves = default_curves(packing, angle_deg=angle)

@@ -182,6 +182,27 @@ def _ray(x0, y0, angle_deg, length):
     return np.column_stack([x0 + t * np.sin(a), y0 + t * np.cos(a)])
 
 
+@pytest.mark.parametrize("seed", [5, 11])
+def test_planted_force_floor_holds_and_keeps_the_balance(seed):
+    # straight +-30 deg rays: on seed 11 pinning alone cannot balance them and the bounded
+    # least squares fallback runs, on seed 5 the pins suffice
+    pl = pk.jammed(60, rng=seed, loads=[{"disk": "top-centre", "fx": 0.0, "fy": 1.0}])
+    k = int(pl.loads[schema.DISK].iloc[0])
+    p0 = pk.jammed(60, rng=seed)
+    x0, y0 = p0.disks.at[k, schema.X], p0.disks.at[k, schema.Y] - p0.disks.at[k, schema.R]
+    length = p0.box[3] - y0
+    curves = [_ray(x0, y0, -30, length), _ray(x0, y0, 30, length)]
+    free = pk.plant_chains(p0, curves, chain_force=1.0, background=0.2, rng=0)
+    held = pk.plant_chains(p0, curves, chain_force=1.0, background=0.2, rng=0, min_force=0.1)
+    # the least squares alone leaves contacts near zero or pulling: the floor is needed
+    assert free.info["min_fn"] < 0.1
+    assert held.info["min_fn"] >= 0.1 * (1 - 1e-6) and held.info["frac_tensile"] == 0.0
+    fb = held.force_balance()
+    assert fb["rel_force"].max() < pk.BALANCE_TOL and fb["rel_torque"].max() < pk.BALANCE_TOL
+    # the chains are the same and still carry about the chain force
+    assert held.info["chain_members"] == free.info["chain_members"]
+
+
 @pytest.mark.parametrize("base", ["jammed", "triangular"])
 def test_planted_chains_mark_the_right_disks(base):
     if base == "jammed":
