@@ -81,6 +81,7 @@ _FIRST_PASS_Q = 0.2
 # inlier rays (bright field at 20 % noise: 3 of 600 disks lost at 0.2, 0 at 0.05), and
 # the narrow passes and min_quality still decide.
 _FIRST_PASS_Q_NOISY = 0.05
+# (only where the pixel fit may run: its evidence, not the ray quality, keeps those disks)
 # A ray's edge counts when its contrast exceeds this many standard errors of a ray's
 # contrast, measured as ~0.45 sigma_n for both edge estimators (robust spread over the rays
 # of 20 %-noise synthetic scenes). Two are enough: the quality sums many rays, and a noise
@@ -126,8 +127,11 @@ _SECOND_POLARITY = 0.6
 # fit's error grows ~2x faster with noise than the pixel fit's (docs/detection.md).
 _PIXEL_FIT_NOISE = 0.12
 # Share of a disk's pixels the pixel fit's robust weights must keep for its contrast to
-# count as evidence of a disk (see _fit_polarity).
+# count as evidence of a disk, and the share of the frame's median disk contrast it must
+# reach (see _fit_polarity; the weak real disks of the bright-field 20 % noise scenes
+# measure 0.81-0.97 of it).
 _PIXEL_INLIERS = 0.95
+_PIXEL_EVIDENCE = 0.5
 # Floor of the pixel fit's edge width (px): the pixel's own area, sigma sqrt(1/12).
 _MIN_PIXEL_WIDTH = 0.3
 
@@ -203,7 +207,8 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         Sub-pixel edge refinement. False returns the coarse centres (~f/3 px accurate,
         f = rmin / 7) with the quality of the first wide fit.
     min_quality : float in [0, 1]
-        Disks whose edge quality is below this are dropped.
+        Disks whose edge quality is below this are dropped, unless the pixel fit (below)
+        finds them (they keep their edge quality).
     max_disks : int or None
         Keep at most this many (the best by quality).
     roi : (x0, y0, x1, y1) or None
@@ -228,12 +233,14 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
     pixel_fit : {"auto", True, False}
         Last refinement: a least-squares fit of a blurred-disk intensity model to every
         pixel of a band around each rim (touching disks' rims added, sensor clipping
-        modelled; :mod:`photoelastic.diskfit`), whose contrast also counts as evidence for
-        disks the ray fit found weak. On jammed scenes (r 20/28 px) at 20 % noise it cuts
+        modelled; :mod:`photoelastic.diskfit`), whose contrast also keeps disks the ray
+        fit found weak (>= half the frame's median disk contrast, on a rim the model
+        explains). On jammed scenes (r 20/28 px) at 20 % noise it cuts
         the centre RMS from 0.22 to 0.15 px (half-contrast bright field: 0.47 to 0.29 px,
         recall 0.990 to 0.995) and the radius bias from -0.09 to -0.02 px; it about
         doubles the detection time (4 MP, 520 disks: 0.24 -> 0.48 s). "auto" runs it when
-        the pixel noise is >= 0.12 of the median rim contrast (docs/detection.md).
+        the pixel noise is >= 0.12 of the median rim contrast, and not on a ``downscale``
+        d frame (True there runs it without the clipping model) (docs/detection.md).
         Needs ``refine``.
     rng : None, int or numpy.random.Generator
         Accepted for API uniformity; detection is deterministic and does not use it.
@@ -295,7 +302,10 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         pri = pri[np.isfinite(pri).all(axis=1) & (pri[:, 2] > 0)]
 
     res = _detect(a, srmin, srmax, polarity=polarity, refine=refine,
-                  min_quality=float(min_quality), prior=pri, blur=blur, pixel_fit=pixel_fit)
+                  min_quality=float(min_quality), prior=pri, blur=blur,
+                  # a shrunk frame is detected for throughput: "auto" leaves the fit out
+                  pixel_fit=False if (downscale < 1.0 and pixel_fit == "auto") else pixel_fit,
+                  downscaled=downscale < 1.0)
     if res is None or len(res) == 0:
         return empty_disks()
     x, y, r, q = res.T
@@ -369,7 +379,7 @@ def _noise_sigma(a):
 
 
 def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0,
-            pixel_fit="auto"):
+            pixel_fit="auto", downscaled=False):
     f = max(1.0, rmin / _COARSE_R)
     sigma_n = _noise_sigma(a)
     sm = cv2.GaussianBlur(a, (0, 0), _SMOOTH)
@@ -403,7 +413,8 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0,
             cand = np.r_[np.c_[prior, np.full(len(prior), np.inf)], cand]
         fit = _fit_polarity(b, cand, rmin, rmax, w1=w1, sigma_n=sigma_n, refine=refine,
                             min_quality=min_quality, blur=blur,
-                            raw=a if pol == "bright" else 1.0 - a, pixel_fit=pixel_fit)
+                            raw=a if pol == "bright" else 1.0 - a, pixel_fit=pixel_fit,
+                            downscaled=downscaled)
         if rank > 0:
             # The second sign must earn its place: a disk of the minority polarity cut by
             # the border is more often a background hole between disks than a disk.
@@ -427,7 +438,7 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0,
 
 
 def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur=1.0,
-                  raw=None, pixel_fit="auto"):
+                  raw=None, pixel_fit="auto", downscaled=False):
     """Wide first fit, suppression, narrow contact-masked fits, then (``pixel_fit``) the
     pixel-level fit of :mod:`photoelastic.diskfit` on ``raw`` (b unsmoothed); rows
     (x, y, r, quality)."""
@@ -447,8 +458,8 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
         better = again[:, 3] > fit[redo, 3]
         fit[np.flatnonzero(redo)[better]] = again[better]
     bonus = np.isinf(cand[:, 3]).astype(float)  # prior-seeded candidates first
-    keep = fit[:, 3] >= (_FIRST_PASS_Q_NOISY if sigma_n > _HIGH_NOISE else _FIRST_PASS_Q) \
-        * min_quality
+    noisy = sigma_n > _HIGH_NOISE and pixel_fit is not False and raw is not None
+    keep = fit[:, 3] >= (_FIRST_PASS_Q_NOISY if noisy else _FIRST_PASS_Q) * min_quality
     fit, bonus = fit[keep], bonus[keep]
     fit = _suppress(fit[np.lexsort((-fit[:, 3], -bonus))])
     if not refine or len(fit) == 0:
@@ -486,6 +497,7 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
     valid = (fit[:, 3] > 0) & np.isfinite(fit).all(axis=1)
     fit, contrast = fit[valid], contrast[valid]
     kept = fit[:, 3] >= min_quality
+    keep = kept.copy()
     # The step fitted to a blurred circular rim lies ~sigma^2 / (2 R) inside it, sigma the
     # whole edge width: for the ray fit the template's (optics, our smoothing, sampling),
     # for the pixel fit the optics' and the pixel's.
@@ -495,22 +507,24 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
         w_pix = math.sqrt(max(width ** 2 - _SMOOTH ** 2 - 1.0 / 6.0, _MIN_PIXEL_WIDTH ** 2))
         # every candidate the ray fit did not reject enters, the weak ones too: their rims
         # are in their neighbours' bands, and at high noise the ray quality undersells them
-        pf = diskfit.fit_circles(raw, fit[:, :3], width=w_pix, sigma_n=sigma_n)
+        pf = diskfit.fit_circles(raw, fit[:, :3], width=w_pix, sigma_n=sigma_n,
+                                 clip=not downscaled)
         fit[pf.ok, :3] = pf.circles[pf.ok]
         corr[pf.ok] = w_pix ** 2
         ref = pf.contrast[pf.ok & kept]
         if len(ref):
-            # The pixel evidence: the disk's contrast against the frame's typical disk's
-            # (one material, one light), where the model explains its rim (>= 0.95 of
-            # its pixels kept by the robust weights: ~0.99 for a disk under Gaussian
-            # noise; fringe light inside a rim, which the model does not describe, keeps
-            # 0.5-0.9, and there the contrast says little).
-            q_pix = np.clip(pf.contrast / np.median(ref), 0.0, 1.0)
-            good = pf.ok & (pf.inliers >= _PIXEL_INLIERS)
-            fit[:, 3] = np.where(good, np.maximum(fit[:, 3], q_pix), fit[:, 3])
+            # The pixel evidence keeps a disk the ray fit found weak (its quality stays the
+            # ray fit's): its contrast against the frame's typical disk's (one material,
+            # one light), where the model explains its rim (>= 0.95 of its pixels kept by
+            # the robust weights: ~0.99 for a disk under Gaussian noise; fringe light
+            # inside a rim, which the model does not describe, keeps 0.5-0.9, and there
+            # the contrast says little).
+            evidence = pf.ok & (pf.inliers >= _PIXEL_INLIERS) \
+                & (pf.contrast >= _PIXEL_EVIDENCE * np.median(ref))
+            keep |= evidence
         log.debug("pixel fit: %d of %d disks", int(pf.ok.sum()), len(fit))
     fit[:, 2] += corr / (2.0 * fit[:, 2])
-    fit = fit[fit[:, 3] >= min_quality]
+    fit = fit[keep]
     return _suppress(fit[np.argsort(-fit[:, 3], kind="stable")], overlap=0.4)
 
 

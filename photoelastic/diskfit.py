@@ -11,8 +11,9 @@ least-squares fit per disk of
 (``Phi`` the normal CDF, ``w`` the edge width: optical blur and the pixel's area; j runs
 over the other disks whose bands hold p, at their current circles, so the blurred rims of
 touching disks add as the optics add them), in the five unknowns (cx, cy, R, a, C) of each
-disk: the maximum-likelihood estimate under white Gaussian noise, solved by a few
-Jacobi-style Gauss-Newton steps from the ray fit's circles. Where the sensor clips, the model
+disk: a least-squares estimate (the maximum-likelihood one under white Gaussian noise,
+but for the robust weights), solved by a few Jacobi-style Gauss-Newton steps from the ray
+fit's circles. Where the sensor clips, the model
 is the clipped mean E[clip(I + noise)]. Pixels inside another disk's interior are left out,
 and residuals are Tukey-weighted against the frame's noise level, so fringes, text or a
 neighbour the detector missed do not pull the circle.
@@ -37,6 +38,8 @@ _TUKEY = 4.685
 _MAX_MOVE = 1.5
 # A disk's fitted contrast must exceed this many of its standard errors to be used.
 _MIN_SNR = 5.0
+# Largest last Gauss-Newton step (px, centre or radius) of a fit that is used.
+_SETTLED = 0.1
 
 
 class PixelFit(NamedTuple):
@@ -83,7 +86,7 @@ def _band_pixels(shape, circ, half):
     return np.concatenate(out_d), np.concatenate(out_x), np.concatenate(out_y)
 
 
-def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
+def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
     """Refine circles by a least-squares blurred-disk fit on the pixels of their rims.
 
     Parameters
@@ -102,14 +105,20 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
     band : float or None
         Half width (px) of the band of pixels fitted around each rim (default
         ``_BAND`` x width + 0.5).
+    clip : bool
+        Model the sensor's clipping where the image has it (see ``_clip_levels``). Off for
+        an image whose pixels are averages (a shrunk frame): their mean is the clipped mean
+        of the original pixels, whose noise is not ``sigma_n``.
 
     Returns
     -------
     PixelFit
-        ``circles`` (N, 3): (x, y, R), px, R the model's radius (the step of an unblurred
-        disk); ``ok`` (N,) bool: False where the fit was not used (too few pixels, a
-        contrast below ``_MIN_SNR`` standard errors, a move beyond ``_MAX_MOVE``), those
-        rows holding the start; ``contrast`` (N,): the fitted C (image units, NaN where no
+        ``circles`` (N, 3): (x, y, R), px, R the radius where the model crosses half its
+        contrast (the blurred step's middle; a blurred disk's half-level contour lies
+        ~w^2 / 2R inside its rim, which :func:`photoelastic.detect.disks` adds back);
+        ``ok`` (N,) bool: False where the fit was not used (too few pixels, a contrast
+        below ``_MIN_SNR`` standard errors, a last step above ``_SETTLED``, a move beyond
+        ``_MAX_MOVE``), those rows holding the start; ``contrast`` (N,): the fitted C (image units, NaN where no
         pixel); ``inliers`` (N,): the fraction of the disk's pixels the robust weights keep
         at >= 0.5 (NaN where no pixel).
     """
@@ -167,7 +176,7 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
     wt = np.ones(M, np.float32)
     inv_w = np.float32(1.0 / w)
     kg = np.float32(1.0 / (w * math.sqrt(2 * math.pi)))
-    clip = _clip_levels(img)
+    clip = _clip_levels(img) if clip else None
     sig = np.float32(max(float(sigma_n), 1e-3))
     a = C = None
     iu, ju = np.triu_indices(5)
@@ -191,7 +200,8 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
             U[shared] = np.minimum(Ssh, 1.0)
             free = np.ones(M, np.float32)
             free[shared] = Ssh < 1.0
-        if a is None:
+        first = a is None
+        if first:
             a, C = _linear_ac(U, val, wt, seg, has, n)  # the linear unknowns at the start
         Cd = np.repeat(C.astype(np.float32), counts)
         m = np.repeat(a.astype(np.float32), counts) + Cd * U
@@ -201,6 +211,14 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
             # side's level is biased by up to ~0.4 sigma and the rim moves towards it
             m, dm = _clipped_mean(m, clip, sig)
         res = val - m
+        if first:
+            # The weights' scale: the noise, or the spread of the residuals at the start
+            # when larger. On clean real frames (JPEG: noise ~0) the model's own mismatch
+            # (rim profile, fringe light) sets it; scaled to the noise alone the weights
+            # would reject the rim and leave the circle where it started.
+            spread = np.float32(1.4826 * np.median(np.abs(res)))
+            scale = np.float32(max(float(scale), float(spread) * _TUKEY))
+            sig_se = max(float(sig), float(spread))
         z = res / scale
         z *= z
         wt = np.maximum(1.0 - z, 0.0)
@@ -245,12 +263,18 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None):
         R += step[:, 2].astype(np.float32)
         a = a + step[:, 3]
         C = C + step[:, 4]
+    last = np.maximum(np.hypot(step[:, 0], step[:, 1]), np.abs(step[:, 2]))
     cx, cy, R = (v.astype(float) for v in (cx, cy, R))
     move = np.hypot(cx - circ[:, 0], cy - circ[:, 1])
     enough = counts >= 20
     # the contrast must be measured, not merely positive: > _MIN_SNR standard errors
-    se_c = float(sig) * np.sqrt(np.maximum(Ainv[:, 4, 4], 0.0))
+    se_c = sig_se * np.sqrt(np.maximum(Ainv[:, 4, 4], 0.0))
     enough &= C > _MIN_SNR * se_c
+    # and the fit must have settled: a last step above _SETTLED px and above twice the
+    # centre's standard error means the steps were still walking (a start too far for the
+    # iterations given, or a rim the model misfits); within the error it is noise
+    se_xy = sig_se * np.sqrt(np.maximum(Ainv[:, 0, 0] + Ainv[:, 1, 1], 0.0))
+    enough &= last <= np.maximum(_SETTLED, 2.0 * se_xy)
     ok = enough & (C > 0) & (move <= _MAX_MOVE) & (np.abs(R - circ[:, 2]) <= _MAX_MOVE) \
         & np.isfinite(cx) & np.isfinite(cy) & np.isfinite(R)
     fitted = circ.copy()

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
 from photoelastic import detect, diskfit, schema
@@ -45,6 +46,24 @@ def test_noise_free_disk_recovered_from_an_offset_start():
     assert abs(out[0, 2] + WIDTH ** 2 / (2 * out[0, 2]) - r) < 0.02
 
 
+def render_sum(xs, ys, rs, shape, *, fg=0.65, bg=0.05, blur=1.0):
+    """Noise-free render like test_detect.render, but touching disks' coverages add (the
+    optics blur the sum; test_detect.render keeps the larger, which at an exact touch
+    darkens the pixels the two disks share)."""
+    cov = np.zeros(shape, np.float64)
+    o = (np.arange(4) + 0.5) / 4 - 0.5
+    H, W = shape
+    for x, y, r in zip(xs, ys, rs):
+        x0, x1 = max(0, int(x - r - 2)), min(W, int(x + r + 3))
+        y0, y1 = max(0, int(y - r - 2)), min(H, int(y + r + 3))
+        yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float64)
+        cov[y0:y1, x0:x1] += sum(((xx + ox - x) ** 2 + (yy + oy - y) ** 2 <= r * r)
+                                 for oy in o for ox in o) / 16
+    img = (bg + (fg - bg) * np.minimum(cov, 1.0)).astype(np.float32)
+    import cv2
+    return cv2.GaussianBlur(img, (0, 0), blur)
+
+
 def test_touching_rims_add_rather_than_mask():
     # A row of three disks touching exactly and a fourth 0.5 px off: within 4 px of each
     # contact a rim's band holds the neighbour's blurred edge, and no pixel of the contact
@@ -52,12 +71,30 @@ def test_touching_rims_add_rather_than_mask():
     xs = np.array([25.0, 25.0 + 20.0 + 18.0, 25.0 + 20.0 + 36.0 + 19.0,
                    25.0 + 20.0 + 36.0 + 38.0 + 17.5])
     ys, rs = np.array([40.2, 40.7, 39.9, 40.3]), np.array([20.0, 18.0, 19.0, 17.0])
-    img = render(xs, ys, rs, (80, 180), noise=0.0)
+    img = render_sum(xs, ys, rs, (80, 180))
     start = np.c_[xs + 0.3, ys - 0.3, rs + 0.3]
     out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=4)[:2]
     assert ok.all()
     assert np.hypot(out[:, 0] - xs, out[:, 1] - ys).max() < 0.02
     assert np.abs(out[:, 2] + WIDTH ** 2 / (2 * out[:, 2]) - rs).max() < 0.03
+
+
+def test_clean_frame_start_is_not_stuck():
+    # Noise ~0 (a JPEG frame's estimate): weights scaled to the noise alone would reject
+    # the rim of a circle that starts 0.8 px off and leave it there, reported as fitted.
+    # The weights' scale follows the residuals' spread instead: the fit either settles on
+    # the disk or says it did not.
+    x, y, r = 40.3, 37.8, 21.6
+    img = render([x], [y], [r], (80, 84), noise=0.0)
+    for off in ([0.6, -0.5, 0.5], [1.2, 0.0, -0.8]):
+        out, ok = diskfit.fit_circles(img, np.array([[x, y, r]]) + off, width=WIDTH,
+                                      sigma_n=0.0)[:2]
+        err = math.hypot(out[0, 0] - x, out[0, 1] - y)
+        assert (ok[0] and err < 0.05) or (not ok[0] and np.allclose(out[0], [x, y, r] + np.
+                                                                     array(off))), (ok, err)
+    out, ok = diskfit.fit_circles(img, np.array([[x + 0.6, y - 0.5, r + 0.5]]), width=WIDTH,
+                                  sigma_n=0.0)[:2]
+    assert ok[0]      # 0.8 px is within the two default steps' reach
 
 
 def test_flat_patch_and_far_start_are_not_used():
@@ -195,3 +232,57 @@ def test_bright_field_high_noise_recall():
     ti, di = match(det, xs, ys, rs)
     # the 99.5 % target: at most one miss and one false disk in 200 (measured: 199, none)
     assert len(ti) >= 0.995 * len(xs) and len(ti) >= 0.995 * len(det), (len(ti), len(det))
+
+
+def test_overlapping_disks():
+    # Pressed disks overlapping by 2 px: in the lens the sum of coverages passes 1 and the
+    # image saturates at one disk's level, so there the model must not move with either
+    # disk (the Jacobian's `free` factor). The two default steps from 0.36 px off land
+    # within 0.02 px.
+    xs, ys, rs = np.array([30.0, 30.0 + 20.0 + 18.0 - 2.0]), np.array([40.2, 40.6]), \
+        np.array([20.0, 18.0])
+    img = render_sum(xs, ys, rs, (80, 100))
+    start = np.c_[xs + 0.3, ys - 0.2, rs + 0.2]
+    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01)[:2]
+    assert ok.all()
+    assert np.hypot(out[:, 0] - xs, out[:, 1] - ys).max() < 0.02
+
+
+def test_quality_stays_the_edge_quality(packing):
+    # the pixel fit moves circles and may keep weak disks, but a disk's quality is still
+    # its ray-fit edge quality (schema: 1 = a perfect circle edge), with or without it
+    xs, ys, rs = packing
+    img = render(xs, ys, rs, SHAPE, noise=0.2, rng=3)
+    on = detect.disks(img, radius_range=(18, 30), pixel_fit=True)
+    off = detect.disks(img, radius_range=(18, 30), pixel_fit=False)
+    d, j = cKDTree(off[[schema.X, schema.Y]].to_numpy()).query(
+        on[[schema.X, schema.Y]].to_numpy())
+    same = d < 1.0
+    assert same.mean() > 0.95
+    q_on = on[schema.QUALITY].to_numpy()[same]
+    q_off = off[schema.QUALITY].to_numpy()[j[same]]
+    # the candidates differ a little (more survive the wide pass when the fit may run), so
+    # a few neighbours' ray fits differ; most qualities are identical
+    assert np.mean(np.isclose(q_on, q_off, atol=1e-9)) > 0.9
+
+
+def test_auto_leaves_a_downscaled_frame_alone(packing):
+    xs, ys, rs = packing
+    img = render(xs, ys, rs, SHAPE, noise=0.2, rng=3)
+    kw = dict(radius_range=(18, 30), downscale=0.7)
+    assert detect.disks(img, **kw).equals(detect.disks(img, pixel_fit=False, **kw))
+
+
+def test_low_noise_radius_is_unbiased(packing):
+    # 2 % noise on touching disks whose rims add (render_sum): the pixel fit's radius after
+    # detect's curvature correction (w^2 / 2R = 0.023 px here) is unbiased to ~0.001 px
+    # (measured -0.0007, centre RMS 0.013 px; the ray fit -0.015 / 0.022 px). Without the
+    # correction, or with the ray template's width in it, the bias is -0.024 / +0.026 px.
+    xs, ys, rs = packing
+    img = render_sum(xs, ys, rs, SHAPE) + np.random.default_rng(1).normal(
+        0, 0.02, SHAPE).astype(np.float32)
+    n, dx, dy, dr = _errors(detect.disks(img, radius_range=(18, 30), pixel_fit=True),
+                            xs, ys, rs)
+    assert n >= len(xs) - 1
+    assert abs(dr.mean()) < 0.008, dr.mean()
+    assert np.sqrt(np.mean(dx ** 2 + dy ** 2)) < 0.02
