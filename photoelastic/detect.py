@@ -123,8 +123,9 @@ _SECOND_POLARITY = 0.6
 
 # Pixel fit ("auto"): run when the pixel noise is at least this fraction of the rim
 # contrast. Below it the ray fit is already within ~0.06 px (jammed scenes, r 20-44 px) and
-# the pixel fit, ~2-3x the cost of the rest of detection, gains ~0.02 px; above it the ray
-# fit's error grows ~2x faster with noise than the pixel fit's (docs/detection.md).
+# the pixel fit, about as costly as the rest of detection, gains ~0.02 px; above it the ray
+# fit's error grows ~1.5x faster with noise than the pixel fit's (20 % noise: 0.22 against
+# 0.15 px; docs/detection.md).
 _PIXEL_FIT_NOISE = 0.12
 # Share of a disk's pixels the pixel fit's robust weights must keep for its contrast to
 # count as evidence of a disk, and the share of the frame's median disk contrast it must
@@ -239,8 +240,8 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         the centre RMS from 0.22 to 0.15 px (half-contrast bright field: 0.47 to 0.29 px,
         recall 0.990 to 0.995) and the radius bias from -0.09 to -0.02 px; it about
         doubles the detection time (4 MP, 520 disks: 0.24 -> 0.48 s). "auto" runs it when
-        the pixel noise is >= 0.12 of the median rim contrast, and not on a ``downscale``
-        d frame (True there runs it without the clipping model) (docs/detection.md).
+        the pixel noise is >= 0.12 of the median rim contrast, except on a downscaled
+        frame (True runs it there, without the clipping model; docs/detection.md).
         Needs ``refine``.
     rng : None, int or numpy.random.Generator
         Accepted for API uniformity; detection is deterministic and does not use it.
@@ -413,7 +414,7 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0,
             cand = np.r_[np.c_[prior, np.full(len(prior), np.inf)], cand]
         fit = _fit_polarity(b, cand, rmin, rmax, w1=w1, sigma_n=sigma_n, refine=refine,
                             min_quality=min_quality, blur=blur,
-                            raw=a if pol == "bright" else 1.0 - a, pixel_fit=pixel_fit,
+                            raw=(a, pol == "bright"), pixel_fit=pixel_fit,
                             downscaled=downscaled)
         if rank > 0:
             # The second sign must earn its place: a disk of the minority polarity cut by
@@ -440,8 +441,8 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0,
 def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur=1.0,
                   raw=None, pixel_fit="auto", downscaled=False):
     """Wide first fit, suppression, narrow contact-masked fits, then (``pixel_fit``) the
-    pixel-level fit of :mod:`photoelastic.diskfit` on ``raw`` (b unsmoothed); rows
-    (x, y, r, quality)."""
+    pixel-level fit of :mod:`photoelastic.diskfit` on ``raw`` = (the unsmoothed image, its
+    disks are bright), flipped like b; rows (x, y, r, quality)."""
     if len(cand) == 0:
         return np.zeros((0, 4))
     bp = b if sigma_n <= _HIGH_NOISE else cv2.GaussianBlur(b, (0, 0), _PEAK_EXTRA)
@@ -507,7 +508,8 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
         w_pix = math.sqrt(max(width ** 2 - _SMOOTH ** 2 - 1.0 / 6.0, _MIN_PIXEL_WIDTH ** 2))
         # every candidate the ray fit did not reject enters, the weak ones too: their rims
         # are in their neighbours' bands, and at high noise the ray quality undersells them
-        pf = diskfit.fit_circles(raw, fit[:, :3], width=w_pix, sigma_n=sigma_n,
+        img = raw[0] if raw[1] else 1.0 - raw[0]
+        pf = diskfit.fit_circles(img, fit[:, :3], width=w_pix, sigma_n=sigma_n,
                                  clip=not downscaled)
         fit[pf.ok, :3] = pf.circles[pf.ok]
         corr[pf.ok] = w_pix ** 2

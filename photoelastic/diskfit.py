@@ -13,10 +13,10 @@ over the other disks whose bands hold p, at their current circles, so the blurre
 touching disks add as the optics add them), in the five unknowns (cx, cy, R, a, C) of each
 disk: a least-squares estimate (the maximum-likelihood one under white Gaussian noise,
 but for the robust weights), solved by a few Jacobi-style Gauss-Newton steps from the ray
-fit's circles. Where the sensor clips, the model
-is the clipped mean E[clip(I + noise)]. Pixels inside another disk's interior are left out,
-and residuals are Tukey-weighted against the frame's noise level, so fringes, text or a
-neighbour the detector missed do not pull the circle.
+fit's circles. Where the sensor clips, the model is the clipped mean E[clip(I + noise)].
+Pixels inside another disk's interior are left out, and residuals are Tukey-weighted
+against the larger of the frame's noise and the residuals' spread at the start, so
+fringes, text or a neighbour the detector missed do not pull the circle.
 """
 
 from __future__ import annotations
@@ -98,8 +98,9 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
     width : float
         Edge width (px): the Gaussian sigma of the rim's step, optics and pixel area.
     sigma_n : float
-        Pixel noise std (image units), the scale of the robust weights and of the clipping
-        model.
+        Pixel noise std (image units): the noise of the clipping model, and the least scale
+        of the robust weights and of the standard errors (the residuals' spread at the
+        start when larger).
     iters : int
         Gauss-Newton steps (>= 1).
     band : float or None
@@ -117,10 +118,11 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
         contrast (the blurred step's middle; a blurred disk's half-level contour lies
         ~w^2 / 2R inside its rim, which :func:`photoelastic.detect.disks` adds back);
         ``ok`` (N,) bool: False where the fit was not used (too few pixels, a contrast
-        below ``_MIN_SNR`` standard errors, a last step above ``_SETTLED``, a move beyond
-        ``_MAX_MOVE``), those rows holding the start; ``contrast`` (N,): the fitted C (image units, NaN where no
-        pixel); ``inliers`` (N,): the fraction of the disk's pixels the robust weights keep
-        at >= 0.5 (NaN where no pixel).
+        below ``_MIN_SNR`` standard errors, a last step above ``_SETTLED`` and twice the
+        centre's standard error, a move beyond ``_MAX_MOVE``), those rows holding the
+        start; ``contrast`` (N,): the fitted C (image units, NaN where no pixel);
+        ``inliers`` (N,): the fraction of the disk's pixels the robust weights keep at
+        >= 0.5 (NaN where no pixel).
     """
     if int(iters) < 1:
         raise ValueError(f"iters: expected >= 1, got {iters!r}")
