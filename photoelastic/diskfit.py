@@ -49,6 +49,7 @@ class PixelFit(NamedTuple):
     ok: np.ndarray
     contrast: np.ndarray
     inliers: np.ndarray
+    se: np.ndarray
 
 
 def _band_pixels(shape, circ, half):
@@ -122,7 +123,9 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
         centre's standard error, a move beyond ``_MAX_MOVE``), those rows holding the
         start; ``contrast`` (N,): the fitted C (image units, NaN where no pixel);
         ``inliers`` (N,): the fraction of the disk's pixels the robust weights keep at
-        >= 0.5 (NaN where no pixel).
+        >= 0.5 (NaN where no pixel); ``se`` (N,): the centre's standard error (px, the
+        root of the two coordinates' variances from the fit's normal equations; NaN
+        where no pixel).
     """
     if int(iters) < 1:
         raise ValueError(f"iters: expected >= 1, got {iters!r}")
@@ -132,7 +135,7 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
     ok = np.zeros(n, bool)
     nan = np.full(n, np.nan)
     if n == 0:
-        return PixelFit(out, ok, nan, nan)
+        return PixelFit(out, ok, nan, nan, nan)
     img = np.asarray(image, np.float32)
     H, W = img.shape
     w = float(width)
@@ -156,7 +159,7 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
     d, px, py, val, flat = d[keep], px[keep], py[keep], val[keep], flat[keep]
     M = len(d)
     if M == 0:
-        return PixelFit(out, ok, nan, nan)
+        return PixelFit(out, ok, nan, nan, nan)
     # pixels in two or more bands (near contacts): their model is the sum of the disks
     order = np.argsort(flat)
     fs = flat[order]
@@ -287,7 +290,7 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
     back = np.empty(n, np.int64)
     back[perm] = np.arange(n)
     return PixelFit(fitted[back], ok[back], np.where(has, C, np.nan)[back],
-                    np.where(has, inl, np.nan)[back])
+                    np.where(has, inl, np.nan)[back], np.where(has, se_xy, np.nan)[back])
 
 
 def _chunks(seg, size):
