@@ -1093,6 +1093,9 @@ CHAIN_FORCE = 0.15
 # normal forces 4e-6 below the floor on the planted scenes, at 1e8 none).
 _FLOOR_ROUNDS = 30
 _FLOOR_PENALTY = 1e8
+# Largest number of force unknowns (2 per contact) the dense fallback takes on: measured
+# 0.9 s at 258 unknowns, 20 s at 646 and 222 s at 1252 (jammed 60 / 150 / 300 disks).
+_FLOOR_DENSE_MAX = 700
 
 
 def _balanced(bmat, f0, winv, rhs_ext):
@@ -1112,7 +1115,9 @@ def _floored(bmat, f0, winv, rhs_ext, nc, floor):
     below (fast; exact balance whenever the pinned set leaves it solvable). If it does
     not, a bounded least squares (scipy's BVLS) of the weighted change plus the balance
     equations at weight _FLOOR_PENALTY, then the smallest change that makes the balance
-    exact. Where even that cannot hold the floor the balance wins (info["min_fn"]).
+    exact. Where even that cannot hold the floor the balance wins (info["min_fn"]); the
+    fallback is dense and runs only up to _FLOOR_DENSE_MAX unknowns (~150 disks), beyond
+    that the floor is dropped with a warning.
     """
     f = _balanced(bmat, f0, winv, rhs_ext)
     pinned = np.zeros(nc, bool)
@@ -1130,6 +1135,11 @@ def _floored(bmat, f0, winv, rhs_ext, nc, floor):
     scale = max(float(np.abs(rhs_ext).max()), float(np.abs(f0).max()), 1e-300)
     if resid <= 1e-9 * scale and (f[:nc] >= floor * (1.0 - 1e-6)).all():
         return f
+    if len(f0) > _FLOOR_DENSE_MAX:
+        # the dense bounded solve would take minutes: balance exactly without the floor
+        log.warning("plant_chains: min_force not held (%d unknowns; the bounded fallback "
+                    "handles up to %d)", len(f0), _FLOOR_DENSE_MAX)
+        return _balanced(bmat, f0, winv, rhs_ext)
     from scipy.optimize import lsq_linear
     b = bmat.toarray() if scipy.sparse.issparse(bmat) else np.asarray(bmat)
     m = len(f0)
@@ -1138,6 +1148,8 @@ def _floored(bmat, f0, winv, rhs_ext, nc, floor):
     rhs = np.concatenate([f0 / winv, -rho * rhs_ext])
     lo = np.full(m, -np.inf)
     lo[:nc] = floor
+    # dense BVLS: scipy's sparse "trf" does not converge at this balance weight (it left
+    # normal forces at -0.5 to -0.75 of the chain force on the test packings)
     sol = lsq_linear(a, rhs, bounds=(lo, np.full(m, np.inf)), method="bvls")
     return _balanced(bmat, sol.x, winv, rhs_ext)
 
