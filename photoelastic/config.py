@@ -134,6 +134,9 @@ class ContactOptions:
                           lo=0.0, hi=10.0)
     fit_cap: float = opt(1.5, "px: contact width of the force fit's model (caps the 1/rho stress "
                          "singularity)", lo=0.1, hi=20.0)
+    fit_radius: float = opt(32.0, "px: disks larger than this are force-fitted on a block-"
+                            "averaged image (14 on 20-28 px disks: ~4.6x faster, F1 at 20 % "
+                            "noise 0.976 instead of 0.979; docs/contacts.md)", lo=4.0, hi=1000.0)
 
 
 @dataclass

@@ -62,7 +62,7 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 from . import schema
-from .forcefit import FIT_MAX_FORCE, FIT_THRESHOLD, fit_disks
+from .forcefit import FIT_MAX_FORCE, FIT_RADIUS, FIT_THRESHOLD, fit_disks
 from .walls import Wall
 
 log = logging.getLogger(__name__)
@@ -379,7 +379,8 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                   touch_gap: float = TOUCH_GAP, inset: float = 0.0,
                   press_gap: float | None = PRESS_GAP, force_fit: bool = False,
                   fit_threshold: float = FIT_THRESHOLD, fit_blur: float = 1.0,
-                  fit_cap: float = 1.5, rng=0) -> pd.DataFrame:
+                  fit_cap: float = 1.5, fit_radius: float = FIT_RADIUS,
+                  rng=0) -> pd.DataFrame:
     """Contact candidates between disks (and walls), validated by the photoelastic signal.
 
     Parameters
@@ -441,6 +442,9 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     fit_blur : Gaussian PSF sigma of the fit's model, px (the rig's blur).
     fit_cap : contact width of the fit's model (the length capping the 1/rho stress
         singularity), px.
+    fit_radius : px; disks larger than this are force-fitted on a block-averaged image
+        (speed against evidence: 14 instead of 32 on 20-28 px disks is ~4.6x faster, mean
+        F1 at 20 % noise 0.976 instead of 0.979; docs/contacts.md).
     rng : seed or Generator of the force fit's random restarts (default 0: reproducible).
 
     Returns
@@ -477,6 +481,8 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         raise ValueError(f"fit_blur must be a finite number of px >= 0, got {fit_blur}")
     if not (np.isfinite(fit_cap) and fit_cap > 0):
         raise ValueError(f"fit_cap must be a finite number of px > 0, got {fit_cap}")
+    if not (np.isfinite(fit_radius) and fit_radius >= 4):
+        raise ValueError(f"fit_radius must be a finite number of px >= 4, got {fit_radius}")
     ids, x, y, r = _disk_arrays(disks)
     if validate and fringe is None:
         raise ValueError("find_contacts: validate=True needs the fringe image")
@@ -532,7 +538,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     if force_fit and validate:
         evidence, fit_force = _fit_evidence(img, x, y, r, a, b, wa, np.concatenate([xc, wxf]),
                                             np.concatenate([yc, wyf]), valid, blur=fit_blur,
-                                            cap=fit_cap, rng=rng)
+                                            cap=fit_cap, radius=fit_radius, rng=rng)
         # the fit may only add faint contacts: a stronger force would have lit the spot
         # (first level), so a large fitted force on a dark spot is the model's mismatch
         faint = np.nan_to_num(fit_force, nan=np.inf) <= FIT_MAX_FORCE
@@ -618,7 +624,7 @@ def _faint_touches(strong, contrast, c_sigma, a, b, wa, gap, n_disks, *, touch_t
     return (~strong) & (gap <= touch_px) & loaded & (c > level)
 
 
-def _fit_evidence(img, x, y, r, a, b, wa, px, py, valid, *, blur, cap, rng):
+def _fit_evidence(img, x, y, r, a, b, wa, px, py, valid, *, blur, cap, radius, rng):
     """Force-fit evidence of each candidate not yet valid (NaN for the others).
 
     Every disk with such a candidate is fitted with all its candidates (px, py: the
@@ -648,7 +654,7 @@ def _fit_evidence(img, x, y, r, a, b, wa, px, py, valid, *, blur, cap, rng):
     known = np.zeros((len(fit), k), bool)
     known[q, slot] = valid[row]
     fits = fit_disks(img, x[fit], y[fit], r[fit], ang, test, known=known, blur=blur, cap=cap,
-                     rng=rng)
+                     radius=radius, rng=rng)
     ev = fits.evidence[q, slot]
     fn = fits.forces[q, slot, 0]
     t = test[q, slot]

@@ -277,7 +277,7 @@ def _patches(img, x, y, r, side, rim):
 
 def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: float = 1.0,
               cap: float = 1.5, mu: float = FIT_MU, rim: float = FIT_RIM, restarts: int = 2,
-              iters: int = 12, rng=None) -> DiskFits:
+              iters: int = 12, radius: float = FIT_RADIUS, rng=None) -> DiskFits:
     """Fit the contact forces of D disks to their fringe pattern; test chosen contacts.
 
     Parameters
@@ -296,12 +296,17 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
     restarts : random restarts of the fit after the best starting scale.
     iters : Levenberg-Marquardt iterations per stage (twice that for the fit with a
         tested force held at zero).
+    radius : px; disks larger than this are fitted on the image block-averaged by
+        ceil(r / radius) (default ``FIT_RADIUS``). Smaller is faster and loses evidence:
+        14 fits 20-28 px disks at half resolution, ~4.6x faster (docs/contacts.md).
     rng : seed or Generator of the restarts.
 
     Returns
     -------
     DiskFits (forces in fringe-px; evidence in residual-variance units).
     """
+    if not (np.isfinite(radius) and float(radius) >= 4.0):
+        raise ValueError(f"radius: expected a finite number of px >= 4, got {radius!r}")
     img = np.asarray(image, dtype=np.float32)
     x, y, r = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, r))
     ang = np.asarray(angles, dtype=np.float64)
@@ -325,7 +330,7 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
         return DiskFits(forces, evidence, rss, pixels, corr)
     # large disks are fitted on a block-averaged image (FIT_RADIUS px per radius at most):
     # the fringes a fit needs are resolved there, and the cost falls with the pixel count
-    factor = np.maximum(1, np.ceil(r / FIT_RADIUS)).astype(int)
+    factor = np.maximum(1, np.ceil(r / float(radius))).astype(int)
     for f in np.unique(factor):
         on = np.flatnonzero(factor == f)
         if f == 1:

@@ -301,7 +301,8 @@ def _stage_contacts(st: FrameState) -> None:
                                 touch_gap=c.touch_gap, inset=c.inset, walls=st.walls,
                                 press_gap=c.press_gap, force_fit=c.force_fit,
                                 fit_threshold=c.fit_threshold, fit_blur=c.fit_blur,
-                                fit_cap=c.fit_cap, g2=_g2(st) if c.validate else None)
+                                fit_cap=c.fit_cap, fit_radius=c.fit_radius,
+                                g2=_g2(st) if c.validate else None)
 
 
 def valid_contacts(contacts: pd.DataFrame) -> pd.DataFrame:

@@ -156,9 +156,26 @@ def test_force_fit_columns_are_always_there():
 def test_force_fit_options_are_checked():
     disks, _, _, _ = lattice_scene(rng=1)
     for kw, name in ((dict(fit_threshold=np.nan), "fit_threshold"),
-                     (dict(fit_blur=-1.0), "fit_blur"), (dict(fit_cap=0.0), "fit_cap")):
+                     (dict(fit_blur=-1.0), "fit_blur"), (dict(fit_cap=0.0), "fit_cap"),
+                     (dict(fit_radius=2.0), "fit_radius")):
         with pytest.raises(ValueError, match=name):
             find_contacts(disks, validate=False, **kw)
+
+
+def test_fit_radius_block_averages_the_disk():
+    # the lone 24 px disk of the test above fitted at radius 14: on the image averaged over
+    # 2 x 2 blocks, a quarter of the pixels (to within the rim's rounding), and its three
+    # loads are still found within 10 %
+    ang = np.array([0.3, 0.3 + 2 * np.pi / 3, 0.3 + 4 * np.pi / 3])
+    img, x0, y0 = _balanced_disk([8.0, 8.0, 8.0], ang)
+    cand = np.r_[ang, 0.3 + np.pi][None, :]
+    full = fit_disks(img, [x0], [y0], [24.0], cand, np.ones((1, 4), bool), rng=1)
+    half = fit_disks(img, [x0], [y0], [24.0], cand, np.ones((1, 4), bool), rng=1,
+                     radius=14.0)
+    assert abs(half.pixels[0] / full.pixels[0] - 0.25) < 0.03, half.pixels / full.pixels
+    np.testing.assert_allclose(half.forces[0, :3, 0], 8.0, rtol=0.1)
+    with pytest.raises(ValueError, match="radius"):
+        fit_disks(img, [x0], [y0], [24.0], cand, np.ones((1, 4), bool), radius=1.0)
 
 
 def test_pipeline_passes_the_force_fit_options(tmp_path):
