@@ -185,7 +185,7 @@ def sweep(seeds: list[int]) -> None:
             print(f"| {src} | {noise:.2f} | " + " | ".join(cells) + " |", flush=True)
 
 
-def fit_table(seeds: list[int], quick: bool) -> None:
+def fit_table(seeds: list[int], quick: bool, fit_radius: float = 32.0) -> None:
     """F1 of detected disks' contacts without and with force_fit, per scene kind."""
     cases = [((20.0, 28.0), 200), ((40.0, 60.0), 100)] if not quick else [((20.0, 28.0), 120)]
     rows = []
@@ -202,7 +202,7 @@ def fit_table(seeds: list[int], quick: bool) -> None:
                     base = find_contacts(dd, sc.rendered.fringe, walls=sc.packing.walls)
                     t0 = time.perf_counter()
                     fit = find_contacts(dd, sc.rendered.fringe, walls=sc.packing.walls,
-                                        force_fit=True)
+                                        force_fit=True, fit_radius=fit_radius)
                     dt = time.perf_counter() - t0
                     f0, p0, _ = _f1(base, truth, idmap)
                     f1, p1, _ = _f1(fit, truth, idmap)
@@ -243,6 +243,8 @@ def main() -> int:
                     help="comma-separated seeds: sweep the faint-touch level instead")
     ap.add_argument("--fit", metavar="SEEDS", default=None,
                     help="comma-separated seeds: F1 without and with force_fit instead")
+    ap.add_argument("--fit-radius", type=float, default=32.0,
+                    help="with --fit: contacts.fit_radius, px (the fit's block-averaging)")
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cpus, numpy {np.__version__}")
@@ -250,7 +252,7 @@ def main() -> int:
         sweep([int(v) for v in args.sweep.split(",")])
         return 0
     if args.fit:
-        fit_table([int(v) for v in args.fit.split(",")], args.quick)
+        fit_table([int(v) for v in args.fit.split(",")], args.quick, args.fit_radius)
         return 0
     speed(args.quick)
     accuracy(args.quick)

@@ -144,7 +144,10 @@ def main(argv=None) -> int:
                     help="validate contacts with the force fit too (contacts.force_fit)")
     ap.add_argument("--min-force", type=float, default=None,
                     help="plant with this floor on every contact's normal force (units of "
-                         "the chain force; plant_chains' min_force)")
+                         "the chain force; plant_chains' min_force; default the scenes' "
+                         "PLANTED_MIN_FORCE)")
+    ap.add_argument("--no-floor", action="store_true",
+                    help="plant without the floor (the least-squares balance alone)")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     import cv2
@@ -154,7 +157,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         rows = [run_scene(s, n=a.n, rotate=rot, work=Path(tmp), overlap=a.overlap,
                           straight=not a.turned, force_fit=a.force_fit,
-                          scene_kw=None if a.min_force is None
+                          scene_kw={"min_force": None} if a.no_floor
+                          else None if a.min_force is None
                           else {"min_force": a.min_force})
                 for rot in (0.0, a.rotate)
                 for s in range(a.first_seed, a.first_seed + a.seeds)]

@@ -667,16 +667,25 @@ def _lsqr(a, b):
     steps of iterative refinement. eps (1e-12 of the largest diagonal) only regularises
     dependent rows (floppy modes, disks without contacts), where b has no component.
     """
+    return _lsqr_y(a, b)[0]
+
+
+def _lsqr_y(a, b):
+    """:func:`_lsqr`'s x and the y of x = a^T y (the balance's Lagrange multipliers when
+    a is the weighted equilibrium matrix)."""
     a = scipy.sparse.csr_matrix(a)
     m = (a @ a.T).tocsc()
     if m.nnz == 0:
-        return np.zeros(a.shape[1])
+        return np.zeros(a.shape[1]), np.zeros(a.shape[0])
     eps = 1e-12 * float(m.diagonal().max())
     lu = scipy.sparse.linalg.splu((m + eps * scipy.sparse.identity(m.shape[0])).tocsc())
-    x = a.T @ lu.solve(np.asarray(b, float))
+    y = lu.solve(np.asarray(b, float))
+    x = a.T @ y
     for _ in range(2):
-        x = x + a.T @ lu.solve(b - a @ x)
-    return x
+        dy = lu.solve(b - a @ x)
+        y = y + dy
+        x = x + a.T @ dy
+    return x, y
 
 
 def _balance_normal(n, ci, cj, nvec, fn0, fext):
@@ -1098,39 +1107,50 @@ _FLOOR_PENALTY = 1e8
 _FLOOR_DENSE_MAX = 700
 
 
-def _balanced(bmat, f0, winv, rhs_ext):
-    """f closest to f0 in the norm weighted by 1 / winv^2 with bmat f + rhs_ext = 0."""
+def _balanced(bmat, f0, winv, rhs_ext, multipliers=False):
+    """f closest to f0 in the norm weighted by 1 / winv^2 with bmat f + rhs_ext = 0 (and,
+    with ``multipliers``, y with (f - f0) / winv^2 + bmat^T y = 0 where winv > 0)."""
     f = f0
+    ytot = 0.0
     for _ in range(2):          # the second pass removes lsqr's leftover residual
         resid = bmat @ f + rhs_ext
-        f = f - winv * _lsqr(bmat @ scipy.sparse.diags(winv), resid)
-    return f
+        x, y = _lsqr_y(bmat @ scipy.sparse.diags(winv), resid)
+        f = f - winv * x
+        ytot = ytot + y
+    return (f, ytot) if multipliers else f
 
 
 def _floored(bmat, f0, winv, rhs_ext, nc, floor):
-    """A balanced f near f0 (weighted) with every normal force (the first nc) >= floor.
+    """The balanced f nearest f0 (weighted) with every normal force (the first nc) >= floor.
 
-    First an active set: normal forces the balance leaves below the floor are pinned at it
-    (their columns dropped from the correction) and the rest re-balanced, until none is
-    below (fast; exact balance whenever the pinned set leaves it solvable). If it does
-    not, a bounded least squares (scipy's BVLS) of the weighted change plus the balance
-    equations at weight _FLOOR_PENALTY, then the smallest change that makes the balance
-    exact. Where even that cannot hold the floor the balance wins (info["min_fn"]); the
+    First an active set: normal forces below the floor are pinned at it (their columns
+    dropped from the correction) and the rest re-balanced; a pinned force whose Lagrange
+    multiplier turns negative is released; until neither happens (the bounded least
+    squares' optimum: on the tests' packings its cost equals BVLS's to the printed digit,
+    where pinning without release reached 2.2x that). If the pinned set leaves the balance
+    unsolvable, a bounded least squares (scipy's BVLS) of the weighted change plus the
+    balance equations at weight _FLOOR_PENALTY, then the smallest change that makes the
+    balance exact. Where even that cannot hold the floor the balance wins (info["min_fn"]); the
     fallback is dense and runs only up to _FLOOR_DENSE_MAX unknowns (~150 disks), beyond
     that the floor is dropped with a warning.
     """
-    f = _balanced(bmat, f0, winv, rhs_ext)
+    f, y = _balanced(bmat, f0, winv, rhs_ext, multipliers=True)
     pinned = np.zeros(nc, bool)
+    w = 1.0 / (winv[:nc] * winv[:nc])
     for _ in range(_FLOOR_ROUNDS):
-        low = f[:nc] < floor * (1.0 - 1e-9)
-        if not (low & ~pinned).any():
+        low = (f[:nc] < floor * (1.0 - 1e-9)) & ~pinned
+        # a pinned force whose bound no longer holds the optimum back (its multiplier
+        # w (f - f0) + B^T y is negative: the cost falls if it rises) is released
+        mu = w * (f[:nc] - f0[:nc]) + (bmat.T @ y)[:nc]
+        free_up = pinned & (mu < -1e-12 * max(float(np.abs(mu).max()), 1e-300))
+        if not low.any() and not free_up.any():
             break
-        pinned |= low
+        pinned = (pinned | low) & ~free_up
         fp = f0.copy()
         fp[:nc][pinned] = floor
         wp = winv.copy()
         wp[:nc][pinned] = 0.0
-        f = _balanced(bmat, fp, wp, rhs_ext)
+        f, y = _balanced(bmat, fp, wp, rhs_ext, multipliers=True)
     resid = np.abs(bmat @ f + rhs_ext).max()
     scale = max(float(np.abs(rhs_ext).max()), float(np.abs(f0).max()), 1e-300)
     if resid <= 1e-9 * scale and (f[:nc] >= floor * (1.0 - 1e-6)).all():
@@ -1347,6 +1367,8 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
     rhs_ext = np.concatenate([fext[:, 0], fext[:, 1], text])
     f = _balanced(bmat, f0, winv, rhs_ext)
     if min_force is not None and nc:
+        if not (np.isfinite(min_force) and float(min_force) >= 0):
+            raise ValueError(f"plant_chains: min_force must be >= 0, got {min_force}")
         f = _floored(bmat, f0, winv, rhs_ext, nc, float(min_force) * f_scale)
     fn, ft = f[:nc], f[nc:]
     force = fn[:, None] * nvec + ft[:, None] * tvec

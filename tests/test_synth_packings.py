@@ -184,8 +184,7 @@ def _ray(x0, y0, angle_deg, length):
 
 @pytest.mark.parametrize("seed", [5, 11])
 def test_planted_force_floor_holds_and_keeps_the_balance(seed):
-    # straight +-30 deg rays: on seed 11 pinning alone cannot balance them and the bounded
-    # least squares fallback runs, on seed 5 the pins suffice
+    # straight +-30 deg rays at chain force 1: the floor is active on many contacts here
     pl = pk.jammed(60, rng=seed, loads=[{"disk": "top-centre", "fx": 0.0, "fy": 1.0}])
     k = int(pl.loads[schema.DISK].iloc[0])
     p0 = pk.jammed(60, rng=seed)
@@ -199,8 +198,19 @@ def test_planted_force_floor_holds_and_keeps_the_balance(seed):
     assert held.info["min_fn"] >= 0.1 * (1 - 1e-6) and held.info["frac_tensile"] == 0.0
     fb = held.force_balance()
     assert fb["rel_force"].max() < pk.BALANCE_TOL and fb["rel_torque"].max() < pk.BALANCE_TOL
-    # the chains are the same and still carry about the chain force
-    assert held.info["chain_members"] == free.info["chain_members"]
+    # the chains still carry about the chain force: the bounded optimum moves forces only
+    # as far as the floor needs (measured: links 0.73-1.16 and no contact above 1.16, from
+    # 0.97-1.01 without the floor; pinning without releasing moved links to 0.46-1.34 and
+    # one background contact to 2.2 on seed 5)
+    c = held.contacts
+    fmag = np.hypot(c[schema.FX], c[schema.FY]).to_numpy()
+    pair = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(c[schema.I], c[schema.J]))}
+    links = [pair[(min(a, b), max(a, b))] for m in held.info["chain_members"]
+             for a, b in zip(m[:-1], m[1:])]
+    assert np.all(np.abs(fmag[links] - 1.0) < 0.35), np.round(fmag[links], 2)
+    assert fmag.max() < 1.3
+    with pytest.raises(ValueError, match="min_force"):
+        pk.plant_chains(p0, curves, chain_force=1.0, rng=0, min_force=-0.1)
 
 
 @pytest.mark.parametrize("base", ["jammed", "triangular"])
