@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 from scipy.special import ndtr
 
-# Half width of the band fitted around each rim, in edge widths: beyond 3 w the model is
+# Half width of the band fitted around each rim, in edge widths (+ 0.5 px): beyond 3 w the model is
 # flat and the pixels only measure a and C.
 _BAND = 3.0
 # Tukey's biweight constant, in noise sigmas (95 % efficiency under Gaussian noise).
@@ -87,7 +87,7 @@ def _band_pixels(shape, circ, half):
     return np.concatenate(out_d), np.concatenate(out_x), np.concatenate(out_y)
 
 
-def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
+def fit_circles(image, circ, *, width, sigma_n, iters=2, clip=True):
     """Refine circles by a least-squares blurred-disk fit on the pixels of their rims.
 
     Parameters
@@ -104,9 +104,6 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
         start when larger).
     iters : int
         Gauss-Newton steps (>= 1).
-    band : float or None
-        Half width (px) of the band of pixels fitted around each rim (default
-        ``_BAND`` x width + 0.5).
     clip : bool
         Model the sensor's clipping where the image has it (see ``_clip_levels``). Off for
         an image whose pixels are averages (a shrunk frame): their mean is the clipped mean
@@ -139,7 +136,7 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
     img = np.asarray(image, np.float32)
     H, W = img.shape
     w = float(width)
-    half = _BAND * w + 0.5 if band is None else float(band)
+    half = _BAND * w + 0.5      # half width (px) of the band of pixels fitted
     # work in the order of the rounded radius (the band templates' order), undone at the end
     perm = np.argsort(np.round(circ[:, 2]), kind="stable")
     circ = circ[perm]
@@ -175,7 +172,8 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
     pxf, pyf = px.astype(np.float32), py.astype(np.float32)
     counts = np.bincount(d, minlength=n)
     has = counts > 0
-    seg = np.searchsorted(d, np.arange(n))[has]
+    seg_all = np.searchsorted(d, np.arange(n + 1))      # each disk's first pixel, and M
+    seg = seg_all[:-1][has]
     cx, cy, R = (circ[:, i].astype(np.float32) for i in range(3))
     scale = np.float32(max(float(sigma_n), 1e-3) * _TUKEY)
     wt = np.ones(M, np.float32)
@@ -187,7 +185,6 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, band=None, clip=True):
     iu, ju = np.triu_indices(5)
     # normal equations accumulated over chunks of whole disks (~64k pixels): a small buffer
     # stays in cache and is not page-faulted in afresh, unlike a (20, M) one
-    seg_all = np.searchsorted(d, np.arange(n + 1))
     chunks = _chunks(seg_all, 1 << 16)
     buf = np.empty((20, max(p1 - p0 for _, _, p0, p1 in chunks)), np.float32)
     for it in range(iters):

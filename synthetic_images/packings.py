@@ -1135,6 +1135,7 @@ def _floored(bmat, f0, winv, rhs_ext, nc, floor):
     that the floor is dropped with a warning.
     """
     f, y = _balanced(bmat, f0, winv, rhs_ext, multipliers=True)
+    plain = f                                   # the balance without the floor
     pinned = np.zeros(nc, bool)
     w = 1.0 / (winv[:nc] * winv[:nc])
     for _ in range(_FLOOR_ROUNDS):
@@ -1159,7 +1160,7 @@ def _floored(bmat, f0, winv, rhs_ext, nc, floor):
         # the dense bounded solve would take minutes: balance exactly without the floor
         log.warning("plant_chains: min_force not held (%d unknowns; the bounded fallback "
                     "handles up to %d)", len(f0), _FLOOR_DENSE_MAX)
-        return _balanced(bmat, f0, winv, rhs_ext)
+        return plain
     from scipy.optimize import lsq_linear
     b = bmat.toarray() if scipy.sparse.issparse(bmat) else np.asarray(bmat)
     m = len(f0)
