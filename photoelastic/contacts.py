@@ -481,7 +481,8 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         raise ValueError(f"fit_blur must be a finite number of px >= 0, got {fit_blur}")
     if not (np.isfinite(fit_cap) and fit_cap > 0):
         raise ValueError(f"fit_cap must be a finite number of px > 0, got {fit_cap}")
-    if not (np.isfinite(fit_radius) and fit_radius >= 4):
+    if not (isinstance(fit_radius, (int, float, np.integer, np.floating))
+            and np.isfinite(fit_radius) and fit_radius >= 4):
         raise ValueError(f"fit_radius must be a finite number of px >= 4, got {fit_radius}")
     ids, x, y, r = _disk_arrays(disks)
     if validate and fringe is None:

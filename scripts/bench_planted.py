@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """End-to-end chain recovery on scenes with chains planted along the predicted characteristics.
 
-Usage: python scripts/bench_planted.py [--seeds 30] [--first-seed 1] [--n 100] [--rotate 50]
-                                      [--overlap 0.06] [--turned]
+Usage: python scripts/bench_planted.py [--seeds 30] [--first-seed 1] [--n 100] [--rotate 40]
+                                      [--overlap 0.06] [--control load|rays|turned]
 
 Per seed: a jammed packing (synthetic_images) with a point load on the top-centre disk ->
 characteristics traced from the TRUE geometry -> chains planted along them
@@ -10,10 +10,13 @@ characteristics traced from the TRUE geometry -> chains planted along them
 written as a scene folder -> the full pipeline (``pipeline.process_frame`` with the scene's
 config.toml: detection, contacts, G^2, fabric from the DETECTED geometry, trace, chains with
 the default Peters rule, score), and the same outputs re-extracted with the "robust" options
-(ROBUST) and scored with the stage functions. Control: chains planted along two straight
-rays from the load point, one each side of the load direction, as far from the prediction as
-the packing allows (``straight=True``; ``--turned``: the predicted curves turned by
-``rotate`` degrees towards the load direction, the earlier control). Prints the machine
+(ROBUST) and scored with the stage functions. Control (``--control``): one straight chain
+from the load point along the load direction (``straight="load"``, default); ``rays``: two
+straight rays, one each side of the load direction, as far from the prediction as the
+packing allows (``straight=True``); ``turned``: the predicted curves turned by ``rotate``
+degrees towards the load direction. Each frame also gets the F1 of its planted chains
+themselves against the prediction (``oracle_f1``): the ceiling along the prediction, and
+on a control the F1 a correct extractor gets. Prints the machine
 and a Markdown table: grain Jaccard of each planted chain (>= 3 grains) with its best
 extracted chain (detected grains matched to truth by nearest centre within 0.5 r), the
 frame's F1 per width, skill per null, the agreement of the pipeline's rays with the truth
@@ -47,7 +50,7 @@ from photoelastic.config import load_config  # noqa: E402
 from photoelastic.frames import list_frames  # noqa: E402
 from photoelastic.pipeline import process_frame  # noqa: E402
 from photoelastic.score import score_frame  # noqa: E402
-from synthetic_images.truth import planted_jaccards  # noqa: E402
+from synthetic_images.truth import planted_chains, planted_jaccards  # noqa: E402
 
 scenes = importlib.import_module("synthetic_images.scenes")
 render = importlib.import_module("synthetic_images.render")
@@ -74,17 +77,32 @@ def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
     return out
 
 
+def oracle_f1(packing, det: pd.DataFrame, od: Path, cfg, frame_loads) -> float | None:
+    """F1 at w = 1 d of the planted chains themselves (``truth.planted_chains``) against
+    the pipeline's prediction: what an extractor that recovers them exactly scores. Along
+    the prediction it is the ceiling of F1; on a control it says how far "elsewhere" the
+    planted chains are."""
+    con = pd.read_csv(od / schema.CONTACTS_FILE)
+    vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
+    loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
+    curves = pd.read_csv(od / schema.CURVES_FILE)
+    curves.attrs["loads"] = frame_loads
+    s = score_frame(curves, planted_chains(packing, det), det, vc, loads, n_walks=1,
+                    seed=cfg.score.seed)
+    return (s.get("f1") or {}).get("1")
+
+
 def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
               background: float | None = None, validate: bool = True,
               width: float | None = None, field: str = "grain",
-              overlap: float = 0.06, straight: bool = True,
+              overlap: float = 0.06, straight: bool | str = True,
               scene_kw: dict | None = None, force_fit: bool = False) -> dict:
     t0 = time.perf_counter()
     opts = render.RenderOptions(layout="channels", noise=0.02)
     sc = scenes.make_scene("planted", n=n, radii=(20.0, 28.0), rng=seed, render=opts,
                            loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.3}],
                            curves="characteristics", rotate_deg=rotate, field=field,
-                           overlap=overlap, **({"straight": True} if straight and rotate else {}),
+                           overlap=overlap, **({"straight": straight} if straight and rotate else {}),
                            **(scene_kw or {}),
                            **({} if background is None else {"background": background}),
                            **({} if width is None else {"width": width}))
@@ -97,7 +115,8 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
     res = process_frame(ref, cfg, work / f"out_{seed}_{rotate:g}")
     od = work / f"out_{seed}_{rotate:g}" / ref.name
     row = {"seed": seed, "rotate": rotate, "status": res.row["status"],
-           "members": [len(m) for m in sc.packing.info["chain_members"]]}
+           "members": [len(m) for m in sc.packing.info["chain_members"]],
+           "sep": sc.packing.info.get("control_sep_deg", np.inf)}
     if res.row["status"] != schema.STATUS_OK or not (od / schema.SCORE_FILE).exists():
         row["error"] = res.row.get("error")
         return row
@@ -106,6 +125,8 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
     ch = pd.read_csv(od / schema.CHAINS_FILE) if (od / schema.CHAINS_FILE).exists() else \
         pd.DataFrame(columns=[schema.CHAIN, schema.DISK])
     row["pred_vs_truth_f1"] = prediction_agreement(sc.params["curves"], od, rotate)
+    loads_all = json.loads((od / schema.FRAME_FILE).read_text()).get("loads", [])
+    row["oracle_f1"] = oracle_f1(sc.packing, det, od, cfg, loads_all)
     row.update({"jaccard": planted_jaccards(sc.packing, det, ch), "scored": score["scored"],
                 "f1": score.get("f1") or {}, "skill": score.get("skill") or {},
                 "skill_best": score.get("skill_vs_best_null") or {},
@@ -133,13 +154,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=30)
     ap.add_argument("--n", type=int, default=100)
-    ap.add_argument("--rotate", type=float, default=50.0)
+    ap.add_argument("--rotate", type=float, default=40.0,
+                    help="control: least angle asked between the control chains and the "
+                         "prediction (a warning below it), or the turn of --control turned")
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--overlap", type=float, default=0.06,
                     help="mean overlap of the jammed packing, mean radii (sets z)")
-    ap.add_argument("--turned", action="store_true",
-                    help="control: the predicted curves turned by --rotate towards the load "
-                         "(default: straight rays as far from the prediction as possible)")
+    ap.add_argument("--control", choices=("load", "rays", "turned"), default="load",
+                    help="control scenes: one straight chain along the load direction "
+                         "(default), two straight rays as far from the prediction as the "
+                         "packing allows, or the predicted curves turned by --rotate "
+                         "towards the load")
     ap.add_argument("--force-fit", action="store_true",
                     help="validate contacts with the force fit too (contacts.force_fit)")
     ap.add_argument("--min-force", type=float, default=None,
@@ -156,7 +181,8 @@ def main(argv=None) -> int:
           f"{platform.python_version()}, numpy {np.__version__}")
     with tempfile.TemporaryDirectory() as tmp:
         rows = [run_scene(s, n=a.n, rotate=rot, work=Path(tmp), overlap=a.overlap,
-                          straight=not a.turned, force_fit=a.force_fit,
+                          straight={"load": "load", "rays": True, "turned": False}[a.control],
+                          force_fit=a.force_fit,
                           scene_kw={"min_force": None} if a.no_floor
                           else None if a.min_force is None
                           else {"min_force": a.min_force})
@@ -164,9 +190,9 @@ def main(argv=None) -> int:
                 for s in range(a.first_seed, a.first_seed + a.seeds)]
     print("| rotate | seed | grains per planted chain | Jaccard (chains >= 3 grains) | F1 w=0.5 "
           "| F1 w=1 | skill w=1 straight / fixed30 / random_walk | best null w=1 "
-          "| rays vs truth rays F1 "
+          "| rays vs truth rays F1 | planted chains' own F1 w=1 "
           "| robust: Jaccard / F1 w=1 / best null w=1 | s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "f1" not in r:
             print(f"| {r['rotate']:g} | {r['seed']} | {r['members']} | failed: {r.get('error')} "
@@ -177,17 +203,21 @@ def main(argv=None) -> int:
               f"{', '.join(f'{j:.2f}' for j in r['jaccard']) or '-'} | {_f(r['f1'].get('0.5'))} | "
               f"{_f(r['f1'].get('1'))} | {sk} | {_f(r['skill_best'].get('1'))} | "
               f"{', '.join(f'{v:.2f}' for v in r['pred_vs_truth_f1']) or '-'} | "
+              f"{_f(r['oracle_f1'])} | "
               f"{', '.join(f'{j:.2f}' for j in r['jaccard_robust']) or '-'} / "
               f"{_f(r['f1_robust'].get('1'))} / {_f(r['skill_best_robust'].get('1'))} | "
               f"{r['seconds']:.1f} |")
     for rot, qual in ((0.0, False), (0.0, True), (a.rotate, False), (a.rotate, True)):
         sub = [r for r in rows if r["rotate"] == rot and r.get("scored")
-               and (not qual or min(r["members"]) >= 3)]
+               and (not qual or min(r["members"]) >= 3)
+               and (not qual or not rot or r.get("sep", np.inf) >= rot)]
         if not sub:
             continue
         js = [j for r in sub for j in r["jaccard"]]
         f1 = [r["f1"].get("1") for r in sub if r["f1"].get("1") is not None]
-        line = (f"rotate {rot:g}{' (both planted chains >= 3 grains)' if qual else ''}: "
+        tag = (" (qualifying: planted chains >= 3 grains" +
+               (f", >= {rot:g} deg from the prediction)" if rot else ")")) if qual else ""
+        line = (f"rotate {rot:g}{tag}: "
                 f"{len(sub)} scored frames ({', '.join(str(r['seed']) for r in sub)}); "
                 f"F1 w=1 >= 0.9: {sum((r['f1'].get('1') or 0) >= 0.9 for r in sub)}, "
                 f"<= 0.3: {sum((r['f1'].get('1') or 0) <= 0.3 for r in sub)}; Jaccard mean "
@@ -206,6 +236,10 @@ def main(argv=None) -> int:
         jm = np.mean(jr) if jr else float("nan")
         line += (f"; robust extractor {ROBUST}: Jaccard mean {jm:.2f}"
                  f", >= 0.9: {sum(j >= 0.9 for j in jr)}/{len(jr)}, F1 w=1 mean {np.mean(fr):.2f}")
+        orc = [r["oracle_f1"] for r in sub if r.get("oracle_f1") is not None]
+        if orc:
+            line += (f"; planted chains' own F1 w=1 mean {np.mean(orc):.2f}, <= 0.3: "
+                     f"{sum(v <= 0.3 for v in orc)}, >= 0.9: {sum(v >= 0.9 for v in orc)}")
         ag = [v for r in sub for v in r["pred_vs_truth_f1"]]
         if ag:
             line += f"; pipeline rays vs truth rays F1 w=1 mean {np.mean(ag):.2f}"

@@ -167,6 +167,9 @@ def _planted_on_characteristics(packing: pk.Packing, rotate_deg: float, g, pkw: 
     ends after 2-3 grains, and a branch turned towards the load can land on the other
     branch: too short or too close for a chain elsewhere to be told from one along the
     prediction (two rays 50 deg apart stay within 1 d of each other for the first 1.3 d).
+    ``straight="load"`` (with rotate_deg): one straight chain from the load point along the
+    load direction, carrying the whole load (the straight null made true; its separation
+    from the prediction, ``info["control_sep_deg"]``, is the branches' angle to the load).
     """
     # a background a detector can see: at plant_chains' default 0.05 of the chain force
     # (0.004-0.011 N) half the contacts stay below the validation threshold, the pipeline
@@ -199,7 +202,17 @@ def _planted_on_characteristics(packing: pk.Packing, rotate_deg: float, g, pkw: 
             break
     sep = None
     kw = dict(pkw)
-    if rotate_deg and straight and packing.box is not None:
+    if rotate_deg and straight == "load" and packing.box is not None:
+        # one chain along the load: the straight null made true, as far from the predicted
+        # branches as the load is (they leave a boundary load at ~30-75 deg from it)
+        start = np.asarray(curves[0], float)[0]
+        sep = float(min(_branch_angles(curves, load_dir, abs_=True)))
+        curves = [_ray_to_box(start, load_dir, packing.box)]
+        kw["chain_force"] = float(pkw.get("chain_force", pk.CHAIN_FORCE))
+        if sep < rotate_deg:
+            log.warning("planted control: the load direction is only %.0f deg from the "
+                        "prediction (asked %.0f)", sep, rotate_deg)
+    elif rotate_deg and straight and packing.box is not None:
         curves, sep = _away_rays(curves, load_dir, packing.box)
         # chain forces whose pushes add up along the prediction's load, so the control
         # scene has the load (and the prediction) of the scene along the prediction
@@ -234,6 +247,17 @@ CONTROL_CONE = (5.0, 75.0)
 CONTROL_SPREAD = 30.0
 
 
+def _branch_angles(curves, load_dir, abs_: bool = False) -> np.ndarray:
+    """Signed degrees from the load direction to each curve's initial direction (its chord
+    over the first two events), positive towards cross(u, v) > 0; ``abs_``: magnitudes."""
+    u = np.asarray(load_dir, float) / np.hypot(*load_dir)
+    phis = []
+    for c in curves:
+        v = np.asarray(c, float)[min(len(c) - 1, 2)] - np.asarray(c, float)[0]
+        phis.append(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v)))
+    return np.abs(phis) if abs_ else np.array(phis)
+
+
 def _away_rays(curves, load_dir, box):
     """Straight control rays from the load point, one on each side of the load direction
     (each within CONTROL_CONE of it and within its upper bound of the inward normal of the
@@ -242,11 +266,7 @@ def _away_rays(curves, load_dir, box):
     over the first two events) as large as possible. Returns the rays and that angle."""
     u = np.asarray(load_dir, float) / np.hypot(*load_dir)
     start = np.asarray(curves[0], float)[0]
-    phis = []
-    for c in curves:
-        v = np.asarray(c, float)[min(len(c) - 1, 2)] - np.asarray(c, float)[0]
-        phis.append(np.degrees(np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v)))
-    phis = np.array(phis)
+    phis = _branch_angles(curves, load_dir)
     grid = np.arange(CONTROL_CONE[0], CONTROL_CONE[1] + 0.5, 1.0)
     # inward normal of the box face nearest to the load point: a ray must enter the packing
     x0, y0, x1, y1 = box
@@ -292,7 +312,10 @@ def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), load
         angle = kw.pop("angle_deg", 30.0)
         rotate = float(kw.pop("rotate_deg", 0.0))
         field = kw.pop("field", "grain")
-        straight = bool(kw.pop("straight", False))
+        straight = kw.pop("straight", False)
+        if straight not in (False, True, "load"):
+            raise ValueError(f"make_scene('planted'): straight must be False, True or 'load', "
+                             f"got {straight!r}")
         if kw:
             raise ValueError(f"make_scene({kind!r}): unknown options {sorted(kw)}")
         on_char = isinstance(curves, str)
@@ -355,8 +378,9 @@ def make_scene(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), loads=
         predicted characteristics of ``loads`` from the truth geometry, see
         ``_planted_on_characteristics``), rotate_deg (with "characteristics": turn each
         branch by rotate_deg towards the load direction before planting, a control),
-        straight (with rotate_deg: straight control rays as far from the prediction as
-        the packing allows, see ``_planted_on_characteristics``), field
+        straight (with rotate_deg: True, straight control rays as far from the
+        prediction as the packing allows; "load", one straight chain along the load
+        direction; see ``_planted_on_characteristics``), field
         (the tracer's field for "characteristics": "grain" or "smooth"), chain_force,
         background, width, max_turn, angle_deg;
         lattices: nx, ny, r, disorder, origin.

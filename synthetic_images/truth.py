@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from photoelastic import schema
 
-__all__ = ["match_disks", "planted_jaccards"]
+__all__ = ["match_disks", "planted_chains", "planted_jaccards"]
 
 
 def match_disks(det: pd.DataFrame, xs, ys, rs) -> tuple[np.ndarray, np.ndarray]:
@@ -69,3 +69,36 @@ def planted_jaccards(packing, det: pd.DataFrame, chains: pd.DataFrame,
         out.append(max((len(truth & set(g[schema.DISK])) / len(truth | set(g[schema.DISK]))
                         for _, g in chains.groupby(schema.CHAIN)), default=0.0))
     return out
+
+
+def planted_chains(packing, det: pd.DataFrame) -> pd.DataFrame:
+    """The planted chains as an extractor that recovered them exactly would give them.
+
+    Parameters
+    ----------
+    packing : the scene's Packing (``info["chain_members"]``: truth disk ids per chain,
+        from the load disk).
+    det : detected disks (``id, x, y``); matched to truth with :func:`match_disks`.
+
+    Returns
+    -------
+    DataFrame chain, order, disk, x, y, load, branch (``photoelastic.chains`` output
+    columns; detected ids and centres, load 0, branch "+" for even chains and "-" for
+    odd ones); an undetected truth grain is left out. Scored against the prediction
+    (``score.score_frame``) it gives the F1 of the planted chains themselves: the ceiling
+    of chains planted along the prediction, and on a control the F1 a correct extractor
+    gets.
+    """
+    t = packing.disks
+    ti, di = match_disks(det, t[schema.X], t[schema.Y], t[schema.R])
+    to_det = dict(zip(ti.tolist(), di.tolist()))
+    rows = []
+    for k, members in enumerate(packing.info["chain_members"]):
+        found = [to_det[m] for m in members if m in to_det]
+        for order, q in enumerate(found):
+            row = det.iloc[q]
+            rows.append((k, order, int(row[schema.ID]), float(row[schema.X]),
+                         float(row[schema.Y]), 0,
+                         (schema.BRANCH_PLUS, schema.BRANCH_MINUS)[k % 2]))
+    cols = (*schema.CHAIN_COLUMNS, schema.LOAD, schema.BRANCH)
+    return pd.DataFrame(rows, columns=list(cols))

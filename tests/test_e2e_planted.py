@@ -15,15 +15,18 @@ pipeline outputs with the stage functions.
 
 Targets (issue 5): planted chains recovered with grain Jaccard >= 0.9; F1 >= 0.9 at
 w = 1 d and skill >= 0.5 against every null (straight, fixed30, random_walk). Control
-(chains planted elsewhere, ``rotate_deg=50, straight=True``): two straight chains from the
-load point, one each side of the load direction, in the directions farthest from both
-predicted branches (31-38 deg from the nearest on these seeds), with chain forces that add up
-along the load the prediction was traced from (the control scene has the same load and
-prediction): F1 <= 0.3 at w = 1 d and ``skill_vs_best_null`` <= 0.1.
+(chains planted elsewhere, ``rotate_deg=40, straight="load"``): one straight chain from the
+load point along the load direction, carrying the whole load (the control scene has the
+same load and prediction): F1 <= 0.3 at w = 1 d and ``skill_vs_best_null`` <= 0.1. (The
+earlier control, two straight rays as far from the prediction as a 10 x 10 box allows, was
+only 31-38 deg from it: its planted chains themselves scored F1 0.37-0.79 against the
+prediction, so no correct extractor could meet the target there; bench_planted
+``--control rays``.)
 
 Seeds: the first six of 1-30 whose two planted chains both have >= 3 grains (the
 extractor's min_grains: with a shorter planted chain half the rays have no chain, F1 <= 0.5
-by construction), and for the control the first six whose two control chains do.
+by construction), and for the control the first six whose control chain has >= 3 grains
+and leaves the load >= 40 deg from both predicted branches.
 Selected on the planting, not on the extraction; scripts/bench_planted.py gives all 30
 (docs/photo_and_chains.md). Targets not met are xfail(strict=True) with the figure.
 """
@@ -45,7 +48,7 @@ from photoelastic.config import load_config
 from photoelastic.frames import list_frames
 from photoelastic.pipeline import process_frame, valid_contacts
 from photoelastic.score import score_frame
-from synthetic_images.truth import planted_jaccards
+from synthetic_images.truth import planted_chains, planted_jaccards
 
 scenes = importlib.import_module("synthetic_images.scenes")
 render = importlib.import_module("synthetic_images.render")
@@ -54,9 +57,9 @@ pk = importlib.import_module("synthetic_images.packings")
 N = 100
 OVERLAP = 0.06
 LOAD = [{"disk": "top-centre", "fx": 0.0, "fy": 0.3}]
-ROTATE = 50.0
+ROTATE = 40.0
 SEEDS = (3, 4, 5, 11, 12, 13)
-CONTROL_SEEDS = (2, 3, 4, 5, 8, 11)
+CONTROL_SEEDS = (3, 4, 7, 8, 10, 13)
 ROBUST = {"strength": "force", "min_ratio": 0.4}
 NULLS = ("straight", "fixed30", "random_walk")
 _CACHE: dict = {}
@@ -66,7 +69,7 @@ def _scene(seed: int, rotate: float = 0.0):
     opts = render.RenderOptions(layout="channels", noise=0.02)
     return scenes.make_scene("planted", n=N, radii=(20.0, 28.0), rng=seed, render=opts,
                              loads=LOAD, curves="characteristics", rotate_deg=rotate,
-                             overlap=OVERLAP, **({"straight": True} if rotate else {}))
+                             overlap=OVERLAP, **({"straight": "load"} if rotate else {}))
 
 
 def _run(seed: int, rotate: float, extractor: str, tmp_path_factory):
@@ -91,7 +94,11 @@ def _run(seed: int, rotate: float, extractor: str, tmp_path_factory):
         rch = chains.observed_chains(det, vc, loads, **ROBUST)
         rscore = score_frame(curves, rch, det, vc, loads, n_walks=cfg.score.null_walks,
                              seed=cfg.score.seed, fabric=pd.read_csv(od / schema.FABRIC_FILE))
-        _CACHE[key] = {"peters": (sc, det, ch, score), "robust": (sc, det, rch, rscore)}
+        och = planted_chains(sc.packing, det)
+        oscore = score_frame(curves, och, det, vc, loads, n_walks=cfg.score.null_walks,
+                             seed=cfg.score.seed)
+        _CACHE[key] = {"peters": (sc, det, ch, score), "robust": (sc, det, rch, rscore),
+                       "planted": (sc, det, och, oscore)}
     return _CACHE[key][extractor]
 
 
@@ -124,16 +131,25 @@ def test_control_scene_has_the_load_of_the_prediction_and_chains_elsewhere(seed)
     along, control = _scene(seed).packing, _scene(seed, ROTATE)
     lo = along.loads[[schema.FX, schema.FY]].to_numpy()[0]
     lc = control.packing.loads[[schema.FX, schema.FY]].to_numpy()[0]
-    # the control's chain forces are solved to push along the prediction's load: same
-    # direction to round-off, same load disk
+    # the control's chain pushes along the prediction's load: same direction to
+    # round-off, same load disk
     assert abs(lo[0] * lc[1] - lo[1] * lc[0]) < 1e-9 * np.hypot(*lo) * np.hypot(*lc)
     assert lo @ lc > 0
     assert control.packing.loads[schema.DISK].iloc[0] == along.loads[schema.DISK].iloc[0]
-    # the farthest directions the packing allows (one each side of the load, 30 deg apart,
-    # within 5-75 deg of the load and of the inward normal): 30.7-37.7 deg from the nearest
-    # branch on these seeds
-    assert control.packing.info["control_sep_deg"] >= 30.0
-    assert [len(m) >= 3 for m in control.packing.info["chain_members"]] == [True, True]
+    # one chain, leaving along the load, >= ROTATE deg from both branches (the seeds'
+    # selection, on the planting)
+    assert control.packing.info["control_sep_deg"] >= ROTATE
+    members = control.packing.info["chain_members"]
+    assert len(members) == 1 and len(members[0]) >= 3
+    # its disks lie along the straight ray from the load point along the load: centres
+    # within r + width (width = mean r, plant_chains' default) of the ray
+    d = control.packing.disks
+    xy = d[[schema.X, schema.Y]].to_numpy()[members[0]]
+    start = np.asarray(control.params["curves"][0][0])
+    u = lc / np.hypot(*lc)
+    off = np.abs((xy - start) @ np.array([-u[1], u[0]]))
+    assert np.all(off < d[schema.R].to_numpy()[members[0]] + d[schema.R].mean())
+    assert np.all((xy[1:] - start) @ u > 0)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -238,11 +254,35 @@ def test_planted_along_prediction_skill_05_against_every_null(seed, extractor,
         assert s is not None and s >= 0.5, (null, score["skill"])
 
 
-# two rays 31-38 deg apart from one point lie within w of each other for the first
-# w / sin(angle) = 1.6-2.0 d at w = 1 d, and a planted chain zigzags up to 1 d about its
-# ray: a control chain of 3-10 grains is up to a half matched by construction (seeds 2, 3,
-# 5, 8 and 11 meet the target at F1 0.10-0.27)
-CONTROL_F1_XFAIL = {(4, "peters"): "F1 0.48 at w = 1 d", (4, "robust"): "F1 0.48 at w = 1 d"}
+# the planted chains themselves against the pipeline's prediction: what an extractor that
+# recovers them exactly scores (the ceiling along the prediction; on a control, whether the
+# chains are elsewhere at all)
+@pytest.mark.parametrize("seed", SEEDS)
+def test_planted_chains_themselves_match_the_prediction(seed, tmp_path_factory):
+    _, _, och, score = _run(seed, 0.0, "planted", tmp_path_factory)
+    assert och[schema.CHAIN].nunique() == 2
+    assert score["scored"] and score["f1"]["1"] >= 0.9, score["f1"]
+
+
+# seed 13: the control chain (4 grains) runs within 1 d of one predicted branch over that
+# branch's first 4 d, though the branch leaves the load 43 deg from it (the separation is
+# read on the chord over the tracer's first two events, and the branch turns after them)
+CONTROL_PLANTED_XFAIL = {13: "F1 0.50 at w = 1 d (one ray matched at 1.00, the other none)"}
+
+
+@pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.xfail(
+    strict=True, reason=f"target not met, measured: {CONTROL_PLANTED_XFAIL[s]}"))
+    if s in CONTROL_PLANTED_XFAIL else s for s in CONTROL_SEEDS])
+def test_control_chains_themselves_are_elsewhere(seed, tmp_path_factory):
+    _, _, _, score = _run(seed, ROTATE, "planted", tmp_path_factory)
+    assert score["scored"] and score["f1"]["1"] <= 0.3, score["f1"]
+
+
+# seed 10: the planted chain's own F1 is 0.16, the extracted chains score 0.60: the "+"
+# branch's 1.6 d ray pairs with a 2.4 d chain beside the load (F1 1.00) and the long "-"
+# chain leaves the planted one; seed 13: as its planted chains' own F1 (above)
+CONTROL_F1_XFAIL = {(10, "peters"): "F1 0.60 at w = 1 d", (10, "robust"): "F1 0.60 at w = 1 d",
+                    (13, "peters"): "F1 0.50 at w = 1 d", (13, "robust"): "F1 0.50 at w = 1 d"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(CONTROL_F1_XFAIL, CONTROL_SEEDS))

@@ -157,7 +157,8 @@ def test_force_fit_options_are_checked():
     disks, _, _, _ = lattice_scene(rng=1)
     for kw, name in ((dict(fit_threshold=np.nan), "fit_threshold"),
                      (dict(fit_blur=-1.0), "fit_blur"), (dict(fit_cap=0.0), "fit_cap"),
-                     (dict(fit_radius=2.0), "fit_radius")):
+                     (dict(fit_radius=2.0), "fit_radius"), (dict(fit_radius=None), "fit_radius"),
+                     (dict(fit_radius="32"), "fit_radius")):
         with pytest.raises(ValueError, match=name):
             find_contacts(disks, validate=False, **kw)
 

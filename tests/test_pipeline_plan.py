@@ -100,3 +100,27 @@ def test_a_reference_frame_of_another_size_is_named(tmp_path):
     cfg.run.roi = [10, 10, 40, 40]   # a ROI does not hide the mismatch
     with pytest.raises(ValueError, match="photo.reference"):
         pipeline._g2(pipeline.FrameState(frame=frame, cfg=cfg))
+
+
+def test_contacts_stage_passes_the_force_fit_options(monkeypatch):
+    import numpy as np
+
+    from photoelastic import contacts, pipeline
+    from photoelastic.config import Config
+
+    seen = {}
+
+    def fake(disks, image=None, **kw):
+        seen.update(kw)
+        return "contacts"
+
+    monkeypatch.setattr(contacts, "find_contacts", fake)
+    cfg = Config()
+    cfg.contacts.validate = False       # no G^2 map needed
+    cfg.contacts.force_fit, cfg.contacts.fit_radius, cfg.contacts.fit_cap = True, 14.0, 1.2
+    img = np.zeros((20, 20), np.float32)
+    frame = type("F", (), {"particle": img, "fringe": img})()
+    st = type("S", (), {"cfg": cfg, "frame": frame, "disks": None, "walls": None})()
+    pipeline._stage_contacts(st)
+    assert st.contacts == "contacts"
+    assert seen["force_fit"] is True and seen["fit_radius"] == 14.0 and seen["fit_cap"] == 1.2

@@ -243,3 +243,23 @@ def test_away_rays_are_farthest_from_symmetric_branches(load_deg):
         assert np.allclose(r[0], start)
         assert (r[1] >= 1.0 - 1e-9).all() and (r[1] <= 499.0 + 1e-9).all()  # inside the box
         assert np.isclose(r[1], 1.0).any() or np.isclose(r[1], 499.0).any()  # reaches it
+
+
+@pytest.mark.parametrize("load_deg", [0.0, 30.0, -20.0])
+def test_branch_angles_are_signed_from_the_load(load_deg):
+    from synthetic_images.scenes import _branch_angles, rotated
+    a = np.radians(load_deg)
+    u = np.array([-np.sin(a), np.cos(a)])
+    start = np.array([250.0, 10.0])
+    branches = [rotated(np.array([start, start + 100 * u, start + 200 * u]), s)
+                for s in (50.0, -35.0)]
+    # rotated() turns by +s towards cross(u, v) > 0, the sign _branch_angles reports
+    assert np.allclose(_branch_angles(branches, u), [50.0, -35.0])
+    assert np.allclose(_branch_angles(branches, u, abs_=True), [50.0, 35.0])
+
+
+def test_planted_straight_option_is_checked():
+    from synthetic_images.scenes import make_scene
+    with pytest.raises(ValueError, match="straight"):
+        make_scene("planted", n=20, curves="characteristics", rotate_deg=40.0,
+                   loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.3}], straight="loads")
