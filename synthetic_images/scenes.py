@@ -204,7 +204,7 @@ def _planted_on_characteristics(packing: pk.Packing, rotate_deg: float, g, pkw: 
     kw = dict(pkw)
     if rotate_deg and straight == "load" and packing.box is not None:
         # one chain along the load: the straight null made true, as far from the predicted
-        # branches as the load is (they leave a boundary load at ~30-75 deg from it)
+        # branches as the load is (7-66 deg on seeds 1-30 of the e2e scenes, >= 40 on 21)
         start = np.asarray(curves[0], float)[0]
         sep = float(min(_branch_angles(curves, load_dir, abs_=True)))
         curves = [_ray_to_box(start, load_dir, packing.box)]
