@@ -15,9 +15,9 @@ from the load point along the load direction (``straight="load"``, default); ``r
 straight rays, one each side of the load direction, as far from the prediction as the
 packing allows (``straight=True``); ``turned``: the predicted curves turned by ``rotate``
 degrees towards the load direction. Each frame also gets the F1 of its planted chains
-themselves against the prediction (``oracle_f1``): the ceiling along the prediction, and
-on a control the F1 a correct extractor gets. Prints the machine
-and a Markdown table: grain Jaccard of each planted chain (>= 3 grains) with its best
+themselves against the prediction (``truth.planted_chains``): the ceiling along the
+prediction, and on a control the F1 a correct extractor gets. Prints the machine and a
+Markdown table: grain Jaccard of each planted chain (>= 3 grains) with its best
 extracted chain (detected grains matched to truth by nearest centre within 0.5 r), the
 frame's F1 per width, skill per null, the agreement of the pipeline's rays with the truth
 rays, the robust variant, seconds; then per-rotation summaries over all scored frames and
@@ -77,21 +77,6 @@ def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
     return out
 
 
-def oracle_f1(packing, det: pd.DataFrame, od: Path, cfg, frame_loads) -> float | None:
-    """F1 at w = 1 d of the planted chains themselves (``truth.planted_chains``) against
-    the pipeline's prediction: what an extractor that recovers them exactly scores. Along
-    the prediction it is the ceiling of F1; on a control it says how far "elsewhere" the
-    planted chains are."""
-    con = pd.read_csv(od / schema.CONTACTS_FILE)
-    vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
-    loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
-    curves = pd.read_csv(od / schema.CURVES_FILE)
-    curves.attrs["loads"] = frame_loads
-    s = score_frame(curves, planted_chains(packing, det), det, vc, loads, n_walks=1,
-                    seed=cfg.score.seed)
-    return (s.get("f1") or {}).get("1")
-
-
 def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
               background: float | None = None, validate: bool = True,
               width: float | None = None, field: str = "grain",
@@ -125,19 +110,23 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
     ch = pd.read_csv(od / schema.CHAINS_FILE) if (od / schema.CHAINS_FILE).exists() else \
         pd.DataFrame(columns=[schema.CHAIN, schema.DISK])
     row["pred_vs_truth_f1"] = prediction_agreement(sc.params["curves"], od, rotate)
-    loads_all = json.loads((od / schema.FRAME_FILE).read_text()).get("loads", [])
-    row["oracle_f1"] = oracle_f1(sc.packing, det, od, cfg, loads_all)
     row.update({"jaccard": planted_jaccards(sc.packing, det, ch), "scored": score["scored"],
                 "f1": score.get("f1") or {}, "skill": score.get("skill") or {},
                 "skill_best": score.get("skill_vs_best_null") or {},
                 "n_chains": score.get("n_chains"), "n_rays": score.get("n_rays"),
                 "seconds": time.perf_counter() - t0})
-    # the same frame with the robust extractor options (not reachable from the run config yet)
+    # the same frame with the robust extractor options (not reachable from the run config
+    # yet), and the planted chains themselves (truth.planted_chains): what an extractor
+    # that recovers them exactly scores against the prediction, its ceiling along it and
+    # on a control how far "elsewhere" the planted chains are
     con = pd.read_csv(od / schema.CONTACTS_FILE)
     vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
     loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
     curves = pd.read_csv(od / schema.CURVES_FILE)
     curves.attrs["loads"] = json.loads((od / schema.FRAME_FILE).read_text()).get("loads", [])
+    own = score_frame(curves, planted_chains(sc.packing, det), det, vc, loads, n_walks=1,
+                      seed=cfg.score.seed)
+    row["oracle_f1"] = (own.get("f1") or {}).get("1")
     rch = chains.observed_chains(det, vc, loads, **ROBUST)
     rs = score_frame(curves, rch, det, vc, loads, n_walks=cfg.score.null_walks, seed=cfg.score.seed)
     row.update({"jaccard_robust": planted_jaccards(sc.packing, det, rch),

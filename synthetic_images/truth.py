@@ -42,6 +42,13 @@ def match_disks(det: pd.DataFrame, xs, ys, rs) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ti, int), np.array(di, int)
 
 
+def _truth_rows(packing, det: pd.DataFrame) -> dict[int, int]:
+    """{truth disk row: matched detection row} (positions) by :func:`match_disks`."""
+    t = packing.disks
+    ti, di = match_disks(det, t[schema.X], t[schema.Y], t[schema.R])
+    return dict(zip(ti.tolist(), di.tolist()))
+
+
 def planted_jaccards(packing, det: pd.DataFrame, chains: pd.DataFrame,
                      min_grains: int = 3) -> list[float]:
     """Best grain Jaccard of each planted chain with an extracted chain.
@@ -58,9 +65,8 @@ def planted_jaccards(packing, det: pd.DataFrame, chains: pd.DataFrame,
     One value in [0, 1] per planted chain of >= ``min_grains`` grains; an undetected truth
     grain never matches.
     """
-    t = packing.disks
-    ti, di = match_disks(det, t[schema.X], t[schema.Y], t[schema.R])
-    to_det = dict(zip(ti.tolist(), det[schema.ID].to_numpy()[di].tolist()))
+    rows = _truth_rows(packing, det)
+    to_det = {m: int(det[schema.ID].iloc[q]) for m, q in rows.items()}
     out = []
     for members in packing.info["chain_members"]:
         if len(members) < min_grains:
@@ -89,9 +95,7 @@ def planted_chains(packing, det: pd.DataFrame) -> pd.DataFrame:
     of chains planted along the prediction, and on a control the F1 a correct extractor
     gets.
     """
-    t = packing.disks
-    ti, di = match_disks(det, t[schema.X], t[schema.Y], t[schema.R])
-    to_det = dict(zip(ti.tolist(), di.tolist()))
+    to_det = _truth_rows(packing, det)
     rows = []
     for k, members in enumerate(packing.info["chain_members"]):
         found = [to_det[m] for m in members if m in to_det]
