@@ -122,7 +122,7 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, clip=True):
         ``inliers`` (N,): the fraction of the disk's pixels the robust weights keep at
         >= 0.5 (NaN where no pixel); ``se`` (N,): the centre's standard error (px, the
         root of the two coordinates' variances from the fit's normal equations; NaN
-        where no pixel).
+        where the fit was not used: it is the error of a circle the row does not hold).
     """
     if int(iters) < 1:
         raise ValueError(f"iters: expected >= 1, got {iters!r}")
@@ -287,7 +287,7 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, clip=True):
     back = np.empty(n, np.int64)
     back[perm] = np.arange(n)
     return PixelFit(fitted[back], ok[back], np.where(has, C, np.nan)[back],
-                    np.where(has, inl, np.nan)[back], np.where(has, se_xy, np.nan)[back])
+                    np.where(has, inl, np.nan)[back], np.where(ok, se_xy, np.nan)[back])
 
 
 def _chunks(seg, size):

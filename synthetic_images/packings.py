@@ -1097,14 +1097,13 @@ CHAIN_FORCE = 0.15
 
 
 # plant_chains' min_force: rounds of the active set (each pins the normal forces still
-# below the floor), and the weight of the balance equations against the force changes in
-# the fallback bounded least squares (at 1e6 the final projection still moved some
-# normal forces 4e-6 below the floor on the planted scenes, at 1e8 none).
+# below the floor and releases those whose multiplier says the floor no longer holds them)
 _FLOOR_ROUNDS = 30
-_FLOOR_PENALTY = 1e8
-# Largest number of force unknowns (2 per contact) the dense fallback takes on: measured
-# 0.9 s at 258 unknowns, 20 s at 646 and 222 s at 1252 (jammed 60 / 150 / 300 disks).
-_FLOOR_DENSE_MAX = 700
+# Largest number of contacts (normal forces) the dual fallback takes on: it is dense in
+# them (an (unknowns x contacts) matrix, a Cholesky and an NNLS of the contacts' size);
+# measured 0.13 s at 429 contacts and 0.7 s at 849 (jammed 200 / 400 disks). Beyond it the
+# floor is dropped with a warning.
+_FLOOR_DUAL_MAX = 2500
 
 
 def _balanced(bmat, f0, winv, rhs_ext, multipliers=False):
@@ -1120,59 +1119,83 @@ def _balanced(bmat, f0, winv, rhs_ext, multipliers=False):
     return (f, ytot) if multipliers else f
 
 
-def _floored(bmat, f0, winv, rhs_ext, nc, floor):
-    """The balanced f nearest f0 (weighted) with every normal force (the first nc) >= floor.
-
-    First an active set: normal forces below the floor are pinned at it (their columns
-    dropped from the correction) and the rest re-balanced; a pinned force whose Lagrange
-    multiplier turns negative is released; until neither happens (the bounded least
-    squares' optimum: on the tests' packings its cost equals BVLS's to the printed digit,
-    where pinning without release reached 2.2x that). If the pinned set leaves the balance
-    unsolvable, a bounded least squares (scipy's BVLS) of the weighted change plus the
-    balance equations at weight _FLOOR_PENALTY, then the smallest change that makes the
-    balance exact. Where even that cannot hold the floor the balance wins (info["min_fn"]); the
-    fallback is dense and runs only up to _FLOOR_DENSE_MAX unknowns (~150 disks), beyond
-    that the floor is dropped with a warning.
-    """
-    f, y = _balanced(bmat, f0, winv, rhs_ext, multipliers=True)
-    plain = f                                   # the balance without the floor
-    pinned = np.zeros(nc, bool)
+def _pinned_balance(bmat, f0, winv, rhs_ext, nc, floor, pinned):
+    """Active set from ``pinned`` (bool (nc,)): pin normal forces below the floor at it,
+    release a pinned one whose Lagrange multiplier w (f - f0) + B^T y turns negative (the
+    cost falls if it rises), re-balance the rest; until neither happens. Returns (f, held):
+    held when f balances and holds the floor."""
     w = 1.0 / (winv[:nc] * winv[:nc])
+    f = None
     for _ in range(_FLOOR_ROUNDS):
-        low = (f[:nc] < floor * (1.0 - 1e-9)) & ~pinned
-        # a pinned force whose bound no longer holds the optimum back (its multiplier
-        # w (f - f0) + B^T y is negative: the cost falls if it rises) is released
-        mu = w * (f[:nc] - f0[:nc]) + (bmat.T @ y)[:nc]
-        free_up = pinned & (mu < -1e-12 * max(float(np.abs(mu).max()), 1e-300))
-        if not low.any() and not free_up.any():
-            break
-        pinned = (pinned | low) & ~free_up
         fp = f0.copy()
         fp[:nc][pinned] = floor
         wp = winv.copy()
         wp[:nc][pinned] = 0.0
         f, y = _balanced(bmat, fp, wp, rhs_ext, multipliers=True)
+        low = (f[:nc] < floor * (1.0 - 1e-9)) & ~pinned
+        mu = w * (f[:nc] - f0[:nc]) + (bmat.T @ y)[:nc]
+        free_up = pinned & (mu < -1e-12 * max(float(np.abs(mu).max()), 1e-300))
+        if not low.any() and not free_up.any():
+            break
+        pinned = (pinned | low) & ~free_up
     resid = np.abs(bmat @ f + rhs_ext).max()
     scale = max(float(np.abs(rhs_ext).max()), float(np.abs(f0).max()), 1e-300)
-    if resid <= 1e-9 * scale and (f[:nc] >= floor * (1.0 - 1e-6)).all():
+    return f, bool(resid <= 1e-9 * scale and (f[:nc] >= floor * (1.0 - 1e-6)).all())
+
+
+def _floor_multipliers(bmat, plain, winv, nc, floor):
+    """The floor's Lagrange multipliers mu >= 0, exactly, from the dual problem.
+
+    In the whitened unknowns u = f / winv the balanced forces are u_p + N z, N = I - Pi the
+    projector onto the null space of bmat diag(winv); the floor's columns there are
+    M = N diag(winv) E^T (E: the first nc unknowns). The optimum is f = plain + winv M mu
+    with mu >= 0, w = c + M^T M mu >= 0 and mu . w = 0 (c = plain's normals - floor): the
+    optimality conditions of min_{mu >= 0} 1/2 |M mu|^2 + c . mu, solved as an NNLS through
+    a Cholesky factor of M^T M (a 1e-12 ridge where the balance fixes a normal force).
+    """
+    from scipy.optimize import nnls
+
+    a = scipy.sparse.csr_matrix(bmat @ scipy.sparse.diags(winv))
+    m = (a @ a.T).tocsc()
+    ridge = 1e-12 * float(m.diagonal().max())
+    lu = scipy.sparse.linalg.splu((m + ridge * scipy.sparse.identity(m.shape[0])).tocsc())
+    v = scipy.sparse.diags(winv[:nc], shape=(len(plain), nc)).tocsc()
+    mm = v.toarray() - a.T @ lu.solve((a @ v).toarray())
+    mm -= a.T @ lu.solve(a @ mm)        # one refinement: the columns' leftover residual
+    h = mm.T @ mm
+    h += (1e-12 * np.trace(h) / nc) * np.eye(nc)
+    chol = np.linalg.cholesky(h)
+    mu, _ = nnls(chol.T, -np.linalg.solve(chol, plain[:nc] - floor), maxiter=50 * nc)
+    return mu
+
+
+def _floored(bmat, f0, winv, rhs_ext, nc, floor):
+    """The balanced f nearest f0 (weighted) with every normal force (the first nc) >= floor.
+
+    First an active set from no pinned force (``_pinned_balance``; on the planted scenes it
+    is the bounded least squares' optimum). Pinning every low force at once can leave a
+    pinned set the balance cannot meet (2 of 4 jammed 200-disk scenes with +-30 deg rays):
+    then the exact multipliers from the dual (``_floor_multipliers``) give the active set,
+    which the same rounds confirm (on 24 planted scenes the cost equals the active set's, and
+    the one that had needed scipy's BVLS, BVLS's, to 8 digits). Where the floor cannot be
+    held the balance wins (info["min_fn"] says by how much); above _FLOOR_DUAL_MAX contacts
+    the floor is dropped with a warning.
+    """
+    f, held = _pinned_balance(bmat, f0, winv, rhs_ext, nc, floor, np.zeros(nc, bool))
+    if held:
         return f
-    if len(f0) > _FLOOR_DENSE_MAX:
-        # the dense bounded solve would take minutes: balance exactly without the floor
-        log.warning("plant_chains: min_force not held (%d unknowns; the bounded fallback "
-                    "handles up to %d)", len(f0), _FLOOR_DENSE_MAX)
+    plain = _balanced(bmat, f0, winv, rhs_ext)
+    if nc > _FLOOR_DUAL_MAX:
+        log.warning("plant_chains: min_force not held (%d contacts; the dual fallback "
+                    "handles up to %d)", nc, _FLOOR_DUAL_MAX)
         return plain
-    from scipy.optimize import lsq_linear
-    b = bmat.toarray() if scipy.sparse.issparse(bmat) else np.asarray(bmat)
-    m = len(f0)
-    rho = _FLOOR_PENALTY / (float(np.abs(b).max()) or 1.0)
-    a = np.vstack([np.diag(1.0 / winv), rho * b])
-    rhs = np.concatenate([f0 / winv, -rho * rhs_ext])
-    lo = np.full(m, -np.inf)
-    lo[:nc] = floor
-    # dense BVLS: scipy's sparse "trf" does not converge at this balance weight (it left
-    # normal forces at -0.5 to -0.75 of the chain force on the test packings)
-    sol = lsq_linear(a, rhs, bounds=(lo, np.full(m, np.inf)), method="bvls")
-    return _balanced(bmat, sol.x, winv, rhs_ext)
+    mu = _floor_multipliers(bmat, plain, winv, nc, floor)
+    f, held = _pinned_balance(bmat, f0, winv, rhs_ext, nc, floor, mu > 0)
+    if held:
+        return f
+    # no balanced forces hold the floor: the balance wins
+    return _balanced(bmat, np.where(np.arange(len(f0)) < nc, np.maximum(f, floor), f), winv,
+                     rhs_ext)
 
 
 def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
@@ -1390,9 +1413,12 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
             "frac_sliding": float(np.mean(np.abs(ft) > 0.5 * np.maximum(fn, 0))) if nc else 0.0}
     out = Packing(disks=out_d, contacts=out_c, walls=list(packing.walls), box=packing.box,
                   loads=out_l, info=info)
+    # residuals against the chain force, not each disk's own forces: a disk whose forces
+    # the floor left at zero (min_force=0, no background) has round-off over round-off
     fb = out.force_balance()
-    worst = float(max(fb["rel_force"].max(), fb["rel_torque"].max())) if n else 0.0
+    worst = float(max(fb["force"].max(), (fb["torque"].abs() / r).max())) / f_scale if n \
+        else 0.0
     if worst > 1e-6:
-        log.warning("plant_chains: balance residual %.3g of the mean force (a chain disk may "
-                    "lack the contacts to carry its load)", worst)
+        log.warning("plant_chains: balance residual %.3g of the mean chain force (a chain "
+                    "disk may lack the contacts to carry its load)", worst)
     return out

@@ -100,8 +100,10 @@ def test_clean_frame_start_is_not_stuck():
 def test_flat_patch_and_far_start_are_not_used():
     img = np.full((60, 60), 0.3, np.float32)
     start = np.array([[30.0, 30.0, 15.0]])
-    out, ok = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.02)[:2]
-    assert not ok.any() and np.array_equal(out, start)
+    pf = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.02)
+    assert not pf.ok.any() and np.array_equal(pf.circles, start)
+    # the row holds the start, so no standard error of the (unused) fit goes with it
+    assert np.isnan(pf.se).all()
     out, ok = diskfit.fit_circles(img, np.zeros((0, 3)), width=WIDTH, sigma_n=0.02)[:2]
     assert out.shape == (0, 3) and ok.shape == (0,)
 

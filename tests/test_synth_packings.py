@@ -360,3 +360,73 @@ def test_reported_unjammed_seeds_are_jammed(n, seed):
     loaded = pk.jammed(n, radii=(20, 28), loads=TOP_LOAD, rng=np.random.default_rng(seed))
     assert _assert_jammed(loaded, True, f"n={n} seed={seed} loaded") < 0.20
     assert loaded.info["pressure_used"] == 0.1     # a 5x load needs no pressure raise here
+
+
+def test_plant_warns_on_a_real_imbalance_only(caplog):
+    # min_force=0 without background: the floor leaves some disks with no force at all, and
+    # their round-off residuals (~1e-17 N) over their own round-off forces read O(1); on
+    # seed 1 the check measured per disk warned "balance residual 1.49". Measured against
+    # the chain force it is silent.
+    from synthetic_images import scenes
+    with caplog.at_level("WARNING", logger=pk.log.name):
+        quiet, _ = scenes.make_packing("planted", n=60, rng=1, min_force=0.0, background=0.0)
+    assert quiet.force_balance()["force"].max() < 1e-12
+    assert not [r for r in caplog.records if "balance residual" in r.getMessage()]
+    # a chain start that cannot be balanced: two disks side by side, a load pushing down
+    # on the left one and no other support, so no contact force can carry it
+    xs, ys, rs = np.array([100.0, 140.0]), np.array([100.0, 100.0]), np.array([20.0, 20.0])
+    pair = pk.Packing(pk._disk_frame(xs, ys, rs), pk.geometric_contacts(xs, ys, rs, gap_tol=0.0),
+                      [], None)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger=pk.log.name):
+        pk.plant_chains(pair, [np.array([[100.0, 80.0], [100.0, 300.0]])], rng=0)
+    assert [r for r in caplog.records if "balance residual" in r.getMessage()]
+
+
+@pytest.mark.parametrize("n, seed", [(80, 3), (200, 2)])
+def test_force_floor_fallback_is_the_bounded_optimum(monkeypatch, n, seed):
+    # Scenes where pinning every low force at once leaves a balance that cannot be met:
+    # (80, 3) needed scipy's dense BVLS before (328 unknowns), (200, 2) was beyond it and
+    # dropped the floor (858 unknowns, min_fn -0.47). The result must satisfy the bounded
+    # least squares' optimality conditions, checked here independently by a dense solve
+    # for the multipliers: W (f - f0) + B^T y - E_act^T mu = 0 with mu >= 0 on the forces
+    # at the floor.
+    from synthetic_images import scenes
+    seen = []
+    floored = pk._floored
+
+    def spy(bmat, f0, winv, rhs, nc, floor):
+        f = floored(bmat, f0, winv, rhs, nc, floor)
+        seen.append((bmat, f0, winv, rhs, nc, floor, f))
+        return f
+
+    monkeypatch.setattr(pk, "_floored", spy)
+    out, _ = scenes.make_packing("planted", n=n, rng=seed, min_force=0.1, background=0.2)
+    assert out.info["min_fn"] >= 0.1 * (1 - 1e-6)
+    bmat, f0, winv, rhs, nc, floor, f = seen[-1]
+    assert not pk._pinned_balance(bmat, f0, winv, rhs, nc, floor, np.zeros(nc, bool))[1]
+    b = bmat.toarray()
+    scale = float(np.abs(f0).max())
+    assert np.abs(b @ f + rhs).max() < 1e-9 * scale
+    act = np.flatnonzero(f[:nc] < floor * (1 + 1e-7))
+    e = np.zeros((len(f), len(act)))
+    e[act, np.arange(len(act))] = 1.0
+    g = (f - f0) / winv ** 2
+    sol, *_ = np.linalg.lstsq(np.hstack([b.T, -e]), -g, rcond=None)
+    mu = sol[b.shape[0]:]
+    # stationarity to round-off of the weighted gradient, and no multiplier pulling
+    assert np.abs(np.hstack([b.T, -e]) @ sol + g).max() < 1e-6 * np.abs(g).max()
+    assert mu.min() > -1e-6 * np.abs(mu).max()
+
+
+def test_force_floor_gives_way_to_the_balance():
+    # disk 2 hangs on disk 1 by one contact and carries no load: balance forces that
+    # contact to zero, so no floor can hold there; the balance wins and min_fn says so
+    xs, ys, rs = np.array([100.0, 140.0, 140.0]), np.array([100.0, 100.0, 140.0]), \
+        np.full(3, 20.0)
+    p = pk.Packing(pk._disk_frame(xs, ys, rs), pk.geometric_contacts(xs, ys, rs, gap_tol=0.0),
+                   [], None)
+    out = pk.plant_chains(p, [np.array([[80.0, 100.0], [200.0, 100.0]])], rng=0,
+                          min_force=0.5, background=0.2)
+    assert abs(out.info["min_fn"]) < 1e-9
+    assert out.force_balance()["force"].max() < 1e-12
