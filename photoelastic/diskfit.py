@@ -52,23 +52,27 @@ class PixelFit(NamedTuple):
     se: np.ndarray
 
 
-def _band_pixels(shape, circ, half):
+def _band_pixels(img, circ, half, inner):
     """Flat pixel lists of the band |rho - r| <= half around each circle, grouped by disk.
 
     ``circ`` (N, 3) must be sorted by its rounded radius (one template per radius).
-    Returns (disk, x, y): int arrays (M,), sorted by disk.
+    Pixels outside the image, NaN ones and those inside another disk's interior (``inner``
+    (H, W) int32: k + 1 inside disk k's interior, else 0) are left out. Returns (disk, x,
+    y, flat index, value): arrays (M,), sorted by disk.
     """
-    H, W = shape
-    out_d, out_x, out_y = [], [], []
-    ix = np.round(circ[:, 0]).astype(int)
-    iy = np.round(circ[:, 1]).astype(int)
+    H, W = img.shape
+    img_f = img.ravel()
+    inner_f = inner.ravel()
+    out = [[] for _ in range(5)]
+    ix = np.round(circ[:, 0]).astype(np.int32)
+    iy = np.round(circ[:, 1]).astype(np.int32)
     r_int = np.round(circ[:, 2]).astype(int)
     for R in np.unique(r_int):
         sel = np.flatnonzero(r_int == R)
         # offsets that can lie in the band for any sub-pixel centre (|frac| <= 0.5) and
         # radius (|R - round(R)| <= 0.5): the band widened by 0.5 + sqrt(0.5)
         m = int(math.ceil(R + half + 1.3))
-        g = np.arange(-m, m + 1)
+        g = np.arange(-m, m + 1, dtype=np.int32)
         gx, gy = np.meshgrid(g, g)
         rr = np.hypot(gx, gy)
         tpl = np.abs(rr - R) <= half + 1.21
@@ -80,11 +84,14 @@ def _band_pixels(shape, circ, half):
         rho = np.sqrt(ex * ex + ey * ey)
         keep = (np.abs(rho - circ[sel, 2, None].astype(np.float32)) <= half) & (px >= 0) \
             & (px < W) & (py >= 0) & (py < H)
+        flat = np.where(keep, py.astype(np.int64) * W + px, 0)
+        own = inner_f[flat]
+        val = img_f[flat]
+        keep &= ((own == 0) | (own == sel[:, None] + 1)) & np.isfinite(val)
         d = np.broadcast_to(sel[:, None], px.shape)
-        out_d.append(d[keep])
-        out_x.append(px[keep])
-        out_y.append(py[keep])
-    return np.concatenate(out_d), np.concatenate(out_x), np.concatenate(out_y)
+        for lst, a in zip(out, (d, px, py, flat, val)):
+            lst.append(a[keep])
+    return tuple(np.concatenate(lst) for lst in out)
 
 
 def fit_circles(image, circ, *, width, sigma_n, iters=2, clip=True):
@@ -140,7 +147,6 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, clip=True):
     # work in the order of the rounded radius (the band templates' order), undone at the end
     perm = np.argsort(np.round(circ[:, 2]), kind="stable")
     circ = circ[perm]
-    d, px, py = _band_pixels(img.shape, circ, half)
     # pixels inside another disk's interior say nothing about this disk's rim
     inner = np.zeros((H, W), np.int32)
     for k in range(n):
@@ -149,26 +155,21 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, clip=True):
         if rad > 0:
             cv2.circle(inner, (int(round(x * 16)), int(round(y * 16))), int(round(rad * 16)),
                        int(k) + 1, -1, cv2.LINE_8, 4)
-    flat = py * W + px
-    own = inner.ravel()[flat]
-    val = img.ravel()[flat]
-    keep = ((own == 0) | (own == d + 1)) & np.isfinite(val)
-    d, px, py, val, flat = d[keep], px[keep], py[keep], val[keep], flat[keep]
+    d, px, py, flat, val = _band_pixels(img, circ, half, inner)
     M = len(d)
     if M == 0:
         return PixelFit(out, ok, nan, nan, nan)
-    # pixels in two or more bands (near contacts): their model is the sum of the disks
-    order = np.argsort(flat)
-    fs = flat[order]
-    new = np.empty(M, bool)
-    new[0] = True
-    np.not_equal(fs[1:], fs[:-1], out=new[1:])
-    gid = np.empty(M, np.int64)
-    gid[order] = np.cumsum(new) - 1                     # one id per distinct pixel
-    multi = np.bincount(gid) > 1
-    shared = np.flatnonzero(multi[gid])
-    remap = np.cumsum(multi) - 1
-    sh_inv = remap[gid[shared]]
+    # pixels in two or more bands (near contacts): their model is the sum of the disks.
+    # Found on the interior map, free now that the band is read (sorting all M pixels took
+    # ~45 ms of ~0.4 s on a 4 MP frame): each pixel keeps the index of its last entry, an
+    # entry that lost that write has a pixel shared with a later one, and those pixels are
+    # marked -1.
+    last = inner.ravel()
+    idx = np.arange(M, dtype=np.int32)
+    last[flat] = idx            # repeated indices: the last value is assigned
+    last[flat[last[flat] != idx]] = -1
+    shared = np.flatnonzero(last[flat] == -1)
+    sh_inv = np.unique(flat[shared], return_inverse=True)[1]    # one id per shared pixel
     pxf, pyf = px.astype(np.float32), py.astype(np.float32)
     counts = np.bincount(d, minlength=n)
     has = counts > 0
@@ -349,7 +350,12 @@ def _phi(x):
 
 def _linear_ac(T, val, wt, seg, has, n):
     """Per-disk weighted linear fit val ~ a + C T; (a, C) arrays (n,)."""
-    cols = np.stack([wt, wt * T, wt * T * T, wt * val, wt * T * val])
+    cols = np.empty((5, len(T)), np.result_type(wt, T, val))
+    cols[0] = wt
+    np.multiply(wt, T, out=cols[1])
+    np.multiply(cols[1], T, out=cols[2])
+    np.multiply(wt, val, out=cols[3])
+    np.multiply(cols[1], val, out=cols[4])
     s = np.zeros((5, n))
     s[:, has] = np.add.reduceat(cols, seg, axis=1)
     s0, s1, s2, sy, sty = s
