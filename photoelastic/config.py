@@ -372,6 +372,12 @@ def _check_object(obj: Any, prefix: str) -> None:
                               f"{', '.join(OUTPUT_NAMES)})")
     if isinstance(obj, ScoreOptions) and any(w <= 0 for w in obj.widths):
         raise ConfigError(f"{p}widths: buffer widths must be positive")
+    if isinstance(obj, ScoreOptions):
+        from .score import width_key
+        keys = [width_key(w) for w in obj.widths]
+        if len(set(keys)) < len(keys):
+            raise ConfigError(f"{p}widths: {list(obj.widths)} give the same score key twice "
+                              f"({keys})")
 
 
 OUTPUT_NAMES = ("all", "disks", "contacts", "fabric", "curves", "chains", "score", "overlay")

@@ -441,19 +441,38 @@ def jaccard(a: Iterable, b: Iterable) -> float:
 # frame comparison
 # --------------------------------------------------------------------------------
 
+#: an F1 this close to 1 is a perfect score (round-off of the buffer coverage)
+PERFECT_TOL = 1e-9
+
+
 def width_key(width: float) -> str:
     """The key of a buffer width (disk diameters) in score dicts: 0.5 -> "0.5", 1.0 -> "1"."""
     return f"{float(width):g}"
 
 
+def _checked_widths(widths, who: str) -> list[float]:
+    """Widths as floats: positive, and each with its own key in the score dicts."""
+    widths = [float(w) for w in widths]
+    if not widths or any(not w > 0 for w in widths):
+        raise ValueError(f"{who}: widths must be positive, got {widths!r}")
+    keys = [width_key(w) for w in widths]
+    if len(set(keys)) < len(keys):
+        raise ValueError(f"{who}: widths {widths!r} share the keys {keys}: one would overwrite "
+                         "another's scores")
+    return widths
+
+
 def skill(f1: float | None, f1_null: float | None) -> float | None:
     """Skill (F1 - F1_null) / (1 - F1_null): 1 perfect, 0 no better than the null.
 
-    None when either score is missing or the null is perfect (F1_null = 1).
+    None when either score is missing or the null is perfect (F1_null = 1 to within
+    ``PERFECT_TOL``: a ray cut at its chain's reach ends on the buffer's edge when the cut
+    margin equals the width, and its coverage then falls short of 1 by round-off, which
+    would divide by ~1e-16).
     """
     if f1 is None or f1_null is None or not np.isfinite(f1) or not np.isfinite(f1_null):
         return None
-    if f1_null >= 1.0:
+    if f1_null >= 1.0 - PERFECT_TOL:
         return None
     return float((f1 - f1_null) / (1.0 - f1_null))
 
@@ -595,20 +614,21 @@ def compare(pred_curves: pd.DataFrame, obs_chains: pd.DataFrame, *, diameter: fl
     -------
     dict: ``empty_rays`` ([load, branch] of single-point rays, which predict
     nothing and are left out: their load's chains then count as unmatched),
+    ``empty_chains`` (ids of chains of a single point after the load prefix, which
+    observe nothing: listed also among the unmatched chains),
     ``pairs`` (one dict per matched ray and chain: load, branch, chain,
     f1 / precision / recall / coherence_depth_d per width key, frechet_d,
     direction_error_deg, jaccard, lengths in d), ``unmatched_rays``
     ([load, branch]), ``unmatched_chains`` (ids), counts, and the frame values:
     f1, precision, recall per width and jaccard as means over all items (pairs,
-    unmatched rays and unmatched chains, the unmatched scoring 0);
+    unmatched rays and unmatched chains, the unmatched scoring 0; jaccard None when no
+    pair has grain labels);
     coherence_depth_d per width, frechet_d and direction_error_deg as means over
     the pairs (None when there are none).
     """
     if not diameter > 0 or not np.isfinite(diameter):
         raise ValueError(f"compare: diameter must be a positive number of px, got {diameter!r}")
-    widths = [float(w) for w in widths]
-    if not widths or any(not w > 0 for w in widths):
-        raise ValueError(f"compare: widths must be positive, got {widths!r}")
+    widths = _checked_widths(widths, "compare")
     chains, has_load = _chains(obs_chains)
     return _compare(_rays(pred_curves), chains, has_load, d=float(diameter), widths=widths,
                     reach=reach, frechet_step=frechet_step, direction_length=direction_length,
@@ -632,18 +652,24 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
     groups: dict[Any, tuple[list, list]] = {}
     for key in rays:
         groups.setdefault(key[0] if has_load else None, ([], []))[0].append(key)
+    empty_chains = []
     for cid, (load, xy, disk) in chains.items():
         if has_load and load is None:
             groups.setdefault(("no load", cid), ([], []))[1].append(cid)
             continue
-        groups.setdefault(load if has_load else None, ([], []))[1].append(cid)
         if has_load and load in starts:
             p = starts[load]
             if np.any(xy[0] != p):
                 chains[cid] = (load, np.vstack([p, xy]), np.concatenate([disk[:1], disk]))
+        if len(chains[cid][1]) < 2:
+            # a single point (a chain at its load point) has no reach: every ray cut to it
+            # would score 1, so it is observed nothing and counts as unmatched
+            empty_chains.append(cid)
+            continue
+        groups.setdefault(load if has_load else None, ([], []))[1].append(cid)
 
     keys = [width_key(w) for w in widths]
-    pairs, unmatched_rays, unmatched_chains = [], [], []
+    pairs, unmatched_rays, unmatched_chains = [], [], list(empty_chains)
     for gk in sorted(groups, key=repr):
         rkeys, cids = groups[gk]
         if rkeys and cids:
@@ -676,6 +702,8 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
         if n_items == 0:
             return None
         vals = [(p[name][k] if k is not None else p[name]) for p in pairs]
+        if vals and not any(v is not None and np.isfinite(v) for v in vals):
+            return None     # undefined on every pair (no grain labels): not a score of 0
         vals = [v if v is not None and np.isfinite(v) else 0.0 for v in vals]
         return float(np.sum(vals) / n_items)
 
@@ -695,6 +723,7 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
         "unmatched_rays": unmatched_rays,
         "unmatched_chains": unmatched_chains,
         "empty_rays": empty_rays,
+        "empty_chains": empty_chains,
     }
     return _clean(out)
 
@@ -835,9 +864,7 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
     empty_rays (single-point rays, left out) and notes (the reason for every None
     value).
     """
-    widths = [float(w) for w in widths]
-    if not widths or any(not w > 0 for w in widths):
-        raise ValueError(f"score_frame: widths must be positive, got {widths!r}")
+    widths = _checked_widths(widths, "score_frame")
     keys = [width_key(w) for w in widths]
     notes: list[str] = []
     out: dict[str, Any] = {"scored": False, "reason": None, "diameter": None, "widths": widths}
@@ -885,13 +912,20 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
     parsed = _chains(chains)
     res = _compare(rays, *parsed, load_points=load_points, **opts)
     out.update(scored=True, **_frame_metrics(res), pairs=res["pairs"],
-               unmatched_rays=res["unmatched_rays"], unmatched_chains=res["unmatched_chains"])
+               unmatched_rays=res["unmatched_rays"], unmatched_chains=res["unmatched_chains"],
+               empty_chains=res["empty_chains"])
+    if res["pairs"] and res["jaccard"] is None:
+        notes.append("jaccard: no paired ray or chain carries grain labels (disk column)")
+    if res["empty_chains"]:
+        notes.append("empty_chains: single-point chains observe nothing and count as unmatched")
 
     # nulls get the prediction's budget: its length per load, its grain count per ray
     longest = max(float(_arclength(xy)[-1]) for xy, _ in rays.values())
     lengths = {ld: max([float(_arclength(xy)[-1]) for (l, _), (xy, _) in rays.items() if l == ld],
                        default=longest) for ld in load_points}
-    n_grains = {k: max(len({g for g in disk if g >= 0}), 1) for k, (_, disk) in rays.items()}
+    # a ray without grain labels (no disk column, or all -1) gets its length in grains
+    n_grains = {k: len({g for g in disk if g >= 0}) or int(round(float(_arclength(xy)[-1]) / d)) + 1
+                for k, (xy, disk) in rays.items()}
     for ld in load_points:
         known = [n for (l, _), n in n_grains.items() if l == ld]
         for br in (S.BRANCH_PLUS, S.BRANCH_MINUS):
@@ -980,6 +1014,11 @@ def aggregate(scores: Sequence[Mapping]) -> dict:
     for c in cols:
         if c.startswith("skill_"):
             kind, wk = c[len("skill_"):].rsplit("_w", 1)
-            out[f"skill_pooled_{kind}_w{wk}"] = skill(out.get(f"f1_w{wk}_mean"),
-                                                      out.get(f"{kind}_f1_w{wk}_mean"))
+            if kind == "best_null":
+                # against the null whose pooled F1 is highest over the run
+                pooled = [out.get(f"{k}_f1_w{wk}_mean") for k in NULL_KINDS]
+                null_f1 = max((v for v in pooled if v is not None), default=None)
+            else:
+                null_f1 = out.get(f"{kind}_f1_w{wk}_mean")
+            out[f"skill_pooled_{kind}_w{wk}"] = skill(out.get(f"f1_w{wk}_mean"), null_f1)
     return out

@@ -52,6 +52,7 @@ along = "inward"
     ({"loads": [{"y": 2, "fx": 0, "fy": 1}]}, "loads[0].x"),          # required key missing
     ({"output": {"outputs": ["disks", "fabrik"]}}, "output.outputs"),
     ({"score": {"widths": [0.5, -1]}}, "score.widths"),
+    ({"score": {"widths": [0.5, 0.5000001]}}, "score.widths"),    # one score key for both
     ({"run": {"roi": [10, 10, 5, 20]}}, "run.roi"),
 ])
 def test_errors_name_the_key(data, key):

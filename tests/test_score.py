@@ -267,6 +267,20 @@ def test_skill_identities():
     assert skill(0.9, 1.0) is None and skill(None, 0.2) is None
 
 
+@pytest.mark.parametrize("deg", [0.0, 17.0, 30.0, 45.0])
+def test_skill_of_a_null_perfect_to_round_off_is_undefined(deg):
+    # a ray cut at its chain's reach + 0.5 d ends on the 0.5 d buffer's edge: its F1 misses
+    # 1 by round-off at some angles (measured 1 - 1.3e-15 at 17 deg), which gave a skill of
+    # -5e14 before; it is a perfect null
+    u = np.array([math.cos(math.radians(deg)), math.sin(math.radians(deg))])
+    chain = np.array([0.0, 60.0, 160.0])[:, None] * u
+    pred = np.array([0.0, 170.0])[:, None] * u
+    f = buffer_scores(pred, chain, width=10.0)["f1"]
+    assert f == pytest.approx(1.0, abs=1e-12)
+    assert skill(0.3, f) is None
+    assert skill(0.3, 1.0 - 1e-6) == pytest.approx((0.3 - 1 + 1e-6) / 1e-6)
+
+
 # --------------------------------------------------------------------------------
 # compare: pairing and aggregation
 # --------------------------------------------------------------------------------
@@ -353,6 +367,23 @@ def test_compare_rejects_bad_input():
 
 def test_width_key():
     assert [width_key(w) for w in (0.5, 1.0, 1.25)] == ["0.5", "1", "1.25"]
+    curves, chains = two_ray_case()
+    # two widths with one key: one width's scores would overwrite the other's
+    with pytest.raises(ValueError, match="share the keys"):
+        compare(curves, chains, diameter=D, widths=(0.5, 0.5000001, 1.0))
+
+
+@pytest.mark.parametrize("angle", [0.0, 90.0, 150.0])
+def test_a_single_point_chain_observes_nothing(angle):
+    # a chain that is only its load point has zero reach: a ray cut to it scored F1 = 1
+    # in any direction; it is listed and counted as unmatched instead
+    p = np.array([100.0, 0.0])
+    cv = curves_df({(0, "+"): ray(p, angle, 12 * D, D / 2)})
+    ch = chains_df({0: (0, np.array([p]), [5])})
+    res = compare(cv, ch, diameter=D)
+    assert res["pairs"] == [] and res["empty_chains"] == [0]
+    assert res["unmatched_chains"] == [0] and res["unmatched_rays"] == [[0, "+"]]
+    assert res["f1"] == {"0.5": 0.0, "1": 0.0}
 
 
 # --------------------------------------------------------------------------------
@@ -547,7 +578,42 @@ def test_aggregate_and_flatten(scene):
     assert agg["f1_w1_mean"] == pytest.approx(good["f1"]["1"])
     assert agg["f1_w1_median"] == pytest.approx(good["f1"]["1"])
     assert agg["skill_pooled_straight_w1"] == pytest.approx(good["skill"]["straight"]["1"])
+    # pooled against the null of highest mean F1 (it was looked up under a key that never
+    # exists, so always None)
+    best = max(good["nulls"][k]["f1"]["1"] for k in good["nulls"])
+    assert agg["skill_pooled_best_null_w1"] == pytest.approx(skill(good["f1"]["1"], best))
     pd.DataFrame([agg])  # one summary.csv row
+
+
+def test_jaccard_without_grain_labels_is_undefined_not_zero():
+    curves, chains, disks, contacts, loads = planted_scene()
+    score = score_frame(curves.drop(columns=[S.DISK]), chains.drop(columns=[S.DISK]), disks,
+                        contacts, loads, n_walks=2)
+    assert score["scored"] and score["pairs"]
+    assert score["jaccard"] is None
+    assert any(n.startswith("jaccard:") for n in score["notes"])
+
+
+def test_random_walk_budget_of_an_unlabelled_ray(monkeypatch):
+    # a ray without grain labels gets its length in grains, not a one-grain walk (which
+    # had flipped the sign of skill against the random walk on this scene)
+    import photoelastic.score as score_mod
+
+    curves, chains, disks, contacts, loads = planted_scene(theta=40.0, chain_theta=55.0)
+    seen = []
+
+    def spy(kind, *a, **k):
+        if kind == "random_walk":
+            seen.append(k["n_grains"])
+        return null_curves(kind, *a, **k)
+
+    monkeypatch.setattr(score_mod, "null_curves", spy)
+    bare = curves.drop(columns=[S.DISK])
+    bare.attrs = curves.attrs
+    score_frame(bare, chains, disks, contacts, loads, n_walks=2)
+    xy = curves[curves[S.BRANCH] == S.BRANCH_PLUS].sort_values(S.STEP)[[S.X, S.Y]].to_numpy()
+    expect = int(round(float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) / (2 * disks[S.R].mean()))) + 1
+    assert seen[-1][(0, S.BRANCH_PLUS)] == expect and expect > 5
 
 
 def test_pruned_pairs_agree_with_all_pairs(monkeypatch):
