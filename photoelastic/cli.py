@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 import time
 from pathlib import Path
@@ -89,6 +90,18 @@ class _Progress:
             self.bar.close()
 
 
+def _term_as_interrupt():
+    """SIGTERM (a scheduler's cancel, ``kill``) stops a run as Ctrl-C does: the finished
+    frames' records are written and the workers shut down. Returns the old handler (None
+    off the main thread, where no handler can be set)."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:
+        return None
+
+
 def _cmd_run(a: argparse.Namespace) -> int:
     from .config import ConfigError, load_config
     from .frames import FrameError
@@ -112,6 +125,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
         print(f"photoelastic: error: {exc}", file=sys.stderr)
         return 2
     prog = _Progress(enabled=not a.quiet)
+    old_term = _term_as_interrupt()
     try:
         res = run(a.inputs, cfg, a.out, force=a.force, scheduler=a.scheduler, progress=prog,
                   command=sys.argv, write_report=not a.no_report)
@@ -119,6 +133,19 @@ def _cmd_run(a: argparse.Namespace) -> int:
         prog.close()
         print(f"photoelastic: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:      # e.g. an output folder that cannot be written
+        prog.close()
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"photoelastic: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        prog.close()
+        print(f"photoelastic: interrupted; the finished frames are recorded in {a.out} "
+              f"(summary.csv, run.json): rerun the same command to resume", file=sys.stderr)
+        return 130
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
     prog.close()
     out = Path(a.out)
     n = len(res.rows)

@@ -11,6 +11,7 @@ rejects an unknown key, a wrong type or an out-of-range value with a
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -307,8 +308,8 @@ def _coerce(value: Any, tp: Any, key: str, meta: dict) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
         value = float(value)
-        if value != value:
-            raise ConfigError(f"{key}: NaN is not allowed")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: {value!r} is not allowed (a finite number is needed)")
         _check_range(value, key, meta)
         return value
     if tp is str:
@@ -372,6 +373,12 @@ def _check_object(obj: Any, prefix: str) -> None:
                               f"{', '.join(OUTPUT_NAMES)})")
     if isinstance(obj, ScoreOptions) and any(w <= 0 for w in obj.widths):
         raise ConfigError(f"{p}widths: buffer widths must be positive")
+    if isinstance(obj, InputOptions) and obj.layout == "paired" and (
+            not obj.particle_token or not obj.fringe_token
+            or obj.particle_token == obj.fringe_token):
+        raise ConfigError(f"{p}particle_token: the paired layout needs two different non-empty "
+                          f"tokens, got particle_token={obj.particle_token!r}, "
+                          f"fringe_token={obj.fringe_token!r}")
     if isinstance(obj, ScoreOptions):
         from .score import width_key
         keys = [width_key(w) for w in obj.widths]

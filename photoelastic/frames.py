@@ -24,7 +24,12 @@ Signal layouts (configured, never guessed from names):
   the colour planes and luma: ``"chroma"`` (colour saturation) and ``"colourdev"`` (colour
   distance from the frame's unstressed colours, for white-light colour fringes).
 * ``"paired"``: a particle file (name contains ``particle_token``) and its fringe
-  partner (the token replaced by ``fringe_token``), each converted to luma.
+  partner (the token replaced by ``fringe_token``), each converted to luma. A particle
+  file without its partner is listed and fails alone when loaded.
+
+A truncated TIFF stack (a page chain tifffile cuts short, logging an error) or page (image
+data past the end of the file) fails with a :class:`FrameError` too: tifffile's log
+records are held back while a TIFF is read (its warnings are logged again, naming the file).
 """
 
 from __future__ import annotations
@@ -33,7 +38,9 @@ import glob
 import logging
 import os
 import re
+import threading
 from collections import Counter
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -42,6 +49,8 @@ import cv2
 import numpy as np
 import tifffile
 from scipy import ndimage as ndi
+
+from . import schema
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +78,11 @@ _TIFFFILE_CODECS = frozenset({1, 8, 32946})  # none, Adobe deflate, deflate
 _LUMA = (0.299, 0.587, 0.114)
 _WINDOWS_RESERVED = frozenset({"con", "prn", "aux", "nul", *(f"com{i}" for i in range(10)),
                                *(f"lpt{i}" for i in range(10))})
+# Files the runner writes into the output root, next to the frame folders: a frame must
+# never be named like one (summary.csv becomes summary.parquet with table_format parquet).
+_RUN_LEVEL_NAMES = frozenset(n.casefold() for n in (
+    schema.SUMMARY_FILE, schema.SUMMARY_FILE.rsplit(".", 1)[0] + ".parquet",
+    schema.RUN_FILE, schema.REPORT_FILE))
 
 
 class FrameError(ValueError):
@@ -95,6 +109,10 @@ class FrameRef:
         Output name unique within the listing, safe as a folder name.
     pair : Path or None
         The fringe file in the paired layout, else None.
+    missing_pair : Path or None
+        Paired layout: the fringe file the particle file names but which was not found
+        when listing (``pair`` is then None); :func:`load_frame` fails on this frame
+        alone, naming the particle file and its missing partner.
     """
 
     path: Path
@@ -102,6 +120,7 @@ class FrameRef:
     index: int
     name: str
     pair: Path | None = None
+    missing_pair: Path | None = None
 
 
 @dataclass
@@ -155,6 +174,87 @@ def _one_line(text: object, limit: int = 300) -> str:
 
 def _fail(path: os.PathLike | str, what: str) -> FrameError:
     return FrameError(f"{_one_line(os.fspath(path))}: {_one_line(what)}")
+
+
+def _missing_partner(particle: Path, partner: Path) -> FrameError:
+    """The one error of a paired particle file without its fringe file."""
+    return _fail(particle, f"paired layout: its fringe partner {partner.name} is missing "
+                           f"(looked for it next to {particle.name})")
+
+
+def _is_dir(path: Path) -> bool:
+    try:
+        return path.is_dir()
+    except OSError as exc:  # e.g. a parent folder without search permission
+        raise _fail(path, f"cannot access ({exc.strerror or exc})") from None
+
+
+# tifffile reports a broken page chain (a truncated stack) only as an ERROR log record and
+# returns the pages before the break. While this module reads a TIFF, the records of the
+# reading thread are held back from the 'tifffile' logger and judged here: errors fail the
+# file with a FrameError naming it, warnings are logged again with the file name.
+
+class _TiffLogCatcher(logging.Filter):
+    def __init__(self) -> None:
+        super().__init__()
+        self.active: dict[int, list[logging.LogRecord]] = {}
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        caught = self.active.get(threading.get_ident())  # filters run in the caller's thread
+        if caught is None:
+            return True
+        caught.append(record)
+        return False
+
+
+_TIFF_LOG = _TiffLogCatcher()
+logging.getLogger("tifffile").addFilter(_TIFF_LOG)
+
+
+@contextmanager
+def _tifffile_log(path: Path) -> Iterator[list[logging.LogRecord]]:
+    """Hold back tifffile's records while reading ``path``; re-log its warnings."""
+    tid = threading.get_ident()
+    outer = _TIFF_LOG.active.get(tid)
+    caught: list[logging.LogRecord] = []
+    _TIFF_LOG.active[tid] = caught
+    failed = True
+    try:
+        yield caught
+        failed = False
+    finally:
+        if outer is None:
+            _TIFF_LOG.active.pop(tid, None)
+        else:
+            _TIFF_LOG.active[tid] = outer
+        seen = set()
+        for rec in caught:
+            msg = _tifffile_message(rec)
+            if rec.levelno < logging.ERROR and msg not in seen:
+                seen.add(msg)  # a failed read has its own error: the notes are details
+                log.log(logging.DEBUG if failed else logging.WARNING, "%s: tifffile: %s",
+                        path, msg)
+
+
+def _tifffile_message(rec: logging.LogRecord) -> str:
+    # "<tifffile.TiffPages @8> invalid page offset 12256" -> "invalid page offset 12256"
+    return _one_line(re.sub(r"<tifffile\.[^>]*>\s*", "", rec.getMessage()), 160)
+
+
+def _tiff_log_errors(path: Path, caught: list[logging.LogRecord], tif: tifffile.TiffFile,
+                     n_pages: int | None = None) -> None:
+    """Raise if tifffile reported an error (a broken page chain, corrupt tags)."""
+    errors = [r for r in caught if r.levelno >= logging.ERROR]
+    if not errors:
+        return
+    where = "" if n_pages is None else \
+        f"; the page chain breaks after {n_pages} page{'s' if n_pages != 1 else ''}"
+    try:
+        size = f", file size {tif.filehandle.size} bytes"
+    except Exception:
+        size = ""
+    raise _fail(path, f"truncated or corrupt TIFF (tifffile: {_tifffile_message(errors[0])}"
+                      f"{where}{size})")
 
 
 def _sniff(head: bytes) -> str | None:
@@ -308,23 +408,45 @@ def _open_tiff(path: Path) -> tifffile.TiffFile:
         return tifffile.TiffFile(path)
     except FileNotFoundError:
         raise _fail(path, "no such file") from None
+    except PermissionError as exc:
+        raise _fail(path, f"cannot read ({exc.strerror or exc})") from None
     except IsADirectoryError:
         raise _fail(path, "is a folder, not an image file") from None
     except Exception as exc:  # tifffile raises many kinds for a broken header
         raise _fail(path, f"corrupt TIFF ({_one_line(exc, 120)})") from None
 
 
-def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int) -> tuple[np.ndarray, dict]:
+def _tiff_page_count(path: Path, tif: tifffile.TiffFile,
+                     caught: list[logging.LogRecord]) -> int:
+    """Pages of the IFD chain; a chain tifffile had to cut short (truncated stack) fails."""
+    _tiff_log_errors(path, caught, tif)  # the first page, read on opening
     try:
-        n = len(tif.pages)
-        if not 0 <= page < n:
-            raise _fail(path, f"page {page} out of range (the TIFF has {n} page"
-                              f"{'s' if n != 1 else ''})")
+        n = len(tif.pages)  # walks the whole chain
+    except Exception as exc:
+        raise _fail(path, f"corrupt TIFF ({_one_line(exc, 120)})") from None
+    _tiff_log_errors(path, caught, tif, n)
+    if n == 0:
+        why = f" (tifffile: {_tifffile_message(caught[-1])})" if caught else ""
+        raise _fail(path, f"truncated or corrupt TIFF (no image page{why})")
+    return n
+
+
+def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int,
+                     caught: list[logging.LogRecord]) -> tuple[np.ndarray, dict]:
+    n = _tiff_page_count(path, tif, caught)
+    if not 0 <= page < n:
+        raise _fail(path, f"page {page} out of range (the TIFF has {n} page"
+                          f"{'s' if n != 1 else ''})")
+    try:
         p = tif.pages[page]
-    except FrameError:
-        raise
+        size = tif.filehandle.size
+        ends = [int(o) + int(c) for o, c in zip(p.dataoffsets, p.databytecounts) if c]
     except Exception as exc:
         raise _fail(path, f"corrupt TIFF (page {page}: {_one_line(exc, 120)})") from None
+    _tiff_log_errors(path, caught, tif)
+    if ends and max(ends) > size:
+        raise _fail(path, f"truncated TIFF (page {page}: its image data ends at byte "
+                          f"{max(ends)}, the file has {size} bytes)")
     photometric = int(p.photometric)
     info = {"format": "tiff", "bit_depth": int(p.bitspersample)}
     if int(p.compression) not in _TIFFFILE_CODECS:
@@ -334,6 +456,7 @@ def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int) -> tuple[np.
     except Exception as exc:  # short reads (truncation), zlib errors, ...
         raise _fail(path, f"truncated or corrupt TIFF (page {page}: {_one_line(exc, 120)})") \
             from None
+    _tiff_log_errors(path, caught, tif)
     if p.samplesperpixel > 1 and int(p.planarconfig) == 2 and img.ndim == 3:
         img = np.moveaxis(img, 0, -1)  # separate planes (S, H, W) -> (H, W, S)
     if img.ndim == 3 and img.shape[-1] == 1:
@@ -374,7 +497,7 @@ def _tiff_page_cv2(path: Path, page: int, photometric: int) -> np.ndarray:
 def _read(path: Path, page: int | None) -> tuple[np.ndarray, dict]:
     """Decode one image: (native array, HxW or HxWx3 RGB; facts)."""
     path = Path(path)
-    if path.is_dir():
+    if _is_dir(path):
         raise _fail(path, "is a folder, not an image file")
     try:
         head = _head(path, 8)
@@ -384,8 +507,8 @@ def _read(path: Path, page: int | None) -> tuple[np.ndarray, dict]:
         raise _fail(path, f"cannot read ({exc.strerror or exc})") from None
     fmt = _format_of(path, head)
     if fmt == "tiff":
-        with _open_tiff(path) as tif:
-            img, info = _tiff_page_array(path, tif, 0 if page is None else int(page))
+        with _tifffile_log(path) as caught, _open_tiff(path) as tif:
+            img, info = _tiff_page_array(path, tif, 0 if page is None else int(page), caught)
     else:
         if page not in (None, 0):
             raise _fail(path, f"page {page} out of range (a {fmt.upper()} has 1 page)")
@@ -427,22 +550,23 @@ def count_pages(path: os.PathLike | str) -> int:
     Raises
     ------
     FrameError
-        Missing, empty or non-image file, or a TIFF whose header cannot be parsed.
+        Missing, unreadable, empty or non-image file, a TIFF whose header cannot be
+        parsed, or a stack whose page chain is broken (truncated: tifffile would
+        silently return only the pages before the break).
     """
     path = Path(path)
-    if path.is_dir():
+    if _is_dir(path):
         raise _fail(path, "is a folder, not an image file")
     try:
         head = _head(path, 8)
+    except FileNotFoundError:
+        raise _fail(path, "no such file") from None
     except OSError as exc:
         raise _fail(path, f"cannot read ({exc.strerror or exc})") from None
     if _format_of(path, head) != "tiff":
         return 1
-    with _open_tiff(path) as tif:
-        try:
-            return len(tif.pages)
-        except Exception as exc:
-            raise _fail(path, f"corrupt TIFF ({_one_line(exc, 120)})") from None
+    with _tifffile_log(path) as caught, _open_tiff(path) as tif:
+        return _tiff_page_count(path, tif, caught)
 
 
 # --------------------------------------------------------------------------------
@@ -702,8 +826,12 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
             fringe = np.maximum(fringe - np.float32(crosstalk) * particle, np.float32(0))
     else:
         if ref.pair is None:
+            if ref.missing_pair is not None:
+                raise _missing_partner(Path(ref.path), Path(ref.missing_pair))
             raise _fail(ref.path, "layout 'paired' but the frame has no fringe partner "
                                   "(list it with layout='paired')")
+        if not os.path.lexists(ref.pair):  # removed since listing: the same error
+            raise _missing_partner(Path(ref.path), Path(ref.pair))
         particle = _grey(img)
         pair_img, pair_info = _read(ref.pair, ref.page)
         fringe = _grey(pair_img)
@@ -743,16 +871,30 @@ def _has_magic(s: str) -> bool:
 def _expand(item: os.PathLike | str) -> list[Path]:
     text = os.fspath(item)
     path = Path(text)
-    if path.is_dir():
-        found = [p for p in path.iterdir() if p.is_file() and _looks_like_image(p)]
+    try:
+        is_dir = path.is_dir()
+        exists = is_dir or path.exists()
+    except OSError as exc:  # e.g. a parent folder without search permission
+        raise _fail(text, f"cannot access ({exc.strerror or exc})") from None
+    if is_dir:
+        try:
+            found = [p for p in path.iterdir() if p.is_file() and _looks_like_image(p)]
+        except OSError as exc:  # an unreadable folder, or entries it cannot stat
+            raise _fail(path, f"cannot read the folder ({exc.strerror or exc})") from None
         if not found:
             raise _fail(path, "folder contains no image files")
         return found
-    if path.exists():
+    if exists:
         return [path]  # an explicit file is always listed; decoding decides later
     if _has_magic(text):
         hits = [Path(h) for h in glob.glob(text, recursive=True)]
-        found = [p for p in hits if p.is_file() and _looks_like_image(p)]
+        found = []
+        for p in hits:
+            try:
+                if p.is_file() and _looks_like_image(p):
+                    found.append(p)
+            except OSError as exc:
+                raise _fail(p, f"cannot access ({exc.strerror or exc})") from None
         if not found:
             raise _fail(text, "pattern matches no image files")
         return found
@@ -760,10 +902,16 @@ def _expand(item: os.PathLike | str) -> list[Path]:
 
 
 def _safe_name(text: str) -> str:
-    """Readable, portable folder name: keeps letters, digits, '.', '-', '+', '_'."""
+    """Readable, portable folder name: keeps letters, digits, '.', '-', '+', '_'.
+
+    Windows device names (``con``, ``nul.txt``) and the run-level files of the output
+    root (``summary.csv``, ``summary.parquet``, ``run.json``, ``report.html``, in any
+    case) get a trailing ``_``, so a frame folder never takes one's place.
+    """
     name = re.sub(r"[^\w.+-]+", "_", text, flags=re.UNICODE).strip("._ ")
     name = name or "frame"
-    if name.split(".")[0].casefold() in _WINDOWS_RESERVED:
+    if (name.split(".")[0].casefold() in _WINDOWS_RESERVED
+            or name.casefold() in _RUN_LEVEL_NAMES):
         name += "_"
     return name
 
@@ -796,7 +944,8 @@ def _unique_names(bases: list[str], parents: list[str]) -> list[str]:
 
 
 def _pair_up(paths: list[Path], particle_token: str, fringe_token: str
-             ) -> list[tuple[Path, Path]]:
+             ) -> list[tuple[Path, Path, bool]]:
+    """(particle, fringe partner, partner found) per particle file."""
     if not particle_token or not fringe_token or particle_token == fringe_token:
         raise ValueError(f"paired layout needs two different non-empty tokens, got "
                          f"particle_token={particle_token!r}, fringe_token={fringe_token!r}")
@@ -806,11 +955,11 @@ def _pair_up(paths: list[Path], particle_token: str, fringe_token: str
             continue
         head, _, tail = p.name.rpartition(particle_token)
         partner = p.with_name(head + fringe_token + tail)
-        if not partner.is_file():
-            raise _fail(p, f"paired layout: its fringe partner {partner.name} is missing "
-                           f"(particle {p.name}, token {particle_token!r} -> {fringe_token!r})")
-        pairs.append((p, partner))
-        used.add(partner.resolve())
+        # A missing partner fails this frame alone (in load_frame), not the listing.
+        found = os.path.isfile(partner)
+        pairs.append((p, partner, found))
+        if found:
+            used.add(partner.resolve())
     for p in paths:
         if particle_token not in p.name and p.resolve() not in used:
             log.warning("%s: ignored in the paired layout: no particle image names it as "
@@ -865,7 +1014,9 @@ def list_frames(inputs: Iterable[os.PathLike | str] | os.PathLike | str, *,
         In the paired layout only particle files (name contains ``particle_token``)
         are frames, each with ``pair`` = the file whose name has the token replaced by
         ``fringe_token`` (searched on disk next to it); other files are skipped with a
-        logged warning.
+        logged warning. A particle file whose partner is missing is still listed
+        (``pair`` None, ``missing_pair`` the file looked for) and fails alone in
+        :func:`load_frame`.
     particle_token, fringe_token : str
         Paired layout tokens.
     **ignored
@@ -880,26 +1031,29 @@ def list_frames(inputs: Iterable[os.PathLike | str] | os.PathLike | str, *,
     Raises
     ------
     FrameError
-        An input matching nothing; a paired particle file whose partner is missing.
+        An input matching nothing or that cannot be read (an unreadable folder); in the
+        paired layout, no particle file at all.
     """
     if layout not in LAYOUTS:
         raise ValueError(f"layout: {layout!r} is not one of {', '.join(LAYOUTS)}")
     paths = _collect(inputs)
     if layout == "paired":
-        pairs: list[tuple[Path, Path | None]] = list(_pair_up(paths, particle_token,
-                                                              fringe_token))
+        pairs: list[tuple[Path, Path | None, bool]] = list(_pair_up(paths, particle_token,
+                                                                    fringe_token))
     else:
-        pairs = [(p, None) for p in paths]
+        pairs = [(p, None, True) for p in paths]
     entries = []
-    for path, partner in pairs:
+    for path, partner, found in pairs:
         n = _pages(path)
         for page in range(n):
             base = _safe_name(path.stem) + (f"_p{page:04d}" if n > 1 else "")
-            entries.append((path, page, partner, base))
-    names = _unique_names([e[3] for e in entries], [_safe_name(e[0].parent.name)
+            entries.append((path, page, partner, found, base))
+    names = _unique_names([e[4] for e in entries], [_safe_name(e[0].parent.name)
                                                     if e[0].parent.name else "" for e in entries])
-    return [FrameRef(path=p, page=page, index=i, name=names[i], pair=partner)
-            for i, (p, page, partner, _) in enumerate(entries)]
+    return [FrameRef(path=p, page=page, index=i, name=names[i],
+                     pair=partner if found else None,
+                     missing_pair=None if found else partner)
+            for i, (p, page, partner, found, _) in enumerate(entries)]
 
 
 def iter_frames(inputs, **input_options) -> Iterator[Frame]:

@@ -99,9 +99,7 @@ def _config_for_key(cfg: Config) -> dict:
     return d
 
 
-def frame_key(ref, cfg: Config) -> str:
-    """Content hash of the frame's input file(s), the config and the package version."""
-    h = hashlib.blake2b(digest_size=16)
+def _hash_inputs(h, ref) -> None:
     for p in (ref.path, getattr(ref, "pair", None)):
         if p is None:
             continue
@@ -109,6 +107,19 @@ def frame_key(ref, cfg: Config) -> str:
             for chunk in iter(lambda: fh.read(1 << 20), b""):
                 h.update(chunk)
     h.update(f"page={ref.page}".encode())
+
+
+def input_hash(ref) -> str:
+    """Content hash of the frame's input file(s) and page."""
+    h = hashlib.blake2b(digest_size=16)
+    _hash_inputs(h, ref)
+    return h.hexdigest()
+
+
+def frame_key(ref, cfg: Config) -> str:
+    """Content hash of the frame's input file(s), the config and the package version."""
+    h = hashlib.blake2b(digest_size=16)
+    _hash_inputs(h, ref)
     from .sinks import dumps_json
     h.update(dumps_json(_config_for_key(cfg)).encode())
     h.update(__version__.encode())
@@ -176,16 +187,33 @@ def estimate_radius(ref, cfg: Config) -> dict:
     return estimate_radius_range(img, polarity=cfg.detect.polarity)
 
 
-def resolve_radius(cfg: Config, refs, previous: tuple[float, float] | None = None) -> Config:
-    """``cfg`` itself when it gives a radius range; else (``detect.radius_auto``) a copy with
-    ``radius_min/max`` set: to ``previous`` when given (the range an earlier run of the
-    same output folder estimated, so that resumed frames keep their keys), else estimated
-    on the first readable frame of ``refs`` (of the first ``RADIUS_TRIES``). Raises
-    ValueError naming the frames when none can be read or nothing disk-like is found."""
+def _same_source(previous: dict, refs) -> bool:
+    """Whether ``previous`` (see :func:`resolve_radius`) was estimated on one of the frames
+    ``refs`` would try, with the same content."""
+    for ref in refs[:RADIUS_TRIES]:
+        if str(ref.path) == previous.get("frame") and ref.page == previous.get("page"):
+            try:
+                return input_hash(ref) == previous.get("hash")
+            except OSError:
+                return False
+    return False
+
+
+def resolve_radius(cfg: Config, refs, previous: dict | None = None
+                   ) -> tuple[Config, dict | None]:
+    """The radius range of a run: ``(cfg, None)`` when ``cfg`` gives one; else
+    (``detect.radius_auto``) a copy with ``radius_min/max`` set, and where they came from
+    (``{"radius_min", "radius_max", "frame", "page", "hash"}``, recorded in run.json).
+    ``previous``: that record of an earlier run of the same output folder, reused (so that
+    resumed frames keep their keys) when it was estimated on a frame this run would try,
+    unchanged; else the range is estimated on the first readable frame of ``refs`` (of the
+    first ``RADIUS_TRIES``). Raises ValueError naming the frames when none can be read or
+    nothing disk-like is found."""
     if radius_range(cfg) is not None or not cfg.detect.radius_auto or not refs:
-        return cfg
-    if previous is not None:
-        rmin, rmax = (float(v) for v in previous)
+        return cfg, None
+    if previous is not None and _same_source(previous, refs):
+        rmin, rmax = float(previous["radius_min"]), float(previous["radius_max"])
+        source = dict(previous)
         log.info("detect.radius_auto: radius range %.1f-%.1f px of the earlier run reused",
                  rmin, rmax)
     else:
@@ -208,8 +236,10 @@ def resolve_radius(cfg: Config, refs, previous: tuple[float, float] | None = Non
                  "median %.1f px)", est["radius_min"], est["radius_max"], ref.name, est["n"],
                  est["median"])
         rmin, rmax = round(est["radius_min"], 2), round(est["radius_max"], 2)
+        source = {"radius_min": rmin, "radius_max": rmax, "frame": str(ref.path),
+                  "page": ref.page, "hash": input_hash(ref)}
     detect_opts = dataclasses.replace(cfg.detect, radius_min=rmin, radius_max=rmax)
-    return dataclasses.replace(cfg, detect=detect_opts)
+    return dataclasses.replace(cfg, detect=detect_opts), source
 
 
 def detection_image(st: FrameState) -> np.ndarray:
@@ -219,10 +249,38 @@ def detection_image(st: FrameState) -> np.ndarray:
     return st.frame.fringe if sig == "fringe" else st.frame.particle
 
 
+def _frame_radius_range(cfg: Config, shape) -> tuple[float, float] | None:
+    """The configured radius range, px, checked against the frame: a disk larger than half
+    the frame's longer side cannot be seen whole (and the coarse search's cost grows with
+    rmax^2: 3000 px on a 283 px frame took minutes and GiBs), so rmax is capped there with
+    a warning; a range wholly above it finds nothing (None, with a warning naming the
+    option: a tiny frame holds no disk, as an empty one does not)."""
+    rr = radius_range(cfg)
+    if rr is None:
+        raise ValueError("detect.radius_min: the disk radius range is not set")
+    rmin, rmax = rr
+    cap = 0.5 * float(max(shape[:2]))
+    if rmin > cap:
+        log.warning("detect.radius_min: %g px is more than half the frame (%d x %d px): no "
+                    "disk of that size fits, none detected", rmin, shape[1], shape[0])
+        return None
+    if rmax > cap:
+        log.warning("detect.radius_max: %g px capped at %g px, half the frame's longer side",
+                    rmax, cap)
+        rmax = cap
+    return rmin, rmax
+
+
 def _stage_detect(st: FrameState) -> None:
     from . import detect
+    image = detection_image(st)
+    rr = _frame_radius_range(st.cfg, image.shape)
+    if rr is None:
+        st.disks = detect.empty_disks()
+        st.disks[schema.TRACK] = st.disks[schema.ID]
+        return
     st.disks = detect.disks(
-        detection_image(st), radius_range=radius_range(st.cfg), refine=st.cfg.detect.refine,
+        image, radius_range=rr, refine=st.cfg.detect.refine,
         polarity=st.cfg.detect.polarity,
         min_quality=st.cfg.detect.min_quality, roi=st.cfg.run.roi, prior=st.prior,
         blur="auto" if st.cfg.detect.blur_auto else st.cfg.detect.blur,
@@ -262,7 +320,10 @@ def _g2(st: FrameState) -> np.ndarray:
         from . import photo
         fringe = st.frame.fringe
         ref = st.cfg.photo.reference
-        refimg = _reference_fringe(ref, st.cfg) if ref else None
+        try:
+            refimg = _reference_fringe(ref, st.cfg) if ref else None
+        except Exception as exc:    # named by its option, whichever stage first needs G^2
+            raise ValueError(f"photo.reference: {' '.join(str(exc).split())}") from None
         if refimg is not None and refimg.shape != fringe.shape:
             raise ValueError(f"photo.reference: {ref} is {refimg.shape[1]}x{refimg.shape[0]} "
                              f"px, the frame {fringe.shape[1]}x{fringe.shape[0]}")
@@ -488,6 +549,12 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
     t_start = time.perf_counter()
     folder = Path(out_dir) / ref.name
     sink = FolderSink(folder, table_format=cfg.output.table_format)
+    # an earlier run's frame.json must not vouch for outputs this run is overwriting: it
+    # goes first and is rewritten last, so a run killed in between leaves the frame to redo
+    try:
+        (folder / schema.FRAME_FILE).unlink(missing_ok=True)
+    except OSError:
+        pass
     outputs = expand_outputs(cfg.output.outputs)
     stages = plan(outputs)
     timings: dict[str, float] = {}

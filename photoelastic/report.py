@@ -49,6 +49,13 @@ def _read_json(path: Path) -> dict | None:
         return None
 
 
+def _listed(info: dict | None, name: str) -> bool:
+    """Whether frame.json lists ``name`` (or its parquet twin) among the outputs this run
+    wrote: files of an earlier run, or of one killed mid-frame, may still lie beside them."""
+    outs = set((info or {}).get("outputs", []))
+    return name in outs or str(Path(name).with_suffix(".parquet")) in outs
+
+
 def _read_table(folder: Path, name: str) -> pd.DataFrame | None:
     p = folder / name
     if p.is_file():
@@ -157,14 +164,15 @@ def build_report(out_dir: str | Path) -> Path:
                             if r.get("status") == schema.STATUS_FAILED else ""))
     parts.append(_scores_section(summary))
     parts.append(_timing_section(infos))
-    parts.append(_plots_section(out, summary, frames))
+    parts.append(_plots_section(out, summary, frames, infos))
     parts.append(_skips_section(infos))
 
     parts.append("<h2>Frames</h2><div class=\"thumbs\">")
     for name in frames:
         name = str(name)
         ov = out / name / schema.OVERLAY_FILE
-        uri = _thumb_uri(ov) if ov.is_file() else None
+        uri = _thumb_uri(ov) if _listed(infos.get(name), schema.OVERLAY_FILE) and ov.is_file() \
+            else None
         status = infos.get(name, {}).get("status", "?")
         label = escape(name)
         href = quote(f"{name}/{schema.OVERLAY_FILE}")
@@ -234,7 +242,8 @@ def _skips_section(infos: dict) -> str:
     return "<h2>Skipped stages</h2>" + _table(pd.DataFrame(rows))
 
 
-def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list) -> str:
+def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list,
+                   infos: dict) -> str:
     if summary is None or not len(summary):
         return ""
     plots = []
@@ -252,10 +261,13 @@ def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list) -> str
         plots.append(line_chart("skill vs nulls", x, dict(list(skill.items())[:6])))
     g2, aniso = [], []
     for name in frames[:2000]:
-        d = _read_table(out / str(name), schema.DISKS_FILE)
+        info = infos.get(str(name))
+        d = _read_table(out / str(name), schema.DISKS_FILE) \
+            if _listed(info, schema.DISKS_FILE) else None
         if d is not None and schema.G2 in d:
             g2.append(pd.to_numeric(d[schema.G2], errors="coerce").to_numpy())
-        f = _read_table(out / str(name), schema.FABRIC_FILE)
+        f = _read_table(out / str(name), schema.FABRIC_FILE) \
+            if _listed(info, schema.FABRIC_FILE) else None
         if f is not None and schema.PXX in f:
             aniso.append(_half_angle(f))
     if g2:

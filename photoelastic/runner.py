@@ -26,7 +26,8 @@ import pandas as pd
 
 from . import __version__, schema
 from .config import Config, config_to_dict
-from .pipeline import FrameResult, expand_outputs, frame_key, process_frame, resolve_radius
+from .pipeline import (FrameResult, expand_outputs, frame_key, process_frame, resolve_radius,
+                       summary_row)
 from .sinks import FolderSink
 
 log = logging.getLogger(__name__)
@@ -66,15 +67,40 @@ def machine() -> dict:
             "python_implementation": platform.python_implementation()}
 
 
-def _worker_init() -> None:
+def _log_setup() -> tuple[int, str | None]:
+    """The parent's root log level and format, for workers (a spawned process starts with
+    no handlers, so its frame warnings would be lost)."""
+    root = logging.getLogger()
+    fmt = next((h.formatter._fmt for h in root.handlers if h.formatter is not None), None)
+    return root.getEffectiveLevel(), fmt
+
+
+def _watch_parent(ppid: int) -> None:
+    # a worker whose run was killed (SIGTERM, SIGKILL) must not live on holding memory
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != ppid:
+            os._exit(1)
+
+
+def _worker_init(log_setup: tuple[int, str | None] | None = None,
+                 ppid: int | None = None) -> None:
     import cv2
     cv2.setNumThreads(1)
     for var in _THREAD_VARS:
         os.environ[var] = "1"
+    if log_setup is not None and not logging.getLogger().handlers:
+        level, fmt = log_setup
+        logging.basicConfig(level=level, stream=sys.stderr,
+                            **({"format": fmt} if fmt else {}))
+    if ppid is not None and ppid != os.getpid():
+        import threading
+        threading.Thread(target=_watch_parent, args=(ppid,), daemon=True).start()
 
 
-def _work(ref, cfg: Config, out_dir: str, key: str) -> FrameResult:
-    _worker_init()
+def _work(ref, cfg: Config, out_dir: str, key: str,
+          log_setup: tuple[int, str | None] | None = None) -> FrameResult:
+    _worker_init(log_setup)
     return process_frame(ref, cfg, out_dir, key=key)
 
 
@@ -123,20 +149,36 @@ def check_runnable(cfg: Config) -> None:
                           "radius_max in px, or radius_mm with input.px_per_mm), or set "
                           "detect.radius_auto = true to estimate it from the first frame "
                           "(`photoelastic radius FRAME` shows the estimate)")
+    if cfg.photo.reference and not Path(cfg.photo.reference).exists():
+        raise ConfigError(f"photo.reference: {cfg.photo.reference}: no such file or folder")
     if cfg.walls.mode == "config" and all(v is None for v in (
             cfg.walls.left, cfg.walls.right, cfg.walls.top, cfg.walls.bottom)):
         raise ConfigError("walls.mode: 'config' needs at least one of walls.left/right/top/bottom")
 
 
-def _previous_radius(out: Path) -> tuple[float, float] | None:
-    """The radius range an earlier ``detect.radius_auto`` run recorded in out/run.json."""
+def _previous_radius(out: Path) -> dict | None:
+    """Where the radius range of an earlier ``detect.radius_auto`` run came from (its
+    run.json's ``radius_auto`` record; see ``pipeline.resolve_radius``)."""
     try:
-        det = json.loads((out / schema.RUN_FILE).read_text(encoding="utf-8"))["config"]["detect"]
+        rec = json.loads((out / schema.RUN_FILE).read_text(encoding="utf-8"))["radius_auto"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    if det.get("radius_auto") and det.get("radius_min") and det.get("radius_max"):
-        return float(det["radius_min"]), float(det["radius_max"])
+    if isinstance(rec, dict) and all(k in rec for k in ("radius_min", "radius_max", "frame",
+                                                         "page", "hash")):
+        return rec
     return None
+
+
+def _stored_disks(out: Path, ref) -> pd.DataFrame | None:
+    """A finished frame's disks table as written (csv or parquet), or None."""
+    try:
+        info = json.loads((out / ref.name / schema.FRAME_FILE).read_text(encoding="utf-8"))
+        stem = Path(schema.DISKS_FILE).stem
+        name = next(n for n in info.get("outputs", []) if n.split(".")[0] == stem)
+        path = out / ref.name / name
+        return pd.read_parquet(path) if name.endswith(".parquet") else pd.read_csv(path)
+    except (OSError, ValueError, StopIteration, ImportError):
+        return None
 
 
 def _remove_stale_parts(out: Path) -> None:
@@ -149,7 +191,7 @@ def _remove_stale_parts(out: Path) -> None:
 
 
 def _executor(jobs: int, scheduler: str | None):
-    """(submit, iterate-completed, close) for the chosen backend."""
+    """(submit, iterate-completed futures, close) for the chosen backend."""
     if scheduler:
         try:
             from dask.distributed import Client, LocalCluster
@@ -171,12 +213,12 @@ def _executor(jobs: int, scheduler: str | None):
             if cluster is not None:
                 cluster.close()
 
-        return (lambda *a: client.submit(_work, *a, pure=False),
-                lambda futs: (f.result() for f in dask_completed(futs)), close)
+        return (lambda *a: client.submit(_work, *a, _log_setup(), pure=False),
+                dask_completed, close)
     if jobs > 1:
         pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
-                                   initializer=_worker_init)
-        return (lambda *a: pool.submit(_work, *a), lambda futs: (f.result() for f in as_completed(futs)),
+                                   initializer=_worker_init, initargs=(_log_setup(), os.getpid()))
+        return (lambda *a: pool.submit(_work, *a), as_completed,
                 lambda: pool.shutdown(wait=True, cancel_futures=True))
     raise AssertionError("no parallel backend requested")  # pragma: no cover
 
@@ -197,7 +239,8 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     out = Path(out_dir)
     refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
                        fringe_token=cfg.input.fringe_token)
-    cfg = resolve_radius(cfg, refs, previous=None if force else _previous_radius(out))
+    cfg, radius_source = resolve_radius(cfg, refs,
+                                        previous=None if force else _previous_radius(out))
     out.mkdir(parents=True, exist_ok=True)
     _remove_stale_parts(out)
     requested = expand_outputs(cfg.output.outputs)
@@ -206,8 +249,11 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     pending = []
     n_skipped = 0
     for ref in refs:
-        key = frame_key(ref, cfg)
-        row = None if force else _current(out, ref, key, requested)
+        try:
+            key = frame_key(ref, cfg)
+        except OSError:     # unreadable: not current; loading it names the file and fails it
+            key = None
+        row = None if force or key is None else _current(out, ref, key, requested)
         if row is not None:
             rows[ref.index] = dict(row, resumed=True)
             n_skipped += 1
@@ -225,28 +271,55 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
             progress(done, total, res.row)
 
     parallel = bool(pending) and not cfg.run.series and (cfg.run.jobs > 1 or scheduler)
-    if not parallel:
-        prior = None
-        for ref, key in pending:
-            res = process_frame(ref, cfg, out, prior=prior, key=key)
-            prior = res.disks if cfg.run.series else None
-            finish(ref, res)
-    else:
-        # workers start on the first submit (pool) or with the cluster (dask): they must
-        # inherit one-thread BLAS/OpenMP settings, which are read when numpy loads
-        with _single_threaded_env():
-            submit, completed, close = _executor(cfg.run.jobs, scheduler)
-            try:
-                futs = {}
-                for ref, key in pending:
-                    futs[submit(ref, cfg, str(out), key)] = ref
-                by_name = {r.name: r for r in futs.values()}
-                for res in completed(list(futs)):
-                    finish(by_name[res.row["frame"]], res)
-            finally:
-                close()
+    interrupted = False
+    try:
+        if not parallel:
+            todo = {ref.index: key for ref, key in pending}
+            prior = None
+            for ref in refs:
+                if ref.index not in todo:
+                    # resumed: a series links the next frame to its stored disks
+                    if cfg.run.series:
+                        prior = _stored_disks(out, ref)
+                    continue
+                if cfg.run.series and prior is None and ref is not refs[0]:
+                    log.warning("run.series: track ids restart at %s (no disks of an earlier "
+                                "frame to link to)", ref.name)
+                res = process_frame(ref, cfg, out, prior=prior, key=todo[ref.index])
+                if cfg.run.series and res.disks is not None:
+                    prior = res.disks   # a failed frame is bridged: its successor links past it
+                finish(ref, res)
+        else:
+            # workers start on the first submit (pool) or with the cluster (dask): they must
+            # inherit one-thread BLAS/OpenMP settings, which are read when numpy loads
+            with _single_threaded_env():
+                submit, completed, close = _executor(cfg.run.jobs, scheduler)
+                try:
+                    futs = {}
+                    for ref, key in pending:
+                        futs[submit(ref, cfg, str(out), key)] = ref
+                    for fut in completed(list(futs)):
+                        ref = futs[fut]
+                        try:
+                            res = fut.result()
+                        except Exception as exc:
+                            # process_frame never raises for a bad frame: this is the worker
+                            # (killed, out of memory, a lost dask worker); its frame fails alone
+                            msg = " ".join(str(exc).split()) or type(exc).__name__
+                            log.warning("frame %s failed: worker: %s", ref.name, msg)
+                            res = FrameResult(row=summary_row(ref, None, schema.STATUS_FAILED,
+                                                              f"worker: {msg}", 0.0))
+                        finish(ref, res)
+                finally:
+                    close()
+    except KeyboardInterrupt:
+        # Ctrl-C (or SIGTERM, which the CLI turns into it): the finished frames keep their
+        # records; the rest are listed as not run, and a rerun resumes
+        interrupted = True
+        log.warning("interrupted: %d of %d frames done", len(rows), total)
 
-    ordered = [rows[r.index] for r in refs]
+    ordered = [rows.get(r.index) or summary_row(r, None, schema.STATUS_NOT_RUN,
+                                                 "the run was interrupted", 0.0) for r in refs]
     n_failed = sum(1 for r in ordered if r.get("status") == schema.STATUS_FAILED)
     seconds = time.perf_counter() - t_start
     sink = FolderSink(out)
@@ -254,8 +327,10 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     record = {
         "photoelastic": __version__, "command": command, "inputs": [str(i) for i in inputs],
         "started": started, "seconds": round(seconds, 4), "frames": total,
-        "failed": n_failed, "resumed": n_skipped, "scheduler": scheduler, "jobs": cfg.run.jobs,
-        "config": config_to_dict(cfg), "versions": versions(), "machine": machine(),
+        "failed": n_failed, "resumed": n_skipped, "interrupted": interrupted,
+        "scheduler": scheduler, "jobs": cfg.run.jobs,
+        "config": config_to_dict(cfg), "radius_auto": radius_source,
+        "versions": versions(), "machine": machine(),
         "frame_status": [{"frame": r.get("frame"), "status": r.get("status"),
                           "error": r.get("error") or None} for r in ordered],
     }
@@ -266,6 +341,8 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
             build_report(out)
         except Exception as exc:  # the tables are the results; a report failure must not lose them
             log.error("report.html could not be built: %s", exc)
+    if interrupted:
+        raise KeyboardInterrupt
     return RunResult(rows=ordered, n_failed=n_failed, n_skipped=n_skipped, seconds=seconds,
                      out_dir=out)
 

@@ -108,3 +108,4 @@ INWARD_Y = "iny"
 STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 STATUS_SKIPPED = "skipped"
+STATUS_NOT_RUN = "not run"   # summary.csv / run.json: the run was interrupted before it

@@ -53,6 +53,10 @@ along = "inward"
     ({"output": {"outputs": ["disks", "fabrik"]}}, "output.outputs"),
     ({"score": {"widths": [0.5, -1]}}, "score.widths"),
     ({"score": {"widths": [0.5, 0.5000001]}}, "score.widths"),    # one score key for both
+    ({"detect": {"radius_min": float("inf"), "radius_max": float("inf")}},
+     "detect.radius_min"),                                          # not finite
+    ({"input": {"layout": "paired", "particle_token": "_a", "fringe_token": "_a"}},
+     "input.particle_token"),
     ({"run": {"roi": [10, 10, 5, 20]}}, "run.roi"),
 ])
 def test_errors_name_the_key(data, key):

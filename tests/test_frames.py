@@ -482,13 +482,25 @@ def test_paired_layout_finds_partner_outside_the_inputs(tmp_path):
     assert [r.pair.name for r in refs] == ["a_pol.png", "b_pol.png"]
 
 
-def test_paired_layout_missing_partner_names_both(tmp_path):
+def test_paired_layout_missing_partner_fails_its_own_frame(tmp_path):
     _paired_scene(tmp_path)
     write(tmp_path / "d_unpol.png", random_image(np.uint8, False), "png")
+    refs = list_frames(tmp_path, layout="paired")  # the listing does not fail
+    assert [r.path.name for r in refs] == ["a_unpol.png", "b_unpol.png", "d_unpol.png"]
+    d = refs[2]
+    assert d.pair is None and d.missing_pair == tmp_path / "d_pol.png"
     with pytest.raises(FrameError) as info:
-        list_frames(tmp_path, layout="paired")
+        load_frame(d, layout="paired")
     msg = str(info.value)
-    assert "d_unpol.png" in msg and "d_pol.png" in msg and "\n" not in msg
+    assert msg.startswith(str(tmp_path / "d_unpol.png"))
+    assert "d_pol.png is missing" in msg and "\n" not in msg
+    for ref in refs[:2]:  # the other frames go on
+        assert load_frame(ref, layout="paired").fringe.shape == (H, W)
+    # a partner removed after listing fails with the same one message
+    (tmp_path / "a_pol.png").unlink()
+    with pytest.raises(FrameError) as info2:
+        load_frame(refs[0], layout="paired")
+    assert str(info2.value) == msg.replace("d_unpol", "a_unpol").replace("d_pol", "a_pol")
 
 
 def test_paired_layout_shape_mismatch(tmp_path):
@@ -584,6 +596,115 @@ def test_bad_file_lists_but_fails_its_own_frame(tmp_path, kind):
 def test_folder_is_not_an_image(tmp_path):
     with pytest.raises(FrameError, match="folder"):
         read_image(tmp_path)
+
+
+def _cut_stack(tmp_path: Path, **kw) -> tuple[Path, np.ndarray]:
+    pages = np.stack([random_image(np.uint16, False, seed=s) for s in range(3)])
+    good = tmp_path / "good_stack.tif"
+    tifffile.imwrite(good, pages, photometric="minisblack", **kw)
+    return good, pages
+
+
+def test_truncated_tiff_stack_fails_naming_the_file(tmp_path, caplog):
+    good, _ = _cut_stack(tmp_path)
+    buf = good.read_bytes()
+    path = tmp_path / "cut_stack.tif"
+    path.write_bytes(buf[: len(buf) // 2])  # the page chain now points past the end
+    with caplog.at_level(logging.DEBUG):
+        with pytest.raises(FrameError) as info:
+            count_pages(path)
+        refs = list_frames([path])  # listed (once), so the file fails as its own frame
+        assert refs
+        for ref in refs:
+            with pytest.raises(FrameError) as load_info:
+                load_frame(ref)
+            assert str(load_info.value) == str(info.value)
+    msg = str(info.value)
+    assert msg.startswith(str(path)) and "truncated" in msg and "\n" not in msg
+    assert "<tifffile" not in msg
+    # tifffile's own "invalid page offset" record does not leak as an anonymous ERROR
+    assert not [r for r in caplog.records if r.name == "tifffile"]
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
+
+
+def test_truncated_last_page_of_a_stack_fails_alone(tmp_path):
+    good, pages = _cut_stack(tmp_path, compression="zlib")
+    with tifffile.TiffFile(good) as tif:
+        last = tif.pages[2]
+        ifd, start, count = last.offset, last.dataoffsets[0], last.databytecounts[0]
+    assert ifd < start  # the IFD chain stays whole; only the last page's data is cut
+    path = tmp_path / "cut_stack.tif"
+    path.write_bytes(good.read_bytes()[: start + count // 2])
+    refs = list_frames([path])
+    assert [r.page for r in refs] == [0, 1, 2]
+    for ref in refs[:2]:
+        np.testing.assert_array_equal(load_frame(ref).particle,
+                                      expected_float(pages[ref.page]))
+    with pytest.raises(FrameError, match=r"cut_stack\.tif: truncated TIFF \(page 2"):
+        load_frame(refs[2])
+
+
+def test_frame_names_never_take_a_run_level_file_name(tmp_path):
+    run_level = {"summary.csv", "summary.parquet", "run.json", "report.html"}
+    for text in ("summary.csv", "Summary.CSV", "run.json", "report.html", "summary.parquet",
+                 " run.json. "):
+        assert _safe_name(text).casefold() not in run_level
+    assert _safe_name("summary.csv") == "summary.csv_"
+    img = random_image(np.uint8, False)
+    for stem in ("summary.csv", "run.json", "REPORT.html", "summary.parquet", "summary.csv_"):
+        write(tmp_path / f"{stem}.png", img, "png")
+    names = [r.name for r in list_frames(tmp_path)]
+    assert len(names) == 5 and len({n.casefold() for n in names}) == 5
+    assert not {n.casefold() for n in names} & run_level
+
+
+def test_unreadable_folder_is_a_one_line_frame_error(tmp_path, monkeypatch):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    write(folder / "a.png", random_image(np.uint8, False), "png")
+
+    def denied(self):
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "iterdir", denied)
+    with pytest.raises(FrameError) as info:
+        list_frames(folder)
+    msg = str(info.value)
+    assert msg == f"{folder}: cannot read the folder (Permission denied)"
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0,
+                    reason="root ignores file permissions")
+def test_permissions_give_one_line_errors_naming_the_path(tmp_path):
+    img = random_image(np.uint8, False)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    inside = write(locked / "a.png", img, "png")
+    (tmp_path / "open").mkdir()
+    unreadable = write(tmp_path / "open" / "b.png", img, "png")
+    write(tmp_path / "open" / "c.png", img, "png")
+    os.chmod(unreadable, 0)
+    os.chmod(locked, 0)
+    try:
+        for item, named in ((locked, locked), (inside, inside),
+                            (str(locked / "*.png"), locked / "*.png")):
+            with pytest.raises(FrameError) as info:
+                list_frames(item)
+            msg = str(info.value)
+            assert msg.startswith(str(named)) and "Permission denied" in msg
+            assert "\n" not in msg
+        for fn in (read_image, count_pages):
+            with pytest.raises(FrameError, match=r"b\.png: cannot read \(Permission denied\)"):
+                fn(unreadable)
+        # in a readable folder the unreadable file is listed and fails alone
+        refs = list_frames(tmp_path / "open")
+        assert [r.path.name for r in refs] == ["b.png", "c.png"]
+        with pytest.raises(FrameError, match=r"b\.png: cannot read"):
+            load_frame(refs[0])
+        load_frame(refs[1])
+    finally:
+        os.chmod(locked, 0o755)
+        os.chmod(unreadable, 0o644)
 
 
 # --------------------------------------------------------------------------------

@@ -121,6 +121,16 @@ def test_radius_auto_run_estimates_once_and_records_the_range(tmp_path, monkeypa
     assert main(["run", str(frames), "-o", str(out), "--config", str(cfg), "-q",
                  "--no-report", "--force"]) == 0
     assert calls == ["f0", "f0"]
+    # other frames into the same folder (here f0 rewritten with larger disks) are not
+    # given the recorded range: it is estimated again, on them
+    sc = _scene((45.0, 55.0), 30, "dark", 0.05, seed=9)
+    cv2.imwrite(str(frames / "f0.png"), (np.clip(sc.rendered.particle, 0, 1) * 255)
+                .astype(np.uint8))
+    assert main(["run", str(frames / "f0.png"), "-o", str(out), "--config", str(cfg), "-q",
+                 "--no-report"]) == 0
+    assert calls == ["f0", "f0", "f0"]
+    det = json.loads((out / schema.RUN_FILE).read_text())["config"]["detect"]
+    assert det["radius_min"] <= 0.97 * 45.0 and det["radius_max"] >= 1.03 * 55.0
 
 
 def test_radius_auto_on_a_frame_without_disks_is_named(tmp_path, capsys):

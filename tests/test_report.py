@@ -36,6 +36,8 @@ def _fake_run(out, names):
                                                   schema.REGIME: ["hyperbolic", "rattler"]}))
         failed = k == len(names) - 1
         s.json(schema.FRAME_FILE, {"frame": name, "status": "failed" if failed else "ok",
+                                   "outputs": [schema.OVERLAY_FILE, schema.DISKS_FILE,
+                                               schema.FABRIC_FILE],
                                    "timings": {"detect": 0.1, "contacts": 0.02},
                                    "skipped": {"trace": f"no load point {EVIL}"}})
         rows.append({"frame": name, "path": f"/data/{name}.png",
@@ -64,6 +66,20 @@ def test_report_is_self_contained_and_lists_failures(tmp_path):
     assert "<h2>Failures</h2>" in html and "cannot decode" in html
     assert "<svg" in html                        # plots are inline SVG
     assert 'href="a/overlay.png"' in html        # thumbnails link to the full overlays
+
+
+def test_report_shows_only_what_the_frame_json_lists(tmp_path):
+    # an overlay and tables of an earlier run (or of a run killed mid-frame) lying in the
+    # folder are not this run's: a frame.json that does not list them keeps them out
+    _fake_run(tmp_path, ["a", "b"])
+    for name in ("a", "b"):
+        info = json.loads((tmp_path / name / schema.FRAME_FILE).read_text())
+        info["outputs"] = [schema.DISKS_FILE] if name == "a" else []
+        FolderSink(tmp_path / name).json(schema.FRAME_FILE, info)
+    html = build_report(tmp_path).read_text()
+    assert "data:image/jpeg;base64," not in html and html.count("no overlay") == 2
+    assert "per-disk G^2" in html            # frame a lists its disks table
+    assert "P anisotropy" not in html        # no frame lists a fabric table
 
 
 def _chromium():

@@ -170,6 +170,51 @@ def test_time_series_keeps_track_ids(scene_dir, tmp_path):
     assert (a[schema.TRACK].to_numpy()[close] == b[schema.TRACK].to_numpy()[k[close]]).all()
 
 
+def test_series_resume_links_to_the_stored_frames(scene_dir, tmp_path):
+    # frames redone after a resume (here: two deleted) must link to the stored frame
+    # before them, not restart their track ids at 0
+    cfg = _cfg(scene_dir, output={"outputs": ["disks"]})
+    cfg.run.series = True
+    clean = tmp_path / "clean"
+    run([str(scene_dir)], cfg, clean, write_report=False)
+    out = tmp_path / "out"
+    shutil.copytree(clean, out)
+    names = [p.stem for p in _frames(scene_dir)]
+    for name in names[1:]:
+        shutil.rmtree(out / name)
+    res = run([str(scene_dir)], cfg, out, write_report=False)
+    assert res.n_skipped == 1
+    for name in names[1:]:
+        a = pd.read_csv(clean / name / schema.DISKS_FILE)
+        b = pd.read_csv(out / name / schema.DISKS_FILE)
+        pd.testing.assert_frame_equal(a, b)
+        assert b[schema.TRACK].max() > 0
+
+
+def test_frame_interrupted_under_another_config_is_redone(scene_dir, tmp_path, monkeypatch):
+    # config A finishes; a run with config B is killed after B's disks.csv replaced A's; a
+    # rerun with A must not take the frame's old frame.json (A's) for the mixed folder
+    import photoelastic.pipeline as pl
+    cfg_a = _cfg(scene_dir)
+    out = tmp_path / "out"
+    run([str(scene_dir)], cfg_a, out, write_report=False)
+    clean = {p.stem: pd.read_csv(out / p.stem / schema.DISKS_FILE) for p in _frames(scene_dir)}
+    cfg_b = _cfg(scene_dir, detect={"refine": False})
+
+    def killed(st):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setitem(pl._RUNNERS, "contacts", killed)
+        with pytest.raises(KeyboardInterrupt):
+            run([str(scene_dir)], cfg_b, out, write_report=False)
+    first = _frames(scene_dir)[0].stem
+    assert not pd.read_csv(out / first / schema.DISKS_FILE).equals(clean[first])  # B's
+    res = run([str(scene_dir)], cfg_a, out, write_report=False)
+    assert res.n_skipped == 2 and not res.rows[0]["resumed"]
+    pd.testing.assert_frame_equal(pd.read_csv(out / first / schema.DISKS_FILE), clean[first])
+
+
 def test_killed_run_leaves_no_half_written_file_and_resumes(scene_dir, tmp_path):
     folder = tmp_path / "many"
     folder.mkdir()
@@ -201,6 +246,134 @@ def test_killed_run_leaves_no_half_written_file_and_resumes(scene_dir, tmp_path)
     assert res.exit_code == 0 and len(res.rows) == 12
     assert res.n_skipped >= 3
     assert not list(out.rglob("*.part"))
+
+
+def _many(scene_dir, tmp_path, n=12):
+    folder = tmp_path / "many"
+    folder.mkdir()
+    src = _frames(scene_dir)[0]
+    for k in range(n):
+        shutil.copy(src, folder / f"f_{k:02d}.png")
+    return folder
+
+
+def _wait_frames(out, n, proc, timeout=120):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        done = list(out.glob("*/" + schema.FRAME_FILE)) if out.exists() else []
+        if len(done) >= n or proc.poll() is not None:
+            return done
+        time.sleep(0.05)
+    return []
+
+
+@pytest.mark.parametrize("sig, jobs", [(signal.SIGINT, 1), (signal.SIGTERM, 2)])
+def test_interrupted_run_records_what_it_finished(scene_dir, tmp_path, sig, jobs):
+    # Ctrl-C, or a scheduler's SIGTERM: one line, the finished frames' records written,
+    # the rest listed as not run, no worker left behind, and a rerun resumes
+    folder = _many(scene_dir, tmp_path)
+    out = tmp_path / "out"
+    cfg_path = scene_dir / "config.toml"
+    cmd = [sys.executable, "-m", "photoelastic", "run", str(folder), "-o", str(out),
+           "--config", str(cfg_path), "--no-report", "-q", "--jobs", str(jobs)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True, text=True)
+    done = _wait_frames(out, 3, proc)
+    assert proc.poll() is None and 3 <= len(done) < 12, "the run must be stopped mid-way"
+    # Ctrl-C reaches the whole foreground group; a SIGTERM only the main process
+    (os.killpg if sig == signal.SIGINT else os.kill)(proc.pid, sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    record = json.loads((out / schema.RUN_FILE).read_text())
+    assert record["interrupted"] is True
+    status = [f["status"] for f in record["frame_status"]]
+    assert status.count("ok") >= 3 and set(status) <= {"ok", schema.STATUS_NOT_RUN}
+    assert len(pd.read_csv(out / schema.SUMMARY_FILE)) == 12
+    deadline = time.monotonic() + 10   # the workers leave with the run
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    else:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail("worker processes outlived the interrupted run")
+    res = run([str(folder)], load_config(cfg_path), out, write_report=False)
+    assert res.exit_code == 0 and res.n_skipped >= status.count("ok")
+
+
+def test_a_dead_worker_fails_its_frame_alone(scene_dir, tmp_path, monkeypatch):
+    # a worker killed under a frame (OOM killer, a node lost) must not lose the run
+    from concurrent.futures import Future, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    import photoelastic.runner as runner
+    from photoelastic.pipeline import process_frame
+
+    victim = _frames(scene_dir)[1].stem
+
+    def executor(jobs, scheduler):
+        def submit(ref, cfg, out, key):
+            fut = Future()
+            if ref.name == victim:
+                fut.set_exception(BrokenProcessPool("A process in the process pool was "
+                                                    "terminated abruptly"))
+            else:
+                fut.set_result(process_frame(ref, cfg, out, key=key))
+            return fut
+        return submit, as_completed, lambda: None
+
+    monkeypatch.setattr(runner, "_executor", executor)
+    cfg = _cfg(scene_dir, run={"jobs": 2}, output={"outputs": ["disks"]})
+    res = run([str(scene_dir)], cfg, tmp_path / "out", write_report=False)
+    by = {r["frame"]: r for r in res.rows}
+    assert by[victim]["status"] == "failed" and "worker" in by[victim]["error"]
+    assert res.n_failed == 1 and sum(r["status"] == "ok" for r in res.rows) == 2
+    assert (tmp_path / "out" / schema.RUN_FILE).is_file()
+
+
+def test_worker_warnings_reach_the_console(scene_dir, tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for p in _frames(scene_dir)[:2]:
+        shutil.copy(p, folder / p.name)
+    (folder / "broken.png").write_bytes(b"not a png")
+    cmd = [sys.executable, "-m", "photoelastic", "run", str(folder), "-o", str(tmp_path / "o"),
+           "--config", str(scene_dir / "config.toml"), "--no-report", "--jobs", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1
+    # the worker's own log line (the parent only prints its summary line "failed: ...")
+    assert "photoelastic.pipeline: frame broken failed" in proc.stderr, proc.stderr
+
+
+def test_radius_range_beyond_the_frame(scene_dir, tmp_path, caplog):
+    # the frames are 40-disk scenes of a few hundred px: rmax 3000 px is capped (it took
+    # minutes and GiBs uncapped), rmin 3000 px cannot be a disk here: none, with a warning
+    cfg = _cfg(scene_dir, detect={"radius_min": 12.0, "radius_max": 3000.0},
+               output={"outputs": ["disks"]})
+    with caplog.at_level("WARNING", logger="photoelastic.pipeline"):
+        res = run([str(_frames(scene_dir)[0])], cfg, tmp_path / "a", write_report=False)
+    assert res.exit_code == 0 and res.rows[0]["n_disks"] > 0
+    assert any("radius_max" in r.getMessage() and "capped" in r.getMessage()
+               for r in caplog.records)
+    cfg = _cfg(scene_dir, detect={"radius_min": 3000.0, "radius_max": 4000.0},
+               output={"outputs": ["disks"]})
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="photoelastic.pipeline"):
+        res = run([str(_frames(scene_dir)[0])], cfg, tmp_path / "b", write_report=False)
+    assert res.rows[0]["status"] == "ok" and res.rows[0]["n_disks"] == 0
+    assert any("radius_min" in r.getMessage() and "fits" in r.getMessage()
+               for r in caplog.records)
+
+
+def test_missing_reference_frame_is_named_before_any_work(scene_dir, tmp_path):
+    from photoelastic.config import ConfigError
+    cfg = _cfg(scene_dir, photo={"reference": str(tmp_path / "nonexist.png")})
+    with pytest.raises(ConfigError, match="photo.reference"):
+        run([str(scene_dir)], cfg, tmp_path / "out", write_report=False)
+    assert not (tmp_path / "out").exists()
 
 
 def test_hostile_file_name_stays_inert_in_the_report(scene_dir, tmp_path):
