@@ -265,7 +265,7 @@ def _linear_range(a: np.ndarray, g: np.ndarray, tol: float):
     # rises, saturated g falls in g / a)
     ratio = g / a
     c = float(ratio[np.argmax(ratio)])
-    run = (0, len(a))
+    run = (0, 0)     # none yet: a first round without two points within tol raises below
     for _ in range(20):
         ok = np.abs(g - c * a) <= tol * c * a
         best, start = (0, 0), None

@@ -149,7 +149,10 @@ def _load_disk(row, ids, xy, r) -> int | None:
         return int(d)
     p = np.array([row[schema.X], row[schema.Y]], dtype=np.float64)
     dist = np.hypot(*(xy - p).T) - (r if r is not None else 0.0)
-    return int(ids[int(np.argmin(dist))]) if len(ids) else None
+    dist = np.where(np.isfinite(dist), dist, np.inf)   # argmin would take a NaN disk
+    if not len(ids) or not np.isfinite(dist).any():
+        return None
+    return int(ids[int(np.argmin(dist))])
 
 
 def _wall_points(contacts: pd.DataFrame | None, pos: dict) -> dict[int, list[np.ndarray]]:
@@ -499,7 +502,8 @@ def _valid_length(pts: np.ndarray, d0: np.ndarray, side_sign: float, seg: float,
     """Arc length of a path (from the start) that obeys the half-space/side/cone rules.
 
     The path is cut into segments of arc length ``seg``; the first must point into the
-    load half-space, the chord over the first two must lie on the required side, and
+    load half-space, the path must first leave the load line (by a quarter segment) on
+    the required side, and
     each next segment turns by at most the cone.
     Returns (valid length, vertex points of the kept segments, start included).
     """
@@ -512,10 +516,14 @@ def _valid_length(pts: np.ndarray, d0: np.ndarray, side_sign: float, seg: float,
     vy = np.interp(marks, s, pts[:, 1])
     v = np.column_stack([vx, vy])
     u = _unit(np.diff(v, axis=0))
-    # the side is read over two segments: the skeleton often leaves the load point with
-    # a short stub along d0 before it forks
-    chord = v[min(2, len(v) - 1)] - v[0]
-    cross = d0[0] * chord[1] - d0[1] * chord[0]
+    # the side is read where the path first leaves the load line by a quarter segment:
+    # the skeleton often leaves the load point along d0 for a stub of a few segments
+    # before it forks (read on a fixed chord, both forks of a symmetric Y were "+"); a
+    # path that never leaves the line counts as "+"
+    rel = v[1:] - v[0]
+    off = d0[0] * rel[:, 1] - d0[1] * rel[:, 0]
+    away = np.flatnonzero(np.abs(off) > 0.25 * seg)
+    cross = float(off[away[0]]) if len(away) else 0.0
     if u[0] @ d0 <= 0 or np.sign(cross if cross != 0 else 1.0) != side_sign:
         return 0.0, pts[:1]
     nseg = 1

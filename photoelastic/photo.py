@@ -40,6 +40,13 @@ _CENTRAL4 = (
 )
 
 
+#: mean G^2 of white noise of std s, in units of s^2, per stencil: central4 averages
+#: (dI/dx)^2 + (dI/dy)^2 of spacing-2 differences (var s^2 / 2 each) and the two diagonals
+#: (s^2 / 4 each), times 1/4; sobel's normalised kernels have squared weights 12 / 64, and
+#: G^2 is half the sum over x and y
+NOISE_G2 = {"central4": 0.375, "sobel": 0.1875}
+
+
 def g2_map(image: np.ndarray, *, stencil: str = "central4") -> np.ndarray:
     """Per-pixel gradient squared of a grey image.
 
@@ -407,7 +414,7 @@ def _wavenumber(img: np.ndarray, disks, *, rim: float, g2_mean: np.ndarray, sten
         m1 = disk_g2(img, disks, rim=rim)
         m2 = disk_g2(img.astype(np.float64) ** 2, disks, rim=rim)
     var = m2 - m1 * m1 - s * s
-    gg = g2_mean - (0.375 if stencil == "central4" else 0.25) * s * s
+    gg = g2_mean - NOISE_G2[stencil] * s * s
     with np.errstate(invalid="ignore", divide="ignore"):
         k = np.sqrt(np.maximum(gg, 0.0) / var)
         return np.where(var > max(4.0 * s * s, 1e-12), k, np.nan)
@@ -486,8 +493,8 @@ def disk_columns(disks, g2: np.ndarray, *, rim: float = 0.1, calibration=None,
     i0 : fringe intensity of the polariscope, I = i0 sin^2(...) (1 for images scaled so a
         full fringe reaches 1; a dim camera frame has i0 < 1). G^2 is divided by i0^2
         before the calibration is applied; the g2 column keeps the measured value.
-    noise : white-noise std of the fringe image; its G^2 (3 s^2 / 8 for "central4",
-        s^2 / 4 for "sobel") is removed before the calibration (it biases light loads
+    noise : white-noise std of the fringe image; its G^2 (``NOISE_G2``: 3 s^2 / 8 for
+        "central4", 3 s^2 / 16 for "sobel") is removed before the calibration (it biases light loads
         up). None: estimated from ``fringe`` with :func:`noise_sigma`.
     stencil : the stencil ``g2`` was made with (for the noise term).
 
@@ -514,7 +521,7 @@ def disk_columns(disks, g2: np.ndarray, *, rim: float = 0.1, calibration=None,
         wave = _wavenumber(img, disks, rim=rim, g2_mean=v, stencil=stencil, noise=s_img)
         if noise is None:
             noise = s_img
-    floor = (0.375 if stencil == "central4" else 0.25) * float(noise) ** 2
+    floor = NOISE_G2[stencil] * float(noise) ** 2
     v = np.maximum(v - floor, 0.0) / (i0 * i0)
     cals, which = _pick_calibration(calibration, r)
     force = np.full(len(out), np.nan)
@@ -573,6 +580,10 @@ def contact_columns(contacts, disks, g2: np.ndarray, *, probe: float = 0.2):
     d = disks.set_index(schema.ID)
     i = np.asarray(out[schema.I], dtype=np.int64)
     j = np.asarray(out[schema.J], dtype=np.int64)
+    missing = np.setdiff1d(np.concatenate([i, j[j >= 0]]), d.index.to_numpy())
+    if len(missing):
+        raise ValueError(f"contact_columns: contacts name disks the disks table does not "
+                         f"hold (ids {missing[:5].tolist()}{' ...' if len(missing) > 5 else ''})")
     xc = np.asarray(out[schema.X], dtype=np.float64)
     yc = np.asarray(out[schema.Y], dtype=np.float64)
     is_disk = j >= 0

@@ -231,3 +231,15 @@ def test_generator_diametric_disks_recovered(radius, noise):
         # generator caps the contacts at 1.5 px and samples pixels its own way)
         assert out[schema.FORCE].iloc[0] == pytest.approx(f, rel=0.05), order
         assert not out[schema.SATURATED].iloc[0], order
+
+
+def test_a_sweep_without_a_linear_range_is_refused():
+    # only the seed point lies within 15 % of the through-origin fit: the whole rising
+    # branch was reported as the linear range (fit deviations -0.998 .. -0.40)
+    from photoelastic.calibration import _linear_range
+    with pytest.raises(ValueError, match="no linear range"):
+        _linear_range(np.array([0.1, 1.0, 3.0, 6.0]), np.array([1e-4, 0.5, 0.9, 1.0]), 0.15)
+    # a sweep that has one: the run is the points within tolerance
+    a = np.array([0.1, 0.5, 1.0, 2.0, 4.0, 8.0])
+    c, run = _linear_range(a, np.minimum(2.0 * a, 5.0), 0.15)
+    assert c == pytest.approx(2.0) and run == (0, 4)

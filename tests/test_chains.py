@@ -186,6 +186,12 @@ def test_load_disk_found_when_missing_and_empty_inputs():
     loads[schema.DISK] = -1
     out = chains.observed_chains(disks, contacts, loads)
     assert (out.loc[out[schema.ORDER] == 0, schema.DISK] == ld).all()
+    # a disk without a position (NaN x, or NaN r) is never the nearest: argmin took it
+    for col, k in ((schema.X, 5), (schema.R, 200)):
+        bad = disks.copy()
+        bad.loc[k, col] = np.nan
+        out = chains.observed_chains(bad, contacts, loads)
+        assert (out.loc[out[schema.ORDER] == 0, schema.DISK] == ld).all() and len(out)
     empty = chains.observed_chains(disks, contacts, loads.iloc[:0])
     assert list(empty.columns) == list(chains.OUTPUT_COLUMNS) and len(empty) == 0
     with pytest.raises(ValueError, match="g2"):
@@ -347,6 +353,32 @@ def test_ridge_chains_follow_planted_chains(noise):
     end = pts.loc[pts[schema.BRANCH] == "+"].sort_values(schema.ORDER).iloc[-1]
     tip = disks.loc[left[-1], [schema.X, schema.Y]].to_numpy(float)
     assert np.hypot(end[schema.X] - tip[0], end[schema.Y] - tip[1]) <= 2 * R  # within a disk
+
+
+def test_ridge_chains_fork_after_a_stem():
+    # a Y: one disk straight below the load disk, then two +-30 deg lines; the skeleton runs
+    # along the load for two segments before it forks, and read on that fixed chord both
+    # forks looked like "+" (the "-" branch was lost)
+    r = 10.0
+    a = np.radians(30.0)
+    cent = [(240.0, 20.0), (240.0, 40.0)] + [
+        (240.0 + s * 2 * r * t * np.sin(a), 40.0 + 2 * r * t * np.cos(a))
+        for t in range(1, 7) for s in (-1, 1)]
+    cent = np.array(cent)
+    disks = pd.DataFrame({schema.ID: np.arange(len(cent)), schema.X: cent[:, 0],
+                          schema.Y: cent[:, 1], schema.R: r})
+    yy, xx = np.mgrid[:220, :480]
+    img = np.zeros((220, 480), np.float32)
+    for x, y in cent:
+        img[(xx - x) ** 2 + (yy - y) ** 2 <= (0.9 * r) ** 2] = 1.0
+    loads = pd.DataFrame({schema.LOAD: [0], schema.X: [240.0], schema.Y: [10.0],
+                          schema.FX: [0.0], schema.FY: [1.0], schema.DISK: [0]})
+    out = chains.ridge_chains(img, loads, disk_scale=2 * r, disks=disks)
+    got = {b: g.sort_values(schema.ORDER)[schema.DISK].tolist()
+           for b, g in out.groupby(schema.BRANCH)}
+    # "+" takes the x < 240 line here, "-" the x > 240 one
+    assert got["+"] == [0, 1, 2, 4, 6, 8, 10, 12]
+    assert got["-"] == [0, 1, 3, 5, 7, 9, 11, 13]
 
 
 def test_ridge_chains_nothing_near_load():

@@ -132,6 +132,10 @@ def test_contact_columns_split_and_wall_rows():
     # disk 0: weights 1 (disk contact) and 3 (wall): shares 2*2*1/4 = 1 and 2*2*3/4 = 3;
     # disk 1: its only contact takes 2*4 = 8; the disk contact is the mean (1 + 8) / 2
     np.testing.assert_allclose(out[schema.FORCE], [4.5, 3.0], rtol=1e-5)
+    # a contact naming a disk the table does not hold: named, not a bare KeyError
+    bad = pd.concat([contacts, contacts.iloc[:1].assign(**{schema.I: 12345, schema.J: 1})])
+    with pytest.raises(ValueError, match="12345"):
+        photo.contact_columns(bad, disks, g2)
 
 
 def test_disk_columns_without_and_with_calibration():
@@ -190,6 +194,17 @@ def test_noise_sigma_and_wavenumber_noise_correction(sigma):
     assert k == pytest.approx(k0, rel=0.05)
     flat = 0.3 + rng.normal(0, sigma, clean.shape)
     assert np.isnan(photo.disk_wavenumber(flat, disks, noise=None)[0])  # noise only
+
+
+@pytest.mark.parametrize("stencil", ["central4", "sobel"])
+def test_noise_g2_of_each_stencil(stencil):
+    # white noise of std s: the mean G^2 the corrections remove (sobel was taken as s^2 / 4,
+    # 3 s^2 / 16 measured, so every disk's G^2 was pulled down by s^2 / 16)
+    s = 0.05
+    noise = np.random.default_rng(4).normal(0.0, s, (400, 400))
+    g = photo.g2_map(noise, stencil=stencil)[2:-2, 2:-2]
+    # 160k correlated samples: the mean is within ~1 % of its expectation
+    assert g.mean() / s ** 2 == pytest.approx(photo.NOISE_G2[stencil], rel=0.02)
 
 
 def _pegs(real_dir):
