@@ -57,7 +57,7 @@ from scipy.spatial import cKDTree
 
 from photoelastic import schema as S
 from photoelastic.fabric import scaled_det
-from photoelastic.fabric_field import smoothed_field
+from photoelastic.fabric_field import sample_field, smoothed_field
 from photoelastic.network import Network, build_network, infer_walls
 
 log = logging.getLogger(__name__)
@@ -68,6 +68,9 @@ __all__ = ["directions", "split_load", "resolve_loads", "trace", "inward_normal"
 INWARD_X, INWARD_Y = S.INWARD_X, S.INWARD_Y
 A_PLUS, A_MINUS, TENSION, FLAG = S.A_PLUS, S.A_MINUS, S.TENSION, S.FLAG
 ALONG = ("vector", "inward")
+#: field mode: a ray whose median coherence of the smoothed field is below this is warned
+#: about (the field there is mostly cancelled orientations, THEORY 1)
+LOW_COHERENCE = 0.5
 
 
 def directions(pxx, pxy, pyy) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -378,7 +381,8 @@ class _Tracer:
         return (t[0], t[1], S.HYPERBOLIC) if t is not None else (None, None, S.ELLIPTIC)
 
     def start(self, p, n_in):
-        """Characteristics at the load: first hyperbolic grain (or field point) inwards."""
+        """Characteristics at the load: the grain holding the load point when it is
+        hyperbolic, else the next hyperbolic grain inwards (or field point)."""
         if self.field_mode == "smooth":
             for k in range(int(3 * self.d / self.h) + 1):
                 q = p + k * self.h * n_in
@@ -387,10 +391,20 @@ class _Tracer:
                     return tp, tm, self.locate(q)[0]
             return None, None, -1
         dist, idx = self.tree.query(p, k=min(12, len(self.r)))
-        for dd, g in zip(np.atleast_1d(dist), np.atleast_1d(idx)):
+        dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
+        # the loaded grain is the one of least power |p - c|^2 - r^2 (the tracer's cells;
+        # ~0 on its own rim), not the nearest centre: near a contact with a smaller disk
+        # that centre is the neighbour's (17 % of rim points of jammed scenes), whose P
+        # then set the first segment and the load split
+        power = dist * dist - self.r[idx] ** 2
+        first = True
+        for k in np.argsort(power, kind="stable"):
+            g, dd = int(idx[k]), float(dist[k])
             ok = self.regime[g] == S.HYPERBOLIC and np.isfinite(self.tp[g]).all()
-            if dd <= 3 * self.d and ok:
-                return self.tp[g], self.tm[g], int(g)
+            inward = first or (self.xy[g] - p) @ n_in > 0
+            first = False
+            if dd <= 3 * self.d and ok and inward:
+                return self.tp[g], self.tm[g], g
         return None, None, -1
 
     def wall_hit(self, p, q):
@@ -592,8 +606,8 @@ class _Tracer:
             elif reg == S.ELLIPTIC:
                 inside = True
                 flag = "elliptic"
-                if not crossings or crossings[-1] != g:
-                    crossings.append(int(g))
+                if not crossings or crossings[-1] != int(self.ids[g]):
+                    crossings.append(int(self.ids[g]))     # disk ids, as documented
             elif reg == S.BOUNDARY:
                 flag = "boundary"
                 if inside:
@@ -734,7 +748,9 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
     ``split`` says why A+- may be NaN: ``"ok"``, ``"parallel"`` rays, ``"no_direction"``),
     ``stop_plus, stop_minus`` (why each branch ended: ``outside, wall, boundary,
     elliptic, cycle, trapped, max_steps, no_direction``) and ``elliptic_plus,
-    elliptic_minus`` (elliptic crossings: grain ids, or step numbers in field mode).
+    elliptic_minus`` (elliptic crossings: grain ids, or step numbers in field mode);
+    field mode also ``coherence_plus, coherence_minus``: the median coherence of the
+    smoothed field along each ray (a warning below ``LOW_COHERENCE``).
     """
     if field not in ("grain", "smooth"):
         raise ValueError(f"field must be 'grain' or 'smooth', got {field!r}")
@@ -806,6 +822,18 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
             name = "plus" if b == S.BRANCH_PLUS else "minus"
             info[f"stop_{name}"] = stop
             info[f"elliptic_{name}"] = cross
+            if field == "smooth":
+                # THEORY 1: a smoothed field is only as good as its coherence; a ray through
+                # a mostly cancelled field follows noise, and the user must see that
+                pts = np.array([row[1:3] for row in rows], float)
+                coh = sample_field(tr.field, pts[:, 0], pts[:, 1])[3]
+                coh = coh[np.isfinite(coh)]
+                med = float(np.median(coh)) if len(coh) else float("nan")
+                info[f"coherence_{name}"] = med
+                if not med >= LOW_COHERENCE:
+                    log.warning("load %s branch %s: the smoothed fabric field's coherence "
+                                "along the ray is %.2f (median; below %.1f the field is "
+                                "mostly noise)", ld[S.LOAD], b, med, LOW_COHERENCE)
         meta.append(info)
     df = pd.DataFrame(out, columns=cols)
     df = df.astype({S.LOAD: np.int64, S.STEP: np.int64, S.DISK: np.int64})

@@ -218,6 +218,14 @@ def _extent(xy: np.ndarray) -> float:
     return float(pdist(xy).max())
 
 
+def _first_of(key: np.ndarray) -> np.ndarray:
+    """True at the first occurrence of each key (the rest are repeats)."""
+    first = np.zeros(len(key), bool)
+    _, idx = np.unique(key, return_index=True)
+    first[idx] = True
+    return first
+
+
 def phase_map(fabric: pd.DataFrame, disks: pd.DataFrame, contacts: pd.DataFrame) -> dict:
     """Two-phase summary of one frame: elliptic clusters, hyperbolic fraction, coordination.
 
@@ -269,6 +277,12 @@ def phase_map(fabric: pd.DataFrame, disks: pd.DataFrame, contacts: pd.DataFrame)
     ok_i = (ci >= 0) & live[np.maximum(ci, 0)]
     dd = ok_i & (cj >= 0) & live[np.maximum(cj, 0)]
     wl = ok_i & (cj_raw < 0)
+    # a pair (or a grain-wall contact) listed twice, or as (j, i), is one contact, as
+    # build_network counts it
+    key = np.where(dd, np.minimum(ci, cj) * (n + 1) + np.maximum(ci, cj), -1)
+    dd &= _first_of(key)
+    wkey = np.where(wl, ci * (1 << 20) - cj_raw, -1)
+    wl &= _first_of(wkey)
     z = np.bincount(ci[dd], minlength=n) + np.bincount(cj[dd], minlength=n) \
         + np.bincount(ci[wl], minlength=n)
     z_mean = float(z[live].mean()) if live.any() else float("nan")

@@ -291,8 +291,17 @@ def _prune(n: int, ei: np.ndarray, ej: np.ndarray, is_wall_j: np.ndarray) -> np.
         keep &= active[ei] & (is_wall_j | active[np.where(is_wall_j, 0, ej)])
 
 
-def _corner_edges(walls: list[Wall], wall_pts: list[np.ndarray]) -> list[tuple]:
-    """Virtual wall-wall edges at the crossing of two wall lines beyond their contacts."""
+#: a corner edge joins two walls only where their lines cross within this many mean disk
+#: diameters of the packing's bounding box: two side walls 0.2 deg off parallel "cross"
+#: ~10^5 px away, and that edge closed the open free surface into one loop of ~10^7 px^2
+#: (a box's corners lie on its packing's bounding box, whichever disks touch the walls)
+CORNER_REACH = 2.0
+
+
+def _corner_edges(walls: list[Wall], wall_pts: list[np.ndarray],
+                  bbox: tuple[float, float, float, float] | None = None) -> list[tuple]:
+    """Virtual wall-wall edges at the crossing of two wall lines beyond their contacts
+    (and inside ``bbox`` = (x0, y0, x1, y1) px when given)."""
     out = []
     for a in range(len(walls)):
         for b in range(a + 1, len(walls)):
@@ -304,7 +313,11 @@ def _corner_edges(walls: list[Wall], wall_pts: list[np.ndarray]) -> list[tuple]:
             ca = wa.nx * wa.x0 + wa.ny * wa.y0
             cb = wb.nx * wb.x0 + wb.ny * wb.y0
             p = np.array([(ca * wb.ny - cb * wa.ny) / cross, (wa.nx * cb - wb.nx * ca) / cross])
-            ok = True
+            ok = bbox is None or (bbox[0] <= p[0] <= bbox[2] and bbox[1] <= p[1] <= bbox[3])
+            if not ok:
+                log.debug("walls %d and %d cross far from the packing (%.0f, %.0f): nearly "
+                          "parallel, no corner edge", wa.id, wb.id, p[0], p[1])
+                continue
             for w, pts in ((wa, wall_pts[a]), (wb, wall_pts[b])):
                 t = np.array([-w.ny, w.nx])
                 s = (pts - (w.x0, w.y0)) @ t
@@ -402,7 +415,12 @@ def build_network(disks: pd.DataFrame, contacts: pd.DataFrame, *,
     # Corner edges between walls still in use.
     used = np.unique(ej[is_wall] - n)
     wall_pts = [epts[is_wall & (ej == n + k)] for k in range(len(walls))]
-    corners = _corner_edges([walls[k] for k in used], [wall_pts[k] for k in used])
+    bbox = None
+    if n:
+        m = CORNER_REACH * 2.0 * float(np.mean(r))
+        bbox = (float((xy[:, 0] - r).min() - m), float((xy[:, 1] - r).min() - m),
+                float((xy[:, 0] + r).max() + m), float((xy[:, 1] + r).max() + m))
+    corners = _corner_edges([walls[k] for k in used], [wall_pts[k] for k in used], bbox)
     if corners:
         ca = np.array([used[a] for a, _, _ in corners]) + n
         cb = np.array([used[b] for _, b, _ in corners]) + n

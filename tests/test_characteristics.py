@@ -495,3 +495,82 @@ def test_scalar_directions_used_by_the_tracer_match_the_vectorised_ones():
         assert (t is not None) == bool(hyp[k])
         if t is not None:
             assert np.allclose(t[0], tp[k], atol=1e-12) and np.allclose(t[1], tm[k], atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def jammed150():
+    from synthetic_images import packings
+    pk = packings.jammed(150, rng=1)
+    return pk, fabric_tensors(pk.disks, pk.contacts, walls=pk.walls)
+
+
+def test_start_grain_is_the_loaded_one_not_the_nearest_centre(jammed150):
+    # a load 0.5 px inside big grain 33 next to its contact with small grain 0, whose
+    # centre is nearer (27.01 against 27.50 px): the start, the first segment and the load
+    # split were grain 0's
+    pk, fab = jammed150
+    xy = pk.disks[[S.X, S.Y]].to_numpy()
+    r = pk.disks[S.R].to_numpy()
+    a, b = 33, 0
+    u = (xy[b] - xy[a]) / np.hypot(*(xy[b] - xy[a]))
+    c, s = np.cos(0.5), np.sin(0.5)
+    v = np.array([c * u[0] - s * u[1], s * u[0] + c * u[1]])
+    p = xy[a] + (r[a] - 0.5) * v
+    assert np.hypot(*(p - xy[b])) < np.hypot(*(p - xy[a]))     # the trap: a nearer centre
+    assert fab.regime[a] == S.HYPERBOLIC
+    ld = pd.DataFrame([{S.LOAD: 0, S.X: p[0], S.Y: p[1], S.FX: -v[0], S.FY: -v[1],
+                        INWARD_X: -v[0], INWARD_Y: -v[1]}])
+    cur = trace(pk.disks, pk.contacts, fab, ld, walls=pk.walls)
+    meta = cur.attrs["loads"][0]
+    assert meta["start_disk"] == a
+    tp, tm, _ = directions(fab.pxx[a], fab.pxy[a], fab.pyy[a])
+    n = -v
+    tp, tm = (t if t @ n >= 0 else -t for t in (tp, tm))
+    ap, am, _ = split_load(n, tp, tm)
+    assert (meta[A_PLUS], meta[A_MINUS]) == pytest.approx((ap, am), rel=1e-9)
+    g = cur[cur[S.BRANCH] == S.BRANCH_PLUS].sort_values(S.STEP)[[S.X, S.Y]].to_numpy()
+    seg = (g[1] - g[0]) / np.hypot(*(g[1] - g[0]))
+    assert abs(seg @ tp) == pytest.approx(1.0, abs=1e-9)      # along grain 33's "+" line
+
+
+def test_elliptic_crossings_are_disk_ids(jammed150):
+    # with ids that are not row numbers (7 row + 1000) the crossings listed rows
+    pk, _ = jammed150
+    d, c = pk.disks.copy(), pk.contacts.copy()
+    d[S.ID] = d[S.ID] * 7 + 1000
+    c[S.I] = c[S.I] * 7 + 1000
+    c.loc[c[S.J] >= 0, S.J] = c.loc[c[S.J] >= 0, S.J] * 7 + 1000
+    fab = fabric_tensors(d, c, walls=pk.walls)
+    x0, y0, x1, _ = pk.box
+    loads = resolve_loads([{"x": x, "y": y0 + 1, "along": "inward"}
+                           for x in np.linspace(x0 + 60, x1 - 60, 5)], d, c, walls=pk.walls)
+    cur = trace(d, c, fab, loads, walls=pk.walls)
+    ids = set(d[S.ID])
+    listed = [g for m in cur.attrs["loads"] for k in ("elliptic_plus", "elliptic_minus")
+              for g in m[k]]
+    assert listed and set(listed) <= ids
+    ell = cur[cur[FLAG].astype(str).str.contains("elliptic")]
+    assert set(listed) == set(ell[S.DISK])
+
+
+def test_field_mode_reports_the_coherence_along_each_ray(jammed150, caplog):
+    # THEORY 1: the smoothed field comes with its coherence; on a jammed packing at the
+    # default 2 d width it is ~0.1 along the rays (measured), so the user is warned
+    from photoelastic.fabric_field import sample_field, smoothed_field
+    pk, fab = jammed150
+    x0, y0, x1, _ = pk.box
+    loads = resolve_loads([{"x": x, "y": y0 + 1, "along": "inward"}
+                           for x in np.linspace(x0 + 60, x1 - 60, 3)], pk.disks, pk.contacts,
+                          walls=pk.walls)
+    with caplog.at_level("WARNING", logger="photoelastic.characteristics"):
+        cur = trace(pk.disks, pk.contacts, fab, loads, walls=pk.walls, field="smooth")
+    f = smoothed_field(pk.disks, fab, width=2.0)
+    for m in cur.attrs["loads"]:
+        for b, name in ((S.BRANCH_PLUS, "plus"), (S.BRANCH_MINUS, "minus")):
+            ray = cur[(cur[S.LOAD] == m[S.LOAD]) & (cur[S.BRANCH] == b)]
+            coh = sample_field(f, ray[S.X].to_numpy(), ray[S.Y].to_numpy())[3]
+            assert m[f"coherence_{name}"] == pytest.approx(np.nanmedian(coh), rel=1e-9)
+            assert m[f"coherence_{name}"] < 0.5
+    assert any("coherence" in r.getMessage() for r in caplog.records)
+    grain = trace(pk.disks, pk.contacts, fab, loads, walls=pk.walls)
+    assert "coherence_plus" not in grain.attrs["loads"][0]     # exact per-grain P: no field

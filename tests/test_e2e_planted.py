@@ -118,10 +118,10 @@ def _cases(xfails: dict, seeds=SEEDS):
 # the planted scene itself (no pipeline)
 # --------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.xfail(
-    strict=True, reason="the plant-and-trace fixed point oscillates: the scene's load is "
-    "21.4 deg from the one its prediction was traced from")) if s == 12 else s for s in SEEDS])
+@pytest.mark.parametrize("seed", SEEDS)
 def test_planted_scene_load_is_the_load_of_its_prediction(seed):
+    # seed 12 oscillated (21.4 deg) while the tracer started in the grain of the nearest
+    # centre rather than the loaded grain
     p = _scene(seed).packing
     assert p.info["load_turn_deg"] < scenes.LOAD_TURN_TOL
 

@@ -250,6 +250,10 @@ def test_phase_map_clusters_and_coordination():
     assert pm["dz"] == pytest.approx(pm["z_mean"] - 3)
     scalars = {k: v for k, v in pm.items() if not isinstance(v, list)}
     assert all(np.isscalar(v) for v in scalars.values())
+    # the same contacts listed again reversed (j, i) are the same contacts: z unchanged
+    rev = con.rename(columns={S.I: S.J, S.J: S.I})
+    twice = pd.concat([con, rev, con.iloc[:3]], ignore_index=True)
+    assert phase_map(fab, disks, twice)["z_mean"] == pytest.approx(pm["z_mean"])
 
 
 # --- smoothed field ---------------------------------------------------------------

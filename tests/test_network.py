@@ -201,3 +201,27 @@ def test_face_near_tells_loops_from_the_outside():
     # From corner grain 0 at (0, 0), the direction (-1, -1) leads out of the packing.
     assert not net.face_bounded[net.face_near(0, -10.0, -10.0)]
     assert net.face_bounded[net.face_near(0, 10.0, 10.0)]
+
+
+@pytest.mark.parametrize("tilt", [0.0, 0.2, -0.2, -0.5])
+def test_nearly_parallel_side_walls_get_no_far_corner(tilt):
+    # an open-topped box whose side walls are a fraction of a degree off parallel: their
+    # lines cross ~10^5 px away; a corner edge there closed the free top surface into one
+    # loop of ~10^7 px^2 and gave the rim grains a P instead of the boundary flag
+    from synthetic_images import packings
+    from photoelastic.walls import Wall
+    pk = packings.jammed(150, rng=1)
+    c = pk.contacts[pk.contacts[S.J] != -3]          # no top wall
+    w = {x.id: x for x in pk.walls}
+    a = np.radians(tilt)
+    walls = [Wall(-1, w[-1].x0, w[-1].y0, np.cos(a), -np.sin(a)),
+             Wall(-2, w[-2].x0, w[-2].y0, -np.cos(a), -np.sin(a)), w[-4]]
+    net = build_network(pk.disks, c, walls=walls)
+    n = net.n_grains
+    ww = (net.he_src >= n) & (net.he_dst >= n)
+    pairs = {tuple(sorted((int(net.node_ids[s]), int(net.node_ids[d]))))
+             for s, d in zip(net.he_src[ww], net.he_dst[ww])}
+    assert pairs == {(-4, -2), (-4, -1)}             # the two bottom corners only
+    assert net.boundary.sum() > 0
+    d = 2 * pk.disks[S.R].mean()
+    assert net.face_area[net.face_bounded].max() < 10 * d * d
