@@ -713,7 +713,7 @@ def _no_trace_info(load: int) -> dict:
 def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
           loads: pd.DataFrame, *, walls=None, field: str = "grain", elliptic: str = "straight",
           max_steps: int = 400, step: float = 0.25, smooth_width: float = 2.0,
-          network: Network | None = None) -> pd.DataFrame:
+          network: Network | None = None, degenerate_tol: float = 1e-3) -> pd.DataFrame:
     """Trace both characteristic branches from every load point.
 
     Parameters
@@ -734,6 +734,10 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
     step : float
         RK4 step of the smoothed-field mode, mean disk diameters. Grain mode is exact
         (bends on grain boundaries) and does not use it.
+    degenerate_tol : float
+        Field mode: the smoothed P is degenerate where its Frobenius norm is below this
+        fraction of the field's scale (grain mode takes the regimes of ``fabric``, which
+        ``fabric_tensors`` classified with its own ``degenerate_tol``).
     network : Network, optional
         The frame's network (built from disks and contacts when None); it tells a void
         inside the packing (a loop) from the outside (an unbounded face).
@@ -778,7 +782,7 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
         df.attrs["loads"] = [_no_trace_info(int(k)) for k in loads[S.LOAD]]
         return df
     tr = _Tracer(disks, fabric, walls, net, field=field, elliptic=elliptic, max_steps=max_steps,
-                 step=step, smooth_width=smooth_width)
+                 step=step, smooth_width=smooth_width, degenerate_tol=degenerate_tol)
     out, meta = [], []
     for _, ld in loads.iterrows():
         p0 = np.array([ld[S.X], ld[S.Y]], float)

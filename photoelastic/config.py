@@ -144,7 +144,8 @@ class ContactOptions:
 class FabricOptions:
     loop_centre: Literal["vertex", "centroid"] = opt(
         "vertex", "loop centre: mean of the loop's contact points, or polygon area centroid")
-    degenerate_tol: float = opt(1e-3, "|P| below this fraction of the grain's r^2 scale is "
+    degenerate_tol: float = opt(1e-3, "|P| below this fraction of the grain's quadron area "
+                                "(px^2; of the field's scale for trace.field = 'smooth') is "
                                 "degenerate", lo=0.0)
     smooth: float = opt(0.0, "kernel width of the smoothed P field, in disk diameters "
                         "(0 = off)", lo=0.0)

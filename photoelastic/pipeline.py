@@ -446,7 +446,8 @@ def _stage_trace(st: FrameState) -> None:
     t = st.cfg.trace
     st.curves = trace(st.disks, _network_contacts(st), st.fabric, st.loads, walls=st.walls,
                       field=t.field, elliptic=t.elliptic, max_steps=t.max_steps, step=t.step,
-                      smooth_width=st.cfg.fabric.smooth or 2.0, network=st.network)
+                      smooth_width=st.cfg.fabric.smooth or 2.0, network=st.network,
+                      degenerate_tol=st.cfg.fabric.degenerate_tol)
 
 
 def _stage_chains(st: FrameState) -> None:

@@ -124,3 +124,25 @@ def test_contacts_stage_passes_the_force_fit_options(monkeypatch):
     pipeline._stage_contacts(st)
     assert st.contacts == "contacts"
     assert seen["force_fit"] is True and seen["fit_radius"] == 14.0 and seen["fit_cap"] == 1.2
+
+
+def test_trace_stage_passes_the_tracer_options(monkeypatch):
+    from photoelastic import characteristics, pipeline
+    from photoelastic.config import Config
+
+    seen = {}
+
+    def fake(disks, contacts, fabric, loads, **kw):
+        seen.update(kw)
+        return "curves"
+
+    monkeypatch.setattr(characteristics, "trace", fake)
+    monkeypatch.setattr(pipeline, "_network_contacts", lambda st: None)
+    cfg = Config()
+    cfg.trace.field, cfg.fabric.smooth, cfg.fabric.degenerate_tol = "smooth", 1.5, 0.02
+    st = type("S", (), {"cfg": cfg, "disks": None, "fabric": None, "loads": None,
+                        "walls": None, "network": None})()
+    pipeline._stage_trace(st)
+    assert st.curves == "curves"
+    assert seen["field"] == "smooth" and seen["smooth_width"] == 1.5
+    assert seen["degenerate_tol"] == 0.02
