@@ -195,7 +195,8 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
     image : array (H, W) float
         The particle signal, or the fringe image when that is all there is; nominally in
         [0, 1] (any range works: it is rescaled). A (H, W, C) array is averaged over C.
-        NaN/inf pixels are ignored.
+        NaN/inf pixels are filled from their surroundings (inpainted) before detection,
+        so a missing patch reads as its neighbourhood, not as an edge.
     radius_range : (float, float)
         Smallest and largest disk radius, px (see :func:`radius_range_px` for mm).
     polarity : {"auto", "bright", "dark"}
@@ -302,8 +303,10 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
                     np.asarray(prior[schema.R], float) * np.sqrt(sx * sy)]
         pri = pri[np.isfinite(pri).all(axis=1) & (pri[:, 2] > 0)]
 
+    # the optical blur is given in the frame's pixels; a shrunk frame sees it shrunk
+    sblur = blur if isinstance(blur, str) or downscale >= 1.0 else float(blur) * math.sqrt(sx * sy)
     res = _detect(a, srmin, srmax, polarity=polarity, refine=refine,
-                  min_quality=float(min_quality), prior=pri, blur=blur,
+                  min_quality=float(min_quality), prior=pri, blur=sblur,
                   # a shrunk frame is detected for throughput: "auto" leaves the fit out
                   pixel_fit=False if (downscale < 1.0 and pixel_fit == "auto") else pixel_fit,
                   downscaled=downscale < 1.0)
@@ -311,7 +314,8 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         return empty_disks()
     x, y, r, q = res.T
     H, W = a.shape
-    # Cut by the border when the circle leaves the box of pixel centres by > a quarter pixel.
+    # Cut by the border when the circle leaves the box of pixel centres by > a quarter pixel
+    # (its rim within a quarter pixel of the image's edge, where the blurred rim is cut).
     border = (x - r < -0.25) | (y - r < -0.25) | (x + r > W - 0.75) | (y + r > H - 0.75)
     if downscale < 1.0:
         x, y, r = (x + 0.5) / sx - 0.5, (y + 0.5) / sy - 0.5, r / np.sqrt(sx * sy)
@@ -355,7 +359,11 @@ def _normalise(img):
     a = img.astype(np.float32, copy=True)
     finite = np.isfinite(a)
     if not finite.all():
+        # filled from their surroundings (a NaN blob in the background becomes background);
+        # one global level made false edges around it (a NaN disk was found as a disk)
         a[~finite] = np.median(a[finite]) if finite.any() else 0.0
+        if finite.any():
+            a = cv2.inpaint(a, (~finite).astype(np.uint8), 3, cv2.INPAINT_TELEA)
     step = max(1, int(math.sqrt(a.size / 250_000)))
     sub = a[::step, ::step]
     lo, hi = np.percentile(sub, [0.5, 99.5])

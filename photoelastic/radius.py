@@ -59,10 +59,15 @@ EDGE = 0.05
 
 
 def _bands(r_floor: float, r_ceiling: float) -> list[tuple[float, float]]:
+    """Octave bands from r_floor, each sqrt(2) above the last, the last ending at
+    r_ceiling (radii between the last full octave and the ceiling were never scanned, and
+    10 sqrt(2)^2 = 20.000000000000004 dropped an exact last band)."""
     out, lo = [], r_floor
-    while 2.0 * lo <= r_ceiling:
+    while 2.0 * lo <= r_ceiling * (1.0 + 1e-9):
         out.append((lo, 2.0 * lo))
         lo *= np.sqrt(2.0)
+    if r_ceiling >= 2.0 * r_floor and (not out or out[-1][1] < r_ceiling * (1.0 - 1e-9)):
+        out.append((0.5 * r_ceiling, r_ceiling))
     return out
 
 
@@ -78,8 +83,12 @@ def _textured_crop(img: np.ndarray, scale: float) -> np.ndarray:
     cw = min(w, int(budget // ch))
     # local variance over crop-sized windows, on a ~256 px thumbnail
     f = min(1.0, 256.0 / max(h, w))
-    small = cv2.resize(img, (max(int(w * f), 1), max(int(h * f), 1)),
-                       interpolation=cv2.INTER_AREA).astype(np.float32)
+    # non-finite pixels would spread through the resize and blurs, and argmax picks NaN
+    finite = np.isfinite(img)
+    src = img if finite.all() else np.where(finite, img, np.median(img[finite]) if finite.any()
+                                            else 0.0)
+    small = cv2.resize(np.asarray(src, np.float32), (max(int(w * f), 1), max(int(h * f), 1)),
+                       interpolation=cv2.INTER_AREA)
     kh, kw = max(int(ch * f), 1), max(int(cw * f), 1)
     m = cv2.blur(small, (kw, kh), borderType=cv2.BORDER_REPLICATE)
     m2 = cv2.blur(small * small, (kw, kh), borderType=cv2.BORDER_REPLICATE)

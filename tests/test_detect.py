@@ -290,6 +290,39 @@ def test_downscaled_detection_maps_back_to_full_resolution(packing, roi):
     assert len(ta) == len(full)
 
 
+@pytest.mark.parametrize("downscale", [0.5, 0.25])
+def test_downscaled_radius_is_unbiased(downscale):
+    # isolated disks, 1 px optical blur, no noise: the blur is the frame's, so on a frame
+    # shrunk by f the edge template must be f x as wide (used unscaled, the radius was
+    # +0.064 px at 0.5 and +0.329 px at 0.25; scaled, 0.000 and +0.002)
+    rng = np.random.default_rng(0)
+    xs = np.array([50.0 + j * 100 for i in range(4) for j in range(6)]) + rng.uniform(-3, 3, 24)
+    ys = np.array([50.0 + i * 100 for i in range(4) for j in range(6)]) + rng.uniform(-3, 3, 24)
+    rs = rng.uniform(20.0, 28.0, 24)
+    img = render(xs, ys, rs, (400, 600), noise=0.0, blur=1.0)
+    det = detect.disks(img, radius_range=(18, 30), downscale=downscale, pixel_fit=False)
+    ti, di = match(det, xs, ys, rs)
+    assert len(ti) == 24
+    dr = det[schema.R].to_numpy()[di] - rs[ti]
+    assert abs(dr.mean()) < 0.02, dr.mean()
+
+
+def test_a_nan_patch_is_not_a_disk():
+    # a disk-sized NaN blob in the empty corner: filled with the image's one median level
+    # (0.16 against a 0.05 background) it stood out as a disk (found at quality 0.92);
+    # filled from its surroundings it is not
+    shape = (300, 420)
+    xs, ys, rs = touching_packing(40, (20.0, 26.0), shape, 2)
+    img = render(xs, ys, rs, shape, noise=0.02)
+    yy, xx = np.mgrid[:shape[0], :shape[1]]
+    assert (np.hypot(xs - 30, ys - 30) - rs > 24).all()     # the corner is empty
+    img[np.hypot(xx - 30, yy - 30) <= 22] = np.nan
+    det = detect.disks(img, radius_range=(18, 29))
+    assert not (np.hypot(det[schema.X] - 30, det[schema.Y] - 30) < 10).any()
+    ti, _ = match(det, xs, ys, rs)
+    assert len(ti) == len(xs)
+
+
 def test_radius_range_px():
     assert detect.radius_range_px(5.0, 4.0) == (20.0, 20.0)
     assert detect.radius_range_px((5.0, 7.5), 4.0) == (20.0, 30.0)

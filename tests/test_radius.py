@@ -65,6 +65,17 @@ def test_a_packing_in_a_corner_of_a_large_frame_is_found():
     est = estimate_radius_range(big)
     assert est["radius_min"] <= 0.97 * 20.0 and est["radius_max"] >= 1.03 * 28.0, est
     assert est["radius_max"] / est["radius_min"] < 2.5
+    # a few NaN pixels elsewhere must not draw the crop onto them (argmax took the NaN)
+    big[5:8, 5:8] = np.nan
+    again = estimate_radius_range(big)
+    assert (again["radius_min"], again["radius_max"]) == (est["radius_min"], est["radius_max"])
+
+
+def test_bands_reach_the_ceiling():
+    from photoelastic.radius import _bands
+    assert _bands(10.0, 35.0)[-1] == (17.5, 35.0)     # radii 28-35 px were never scanned
+    assert _bands(10.0, 40.0)[-1] == pytest.approx((20.0, 40.0))   # lost to round-off
+    assert all(hi == pytest.approx(2 * lo) for lo, hi in _bands(4.0, 100.0))
 
 
 @pytest.mark.parametrize("image", [np.zeros((300, 300), np.float32),
