@@ -249,6 +249,10 @@ def detection_image(st: FrameState) -> np.ndarray:
     return st.frame.fringe if sig == "fringe" else st.frame.particle
 
 
+#: DataFrame.attrs key of a series' disks: the first track id not yet used
+NEXT_TRACK = "next_track"
+
+
 def _frame_radius_range(cfg: Config, shape) -> tuple[float, float] | None:
     """The configured radius range, px, checked against the frame: a disk larger than half
     the frame's longer side cannot be seen whole (and the coarse search's cost grows with
@@ -277,21 +281,30 @@ def _stage_detect(st: FrameState) -> None:
     rr = _frame_radius_range(st.cfg, image.shape)
     if rr is None:
         st.disks = detect.empty_disks()
-        st.disks[schema.TRACK] = st.disks[schema.ID]
-        return
-    st.disks = detect.disks(
-        image, radius_range=rr, refine=st.cfg.detect.refine,
-        polarity=st.cfg.detect.polarity,
-        min_quality=st.cfg.detect.min_quality, roi=st.cfg.run.roi, prior=st.prior,
-        blur="auto" if st.cfg.detect.blur_auto else st.cfg.detect.blur,
-        downscale=st.cfg.detect.downscale,
-        pixel_fit={"auto": "auto", "on": True, "off": False}[st.cfg.detect.pixel_fit])
-    if st.prior is not None and len(st.prior) and schema.TRACK in st.prior:
+    else:
+        st.disks = detect.disks(
+            image, radius_range=rr, refine=st.cfg.detect.refine,
+            polarity=st.cfg.detect.polarity,
+            min_quality=st.cfg.detect.min_quality, roi=st.cfg.run.roi, prior=st.prior,
+            blur="auto" if st.cfg.detect.blur_auto else st.cfg.detect.blur,
+            downscale=st.cfg.detect.downscale,
+            pixel_fit={"auto": "auto", "on": True, "off": False}[st.cfg.detect.pixel_fit])
+    if st.prior is not None and (schema.TRACK in st.prior or not len(st.prior)):
         from .tracking import link
-        st.disks[schema.TRACK] = link(st.prior, st.disks,
+        # new tracks start above every id the series used (NEXT_TRACK rides on the disks
+        # from frame to frame), so a disk that appears never takes a departed disk's id
+        prior = st.prior if schema.TRACK in st.prior else st.prior.assign(**{schema.TRACK: 0})
+        nxt = st.prior.attrs.get(NEXT_TRACK)
+        st.disks[schema.TRACK] = link(prior, st.disks, next_id=nxt,
                                       max_displacement=st.cfg.run.max_displacement)
-    elif len(st.disks):
+    else:
         st.disks[schema.TRACK] = st.disks[schema.ID].to_numpy()
+    used = [int(st.disks[schema.TRACK].max()) + 1] if len(st.disks) else [0]
+    if st.prior is not None and st.prior.attrs.get(NEXT_TRACK) is not None:
+        used.append(int(st.prior.attrs[NEXT_TRACK]))
+    if st.prior is not None and schema.TRACK in st.prior and len(st.prior):
+        used.append(int(st.prior[schema.TRACK].max()) + 1)
+    st.disks.attrs[NEXT_TRACK] = max(used)
 
 
 def _stage_walls(st: FrameState) -> None:

@@ -10,7 +10,8 @@ from scipy.spatial import cKDTree
 from . import schema
 
 
-def link(prev: pd.DataFrame, cur: pd.DataFrame, *, max_displacement: float = 0.5) -> np.ndarray:
+def link(prev: pd.DataFrame, cur: pd.DataFrame, *, max_displacement: float = 0.5,
+         next_id: int | None = None) -> np.ndarray:
     """Track ids for ``cur`` continuing those of ``prev``.
 
     Parameters
@@ -19,18 +20,22 @@ def link(prev: pd.DataFrame, cur: pd.DataFrame, *, max_displacement: float = 0.5
     cur : disks of this frame with columns x, y, r.
     max_displacement : largest centre displacement between frames for a link, in units of
         the disk radius (of the disk in ``prev``).
+    next_id : the first id a new track may take: one above every id the series has used
+        (a disk that left in an earlier frame keeps its id to itself). Default: one above
+        every id in ``prev``.
 
     Returns
     -------
-    (len(cur),) int array: the linked disk's track id, or a new id (above every id
-    seen in ``prev``) for a disk that has no partner. Links are one-to-one and
+    (len(cur),) int array: the linked disk's track id, or a new id (from ``next_id``) for
+    a disk that has no partner. Links are one-to-one and
     minimise the total displacement among the candidate pairs.
     """
     n = len(cur)
     if n == 0:
         return np.zeros(0, dtype=int)
     prev_tracks = prev[schema.TRACK].to_numpy(dtype=int) if len(prev) else np.zeros(0, int)
-    next_id = int(prev_tracks.max()) + 1 if len(prev_tracks) else 0
+    seen = int(prev_tracks.max()) + 1 if len(prev_tracks) else 0
+    next_id = max(seen, int(next_id)) if next_id is not None else seen
     out = np.full(n, -1, dtype=int)
     if len(prev):
         pp = prev[[schema.X, schema.Y]].to_numpy(float)

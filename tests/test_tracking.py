@@ -45,3 +45,41 @@ def test_one_to_one_when_two_candidates_compete():
 def test_empty_inputs():
     assert link(_disks(np.zeros((0, 2)), track=[]), _disks(np.zeros((0, 2)))).size == 0
     assert link(_disks(np.zeros((0, 2)), track=[]), _disks(np.ones((2, 2)))).tolist() == [0, 1]
+
+
+def test_a_new_disk_never_takes_a_departed_disks_id():
+    assert list(link(_disks(np.array([[0.0, 0.0], [100.0, 0.0]]), track=[0, 1]),
+                     _disks(np.array([[0.0, 0.0], [100.0, 0.0], [400.0, 0.0]])),
+                     next_id=3)) == [0, 1, 3]
+    # after an empty frame the ids go on above the series' ones
+    assert list(link(_disks(np.zeros((0, 2)), track=[]), _disks(np.array([[5.0, 5.0]])),
+                     next_id=7)) == [7]
+
+
+def test_series_tracks_through_the_detect_stage(monkeypatch):
+    # frame 0 holds disks at x = 0, 100, 200; the one at 200 leaves in frame 1; a disk at
+    # 400 appears in frame 2 and must not get the departed disk's id 2 (it did); after an
+    # empty frame the ids go on from the series' (they restarted at 0)
+    from photoelastic import detect, pipeline
+    from photoelastic.config import Config
+
+    frames = [[0.0, 100.0, 200.0], [0.0, 100.0], [0.0, 100.0, 400.0], [], [0.0]]
+    out = iter(frames)
+
+    def fake(image, **kw):
+        xs = next(out)
+        return pd.DataFrame({schema.ID: np.arange(len(xs)), schema.X: xs,
+                             schema.Y: 50.0, schema.R: 10.0})
+
+    monkeypatch.setattr(detect, "disks", fake)
+    cfg = Config()
+    cfg.detect.radius_min, cfg.detect.radius_max = 8.0, 12.0
+    img = np.zeros((100, 500), np.float32)
+    frame = type("F", (), {"particle": img, "fringe": img})()
+    prior, tracks = None, []
+    for _ in frames:
+        st = pipeline.FrameState(frame=frame, cfg=cfg, prior=prior)
+        pipeline._stage_detect(st)
+        tracks.append(st.disks[schema.TRACK].tolist())
+        prior = st.disks
+    assert tracks == [[0, 1, 2], [0, 1], [0, 1, 3], [], [4]]
