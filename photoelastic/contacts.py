@@ -67,8 +67,9 @@ from .walls import Wall
 
 log = logging.getLogger(__name__)
 
-#: column of the validation statistic (excess probe G^2 over the local background,
-#: in background units; see the module docstring). Candidate for ``schema``.
+#: column of the validation statistic (the spot brightness at the contact point above the
+#: unloaded level, in units of a fifth of the frame's fringe range; see the module
+#: docstring and docs/contacts.md).
 CONTRAST = schema.CONTRAST
 
 #: column of the force-fit evidence (third level, ``force_fit``; docs/contacts.md)
@@ -117,6 +118,12 @@ def _disk_arrays(disks: pd.DataFrame):
     if not ok.all():
         log.warning("ignoring %d disk(s) with a non-finite centre or a non-positive radius",
                     int((~ok).sum()))
+    # ids name the rows of contacts.csv: a repeat gave i == j rows, a negative one a wall's
+    u, cnt = np.unique(ids, return_counts=True)
+    if (cnt > 1).any() or (len(ids) and ids.min() < 0):
+        bad = u[cnt > 1].tolist()[:5] or sorted(i for i in ids.tolist() if i < 0)[:5]
+        raise ValueError(f"disks: ids must be unique and >= 0 (wall ids are negative), got "
+                         f"{bad}")
     return ids[ok], x[ok], y[ok], r[ok]
 
 
@@ -198,6 +205,13 @@ def _disc_offsets(rad: float, step: int = 1):
 MAX_SAMPLE_STEP = 3
 
 
+def _probe_offsets(rad: float):
+    """The pixel offsets probe_means averages for a probe of radius ``rad`` (px): its
+    radius rounded to 0.25 px, on the sub-grid of wide probes."""
+    rv = max(round(max(float(rad), 0.5) * 4.0) / 4.0, 0.5)
+    return _disc_offsets(rv, int(min(max(rv // 4, 1), MAX_SAMPLE_STEP)))
+
+
 def _g2_at(img: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """G^2 of ``img`` at pixels (rows, cols), same stencil as photo.g2_map("central4")."""
     h, w = img.shape
@@ -247,7 +261,7 @@ def probe_means(g2: np.ndarray, px, py, rad, *, from_image: bool = False) -> np.
     cy = np.rint(np.where(fin, py, -1e9)).clip(-1e9, 1e9).astype(np.int64)
     for rv in np.unique(rq[fin]):
         sel = np.flatnonzero(fin & (rq == rv))
-        dy, dx = _disc_offsets(float(rv), int(min(max(rv // 4, 1), MAX_SAMPLE_STEP)))
+        dy, dx = _probe_offsets(float(rv))
         rows = cy[sel, None] + dy[None, :]
         cols = cx[sel, None] + dx[None, :]
         inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
@@ -310,8 +324,9 @@ def _disk_levels(img: np.ndarray, x, y, r, *, rad: float, margin: float = 2.0,
     diff = img[cy, cx + 1].astype(np.float64) - img[cy, cx]
     sigma = 1.4826 * np.median(np.abs(diff - np.median(diff))) / np.sqrt(2.0)
     # the percentiles sit ~2 noise sigmas of a spot mean outside the levels themselves
-    dy, _ = _disc_offsets(rad)
-    s_spot = sigma / np.sqrt(len(dy))
+    # pixels a spot mean averages (wide spots are sampled on a sub-grid: counting the full
+    # disc understated its noise 1.9x at radius 8-9 px)
+    s_spot = sigma / np.sqrt(len(_probe_offsets(rad)[0]))
     dark = q_dark + 2.05 * s_spot
     bright = max(q_bright - 2.05 * s_spot, dark)
     return float(dark), float(bright), float(sigma)
@@ -419,7 +434,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         (0.005, 0.25 px on 20-28 px disks) absorbs part of the detector's errors on
         touching disks (radius bias ~-0.1 px, centre errors 0.05-0.3 px).
     press_gap : mean disk diameters (None or 0: off; only with ``touch_threshold``). A
-        disk pair overlapping by more than this (gap <= -press_gap) is valid when its
+        disk pair overlapping by at least this (gap <= -press_gap) is valid when its
         contrast exceeds ``touch_threshold`` noise sigmas, whatever its disks' other
         contacts (module docstring). Wall candidates are left to the other rules.
     inset : px (0: off). Real disks often show an optical rim (a refraction ring a few
@@ -488,6 +503,9 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     if validate and fringe is None:
         raise ValueError("find_contacts: validate=True needs the fringe image")
     walls = list(walls or [])
+    wid = [w.id for w in walls]
+    if len(set(wid)) < len(wid):
+        raise ValueError(f"walls: ids must be unique, got {wid}")
     if len(ids) == 0:
         return _fit_columns(_empty(), force_fit)
     tol_px = float(gap_tol) * 2.0 * float(r.mean())
@@ -587,6 +605,13 @@ def _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, spot, polarity, 
         depth = np.maximum(depth, d - r[side_k] + inset + rad)
     rad_med = 1.0 + inset + spot * float(np.median(r))
     m = probe_means(img, cx + depth * dx / d, cy + depth * dy / d, rad)
+    lost = int(np.isnan(m).sum())
+    if len(m) and lost > 0.05 * len(m):
+        # spots off the image: the disks were found on another image (a crop, a shrunk
+        # copy), and those candidates cannot be validated
+        log.warning("contacts: %d of %d validation spots lie outside the %d x %d fringe "
+                    "image: do the disks belong to it?", lost, len(m), img.shape[1],
+                    img.shape[0])
     dark, bright, sigma = _disk_levels(img, x, y, r, rad=rad_med, margin=max(2.0, inset))
     if not np.isfinite(dark):
         return np.full(len(wa) + nd, np.nan), np.nan
@@ -597,7 +622,7 @@ def _spot_contrast(img, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, spot, polarity, 
         u = (bright - m) / span if span > 0 else np.zeros_like(m)
     u = u / SPOT_UNIT
     # noise sigma of one spot mean in contrast units (white pixel noise, median spot)
-    n_spot = len(_disc_offsets(rad_med)[0])
+    n_spot = len(_probe_offsets(rad_med)[0])
     u_sigma = sigma / np.sqrt(n_spot) / span / SPOT_UNIT if span > 0 else np.nan
     # the dimmer side decides: a real contact is loaded in both disks
     return np.concatenate([np.minimum(u[:nd], u[nd:2 * nd]), u[2 * nd:]]), float(u_sigma)

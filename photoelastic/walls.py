@@ -215,6 +215,10 @@ def detect_walls(image: np.ndarray, disks, *, sides=("left", "right", "top", "bo
     x = disks["x"].to_numpy(dtype=np.float64)
     y = disks["y"].to_numpy(dtype=np.float64)
     r = disks["r"].to_numpy(dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(r) & (r > 0)   # as find_contacts
+    x, y, r = x[ok], y[ok], r[ok]
+    if not len(x):
+        return []
     # pixel noise from horizontal differences (MAD), for the support test
     d = np.diff(img[::4], axis=1).ravel()
     sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(2.0)

@@ -616,3 +616,49 @@ def test_real_brightfield_contacts_follow_the_colour_fringes(real_dir):
     # the default spot on the same candidates sits on the rims: it accepts 13 of the 20 calm ones
     plain = find_contacts(disks, frame.fringe, gap_tol=0.1)
     assert plain[schema.VALID][calm].mean() > 0.5
+
+
+@pytest.mark.parametrize("rad", [3.0, 8.5, 9.0])
+def test_spot_noise_counts_the_pixels_a_spot_averages(rad):
+    # wide spots are sampled on a sub-grid: their noise is that of the sampled pixels
+    # (counting the whole disc made it 1.9x too small at radius 8-9 px)
+    from photoelastic.contacts import _probe_offsets, probe_means
+    rng = np.random.default_rng(0)
+    img = (0.5 + 0.05 * rng.standard_normal((600, 600))).astype(np.float32)
+    px, py = rng.uniform(20, 580, 4000), rng.uniform(20, 580, 4000)
+    m = probe_means(img, px, py, rad)
+    expect = 0.05 / np.sqrt(len(_probe_offsets(rad)[0]))
+    # 4000 spots, partly overlapping: the std is within ~5 % of its expectation
+    assert m.std() == pytest.approx(expect, rel=0.08)
+
+
+def test_repeated_disk_or_wall_ids_are_refused():
+    from photoelastic.walls import box_walls
+    disks = pd.DataFrame({schema.ID: [0, 1, 0], schema.X: [20.0, 60.0, 100.0],
+                          schema.Y: [20.0, 20.0, 20.0], schema.R: [20.0, 20.0, 20.0]})
+    with pytest.raises(ValueError, match="unique"):      # gave an i == j row
+        find_contacts(disks, None, validate=False)
+    with pytest.raises(ValueError, match="unique"):      # a negative id is a wall's
+        find_contacts(disks.assign(**{schema.ID: [0, 1, -1]}), None, validate=False)
+    ok = disks.assign(**{schema.ID: [0, 1, 2]})
+    walls = box_walls(left=0.0) + box_walls(left=0.5)   # both id -1: duplicated rows
+    with pytest.raises(ValueError, match="walls: ids"):
+        find_contacts(ok, None, validate=False, walls=walls)
+    assert len(find_contacts(ok, None, validate=False, walls=box_walls(left=0.0)))
+
+
+def test_disks_off_the_fringe_image_are_reported(caplog):
+    # a fringe image shrunk x2 against full-size disks: most spots fall off it, and the
+    # candidates there cannot be validated; that was silent
+    from synthetic_images import RenderOptions, make_scene
+    sc = make_scene("jammed", n=60, radii=(20.0, 28.0), rng=2,
+                    render=RenderOptions(layout="paired", noise=0.02))
+    f = sc.rendered.fringe
+    small = f[::2, ::2].copy()
+    with caplog.at_level("WARNING", logger="photoelastic.contacts"):
+        find_contacts(sc.packing.disks, small)
+    assert any("outside" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="photoelastic.contacts"):
+        find_contacts(sc.packing.disks, f)
+    assert not any("outside" in r.getMessage() for r in caplog.records)

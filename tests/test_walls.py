@@ -136,6 +136,18 @@ def test_disks_pressed_on_an_invisible_wall_still_give_its_face():
         assert got[side] == pytest.approx(want[side], abs=1e-9)
 
 
+def test_disks_without_a_position_are_left_out():
+    # a NaN centre crashed detect_walls (cannot convert NaN to integer); a disk of r <= 0
+    # moved the top face; find_contacts drops both, and so must the wall search
+    img, disks = boxed_scene(draw_walls=False, press=True, rng=4)
+    want = faces(detect_walls(img, disks))
+    bad = pd.concat([disks, disks.iloc[:2].assign(**{schema.X: [np.nan, 300.0],
+                                                     schema.R: [20.0, -1.0],
+                                                     schema.Y: [100.0, 5.0]})],
+                    ignore_index=True)
+    assert faces(detect_walls(img, bad)) == want
+
+
 def test_gain_and_offset_do_not_change_detection():
     img, disks = boxed_scene(noise=0.05, press=False, rng=5)
     ref = faces(detect_walls(img, disks))
