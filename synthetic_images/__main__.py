@@ -7,6 +7,7 @@ import logging
 import sys
 from pathlib import Path
 
+from .packings import CHAIN_FORCE
 from .render import LAYOUTS, POLARITIES, RenderOptions
 from .scenes import KINDS, demo, make_scene, write_scene, write_series
 
@@ -28,7 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--disorder", type=float, default=0.0, help="lattice noise, radii")
     ap.add_argument("--load", type=float, default=None,
                     help="downward point load (N) on the top-centre disk (jammed)")
-    ap.add_argument("--chain-force", type=float, default=1.0, help="planted chain force, N")
+    ap.add_argument("--chain-force", type=float, default=CHAIN_FORCE,
+                    help=f"planted chain force, N (default {CHAIN_FORCE}: the linear G^2 range of "
+                         "the default render)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--layout", choices=LAYOUTS, default="channels")
     ap.add_argument("--polarity", choices=POLARITIES, default="dark")

@@ -911,7 +911,10 @@ def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float 
             if ok:
                 break
         else:
-            log.warning("jammed: the network could not carry the loads")
+            # an unbalanced packing is no ground truth (a loaded disk left without contacts
+            # renders as one lone Flamant load)
+            raise ValueError(f"jammed: the contact network cannot carry the loads even at "
+                             f"{lift:g} x the pressure; lower the loads or raise the pressure")
         if lift > 1:
             log.warning("jammed: loads far above the pressure: pressure raised %g x to "
                         "%.3g N so the contact network carries them", lift, pressure * lift)

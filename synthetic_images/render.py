@@ -50,6 +50,7 @@ class RenderOptions:
     edge_dark: float = 0.0       # rim darkening of the particle image (0..1; < 0 = bright rim)
     edge_width: float = 1.5      # px, e-folding width of the rim effect
     crosstalk: float = 0.0       # fraction of the particle signal added to the fringe channel
+    #                              ("channels" layout: separate files have no crosstalk)
     blur_sigma: float = 1.0      # PSF gaussian sigma, px (0 = none)
     noise: float = 0.02          # gaussian noise std, fraction of full scale
     shot_noise: bool = False     # add Poisson-like noise, variance I / shot_photons
@@ -326,7 +327,8 @@ def render(packing: Packing, options: RenderOptions | None = None, *, rng=None) 
     else:
         # bright field: light background, fringes dark inside the disks
         fr = (1.0 - ext) * (1.0 - cov + inten)
-    if options.crosstalk:
+    if options.crosstalk and options.layout == "channels":
+        # colour channels of one sensor leak into each other; separate files do not
         fr = fr + options.crosstalk * part
     if options.layout == "single":
         lvl = options.single_disk_level

@@ -459,12 +459,14 @@ def config_toml(packing: pk.Packing, options: RenderOptions) -> str:
     r = packing.disks[schema.R]
     sections = {
         "input": {"layout": lay, "polarity": options.polarity, "particle_channel": pc,
-                  "fringe_channel": fc, "crosstalk": float(min(max(options.crosstalk, 0), 1)),
+                  "fringe_channel": fc,
+                  "crosstalk": float(min(max(options.crosstalk, 0), 1)) if lay == "channels"
+                  else 0.0,
                   "px_per_mm": options.px_per_m / 1000.0},
         "detect": {"radius_min": max(2.0, float(np.floor(r.min() * 0.9))),
                    "radius_max": max(2.0, float(np.ceil(r.max() * 1.1)))},
         "walls": {"mode": "none"},
-        "photo": {"f_sigma": float(options.f_sigma)},
+        "photo": {"f_sigma": float(options.f_sigma), "blur_sigma": float(options.blur_sigma)},
     }
     if packing.box is not None:
         x0, y0, x1, y1 = packing.box

@@ -430,3 +430,11 @@ def test_force_floor_gives_way_to_the_balance():
                           min_force=0.5, background=0.2)
     assert abs(out.info["min_fn"]) < 1e-9
     assert out.force_balance()["force"].max() < 1e-12
+
+
+def test_a_load_the_network_cannot_carry_is_refused():
+    # 100 N on a 0.1 N-pressure packing: eight pressure raises do not make the network
+    # carry it; returning that packing left the loaded disk with no contact (rel_force 1.0)
+    with pytest.raises(ValueError, match="cannot carry"):
+        pk.jammed(100, rng=1, friction=False,
+                  loads=[{"disk": "top-centre", "fx": 0.0, "fy": 100.0}])

@@ -263,3 +263,31 @@ def test_planted_straight_option_is_checked():
     with pytest.raises(ValueError, match="straight"):
         make_scene("planted", n=20, curves="characteristics", rotate_deg=40.0,
                    loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.3}], straight="loads")
+
+
+def test_scene_config_carries_the_render_blur_and_crosstalk_only_for_channels():
+    import tomllib
+    from synthetic_images.scenes import config_toml
+    from synthetic_images import RenderOptions, make_scene
+    sc = make_scene("jammed", n=20, rng=1, render=None)
+    for layout, ct in (("channels", 0.2), ("paired", 0.0), ("single", 0.0)):
+        cfg = tomllib.loads(config_toml(sc.packing, RenderOptions(layout=layout, blur_sigma=2.5,
+                                                                  crosstalk=0.2)))
+        assert cfg["photo"]["blur_sigma"] == 2.5      # the force calibration's blur
+        assert cfg["input"]["crosstalk"] == ct
+
+
+def test_paired_fringe_has_no_crosstalk():
+    # separate files do not leak into each other: the pipeline removes crosstalk only from
+    # the channels layout, and a paired fringe image carried it (0.914 against 0.795)
+    from synthetic_images import RenderOptions, make_scene
+    a = make_scene("jammed", n=20, rng=1, render=RenderOptions(layout="paired", noise=0.0,
+                                                               crosstalk=0.2))
+    b = make_scene("jammed", n=20, rng=1, render=RenderOptions(layout="paired", noise=0.0))
+    np.testing.assert_array_equal(a.rendered.fringe, b.rendered.fringe)
+
+
+def test_cli_chain_force_default_is_the_library_one():
+    from synthetic_images import __main__ as cli
+    from synthetic_images.packings import CHAIN_FORCE
+    assert cli.build_parser().parse_args(["-o", "x"]).chain_force == CHAIN_FORCE
