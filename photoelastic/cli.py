@@ -181,8 +181,10 @@ def _cmd_report(a: argparse.Namespace) -> int:
 def _cmd_config(a: argparse.Namespace) -> int:
     from .config import ConfigError, config_to_dict, load_config, reference
     if a.check:
+        from .runner import check_runnable
         try:
             cfg = load_config(a.check)
+            check_runnable(cfg)     # what `run` would refuse, refused here too
         except ConfigError as exc:
             print(f"photoelastic: error: {exc}", file=sys.stderr)
             return 2

@@ -368,12 +368,15 @@ def _check_object(obj: Any, prefix: str) -> None:
         if len(obj.roi) != 4 or obj.roi[0] >= obj.roi[2] or obj.roi[1] >= obj.roi[3]:
             raise ConfigError(f"{p}roi: expected [x0, y0, x1, y1] with x0 < x1 and y0 < y1")
     if isinstance(obj, OutputOptions):
+        if not obj.outputs:
+            raise ConfigError(f"{p}outputs: empty: nothing would be written (use \"all\" or "
+                              f"names from {', '.join(OUTPUT_NAMES)})")
         bad = [o for o in obj.outputs if o not in OUTPUT_NAMES]
         if bad:
             raise ConfigError(f"{p}outputs: unknown output {bad[0]!r} (known: "
                               f"{', '.join(OUTPUT_NAMES)})")
-    if isinstance(obj, ScoreOptions) and any(w <= 0 for w in obj.widths):
-        raise ConfigError(f"{p}widths: buffer widths must be positive")
+    if isinstance(obj, ScoreOptions) and (not obj.widths or any(w <= 0 for w in obj.widths)):
+        raise ConfigError(f"{p}widths: one or more buffer widths are needed, all positive")
     if isinstance(obj, InputOptions) and obj.layout == "paired" and (
             not obj.particle_token or not obj.fringe_token
             or obj.particle_token == obj.fringe_token):

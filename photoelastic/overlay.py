@@ -50,8 +50,9 @@ def _base_image(frame, scale: float) -> np.ndarray:
 
 
 def _pts(xy: np.ndarray, s: float) -> np.ndarray:
-    # pixel centres are at integer coordinates; cv2 draws with `shift` for sub-pixel accuracy
-    return np.round(np.asarray(xy, float) * s * 16).astype(np.int32)
+    # pixel centres are at integer coordinates; cv2 draws with `shift` for sub-pixel accuracy.
+    # A shrunk base image maps source x to (x + 0.5) s - 0.5 (cv2.resize's pixel areas)
+    return np.round(((np.asarray(xy, float) + 0.5) * s - 0.5) * 16).astype(np.int32)
 
 
 def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataFrame | None = None,

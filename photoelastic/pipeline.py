@@ -488,7 +488,8 @@ def _stage_score(st: FrameState) -> None:
 def _stage_overlay(st: FrameState) -> None:
     from .overlay import draw_overlay
     st.overlay = draw_overlay(st.frame, disks=st.disks, contacts=st.contacts, fabric=st.fabric,
-                              loads=st.loads, curves=st.curves, chains=st.chains, walls=st.walls)
+                              loads=st.loads, curves=st.curves, chains=st.chains, walls=st.walls,
+                              px_per_mm=st.cfg.input.px_per_mm)
 
 
 _RUNNERS = {

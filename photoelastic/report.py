@@ -60,7 +60,9 @@ def _read_table(folder: Path, name: str) -> pd.DataFrame | None:
     p = folder / name
     if p.is_file():
         try:
-            return pd.read_csv(p)
+            # frame names are text: "0001" must not become the number 1
+            return pd.read_csv(p, dtype={"frame": str}, keep_default_na=False,
+                               na_values=[""]) if name == schema.SUMMARY_FILE else pd.read_csv(p)
         except (OSError, ValueError, pd.errors.EmptyDataError):
             return None
     pq = p.with_suffix(".parquet")

@@ -56,6 +56,10 @@ def _clean(obj: Any) -> Any:
         return [_clean(v) for v in obj]
     if isinstance(obj, np.floating):
         return _clean_float(float(obj))
+    if isinstance(obj, np.ndarray):     # its NaNs too (tolist in the default escaped _clean)
+        return _clean(obj.tolist())
+    if obj is pd.NA:
+        return None
     return obj
 
 
@@ -85,7 +89,9 @@ def write_atomic(path: str | Path, data: bytes) -> None:
 
 def table_bytes(df: pd.DataFrame, fmt: str = "csv") -> bytes:
     if fmt == "csv":
-        return df.to_csv(index=False, float_format="%.6g", lineterminator="\n").encode()
+        # 9 significant digits: 6 left steps of 0.005 px at x ~ 4000 and rounded det P by
+        # up to 4 (relative 1e-6); float32-exact, far below any measured error
+        return df.to_csv(index=False, float_format="%.9g", lineterminator="\n").encode()
     if fmt == "parquet":
         import io
         try:

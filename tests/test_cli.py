@@ -41,9 +41,14 @@ def test_config_reference_and_check(tmp_path, capsys):
     assert main(["config"]) == 0
     assert "`detect.radius_min`" in capsys.readouterr().out
     good = tmp_path / "g.toml"
-    good.write_text("[run]\njobs = 2\n")
+    good.write_text("[run]\njobs = 2\n[detect]\nradius_min = 10\nradius_max = 14\n")
     assert main(["config", "--check", str(good)]) == 0
     assert '"jobs": 2' in capsys.readouterr().out
+    # what `run` refuses before any work, --check refuses too (it passed: no radius range)
+    bare = tmp_path / "b.toml"
+    bare.write_text("[run]\njobs = 2\n")
+    assert main(["config", "--check", str(bare)]) == 2
+    assert "detect.radius_min" in capsys.readouterr().err
 
 
 def test_python_dash_m_entry_point():

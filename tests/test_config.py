@@ -53,6 +53,8 @@ along = "inward"
     ({"output": {"outputs": ["disks", "fabrik"]}}, "output.outputs"),
     ({"score": {"widths": [0.5, -1]}}, "score.widths"),
     ({"score": {"widths": [0.5, 0.5000001]}}, "score.widths"),    # one score key for both
+    ({"score": {"widths": []}}, "score.widths"),                      # no width at all
+    ({"output": {"outputs": []}}, "output.outputs"),                  # nothing written
     ({"detect": {"radius_min": float("inf"), "radius_max": float("inf")}},
      "detect.radius_min"),                                          # not finite
     ({"input": {"layout": "paired", "particle_token": "_a", "fringe_token": "_a"}},

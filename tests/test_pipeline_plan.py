@@ -146,3 +146,19 @@ def test_trace_stage_passes_the_tracer_options(monkeypatch):
     assert st.curves == "curves"
     assert seen["field"] == "smooth" and seen["smooth_width"] == 1.5
     assert seen["degenerate_tol"] == 0.02
+
+
+def test_overlay_stage_passes_the_pixel_scale(monkeypatch):
+    # the scale bar read "10 px" on a frame with input.px_per_mm = 10
+    from photoelastic import overlay, pipeline
+    from photoelastic.config import Config
+
+    seen = {}
+    monkeypatch.setattr(overlay, "draw_overlay", lambda frame, **kw: seen.update(kw) or "img")
+    cfg = Config()
+    cfg.input.px_per_mm = 10.0
+    st = type("S", (), {k: None for k in ("frame", "disks", "contacts", "fabric", "loads",
+                                          "curves", "chains", "walls")})()
+    st.cfg = cfg
+    pipeline._stage_overlay(st)
+    assert st.overlay == "img" and seen["px_per_mm"] == 10.0

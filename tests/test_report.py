@@ -82,6 +82,14 @@ def test_report_shows_only_what_the_frame_json_lists(tmp_path):
     assert "P anisotropy" not in html        # no frame lists a fabric table
 
 
+def test_report_of_frames_named_like_numbers(tmp_path):
+    # summary.csv read "0001" back as the number 1: folder 1/ was looked for, no overlay
+    _fake_run(tmp_path, ["0001", "0002"])
+    html = build_report(tmp_path).read_text()
+    assert "no overlay" not in html and html.count("data:image/jpeg;base64,") == 2
+    assert "0001 (ok)" in html
+
+
 def _chromium():
     for name in ("chromium", "chromium-browser", "google-chrome"):
         p = shutil.which(name)

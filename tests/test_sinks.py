@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -51,3 +52,17 @@ def test_table_and_image_round_trip(tmp_path):
     import cv2
     back = cv2.imread(str(tmp_path / "o.png"))
     assert back[0, 0].tolist() == [0, 0, 255]  # BGR on disk: red stays red
+
+
+def test_json_cleans_nan_inside_arrays_and_pd_na():
+    from photoelastic.sinks import dumps_json
+    out = json.loads(dumps_json({"a": np.array([np.nan, 1.0, np.inf]), "b": pd.NA}))
+    assert out == {"a": [None, 1.0, None], "b": None}
+
+
+def test_csv_keeps_sub_pixel_digits_far_from_the_origin():
+    from photoelastic.sinks import table_bytes
+    df = pd.DataFrame({"x": [4000.12345], "det": [1234567.891]})
+    back = pd.read_csv(io.BytesIO(table_bytes(df)))
+    # 6 digits had rounded x to 4000.12 and det by 1.9
+    assert abs(back["x"][0] - 4000.12345) < 1e-5 and abs(back["det"][0] - 1234567.891) < 1e-2

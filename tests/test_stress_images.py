@@ -306,3 +306,18 @@ def test_flat_g2_splits_disk_force_equally():
     out = photo.contact_columns(c, disks, np.zeros((60, 60), np.float32))
     # disk 0: 2 * 3 / 2 = 3 per contact; disks 1 and 2: 2 * 1 / 1 = 2; contact = mean of ends
     np.testing.assert_allclose(out[schema.FORCE], [2.5, 2.5], rtol=0, atol=1e-12)
+
+
+def test_overlay_points_follow_the_shrunk_image():
+    # a shrunk overlay's base image maps source x to (x + 0.5) s - 0.5 (cv2.resize by pixel
+    # areas); drawing at x s put every mark ~0.3 output px off at s = 0.2
+    import cv2
+    from photoelastic.overlay import _pts
+    img = np.zeros((1000, 1000), np.float32)
+    img[502:507, 301:306] = 1.0          # a 5 x 5 px block centred at (303, 504)
+    s = 0.2
+    small = cv2.resize(img, (200, 200), interpolation=cv2.INTER_AREA)
+    yy, xx = np.mgrid[:200, :200]
+    cx, cy = (small * xx).sum() / small.sum(), (small * yy).sum() / small.sum()
+    px, py = _pts([[303.0, 504.0]], s)[0] / 16.0
+    assert abs(px - cx) < 0.07 and abs(py - cy) < 0.07, (px, py, cx, cy)
