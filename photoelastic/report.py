@@ -49,6 +49,10 @@ def _read_json(path: Path) -> dict | None:
         return None
 
 
+#: frames whose overlay thumbnail is embedded in report.html (the rest are linked)
+MAX_THUMBS = 200
+
+
 def _listed(info: dict | None, name: str) -> bool:
     """Whether frame.json lists ``name`` (or its parquet twin) among the outputs this run
     wrote: files of an earlier run, or of one killed mid-frame, may still lie beside them."""
@@ -169,16 +173,23 @@ def build_report(out_dir: str | Path) -> Path:
     parts.append(_plots_section(out, summary, frames, infos))
     parts.append(_skips_section(infos))
 
-    parts.append("<h2>Frames</h2><div class=\"thumbs\">")
-    for name in frames:
+    parts.append("<h2>Frames</h2>")
+    if len(frames) > MAX_THUMBS:
+        parts.append(f'<p class="muted">thumbnails of the first {MAX_THUMBS} of {len(frames)} '
+                     f'frames; the others link to their overlays</p>')
+    parts.append("<div class=\"thumbs\">")
+    for k, name in enumerate(frames):
         name = str(name)
         ov = out / name / schema.OVERLAY_FILE
-        uri = _thumb_uri(ov) if _listed(infos.get(name), schema.OVERLAY_FILE) and ov.is_file() \
-            else None
+        # each thumbnail is read, shrunk and embedded: 3000 of them made a 104 MB report
+        uri = _thumb_uri(ov) if (k < MAX_THUMBS and _listed(infos.get(name), schema.OVERLAY_FILE)
+                                 and ov.is_file()) else None
         status = infos.get(name, {}).get("status", "?")
         label = escape(name)
         href = quote(f"{name}/{schema.OVERLAY_FILE}")
+        has_ov = _listed(infos.get(name), schema.OVERLAY_FILE) and ov.is_file()
         img = (f'<a href="{href}"><img alt="overlay of {label}" src="{uri}"></a>' if uri
+               else f'<a href="{href}">overlay</a>' if has_ov
                else '<div class="muted">no overlay</div>')
         src = escape(str(infos.get(name, {}).get("path", "")))
         parts.append(f'<div class="thumb">{img}<div title="{src}">{label} '

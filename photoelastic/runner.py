@@ -323,7 +323,11 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     n_failed = sum(1 for r in ordered if r.get("status") == schema.STATUS_FAILED)
     seconds = time.perf_counter() - t_start
     sink = FolderSink(out)
-    sink.table(schema.SUMMARY_FILE, pd.DataFrame(ordered))
+    # one column order whichever frame comes first (a failed first frame put resumed
+    # before n_disks): the summary row's own keys, then the rest as they appear
+    first = ("frame", "path", "page", "status", "error", "seconds", "resumed")
+    cols = list(dict.fromkeys(list(first) + [k for r in ordered for k in r]))
+    sink.table(schema.SUMMARY_FILE, pd.DataFrame(ordered, columns=cols))
     record = {
         "photoelastic": __version__, "command": command, "inputs": [str(i) for i in inputs],
         "started": started, "seconds": round(seconds, 4), "frames": total,

@@ -13,9 +13,13 @@ _PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 def _axis(lo: float, hi: float) -> tuple[float, float]:
     if not np.isfinite(lo) or not np.isfinite(hi):
         return 0.0, 1.0
-    if hi <= lo:
-        pad = abs(lo) * 0.1 or 1.0
-        return lo - pad, hi + pad
+    # a span that overflows (+-1e308) or that float spacing cannot split into bins
+    # (1 .. 1 + 1e-15) is drawn as a padded flat range around the middle
+    span = hi - lo
+    mid = 0.5 * lo + 0.5 * hi
+    if hi <= lo or not np.isfinite(span) or span < 1e-9 * max(abs(lo), abs(hi)):
+        pad = min(abs(mid) * 0.1, 1e300) or 1.0
+        return mid - pad, mid + pad
     return lo, hi
 
 
@@ -49,11 +53,17 @@ def line_chart(title: str, x, series: dict[str, np.ndarray], *, xlabel: str = "f
     x0, x1 = _axis(float(np.nanmin(x)) if x.size else 0.0, float(np.nanmax(x)) if x.size else 1.0)
     out = _frame(title, x0, x1, y0, y1, xlabel)
 
+    def frac(v, a, b):
+        # values far outside the axis (a flat axis drawn around +-1e308) stay on the canvas
+        with np.errstate(over="ignore", invalid="ignore"):
+            t = (v - a) / (b - a)
+        return float(np.clip(t, -0.05, 1.05)) if np.isfinite(t) else 0.5
+
     def px(v):
-        return _M + (v - x0) / (x1 - x0) * (_W - 10 - _M)
+        return _M + frac(v, x0, x1) * (_W - 10 - _M)
 
     def py(v):
-        return _H - _M - (v - y0) / (y1 - y0) * (_H - _M - 22)
+        return _H - _M - frac(v, y0, y1) * (_H - _M - 22)
 
     for k, (name, ys) in enumerate(series.items()):
         col = _PALETTE[k % len(_PALETTE)]

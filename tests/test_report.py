@@ -90,6 +90,26 @@ def test_report_of_frames_named_like_numbers(tmp_path):
     assert "0001 (ok)" in html
 
 
+@pytest.mark.parametrize("vals", [[1e308, -1e308], [1.0, 1.0 + 1e-15],
+                                  [1e-300, 1.0000000000000002e-300], [3.0]])
+def test_plots_of_extreme_or_flat_values(vals):
+    # np.histogram refused "too many bins" and line charts wrote cy="nan" (the report
+    # of a folder with such a g2 column exited with a traceback)
+    from photoelastic.svgplot import histogram, line_chart
+    v = np.array(vals)
+    for svg in (histogram("t", v), line_chart("t", np.arange(len(v)), {"a": v})):
+        assert "<svg" in svg and "nan" not in svg and "inf" not in svg
+
+
+def test_many_frames_embed_a_bounded_number_of_thumbnails(tmp_path, monkeypatch):
+    import photoelastic.report as report
+    monkeypatch.setattr(report, "MAX_THUMBS", 2)
+    _fake_run(tmp_path, ["a", "b", "c", "d"])
+    html = build_report(tmp_path).read_text()
+    assert html.count("data:image/jpeg;base64,") == 2
+    assert 'href="d/overlay.png">overlay</a>' in html and "first 2 of 4" in html
+
+
 def _chromium():
     for name in ("chromium", "chromium-browser", "google-chrome"):
         p = shutil.which(name)

@@ -88,6 +88,10 @@ def test_bad_frame_fails_alone(scene_dir, tmp_path):
     summary = pd.read_csv(tmp_path / "out" / schema.SUMMARY_FILE)
     by = dict(zip(summary["frame"], summary["status"]))
     assert by == {good.stem: "ok", "broken": "failed", "empty": "failed"}
+    # failed frames listed first (broken, empty) do not reorder the columns
+    assert list(summary.columns[:7]) == ["frame", "path", "page", "status", "error",
+                                         "seconds", "resumed"]
+    assert "n_disks" in summary.columns
     for name in ("broken", "empty"):
         info = json.loads((tmp_path / "out" / name / schema.FRAME_FILE).read_text())
         assert info["status"] == "failed" and f"{name}.png" in info["error"]
