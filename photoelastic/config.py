@@ -421,8 +421,22 @@ def config_to_dict(cfg: Config) -> dict:
     return dataclasses.asdict(cfg)
 
 
+def _toml_literal(v) -> str:
+    """A default as it is written in a config file (None: not set, so "unset")."""
+    if v is None:
+        return "unset"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_literal(x) for x in v) + "]"
+    return repr(v)
+
+
 def reference() -> str:
-    """Markdown table of every option with its default and doc (for the README)."""
+    """Markdown table of every option with its default, as written in a TOML config (the
+    TOML literal; ``unset`` for an option that has no value unless given), and its doc."""
     rows = ["| key | default | meaning |", "|---|---|---|"]
 
     def walk(cls: type, prefix: str) -> None:
@@ -437,9 +451,9 @@ def reference() -> str:
                 walk(get_args(tp)[0], f"[[{key}]].")
                 continue
             if f.default is not dataclasses.MISSING:
-                default = repr(f.default)
+                default = _toml_literal(f.default)
             elif f.default_factory is not dataclasses.MISSING:
-                default = repr(f.default_factory())
+                default = _toml_literal(f.default_factory())
             else:
                 default = "required"
             doc = f.metadata.get("doc", "")

@@ -82,3 +82,24 @@ def test_reference_lists_every_section():
     for key in ("input.layout", "detect.radius_min", "contacts.gap_tol", "fabric.loop_centre",
                 "[[loads]].x", "trace.elliptic", "chains.cone_deg", "score.widths", "run.jobs"):
         assert f"`{key}`" in text
+
+
+def test_reference_defaults_are_toml_that_gives_the_defaults():
+    # the reference showed Python reprs (True, None, 'x'): copied into a config they were
+    # not TOML
+    import re
+    import tomllib
+
+    from photoelastic.config import Config, reference
+    cfg = Config()
+    n = 0
+    for key, lit in re.findall(r"^\| `([^`]+)` \| `([^`]+)` \|", reference(), flags=re.M):
+        if key.startswith("[[") or lit in ("unset", "required"):
+            continue
+        obj = cfg
+        for part in key.split("."):
+            obj = getattr(obj, part)
+        want = list(obj) if isinstance(obj, tuple) else obj
+        assert tomllib.loads(f"v = {lit}")["v"] == want, key
+        n += 1
+    assert n > 50
