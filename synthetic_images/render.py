@@ -84,7 +84,8 @@ class Rendered:
     fringe_clean : ideal photoelastic intensity (sin^2 or cos^2 times disk coverage; 0
         outside disks), no background, blur or noise.
     particle_clean : disk coverage (0..1), anti-aliased.
-    s_diff : s1 - s2, N/m (0 outside disks).
+    s_diff : s1 - s2, N/m (0 outside disks; at an edge pixel two disks share, their
+        coverage-weighted mean).
     fringe, particle : the signals after blur, background, gradient, noise and gamma
         (before quantisation).
     images : what goes to disk, quantised: {"frame": (H, W) or (H, W, 3) RGB} for the single
@@ -219,7 +220,7 @@ def _rasterise(packing: Packing, shape, options: RenderOptions, fsig: np.ndarray
             if bright:
                 ii = 1.0 - ii
             flat = row * w + col
-            sd *= c > 0
+            sd *= c      # coverage-weighted: a pixel two disks share holds their weighted mean
             ii *= c
             if rim is not None:
                 prof = np.exp(-np.maximum(rr - dist, 0) / np.float32(options.edge_width)) * c
@@ -234,12 +235,15 @@ def _rasterise(packing: Packing, shape, options: RenderOptions, fsig: np.ndarray
                 inten[fq] += sel(ii)
                 if rim is not None:
                     rim[fq] += sel(prof)
+    # s1 - s2 is a value per disk, not an amount: its coverage-weighted mean (the sum at an
+    # edge two disks share was twice either disk's)
+    inside = cov > 0
+    sdiff[inside] /= cov[inside]
     over = cov > 1
     if over.any():
         # where two anti-aliased edges overlap (touching disks), keep the total at 1
         scale = np.where(over, 1.0 / np.maximum(cov, 1e-12), 1.0).astype(np.float32)
         inten *= scale
-        sdiff *= scale
         if rim is not None:
             rim *= scale
         cov = np.minimum(cov, 1)

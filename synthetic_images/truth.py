@@ -32,13 +32,26 @@ def match_disks(det: pd.DataFrame, xs, ys, rs) -> tuple[np.ndarray, np.ndarray]:
     xs, ys, rs = (np.asarray(v, float) for v in (xs, ys, rs))
     if len(det) == 0 or len(xs) == 0:
         return np.zeros(0, int), np.zeros(0, int)
-    d, j = cKDTree(det[[schema.X, schema.Y]].to_numpy(float)).query(np.c_[xs, ys])
-    used, ti, di = set(), [], []
-    for k in np.argsort(d, kind="stable"):
-        if d[k] < 0.5 * rs[k] and j[k] not in used:
-            used.add(j[k])
-            ti.append(k)
-            di.append(j[k])
+    # every pair within 0.5 r, closest first, each truth and detection used once (a
+    # truth's nearest detection may be taken by another truth while a second one within
+    # reach is free)
+    tree = cKDTree(det[[schema.X, schema.Y]].to_numpy(float))
+    cand = tree.query_ball_point(np.c_[xs, ys], 0.5 * rs)
+    pt = np.array([k for k, js in enumerate(cand) for _ in js], int)
+    pd_ = np.array([j for js in cand for j in js], int)
+    if not len(pt):
+        return np.zeros(0, int), np.zeros(0, int)
+    dxy = det[[schema.X, schema.Y]].to_numpy(float)[pd_] - np.c_[xs, ys][pt]
+    dist = np.hypot(dxy[:, 0], dxy[:, 1])
+    keep = dist < 0.5 * rs[pt]
+    pt, pd_, dist = pt[keep], pd_[keep], dist[keep]
+    used_t, used_d, ti, di = set(), set(), [], []
+    for q in np.lexsort((pd_, pt, dist)):
+        if pt[q] not in used_t and pd_[q] not in used_d:
+            used_t.add(int(pt[q]))
+            used_d.add(int(pd_[q]))
+            ti.append(int(pt[q]))
+            di.append(int(pd_[q]))
     return np.array(ti, int), np.array(di, int)
 
 

@@ -291,3 +291,30 @@ def test_cli_chain_force_default_is_the_library_one():
     from synthetic_images import __main__ as cli
     from synthetic_images.packings import CHAIN_FORCE
     assert cli.build_parser().parse_args(["-o", "x"]).chain_force == CHAIN_FORCE
+
+
+def test_s_diff_at_a_shared_edge_is_a_mean_not_a_sum():
+    # two touching disks in a horizontal chain: at the pixels their anti-aliased edges share,
+    # s_diff was the sum of both disks' s1 - s2 (31.8 against 15.9 each at the contact)
+    import pandas as pd
+    from synthetic_images import packings as pk
+    from synthetic_images.render import RenderOptions, disk_loads, render
+    from synthetic_images.stress import disk_stress, principal_difference
+    f, r = 0.1, 20.0
+    d = pk._disk_frame([30.0, 70.0], [40.0, 40.0], [r, r])
+    c = pd.DataFrame({"i": [0, 0, 1], "j": [1, -1, -2], "x": [50.0, 10.0, 90.0],
+                      "y": [40.0, 40.0, 40.0], "kind": ["disk", "wall", "wall"],
+                      "gap": [0.0, 0.0, 0.0], "fx": [-f, f, -f], "fy": [0.0, 0.0, 0.0]})
+    p = pk.Packing(disks=d, contacts=c)
+    o = RenderOptions(shape=(80, 100), blur_sigma=0, noise=0, bit_depth=0)
+    out = render(p, o, rng=0)
+    loads = disk_loads(p)
+    for row in (36, 38, 40):
+        own = []
+        for k in (0, 1):
+            x, y = p.disks.loc[k, ["x", "y"]]
+            s = disk_stress(np.array([(50 - x) / o.px_per_m]), np.array([(row - y) / o.px_per_m]),
+                            radius=r / o.px_per_m, angles=loads[k][0], forces=loads[k][1],
+                            cap=o.contact_width / o.px_per_m)
+            own.append(float(principal_difference(*s)[0]))
+        assert min(own) - 1e-3 <= out.s_diff[row, 50] <= max(own) + 1e-3, (row, own)

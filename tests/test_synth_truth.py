@@ -40,3 +40,15 @@ def test_planted_jaccards_maps_truth_ids_to_detected_ids():
     # the 2-grain chain is left out; 3 of the 4 planted grains are in the chain
     assert planted_jaccards(packing, det, chains) == [0.75]
     assert planted_jaccards(packing, det, chains.iloc[:0]) == [0.0]
+
+
+def test_match_disks_pairs_closest_first_over_all_pairs():
+    # truths A (0, 0) and B (8, 0), r = 10; detections (3.5, 0) and (8, 4.7): B's nearest
+    # detection is A's too; its other one, 4.7 px < 5 px away, was left unused
+    from synthetic_images.truth import match_disks
+    det = pd.DataFrame({schema.X: [3.5, 8.0], schema.Y: [0.0, 4.7]})
+    ti, di = match_disks(det, [0.0, 8.0], [0.0, 0.0], [10.0, 10.0])
+    assert sorted(zip(ti.tolist(), di.tolist())) == [(0, 0), (1, 1)]
+    # nothing within half a radius: no pair
+    ti, _ = match_disks(det, [100.0], [100.0], [10.0])
+    assert len(ti) == 0
