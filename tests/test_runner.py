@@ -380,6 +380,20 @@ def test_missing_reference_frame_is_named_before_any_work(scene_dir, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_contact_g2_does_not_depend_on_the_requested_outputs(scene_dir, tmp_path):
+    # the contacts stage's own probes differed from the photo stage's by up to 38 %, so
+    # contacts.csv's g2 changed with --outputs
+    frame = [str(_frames(scene_dir)[0])]
+    run(frame, _cfg(scene_dir), tmp_path / "all", write_report=False)
+    run(frame, _cfg(scene_dir, output={"outputs": ["disks", "contacts"]}), tmp_path / "two",
+        write_report=False)
+    name = _frames(scene_dir)[0].stem
+    a = pd.read_csv(tmp_path / "all" / name / schema.CONTACTS_FILE)
+    b = pd.read_csv(tmp_path / "two" / name / schema.CONTACTS_FILE)
+    assert len(a) == len(b) > 0
+    np.testing.assert_allclose(a[schema.G2], b[schema.G2], rtol=1e-6)
+
+
 def test_hostile_file_name_stays_inert_in_the_report(scene_dir, tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()
