@@ -418,7 +418,9 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         of the pair (of the disk for a wall contact); the probe sits just inside each
         disk at the contact point, as in :func:`photoelastic.photo.contact_g2`.
     g2 : (H, W) precomputed G^2 map (:func:`photoelastic.photo.g2_map`) of the fringe
-        image for the g2 column (else G^2 is computed at the probe pixels only).
+        image for the g2 column, probed as :func:`photoelastic.photo.contact_columns`
+        does (else G^2 is computed at the probe pixels only, centres rounded to whole
+        pixels: within a few per cent on most contacts, not the same number).
     spot : contact spot radius = 1 px + ``spot`` x the smaller radius of the pair (the
         1 px covers the blur, the term follows the contact width and fringe scale).
     polarity : "dark" (unloaded = dark, dark-field polariscope), "bright" (bright field)
@@ -709,9 +711,16 @@ def _probe_g2(field, from_image, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, probe):
     dx, dy = x[side_k] - cx, y[side_k] - cy
     d = np.hypot(dx, dy)
     d = np.where(d > 0, d, 1.0)
-    s = rad + 1.0  # photo.contact_g2's default inset: the probe clears the rim by 1 px
-    g = probe_means(field, cx + s * dx / d, cy + s * dy / d, rad, from_image=from_image)
-    return np.concatenate([np.minimum(g[:nd], g[nd:2 * nd]), g[2 * nd:]])
+    if from_image:
+        # no G^2 map: the sparse probes of the image (the same discs, centres rounded)
+        s = rad + 1.0  # photo.contact_g2's default inset: the probe clears the rim by 1 px
+        g = probe_means(field, cx + s * dx / d, cy + s * dy / d, rad, from_image=True)
+    else:
+        # on a map: the probes of photo.contact_columns, so the column is the same number
+        # whichever stage writes it last (the sparse probes differed from them by up to 38 %)
+        from .photo import probe_g2
+        g = probe_g2(field, x[side_k], y[side_k], cx, cy, rad)
+    return np.concatenate([np.fmin(g[:nd], g[nd:2 * nd]), g[2 * nd:]])
 
 
 def valid_only(contacts: pd.DataFrame) -> pd.DataFrame:

@@ -767,7 +767,6 @@ def _refine(b, circ, *, window, rmin, rmax, sigma_n, masks, n_rays=None, model=F
     nw = int(math.ceil(window / step))
     nc = 0 if model else int(round(2.5 / step))  # the model fit measures its own contrast
     off = (np.arange(-(nw + nc), nw + nc + 1) * step).astype(np.float32)
-    S = len(off)
     t = np.linspace(0, 2 * np.pi, K, endpoint=False)
     c, s = np.cos(t).astype(np.float32), np.sin(t).astype(np.float32)
     cx, cy, r = (circ[:, i].astype(np.float32) for i in range(3))

@@ -164,6 +164,30 @@ def disc_mean(field: np.ndarray, x, y, radius: float) -> np.ndarray:
     return out
 
 
+def probe_g2(g2: np.ndarray, xs, ys, xc, yc, rad) -> np.ndarray:
+    """Mean G^2 in probe discs of radius ``rad`` (px, one per probe) centred ``rad + 1`` px
+    from each contact point (xc, yc) towards its disk centre (xs, ys): the contact probes
+    of :func:`contact_columns` and ``contacts.find_contacts`` (one definition for both).
+
+    disc_mean's kernel holds the pixels with dx^2 + dy^2 <= rad^2 (integers), so probes
+    with the same floor(rad^2) share one filtered image: one filter2D per group, not per
+    contact (radii vary continuously); each probe keeps its own inset.
+    """
+    xs, ys, xc, yc, rad = (np.atleast_1d(np.asarray(a, dtype=np.float64))
+                           for a in (xs, ys, xc, yc, rad))
+    out = np.full(xs.shape, np.nan)
+    key = np.floor(np.maximum(rad, 0.5) ** 2)
+    for kval in np.unique(key):
+        m = key == kval
+        rep = float(np.maximum(rad[m], 0.5).max())
+        dx, dy = xs[m] - xc[m], ys[m] - yc[m]
+        dd = np.hypot(dx, dy)
+        dd = np.where(dd > 0, dd, 1.0)
+        inset = rad[m] + 1.0
+        out[m] = disc_mean(g2, xc[m] + inset * dx / dd, yc[m] + inset * dy / dd, rep)
+    return out
+
+
 def contact_g2(g2: np.ndarray, xi, yi, xc, yc, *, probe: float,
                inset: float | None = None) -> np.ndarray:
     """G^2 in a small disc just inside a disk at each of its contact points.
@@ -597,21 +621,9 @@ def contact_columns(contacts, disks, g2: np.ndarray, *, probe: float = 0.2):
     xi_, yi_ = d.loc[i, schema.X].to_numpy(float), d.loc[i, schema.Y].to_numpy(float)
     jj = np.where(is_disk, j, i)
     xj_, yj_ = d.loc[jj, schema.X].to_numpy(float), d.loc[jj, schema.Y].to_numpy(float)
-    # disc_mean's kernel holds the pixels with dx^2 + dy^2 <= rad^2 (integers), so probes
-    # with the same floor(rad^2) share one filtered image: one filter2D per group, not per
-    # contact (radii vary continuously); each probe keeps its own inset (probe + 1 px)
-    key = np.floor(np.maximum(pr, 0.5) ** 2)
-    for kval in np.unique(key):
-        m = key == kval
-        rep = float(np.maximum(pr[m], 0.5).max())
-        for xs, ys, sel, dst in ((xi_, yi_, m, gi), (xj_, yj_, m & is_disk, gj)):
-            if not sel.any():
-                continue
-            dx, dy = xs[sel] - xc[sel], ys[sel] - yc[sel]
-            dd = np.hypot(dx, dy)
-            dd = np.where(dd > 0, dd, 1.0)
-            inset = pr[sel] + 1.0
-            dst[sel] = disc_mean(g2, xc[sel] + inset * dx / dd, yc[sel] + inset * dy / dd, rep)
+    gi[:] = probe_g2(g2, xi_, yi_, xc, yc, pr)
+    gj[is_disk] = probe_g2(g2, xj_[is_disk], yj_[is_disk], xc[is_disk], yc[is_disk],
+                           pr[is_disk])
     out[schema.G2] = np.where(is_disk, np.fmin(gi, gj), gi)
     if schema.FORCE in disks.columns:
         ends = np.concatenate([i, j[is_disk]])

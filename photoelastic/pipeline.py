@@ -376,15 +376,9 @@ def _stage_contacts(st: FrameState) -> None:
                                 press_gap=c.press_gap, force_fit=c.force_fit,
                                 fit_threshold=c.fit_threshold, fit_blur=c.fit_blur,
                                 fit_cap=c.fit_cap, fit_radius=c.fit_radius,
-                                g2=_g2(st) if c.validate else None)
-    if c.validate and len(st.contacts) and len(st.disks):
-        # contacts.csv's g2 is photo.contact_columns' whichever stages run (the contacts
-        # stage's own probes differ from it by 0.74-1.33x, so the column depended on the
-        # requested outputs)
-        from . import photo
-        g2c = photo.contact_columns(st.contacts, st.disks.drop(columns=[schema.FORCE],
-                                                               errors="ignore"), _g2(st))
-        st.contacts[schema.G2] = g2c[schema.G2].to_numpy()
+                                # the frame's one G^2 map (the photo stage reuses it), so the
+                                # g2 column is photo.contact_columns' whatever is validated
+                                g2=_g2(st))
 
 
 def valid_contacts(contacts: pd.DataFrame) -> pd.DataFrame:

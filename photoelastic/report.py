@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from . import schema
-from .sinks import FolderSink
+from .sinks import FolderSink, listed_output, read_table
 from .svgplot import histogram, line_chart
 
 log = logging.getLogger(__name__)
@@ -53,29 +53,9 @@ def _read_json(path: Path) -> dict | None:
 MAX_THUMBS = 200
 
 
-def _listed(info: dict | None, name: str) -> bool:
-    """Whether frame.json lists ``name`` (or its parquet twin) among the outputs this run
-    wrote: files of an earlier run, or of one killed mid-frame, may still lie beside them."""
-    outs = set((info or {}).get("outputs", []))
-    return name in outs or str(Path(name).with_suffix(".parquet")) in outs
-
-
 def _read_table(folder: Path, name: str) -> pd.DataFrame | None:
-    p = folder / name
-    if p.is_file():
-        try:
-            # frame names are text: "0001" must not become the number 1
-            return pd.read_csv(p, dtype={"frame": str}, keep_default_na=False,
-                               na_values=[""]) if name == schema.SUMMARY_FILE else pd.read_csv(p)
-        except (OSError, ValueError, pd.errors.EmptyDataError):
-            return None
-    pq = p.with_suffix(".parquet")
-    if pq.is_file():
-        try:
-            return pd.read_parquet(pq)
-        except (ImportError, OSError, ValueError):
-            return None
-    return None
+    # frame names are text: "0001" must not become the number 1
+    return read_table(folder, name, text=("frame",) if name == schema.SUMMARY_FILE else ())
 
 
 def _thumb_uri(path: Path, width: int = 260) -> str | None:
@@ -182,12 +162,12 @@ def build_report(out_dir: str | Path) -> Path:
         name = str(name)
         ov = out / name / schema.OVERLAY_FILE
         # each thumbnail is read, shrunk and embedded: 3000 of them made a 104 MB report
-        uri = _thumb_uri(ov) if (k < MAX_THUMBS and _listed(infos.get(name), schema.OVERLAY_FILE)
+        uri = _thumb_uri(ov) if (k < MAX_THUMBS and listed_output(infos.get(name), schema.OVERLAY_FILE)
                                  and ov.is_file()) else None
         status = infos.get(name, {}).get("status", "?")
         label = escape(name)
         href = quote(f"{name}/{schema.OVERLAY_FILE}")
-        has_ov = _listed(infos.get(name), schema.OVERLAY_FILE) and ov.is_file()
+        has_ov = listed_output(infos.get(name), schema.OVERLAY_FILE) and ov.is_file()
         img = (f'<a href="{href}"><img alt="overlay of {label}" src="{uri}"></a>' if uri
                else f'<a href="{href}">overlay</a>' if has_ov
                else '<div class="muted">no overlay</div>')
@@ -276,11 +256,11 @@ def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list,
     for name in frames[:2000]:
         info = infos.get(str(name))
         d = _read_table(out / str(name), schema.DISKS_FILE) \
-            if _listed(info, schema.DISKS_FILE) else None
+            if listed_output(info, schema.DISKS_FILE) else None
         if d is not None and schema.G2 in d:
             g2.append(pd.to_numeric(d[schema.G2], errors="coerce").to_numpy())
         f = _read_table(out / str(name), schema.FABRIC_FILE) \
-            if _listed(info, schema.FABRIC_FILE) else None
+            if listed_output(info, schema.FABRIC_FILE) else None
         if f is not None and schema.PXX in f:
             aniso.append(_half_angle(f))
     if g2:

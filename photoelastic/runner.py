@@ -20,7 +20,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Callable, Iterator
 
 import pandas as pd
 
@@ -28,7 +28,7 @@ from . import __version__, schema
 from .config import Config, config_to_dict
 from .pipeline import (FrameResult, expand_outputs, frame_key, process_frame, resolve_radius,
                        summary_row)
-from .sinks import FolderSink
+from .sinks import FolderSink, listed_output, read_table
 
 log = logging.getLogger(__name__)
 
@@ -170,15 +170,14 @@ def _previous_radius(out: Path) -> dict | None:
 
 
 def _stored_disks(out: Path, ref) -> pd.DataFrame | None:
-    """A finished frame's disks table as written (csv or parquet), or None."""
+    """A finished frame's disks table as its frame.json lists it (csv or parquet), or None."""
     try:
         info = json.loads((out / ref.name / schema.FRAME_FILE).read_text(encoding="utf-8"))
-        stem = Path(schema.DISKS_FILE).stem
-        name = next(n for n in info.get("outputs", []) if n.split(".")[0] == stem)
-        path = out / ref.name / name
-        return pd.read_parquet(path) if name.endswith(".parquet") else pd.read_csv(path)
-    except (OSError, ValueError, StopIteration, ImportError):
+    except (OSError, ValueError):
         return None
+    if not listed_output(info, schema.DISKS_FILE):
+        return None
+    return read_table(out / ref.name, schema.DISKS_FILE)
 
 
 def _remove_stale_parts(out: Path) -> None:

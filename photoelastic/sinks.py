@@ -87,6 +87,33 @@ def write_atomic(path: str | Path, data: bytes) -> None:
         raise
 
 
+def listed_output(info: dict | None, name: str) -> bool:
+    """Whether a frame.json ``info`` lists ``name`` (or its parquet twin) among the outputs
+    its run wrote: files of an earlier run, or of one killed mid-frame, may lie beside them."""
+    outs = set((info or {}).get("outputs", []))
+    return name in outs or str(Path(name).with_suffix(".parquet")) in outs
+
+
+def read_table(folder: str | Path, name: str, *, text: tuple[str, ...] = ()
+               ) -> pd.DataFrame | None:
+    """A table :class:`FolderSink` wrote as ``name`` (``x.csv``, or ``x.parquet`` with
+    table_format parquet); None when absent or unreadable. ``text``: columns read as
+    strings (csv would turn a frame named "0001" into 1)."""
+    p = Path(folder) / name
+    try:
+        if p.is_file():
+            if text:
+                return pd.read_csv(p, dtype={c: str for c in text}, keep_default_na=False,
+                                   na_values=[""])
+            return pd.read_csv(p)
+        pq = p.with_suffix(".parquet")
+        if pq.is_file():
+            return pd.read_parquet(pq)
+    except (ImportError, OSError, ValueError, pd.errors.EmptyDataError):
+        return None
+    return None
+
+
 def table_bytes(df: pd.DataFrame, fmt: str = "csv") -> bytes:
     if fmt == "csv":
         # 9 significant digits: 6 left steps of 0.005 px at x ~ 4000 and rounded det P by

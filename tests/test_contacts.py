@@ -486,9 +486,18 @@ def test_precomputed_g2_gives_the_same_answer():
     disks, truth, loads, shape = lattice_scene(rng=14)
     img = render_fringe(disks, loads, shape, noise=0.05, rng=15)
     a = find_contacts(disks, img)
-    b = find_contacts(disks, img, g2=g2_map(img))
-    # the g2 column from the map equals the one computed at the probe pixels only
-    pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-5)
+    g2 = g2_map(img)
+    b = find_contacts(disks, img, g2=g2)
+    # validation does not use the map: identical
+    pd.testing.assert_frame_equal(a.drop(columns=[schema.G2]), b.drop(columns=[schema.G2]))
+    # on a map the g2 column is photo.contact_columns' (one probe definition for both)
+    from photoelastic.photo import contact_columns
+    np.testing.assert_allclose(b[schema.G2], contact_columns(b, disks, g2)[schema.G2],
+                               rtol=1e-12)
+    # without one, G^2 at the probe pixels with centres rounded to whole pixels: close on
+    # most contacts (measured median 3 %), not equal (steep G^2 beside a contact)
+    rel = np.abs(a[schema.G2] - b[schema.G2]) / np.abs(b[schema.G2])
+    assert np.nanmedian(rel) < 0.06
 
 
 @pytest.mark.real

@@ -116,11 +116,11 @@ def test_contacts_stage_passes_the_force_fit_options(monkeypatch):
 
     monkeypatch.setattr(contacts, "find_contacts", fake)
     cfg = Config()
-    cfg.contacts.validate = False       # no G^2 map needed
     cfg.contacts.force_fit, cfg.contacts.fit_radius, cfg.contacts.fit_cap = True, 14.0, 1.2
     img = np.zeros((20, 20), np.float32)
     frame = type("F", (), {"particle": img, "fringe": img})()
-    st = type("S", (), {"cfg": cfg, "frame": frame, "disks": None, "walls": None})()
+    st = type("S", (), {"cfg": cfg, "frame": frame, "disks": None, "walls": None,
+                        "g2map": img})()
     pipeline._stage_contacts(st)
     assert st.contacts == "contacts"
     assert seen["force_fit"] is True and seen["fit_radius"] == 14.0 and seen["fit_cap"] == 1.2

@@ -382,7 +382,7 @@ def test_missing_reference_frame_is_named_before_any_work(scene_dir, tmp_path):
 
 def test_contact_g2_does_not_depend_on_the_requested_outputs(scene_dir, tmp_path):
     # the contacts stage's own probes differed from the photo stage's by up to 38 %, so
-    # contacts.csv's g2 changed with --outputs
+    # contacts.csv's g2 changed with --outputs (and with contacts.validate)
     frame = [str(_frames(scene_dir)[0])]
     run(frame, _cfg(scene_dir), tmp_path / "all", write_report=False)
     run(frame, _cfg(scene_dir, output={"outputs": ["disks", "contacts"]}), tmp_path / "two",
@@ -392,6 +392,13 @@ def test_contact_g2_does_not_depend_on_the_requested_outputs(scene_dir, tmp_path
     b = pd.read_csv(tmp_path / "two" / name / schema.CONTACTS_FILE)
     assert len(a) == len(b) > 0
     np.testing.assert_allclose(a[schema.G2], b[schema.G2], rtol=1e-6)
+    # nor on validation being off (then every candidate is a row: compare the shared ones)
+    run(frame, _cfg(scene_dir, output={"outputs": ["disks", "contacts"]},
+                    contacts={"validate": False}), tmp_path / "nov", write_report=False)
+    c = pd.read_csv(tmp_path / "nov" / name / schema.CONTACTS_FILE)
+    m = a.merge(c, on=[schema.I, schema.J], suffixes=("", "_c"))
+    assert len(m) == len(a)
+    np.testing.assert_allclose(m[schema.G2], m[schema.G2 + "_c"], rtol=1e-6)
 
 
 def test_hostile_file_name_stays_inert_in_the_report(scene_dir, tmp_path):
