@@ -79,7 +79,7 @@ class DetectOptions:
                       "assumes; a wrong value biases touching disks (docs/detection.md)",
                       lo=0.0, hi=20.0)
     downscale: float = opt(1.0, "detect on the frame shrunk by this factor (throughput; "
-                           "results in full-resolution px; 0.5: centre error ~0.15 px instead "
+                           "results in full-resolution px; 0.5: centre error ~0.09 px instead "
                            "of ~0.05, docs/benchmarks.md)", lo=0.05, hi=1.0)
     blur_auto: bool = opt(False, "measure the rim blur per frame instead (used when within "
                           "0.67-1.5 x the template; off by default: real rims are often not "
@@ -147,8 +147,9 @@ class FabricOptions:
     degenerate_tol: float = opt(1e-3, "|P| below this fraction of the grain's quadron area "
                                 "(px^2; of the field's scale for trace.field = 'smooth') is "
                                 "degenerate", lo=0.0)
-    smooth: float = opt(0.0, "kernel width of the smoothed P field, in disk diameters "
-                        "(0 = off)", lo=0.0)
+    smooth: float = opt(2.0, "kernel width of the smoothed P field that trace.field = "
+                        "'smooth' traces through, in disk diameters (unused in grain mode)",
+                        lo=0.05)
     contacts: Literal["valid", "all"] = opt(
         "valid", "contacts that build the loops: those confirmed by the photoelastic signal, or "
         "every geometric candidate (for scenes whose weak contacts show no fringes; "

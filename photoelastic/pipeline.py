@@ -96,6 +96,9 @@ def _config_for_key(cfg: Config) -> dict:
     roi = cfg.run.roi
     d["roi"] = roi
     d["series"] = cfg.run.series
+    if cfg.run.series:
+        # the tracker's reach sets the track ids written to disks.csv
+        d["max_displacement"] = cfg.run.max_displacement
     return d
 
 
@@ -461,7 +464,7 @@ def _stage_trace(st: FrameState) -> None:
     t = st.cfg.trace
     st.curves = trace(st.disks, _network_contacts(st), st.fabric, st.loads, walls=st.walls,
                       field=t.field, elliptic=t.elliptic, max_steps=t.max_steps, step=t.step,
-                      smooth_width=st.cfg.fabric.smooth or 2.0, network=st.network,
+                      smooth_width=st.cfg.fabric.smooth, network=st.network,
                       degenerate_tol=st.cfg.fabric.degenerate_tol)
 
 
@@ -586,10 +589,12 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
         timings["load"] = time.perf_counter() - t0
         st = FrameState(frame=frame, cfg=cfg, prior=prior)
         blocked: set[str] = set()
+        root: dict[str, str] = {}     # a skipped stage's first cause, "stage: why"
         for stage in stages:
             missing = [d for d in STAGES[stage] if d in blocked]
             if missing:
                 skipped[stage] = f"needs {missing[0]}, which was skipped"
+                root[stage] = root[missing[0]]
                 blocked.add(stage)
                 continue
             t0 = time.perf_counter()
@@ -597,6 +602,7 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
                 _RUNNERS[stage](st)
             except Skip as why:
                 skipped[stage] = str(why)
+                root[stage] = f"{stage}: {why}"
                 blocked.add(stage)
                 continue
             except Exception as exc:
@@ -610,6 +616,11 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
                 if out in outputs and value is not None:
                     written.append(_write(sink, fname, value))
             t_write += time.perf_counter() - t0
+        if "score" in blocked and "score" in outputs:
+            # a requested score says why there is none, like a frame score_frame cannot score
+            from .score import not_scored
+            st.score = not_scored(root["score"], widths=tuple(cfg.score.widths))
+            written.append(_write(sink, schema.SCORE_FILE, st.score))
         for stage in STAGES:
             if stage not in stages and stage not in skipped:
                 skipped[stage] = "not needed for the requested outputs"

@@ -148,7 +148,7 @@ def build_report(out_dir: str | Path) -> Path:
         show = [c for c in _SUMMARY_COLUMNS if c in summary.columns]
         parts.append(_table(summary[show], row_class=lambda r: "failed"
                             if r.get("status") == schema.STATUS_FAILED else ""))
-    parts.append(_scores_section(summary))
+    parts.append(_scores_section(summary, run.get("score_summary")))
     parts.append(_timing_section(infos))
     parts.append(_plots_section(out, summary, frames, infos))
     parts.append(_skips_section(infos))
@@ -193,7 +193,7 @@ def build_report(out_dir: str | Path) -> Path:
     return out / schema.REPORT_FILE
 
 
-def _scores_section(summary: pd.DataFrame | None) -> str:
+def _scores_section(summary: pd.DataFrame | None, agg: dict | None = None) -> str:
     if summary is None:
         return ""
     cols = [c for c in summary.columns if c.startswith("score_")]
@@ -205,10 +205,19 @@ def _scores_section(summary: pd.DataFrame | None) -> str:
                                                         "score_frechet", "score_direction",
                                                         "score_jaccard", "score_frac_hyp",
                                                         "score_tension"))]
+    run_part = ""
+    if agg:
+        # the run's aggregate (run.json score_summary): counts, mean F1 and pooled skills
+        rows = [{"quantity": k, "value": v} for k, v in agg.items()
+                if k in ("n_frames", "n_scored", "n_tension", "not_scored")
+                or k.startswith(("f1_w", "skill_pooled_", "frechet_d_", "jaccard_"))]
+        run_part = ("<p class=\"muted\">Over the run (run.json <code>score_summary</code>; "
+                    "means over the scored frames, pooled skill = skill of the mean F1 "
+                    "against the null's mean F1):</p>" + _table(pd.DataFrame(rows)))
     return ("<h2>Scores (prediction and null baselines)</h2>"
             "<p class=\"muted\">F1 of the predicted characteristics against the observed chains; "
             "skill = (F1 - F1_null) / (1 - F1_null) for each null predictor.</p>"
-            + _table(summary[keep]))
+            + run_part + _table(summary[keep]))
 
 
 def _timing_section(infos: dict) -> str:

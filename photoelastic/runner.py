@@ -192,12 +192,19 @@ def _remove_stale_parts(out: Path) -> None:
 def _executor(jobs: int, scheduler: str | None):
     """(submit, iterate-completed futures, close) for the chosen backend."""
     if scheduler:
+        # importing distributed applies its own logging config ("distributed": INFO) over
+        # the level the caller gave it (the CLI's -q printed ~24 cluster INFO lines)
+        dlog = logging.getLogger("distributed")
+        before = dlog.level
         try:
             from dask.distributed import Client, LocalCluster
             from dask.distributed import as_completed as dask_completed
         except ImportError as exc:
             raise ValueError("--scheduler needs dask.distributed "
                              "(pip install 'photoelastic[dask]')") from exc
+        finally:
+            if before != logging.NOTSET:
+                dlog.setLevel(before)
         if scheduler.startswith("local"):
             n = int(scheduler.split(":", 1)[1]) if ":" in scheduler else jobs
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -220,6 +227,16 @@ def _executor(jobs: int, scheduler: str | None):
         return (lambda *a: pool.submit(_work, *a), as_completed,
                 lambda: pool.shutdown(wait=True, cancel_futures=True))
     raise AssertionError("no parallel backend requested")  # pragma: no cover
+
+
+def _score_summary(rows: list[dict]) -> dict | None:
+    """The run's score aggregate (``score.aggregate_rows``) over the frames that have a
+    score (summary.csv's ``score_*`` columns), or None when no frame has one."""
+    from .score import aggregate_rows
+    flat = [{k[len("score_"):]: v for k, v in r.items() if k.startswith("score_")}
+            for r in rows]
+    flat = [f for f in flat if f]
+    return aggregate_rows(flat) if flat else None
 
 
 def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = False,
@@ -336,6 +353,7 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
         "versions": versions(), "machine": machine(),
         "frame_status": [{"frame": r.get("frame"), "status": r.get("status"),
                           "error": r.get("error") or None} for r in ordered],
+        "score_summary": _score_summary(ordered),
     }
     sink.json(schema.RUN_FILE, record)
     if write_report:

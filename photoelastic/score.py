@@ -958,6 +958,18 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
     return _clean(out)
 
 
+def not_scored(reason: str, *, widths: Sequence[float] = (0.5, 1.0)) -> dict:
+    """The score dict of a frame that was not scored for ``reason`` before
+    :func:`score_frame` could run (a pipeline stage it needs was skipped): ``scored``
+    False, the reason, the widths, and None or empty for everything a frame without
+    curves or chains has."""
+    widths = _checked_widths(widths, "not_scored")
+    return _clean({"scored": False, "reason": str(reason), "diameter": None,
+                   "widths": widths, "frac_hyperbolic": None, "n_traced_grains": 0,
+                   "tension": None, "load_split": [], "dropped_rays": [], "empty_rays": [],
+                   "notes": []})
+
+
 # --------------------------------------------------------------------------------
 # per-run aggregation
 # --------------------------------------------------------------------------------
@@ -992,7 +1004,13 @@ def aggregate(scores: Sequence[Mapping]) -> dict:
     F1 against the null's mean F1 (steadier than the mean of frame skills, which
     a frame with F1_null near 1 can dominate).
     """
-    rows = [flatten(s) for s in scores]
+    return aggregate_rows([flatten(s) for s in scores])
+
+
+def aggregate_rows(rows: Sequence[Mapping]) -> dict:
+    """:func:`aggregate` of rows already flattened (:func:`flatten`: summary.csv's
+    ``score_*`` columns without the prefix)."""
+    rows = list(rows)
     scored = [r for r in rows if r.get("scored")]
     reasons: dict[str, int] = {}
     for r in rows:

@@ -148,6 +148,26 @@ def test_trace_stage_passes_the_tracer_options(monkeypatch):
     assert seen["degenerate_tol"] == 0.02
 
 
+def test_smooth_width_default_is_the_documented_one_and_zero_is_refused(monkeypatch, tmp_path):
+    # fabric.smooth = 0 was documented as "off" but traced with a 2 d kernel
+    from photoelastic import characteristics, pipeline
+    from photoelastic.config import Config, ConfigError, load_config
+
+    seen = {}
+    monkeypatch.setattr(characteristics, "trace", lambda *a, **kw: seen.update(kw) or "c")
+    monkeypatch.setattr(pipeline, "_network_contacts", lambda st: None)
+    cfg = Config()
+    cfg.trace.field = "smooth"
+    st = type("S", (), {"cfg": cfg, "disks": None, "fabric": None, "loads": None,
+                        "walls": None, "network": None})()
+    pipeline._stage_trace(st)
+    assert seen["smooth_width"] == cfg.fabric.smooth == 2.0
+    bad = tmp_path / "c.toml"
+    bad.write_text("[fabric]\nsmooth = 0.0\n")
+    with pytest.raises(ConfigError, match="fabric.smooth"):
+        load_config(bad)
+
+
 def test_overlay_stage_passes_the_pixel_scale(monkeypatch):
     # the scale bar read "10 px" on a frame with input.px_per_mm = 10
     from photoelastic import overlay, pipeline
@@ -162,3 +182,31 @@ def test_overlay_stage_passes_the_pixel_scale(monkeypatch):
     st.cfg = cfg
     pipeline._stage_overlay(st)
     assert st.overlay == "img" and seen["px_per_mm"] == 10.0
+
+
+def test_resume_key_follows_the_options_that_change_a_frame(tmp_path):
+    # run.max_displacement sets a series' track ids (disks.csv) but was not in the key, so a
+    # changed reach resumed frames tracked with the old one; jobs never change a result
+    from photoelastic.config import Config
+    from photoelastic.frames import list_frames
+    from photoelastic.pipeline import frame_key
+
+    img = tmp_path / "f.png"
+    import cv2
+    import numpy as np
+    cv2.imwrite(str(img), np.zeros((8, 8), np.uint8))
+    ref = list_frames([str(img)])[0]
+    base = Config()
+    key = frame_key(ref, base)
+    other = Config()
+    other.run.jobs = 2
+    assert frame_key(ref, other) == key
+    series = Config()
+    series.run.series = True
+    k_series = frame_key(ref, series)
+    assert k_series != key
+    series.run.max_displacement = 0.8
+    assert frame_key(ref, series) != k_series
+    alone = Config()
+    alone.run.max_displacement = 0.8       # no series: no tracking, same result
+    assert frame_key(ref, alone) == key

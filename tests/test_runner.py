@@ -138,6 +138,47 @@ def test_no_load_point_skips_tracing_and_scoring(scene_dir, tmp_path):
     for stage in ("trace", "chains", "score"):
         assert "skipped" in info["skipped"][stage]
     assert "fabric" in info["timings"]
+    # the requested score says why there is none (README: "or why the frame was not scored")
+    out = tmp_path / "out" / _frames(scene_dir)[0].stem
+    score = json.loads((out / schema.SCORE_FILE).read_text())
+    assert score["scored"] is False and score["reason"].startswith("loads: no load point")
+    assert schema.SCORE_FILE in info["outputs"]
+    summary = pd.read_csv(tmp_path / "out" / schema.SUMMARY_FILE)
+    assert summary["score_reason"].iloc[0] == score["reason"]
+    agg = json.loads((tmp_path / "out" / schema.RUN_FILE).read_text())["score_summary"]
+    assert agg["n_frames"] == 1 and agg["n_scored"] == 0
+    assert agg["not_scored"] == f"{score['reason']}: 1"
+
+
+def test_run_record_aggregates_the_frame_scores(scene_dir, tmp_path, monkeypatch):
+    # the issue's "per-run aggregation": score.aggregate was written nowhere. This small
+    # scene has no observed chain, so its frames get real scores of the score tests'
+    # planted lattice scene, a different one per frame (one unscored)
+    import photoelastic.score as score_mod
+    from photoelastic.score import aggregate
+    from test_score import planted_scene
+    made = iter([planted_scene(), planted_scene(theta=40.0), None])
+
+    def fake(*args, **kw):
+        sc = next(made)
+        if sc is None:
+            return score_mod.not_scored("no observed chain")
+        return score_mod.score_frame.__wrapped__(*sc, n_walks=4)
+
+    fake.__wrapped__ = score_mod.score_frame
+    monkeypatch.setattr(score_mod, "score_frame", fake)
+    out = tmp_path / "out"
+    run([str(scene_dir)], _cfg(scene_dir), out, write_report=True)
+    names = [p.stem for p in _frames(scene_dir)]
+    scores = [json.loads((out / n / schema.SCORE_FILE).read_text()) for n in names]
+    agg = json.loads((out / schema.RUN_FILE).read_text())["score_summary"]
+    want = aggregate(scores)
+    assert agg["n_frames"] == 3 and agg["n_scored"] == sum(s["scored"] for s in scores) == 2
+    assert agg["not_scored"] == "no observed chain: 1" and agg["f1_w1_mean"] is not None
+    assert set(agg) == set(want)
+    for k, v in want.items():
+        assert agg[k] == pytest.approx(v, rel=1e-9) if isinstance(v, float) else agg[k] == v, k
+    assert "score_summary" in (out / schema.REPORT_FILE).read_text()
 
 
 def test_process_pool_gives_the_same_tables_as_one_process(scene_dir, tmp_path):
@@ -158,6 +199,20 @@ def test_dask_local_cluster_with_two_workers(scene_dir, tmp_path):
     res = run([str(scene_dir)], cfg, tmp_path / "out", scheduler="local:2", write_report=False)
     assert res.exit_code == 0 and len(res.rows) == 3
     assert all(r["status"] == "ok" for r in res.rows)
+
+
+def test_quiet_cli_stays_quiet_on_a_dask_cluster(scene_dir, tmp_path):
+    # importing distributed reset its logger to INFO over the CLI's -q: ~24 lines
+    import subprocess
+    import sys
+    import dask.distributed  # noqa: F401  (in the test extras: must be there)
+    res = subprocess.run([sys.executable, "-m", "photoelastic", "run",
+                          str(_frames(scene_dir)[0]), "-o", str(tmp_path / "out"),
+                          "--config", str(scene_dir / "config.toml"), "--outputs", "disks",
+                          "--scheduler", "local:1", "-q", "--no-report"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert not [ln for ln in res.stderr.splitlines() if ln.startswith("INFO")], res.stderr
 
 
 def test_time_series_keeps_track_ids(scene_dir, tmp_path):
