@@ -44,6 +44,10 @@ STAGES: dict[str, tuple[str, ...]] = {
     "overlay": (),
 }
 
+# dependencies a stage runs without when they were skipped (it is planned after them and
+# uses what they give when they ran): chains without a load are the strong network's chains
+SOFT_DEPS: dict[str, tuple[str, ...]] = {"chains": ("loads",)}
+
 # requested output -> the stage that produces it
 OUTPUT_STAGE = {
     "disks": "detect",
@@ -471,6 +475,13 @@ def _stage_trace(st: FrameState) -> None:
 def _stage_chains(st: FrameState) -> None:
     from . import chains
     c = st.cfg.chains
+    if st.loads is None or not len(st.loads):
+        # no load point (the loads stage was skipped): an overview of the image's chains
+        if c.without_load == "none":
+            raise Skip("no load point, and chains.without_load = 'none'")
+        st.chains = chains.network_chains(st.disks, valid_contacts(st.contacts), k=c.k,
+                                          cone_deg=c.cone_deg, min_grains=c.min_grains)
+        return
     if c.method == "ridge":
         st.chains = chains.ridge_chains(_g2(st), st.loads, disks=st.disks, k=c.k,
                                         disk_scale=2.0 * float(np.median(st.disks[schema.R])),
@@ -591,7 +602,8 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
         blocked: set[str] = set()
         root: dict[str, str] = {}     # a skipped stage's first cause, "stage: why"
         for stage in stages:
-            missing = [d for d in STAGES[stage] if d in blocked]
+            missing = [d for d in STAGES[stage] if d in blocked
+                       and d not in SOFT_DEPS.get(stage, ())]
             if missing:
                 skipped[stage] = f"needs {missing[0]}, which was skipped"
                 root[stage] = root[missing[0]]

@@ -44,3 +44,24 @@ def test_real_frame_runs_every_stage(real_dir, tmp_path, example, frame, count):
     fabric = pd.read_csv(tmp_path / name / schema.FABRIC_FILE)
     assert set(fabric[schema.REGIME]) <= set(schema.REGIMES)
     assert (tmp_path / name / schema.OVERLAY_FILE).is_file()
+
+
+@pytest.mark.real
+def test_pegs_frame_without_loads_shows_the_central_column_chain(real_dir, tmp_path):
+    # The example config has no load point: the chains are the strong network's (load -1).
+    # By eye the brightest fringes of this frame run down its central column
+    # (docs/photo_and_chains.md, "Real frames"): one chain of >= 4 grains there, nearly
+    # vertical (x spread < one small-disk radius, ~50 px; y span > 5 radii).
+    cfg = load_config(EXAMPLES / "pegs-step09.toml")
+    res = run([str(real_dir / "pegs-step09/pegs2-Step09-0001.tif")], cfg, tmp_path,
+              write_report=False)
+    name = res.rows[0]["frame"]
+    chains = pd.read_csv(tmp_path / name / schema.CHAINS_FILE)
+    assert len(chains) and (chains[schema.LOAD] == -1).all()
+    info = json.loads((tmp_path / name / schema.FRAME_FILE).read_text())
+    assert "no load point" in info["skipped"]["loads"]
+    cols = [g for _, g in chains.groupby(schema.CHAIN)
+            if len(g) >= 4 and g[schema.X].max() - g[schema.X].min() < 50
+            and g[schema.Y].max() - g[schema.Y].min() > 250
+            and abs(g[schema.X].mean() - 450) < 150]     # the frame is 900 px wide
+    assert cols

@@ -135,9 +135,28 @@ def test_no_load_point_skips_tracing_and_scoring(scene_dir, tmp_path):
                       .read_text())
     assert info["status"] == "ok"
     assert "no load point" in info["skipped"]["loads"]
-    for stage in ("trace", "chains", "score"):
+    for stage in ("trace", "score"):
         assert "skipped" in info["skipped"][stage]
     assert "fabric" in info["timings"]
+    # without a load the chains are the strong network's (chains.without_load = "network"),
+    # so the overlay of an unloaded-config frame still shows the image's chains
+    from photoelastic.chains import network_chains
+    from photoelastic.pipeline import valid_contacts
+    folder = tmp_path / "out" / _frames(scene_dir)[0].stem
+    assert "chains" in info["timings"] and "chains" not in info["skipped"]
+    got = pd.read_csv(folder / schema.CHAINS_FILE)
+    disks = pd.read_csv(folder / schema.DISKS_FILE)
+    contacts = pd.read_csv(folder / schema.CONTACTS_FILE)
+    want = network_chains(disks, valid_contacts(contacts), k=cfg.chains.k,
+                          cone_deg=cfg.chains.cone_deg, min_grains=cfg.chains.min_grains)
+    assert len(want) and (got[schema.LOAD] == -1).all()
+    assert got[schema.DISK].tolist() == want[schema.DISK].tolist()
+    cfg.chains.without_load = "none"
+    run([str(_frames(scene_dir)[0])], cfg, tmp_path / "none", write_report=False)
+    info = json.loads((tmp_path / "none" / _frames(scene_dir)[0].stem / schema.FRAME_FILE)
+                      .read_text())
+    assert "without_load" in info["skipped"]["chains"]
+    assert schema.CHAINS_FILE not in info["outputs"]
     # the requested score says why there is none (README: "or why the frame was not scored")
     out = tmp_path / "out" / _frames(scene_dir)[0].stem
     score = json.loads((out / schema.SCORE_FILE).read_text())
