@@ -505,3 +505,16 @@ def test_banded_rims_radius_is_the_outer_edge():
     ti, di = match(det, xs, ys, rs)
     assert len(ti) >= 0.95 * len(xs)
     assert abs(np.median(det[schema.R].to_numpy()[di] - rs[ti])) < 1.0
+
+
+@pytest.mark.parametrize("overlap_frac, clash", [(0.20, False), (0.30, True)])
+def test_first_pass_suppression_rule(overlap_frac, clash):
+    # _suppress's documented rule: two circles clash when they overlap by more than
+    # _FIRST_OVERLAP (0.25) x the smaller radius + 1 px; the better (first) one is kept
+    from photoelastic.detect import _FIRST_OVERLAP, _suppress
+    r1, r2 = 30.0, 20.0
+    ov = overlap_frac * r2 + 1.0          # overlap depth, px
+    fit = np.array([[100.0, 100.0, r1, 0.9], [100.0 + r1 + r2 - ov, 100.0, r2, 0.8]])
+    out = _suppress(fit)
+    assert (len(out) == 1) == clash and np.array_equal(out[0], fit[0])
+    assert (overlap_frac > _FIRST_OVERLAP) == clash

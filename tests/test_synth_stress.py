@@ -153,3 +153,26 @@ def test_rendered_centre_intensity(polarity, force, axis):
     # at most 16 rad here) bound the error by ~1e-2 in intensity; 2e-3 of s1 - s2 below
     assert out.fringe_clean[c, c] == pytest.approx(expect, abs=1e-2)
     assert out.s_diff[c, c] == pytest.approx(4 * force / (np.pi * r_m), rel=2e-3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3), st.floats(-1e3, 1e3))
+def test_principal_difference_is_the_eigenvalue_gap(sxx, sxy, syy):
+    # s1 - s2 of the symmetric stress tensor: an identity, to round-off of its largest entry
+    # (+1e-100: squares of stresses below ~1e-154 underflow to 0, far below any physical one)
+    ev = np.linalg.eigvalsh(np.array([[sxx, sxy], [sxy, syy]]))
+    scale = max(abs(sxx), abs(sxy), abs(syy))
+    assert principal_difference(sxx, sxy, syy) == pytest.approx(ev[1] - ev[0],
+                                                                abs=1e-12 * scale + 1e-100)
+
+
+def test_quantise_rounds_each_level_to_itself():
+    # k / top must come back as k (truncation without the half-step maps half of them to k-1)
+    from synthetic_images.render import quantise
+    for bits, top in ((8, 255), (16, 65535)):
+        k = np.arange(top + 1)
+        assert np.array_equal(quantise((k / top).astype(np.float32), bits), k)
+        # and just below a half-level rounds down, just above rounds up
+        lo = quantise(np.float32((k[:-1] + 0.49) / top), bits)
+        hi = quantise(np.float32((k[:-1] + 0.51) / top), bits)
+        assert np.array_equal(lo, k[:-1]) and np.array_equal(hi, k[1:])

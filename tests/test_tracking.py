@@ -83,3 +83,21 @@ def test_series_tracks_through_the_detect_stage(monkeypatch):
         tracks.append(st.disks[schema.TRACK].tolist())
         prior = st.disks
     assert tracks == [[0, 1, 2], [0, 1], [0, 1, 3], [], [4]]
+
+
+def test_reach_is_max_displacement_times_the_previous_radius():
+    # 0.5 r with r = 10 px (prev) is a 5 px reach: 4.9 px links, 5.1 px starts a new track;
+    # the current disk's radius (20 px here) does not widen it
+    prev = _disks(np.array([[0.0, 0.0], [100.0, 0.0]]), track=[4, 9])
+    cur = _disks(np.array([[4.9, 0.0], [105.1, 0.0]]), r=20.0)
+    got = link(prev, cur, max_displacement=0.5)
+    assert got[0] == 4 and got[1] not in (4, 9)
+
+
+def test_links_minimise_the_summed_displacement_not_another_cost():
+    # A=(0.2, 0), B=(-2, 0) -> Q=(0, 0), P=(2.2, 0). A->P, B->Q moves 2 + 2 = 4 px; A->Q,
+    # B->P moves 0.2 + 4.2 = 4.4 px, but wins under any concave cost (sqrt: 2.50 vs 2.83)
+    prev = _disks(np.array([[0.2, 0.0], [-2.0, 0.0]]), track=[0, 1])
+    cur = _disks(np.array([[0.0, 0.0], [2.2, 0.0]]))
+    got = link(prev, cur, max_displacement=0.5)
+    assert got.tolist() == [1, 0]
