@@ -23,6 +23,12 @@ def cal_for(radius, blur=1.0, polarity="dark"):
                      polarity=polarity)
 
 
+@lru_cache(maxsize=None)
+def newton_cal_for(radius, f_sigma=100.0, px_per_m=10000.0):
+    """A calibration in newtons (cached: each radius class renders its sweep once)."""
+    return calibrate(f_sigma=f_sigma, radius_px=radius, px_per_m=px_per_m)
+
+
 def measure(cal, load):
     return _disk_values(load, radius_px=cal.radius_px, stencil=cal.stencil, rim=cal.rim,
                         blur_sigma=cal.blur_sigma, polarity=cal.polarity,
@@ -185,19 +191,42 @@ def test_calibrate_errors():
         cal_for(20.0).force(1.0, method="spline")
 
 
-def test_bidisperse_disk_columns_pick_their_class():
-    small, large = cal_for(20.0), cal_for(28.0)
-    imgs = [render_diametric(0.8, radius_px=r) for r in (20.0, 28.0)]
-    forces = []
-    for img, r in zip(imgs, (20.0, 28.0)):
-        c = (img.shape[0] - 1) / 2
-        import pandas as pd
-        from photoelastic import schema
-        disks = pd.DataFrame({schema.ID: [0], schema.X: [c], schema.Y: [c], schema.R: [r]})
-        out = photo.disk_columns(disks, photo.g2_map(img), calibration=[small, large])
-        forces.append(out[schema.FORCE].iloc[0] * (small if r == 20.0 else large).load_slope)
-    # each disk is converted with its own class: both give back load 0.8 (curve ~1 %)
-    np.testing.assert_allclose(forces, [0.8, 0.8], rtol=0.03)
+def test_bidisperse_disk_columns_pick_their_class_in_newtons():
+    # In G^2 units a class's force is ~ its G^2 whichever class converts it (c a with
+    # c = 1 / load_slope), so only newtons tell the classes apart: the same G^2 is a load
+    # ~1.4x larger on a 28 px disk's curve than on a 20 px one's (c R ~ constant), and
+    # F = a R_m f_sigma scales with R again.
+    import pandas as pd
+    from photoelastic import schema
+
+    fs, ppm = 100.0, 10000.0
+    small, large = newton_cal_for(20.0, fs, ppm), newton_cal_for(28.0, fs, ppm)
+    load = 0.8  # centre order 1.02: inside both classes' linear ranges
+    imgs = [render_diametric(load, radius_px=r) for r in (20.0, 28.0)]
+    h = max(im.shape[0] for im in imgs)
+    frame = np.zeros((h, sum(im.shape[1] for im in imgs)), np.float32)
+    xs, ys, x0 = [], [], 0
+    for im in imgs:  # both disks in one frame, apart (margins of 4 px each)
+        y0 = (h - im.shape[0]) // 2
+        frame[y0:y0 + im.shape[0], x0:x0 + im.shape[1]] = im
+        c = (im.shape[0] - 1) / 2
+        xs.append(x0 + c)
+        ys.append(y0 + c)
+        x0 += im.shape[1]
+    radii = np.array([20.0, 28.0])
+    disks = pd.DataFrame({schema.ID: [0, 1], schema.X: xs, schema.Y: ys, schema.R: radii})
+    want = load * radii / ppm * fs  # F = a R_m f_sigma, N
+    for cals, picked in (([small, large], [0, 1]), ([large, small], [1, 0])):
+        out = photo.disk_columns(disks, photo.g2_map(frame), calibration=cals)
+        # the curve inverse recovers its own class's renders to ~1 %; the other class's
+        # curve gives 2.08x (20 px disk) or 0.495x (28 px disk)
+        np.testing.assert_allclose(out[schema.FORCE], want, rtol=0.03)
+        # the nearest radius on a log scale picks each disk's class, in either list order
+        np.testing.assert_array_equal(photo._pick_calibration(cals, radii)[1], picked)
+    # the boundary is the geometric mean sqrt(20 * 28) = 23.66 px
+    np.testing.assert_array_equal(
+        photo._pick_calibration([small, large], np.array([1.0, 23.5, 23.8, 100.0]))[1],
+        [0, 0, 1, 1])
 
 
 @pytest.mark.parametrize("noise", [0.0, 0.02])
@@ -210,7 +239,7 @@ def test_generator_diametric_disks_recovered(radius, noise):
     from photoelastic import schema
 
     fs, ppm = 100.0, 10000.0
-    cal = calibrate(f_sigma=fs, radius_px=radius, px_per_m=ppm)
+    cal = newton_cal_for(radius, fs, ppm)
     o, g = np.asarray(cal.orders), np.asarray(cal.g2)
     lo = o[np.flatnonzero(g == cal.linear_min_g2)[0]]
     hi = o[np.flatnonzero(g == cal.linear_max_g2)[0]]

@@ -486,3 +486,93 @@ def test_pegs_frame_network_chain_follows_the_central_column(real_dir):
     out = chains.network_chains(disks, contacts)
     # by eye the central column 27-8-18-9 (top to middle) carries the strongest fringes
     assert any({27, 8, 18, 9} <= set(g[schema.DISK]) for _, g in out.groupby(schema.CHAIN))
+
+
+# --------------------------------------------------------------------------------
+# rules the planted lattices cannot tell apart (mutation audit)
+# --------------------------------------------------------------------------------
+
+def _scene(pts, radii, g2, pairs, n_faint=8, force=None):
+    """Disks at ``pts`` (+ ``n_faint`` far faint disks that keep the mean G^2, the strong
+    threshold, below every listed disk) and valid disk-disk contacts ``pairs``."""
+    xy = np.vstack([np.asarray(pts, float),
+                    [(900.0 + 30.0 * k, 900.0) for k in range(n_faint)]])
+    disks = pd.DataFrame({schema.ID: np.arange(len(xy)), schema.X: xy[:, 0], schema.Y: xy[:, 1],
+                          schema.R: list(radii) + [R] * n_faint,
+                          schema.G2: list(g2) + [0.01] * n_faint})
+    if force is not None:
+        disks[schema.FORCE] = list(force) + [np.nan] * n_faint
+    contacts = pd.DataFrame({schema.I: [p[0] for p in pairs], schema.J: [p[1] for p in pairs],
+                             schema.X: 0.0, schema.Y: 0.0, schema.KIND: schema.KIND_DISK,
+                             schema.VALID: True})
+    return disks, contacts
+
+
+def test_branches_of_one_load_do_not_share_grains():
+    # load disk 0 pushes down (+y); first links A = 1 (left, "+") and B = 2 (right, "-");
+    # both turn by 2 atan(0.3) = 33 deg (< 45) into the column C = 3, 4, 5 below the load
+    # disk, the brightest grains. "+" grows first and takes the column; "-" must then take
+    # its own, fainter way on (B2 = 6, straight on from B), not the column again
+    h = 2 * R
+    pts = [(0, 0), (-0.3 * h, h), (0.3 * h, h), (0, 2 * h), (0, 3 * h), (0, 4 * h),
+           (0.6 * h, 2 * h)]
+    g2 = [1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 0.8]
+    disks, contacts = _scene(pts, [R] * 7, g2,
+                             [(0, 1), (0, 2), (1, 3), (2, 3), (3, 4), (4, 5), (2, 6)])
+    loads = pd.DataFrame({schema.LOAD: [0], schema.X: [0.0], schema.Y: [-R], schema.FX: [0.0],
+                          schema.FY: [1.0], schema.DISK: [0]})
+    out = chains.observed_chains(disks, contacts, loads)
+    got = {b: _path(g) for b, g in out.groupby(schema.BRANCH)}
+    assert got == {"+": [0, 1, 3, 4, 5], "-": [0, 2, 6]}
+    assert not set(got["+"][1:]) & set(got["-"][1:])
+
+
+def test_min_ratio_floor_is_the_median_not_the_minimum():
+    # a chain fading gradually: 1, 1, 1, 0.5, then 0.3 on. With min_ratio 0.4 the floor is
+    # 0.4 x median(1, 1, 1, 0.5) = 0.4, so the 0.3 grains are refused; a floor on the
+    # chain's weakest grain (0.4 x 0.5 = 0.2) would let the chain fade on through them
+    disks, contacts, loads, ld, left, right = planted(length=8, noise=0.0)
+    g = disks[schema.G2].to_numpy().copy()
+    g[left[3]] = 0.5
+    g[left[4:]] = 0.3            # strong still: the mean G^2 of the frame is ~0.1
+    disks[schema.G2] = g
+    assert chains.strong_network(g)[left].all()
+    out = chains.observed_chains(disks, contacts, loads, min_ratio=0.4)
+    assert _path(out.loc[out[schema.BRANCH] == "+"]) == [ld, *left[:4]]
+    assert _path(out.loc[out[schema.BRANCH] == "-"]) == [ld, *right]
+
+
+@pytest.mark.parametrize("r_b,want", [(R, 2), (1.4 * R, 3)])
+def test_force_proxy_of_a_disk_without_force_is_in_the_force_units(r_b, want):
+    # forces in N (1e-3 x G^2 r^2 on every disk that has one), disk 3 (the 40 deg turn)
+    # without: its proxy G^2 r^2 is put in N with the median force / proxy ratio (1e-3).
+    # r_b = R: 0.6 x 100 px^2 x 1e-3 = 0.06 N < disk 2's 0.1 N: straight on; unscaled, its
+    # 60 px^2 would beat any force in N. r_b = 1.4 R: 0.6 x 196 x 1e-3 = 0.118 N > 0.1 N
+    disks, contacts, loads = _fork(1.0, 0.6, r_b=r_b)
+    g, r = disks[schema.G2].to_numpy(), disks[schema.R].to_numpy()
+    force = 1e-3 * g * r * r
+    force[3] = np.nan
+    disks[schema.FORCE] = force
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, strength="force")
+    assert _path(out)[:3] == [0, 1, want]
+
+
+def test_load_disk_is_the_nearest_surface_not_the_nearest_centre():
+    # bidisperse: the load point is on the top rim of a large disk L (r = 2R, id 0); a
+    # small disk S (r = R/2, id 1) beside it has its centre nearer the point (12.6 px
+    # against 20 px) but its surface farther (7.6 px against 0). The load acts on L
+    big, small = 2 * R, R / 2
+    a = np.radians(30.0)
+    s = (big + small) * np.array([np.sin(a), -np.cos(a)])
+    v = np.array([-np.sin(a), np.cos(a)])   # 30 deg left of down
+    w = np.array([np.sin(a), np.cos(a)])    # 30 deg right of down
+    pts = [(0, 0), s, (big + R) * v, (big + 3 * R) * v, (big + R) * w, (big + 3 * R) * w]
+    disks, contacts = _scene(pts, [big, small, R, R, R, R], [1.0] * 6,
+                             [(0, 1), (0, 2), (2, 3), (0, 4), (4, 5)])
+    p = np.array([0.0, -big])
+    assert np.hypot(*(s - p)) < big and np.hypot(*(s - p)) - small > 0
+    loads = pd.DataFrame({schema.LOAD: [0], schema.X: [p[0]], schema.Y: [p[1]],
+                          schema.FX: [0.0], schema.FY: [1.0], schema.DISK: [-1]})
+    out = chains.observed_chains(disks, contacts, loads)
+    got = {b: _path(g) for b, g in out.groupby(schema.BRANCH)}
+    assert got == {"+": [0, 2, 3], "-": [0, 4, 5]}

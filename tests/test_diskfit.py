@@ -308,3 +308,127 @@ def test_centre_error_matches_its_standard_error(packing):
         se.append(pf.se[use])
     ratio = np.sqrt(np.mean(np.concatenate(err) ** 2)) / np.sqrt(np.mean(np.concatenate(se) ** 2))
     assert 0.8 < ratio < 1.25, ratio
+
+
+# --------------------------------------------------------------------------------
+# the acceptance rules of fit_circles
+# --------------------------------------------------------------------------------
+
+_ONE = (40.3, 37.8, 21.6)  # the single disk of the tests above, in an (80, 84) frame
+
+
+def test_a_start_beyond_max_move_is_not_used():
+    # The fit does reach the disk from 2 px off (two steps land within ~0.01 px), but a
+    # move of more than _MAX_MOVE = 1.5 px from the start means the start was not the ray
+    # fit's ~1 px guess at this rim: the row keeps the start. 1.2 px is within reach.
+    x, y, r = _ONE
+    img = render([x], [y], [r], (80, 84), noise=0.0)
+    for off in ([2.0, 0.0, 0.0], [0.0, -2.1, 0.0], [1.4, 1.4, 0.0]):
+        start = np.array([[x, y, r]]) + off
+        pf = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01)
+        assert not pf.ok[0], off
+        assert np.array_equal(pf.circles, start) and np.isnan(pf.se[0])
+    pf = diskfit.fit_circles(img, np.array([[x + 1.2, y, r]]), width=WIDTH, sigma_n=0.01)
+    # noise-free: the centre within the renderer's round-off of the model (~0.01 px)
+    assert pf.ok[0] and math.hypot(pf.circles[0, 0] - x, pf.circles[0, 1] - y) < 0.02
+
+
+def test_a_radius_start_beyond_max_move_is_not_used():
+    # Six steps from a radius 2 px too large settle on the disk (centre and radius within
+    # ~0.01 px), but the radius moved by more than _MAX_MOVE: not used, the start kept
+    x, y, r = _ONE
+    img = render([x], [y], [r], (80, 84), noise=0.0)
+    start = np.array([[x, y, r + 2.0]])
+    pf = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=6)
+    assert not pf.ok[0] and np.array_equal(pf.circles, start)
+    # 1 px too large is within reach
+    pf = diskfit.fit_circles(img, np.array([[x, y, r + 1.0]]), width=WIDTH, sigma_n=0.01,
+                             iters=6)
+    assert pf.ok[0] and abs(pf.circles[0, 2] + WIDTH ** 2 / (2 * pf.circles[0, 2]) - r) < 0.03
+
+
+def test_an_unsettled_fit_is_not_used():
+    # Noise free, two Gauss-Newton steps from a radius 0.7 px too large: the second step
+    # measures 0.16 px (from 1.0 px: 0.39 px; one step from a centre 1.2 px off: 1.13 px),
+    # above _SETTLED = 0.1 px and above twice the centre's standard error (~0.03 px here):
+    # the circle is still walking, so it is not used; four steps settle. From 0.5 px the
+    # second step is 0.074 px: settled in the default two.
+    x, y, r = _ONE
+    img = render([x], [y], [r], (80, 84), noise=0.0)
+    for start, iters in (([x, y, r + 0.7], 2), ([x, y, r + 1.0], 2), ([x + 1.2, y, r], 1)):
+        start = np.array([start])
+        pf = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=iters)
+        assert not pf.ok[0] and np.array_equal(pf.circles, start), (start, iters)
+        pf = diskfit.fit_circles(img, start, width=WIDTH, sigma_n=0.01, iters=4)
+        assert pf.ok[0] and math.hypot(pf.circles[0, 0] - x, pf.circles[0, 1] - y) < 0.02
+    pf = diskfit.fit_circles(img, np.array([[x, y, r + 0.5]]), width=WIDTH, sigma_n=0.01)
+    assert pf.ok[0] and math.hypot(pf.circles[0, 0] - x, pf.circles[0, 1] - y) < 0.02
+
+
+def _band_contrast_se(x, y, r, shape, sigma):
+    """Standard error of C in the linear fit I = a + C Phi((R - rho) / w) over the band,
+    noise sigma: the 5-unknown fit's is a little larger (the geometry shares the data)."""
+    half = diskfit._BAND * WIDTH + 0.5
+    yy, xx = np.mgrid[:shape[0], :shape[1]]
+    rho = np.hypot(xx - x, yy - y)
+    u = ndtr((r - rho[np.abs(rho - r) <= half]) / WIDTH)
+    return sigma / math.sqrt(((u - u.mean()) ** 2).sum())
+
+
+def test_a_contrast_of_a_few_standard_errors_is_not_used():
+    # A faint disk whose contrast is 3 standard errors (~980 band pixels, noise 0.1:
+    # SE(C) ~ 0.0078, C = 0.023) is below _MIN_SNR = 5 on every draw; at 10 standard
+    # errors every draw is used. Eight draws each (the fitted contrast scatters by ~1 SE).
+    x, y, r = _ONE
+    sig = 0.1
+    se = _band_contrast_se(x, y, r, (80, 84), sig)
+    for snr, want in ((3.0, False), (10.0, True)):
+        for seed in range(8):
+            img = render([x], [y], [r], (80, 84), fg=0.05 + snr * se, bg=0.05, noise=sig,
+                         rng=seed)
+            pf = diskfit.fit_circles(img, np.array([[x, y, r]]), width=WIDTH, sigma_n=sig)
+            assert pf.ok[0] == want, (snr, seed, pf.contrast[0] / se)
+
+
+def test_a_disk_with_fewer_than_20_band_pixels_is_not_used():
+    # A frame whose pixels are NaN but on a grid (a sparse valid mask): every 7th pixel
+    # leaves 19 of the rim band's ~980 pixels, every 6th 25. Noise free, both fits would
+    # land within ~0.05 px, but a fit on fewer than 20 pixels is not used.
+    x, y, r = _ONE
+    img = render([x], [y], [r], (80, 84), noise=0.0)
+    yy, xx = np.mgrid[:80, :84]
+    half = diskfit._BAND * WIDTH + 0.5
+    band = np.abs(np.hypot(xx - x, yy - y) - r) <= half
+    start = np.array([[x, y, r]])
+    for step, want in ((7, False), (6, True)):
+        keep = (yy % step == 0) & (xx % step == 0)
+        assert (np.count_nonzero(band & keep) >= 20) == want
+        pf = diskfit.fit_circles(np.where(keep, img, np.nan), start, width=WIDTH,
+                                 sigma_n=0.01)
+        assert pf.ok[0] == want, step
+        if not want:
+            assert np.array_equal(pf.circles, start)
+
+
+def test_robust_weights_keep_gaussian_noise_and_drop_a_blob():
+    # Tukey's biweight at c = 4.685 sigma keeps a weight >= 0.5 for |res| <=
+    # c sqrt(1 - 1/sqrt(2)) = 2.535 sigma: 98.88 % of Gaussian residuals. Over 8 draws of
+    # ~980 band pixels the fraction is known to ~0.0015 (measured 0.9913; the scale, the
+    # residuals' spread at the start, includes the renderer's small mismatch).
+    x, y, r = _ONE
+    sig = 0.05
+    want = 2 * ndtr(4.685 * math.sqrt(1 - 1 / math.sqrt(2))) - 1   # 0.98877
+    frac = [diskfit.fit_circles(render([x], [y], [r], (80, 84), noise=sig, rng=seed),
+                                np.array([[x, y, r]]), width=WIDTH, sigma_n=sig).inliers[0]
+            for seed in range(8)]
+    assert np.mean(frac) == pytest.approx(want, abs=0.006)
+    # a dust blob (19 px at +0.6 = 12 sigma) on the rim's outer side: weight 0, so the
+    # circle stays where it is without the blob (measured 0.001 px; unweighted least
+    # squares pulls it 0.17 px towards the blob)
+    img = render([x], [y], [r], (80, 84), noise=sig, rng=0)
+    yy, xx = np.mgrid[:80, :84]
+    dusty = img + np.where(np.hypot(xx - (x + r + 1.5), yy - y) <= 2.5, 0.6, 0.0)
+    a, b = (diskfit.fit_circles(im, np.array([[x, y, r]]), width=WIDTH, sigma_n=sig, iters=4)
+            for im in (img, dusty.astype(np.float32)))
+    assert a.ok[0] and b.ok[0]
+    assert np.abs(b.circles - a.circles).max() < 0.02

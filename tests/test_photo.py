@@ -407,3 +407,85 @@ def test_fringe_amplitude_is_the_interior_percentile_spread():
     lo, hi = np.percentile(v[np.isfinite(v)], [0.5, 99.5])
     # intensities in [0, 1]: float32 round-off of the interpolation only
     assert photo.fringe_amplitude(img, disks) == pytest.approx(hi - lo, abs=1e-6)
+
+
+# --------------------------------------------------------------------------------
+# i0 scaling, equal-share fallback, wavenumber signal threshold
+# --------------------------------------------------------------------------------
+
+def _side_by_side(imgs):
+    """Rendered single-disk frames placed left to right, vertically centred, on a black
+    canvas; returns the canvas and the disk centres (px)."""
+    h = max(im.shape[0] for im in imgs)
+    canvas = np.zeros((h, sum(im.shape[1] for im in imgs)), np.float32)
+    centres, x0 = [], 0
+    for im in imgs:
+        y0 = (h - im.shape[0]) // 2
+        canvas[y0:y0 + im.shape[0], x0:x0 + im.shape[1]] = im
+        c = (im.shape[0] - 1) / 2
+        centres.append((x0 + c, y0 + c))
+        x0 += im.shape[1]
+    return canvas, centres
+
+
+def test_disk_columns_divides_g2_by_i0_squared():
+    from photoelastic.calibration import calibrate, render_diametric
+
+    r = 20.0
+    cal = calibrate(f_sigma=None, radius_px=r, px_per_m=None)
+    # centre orders 0.76 (inside the linear range 0.17 .. 1.32 of R = 20 px) and 1.6
+    # (past its end, below the plateau at 1.86): one plain and one saturated disk
+    full, cen = _side_by_side([render_diametric(a, radius_px=r) for a in (0.6, 1.26)])
+    disks = pd.DataFrame({schema.ID: [0, 1], schema.X: [c[0] for c in cen],
+                          schema.Y: [c[1] for c in cen], schema.R: [r, r]})
+    dim = full * np.float32(0.5)  # a polariscope of half the intensity: I = 0.5 sin^2(...)
+    a = photo.disk_columns(disks, photo.g2_map(full), calibration=cal, fringe=full)
+    b = photo.disk_columns(disks, photo.g2_map(dim), calibration=cal, fringe=dim, i0=0.5)
+    # halving is exact in binary floating point, so the measured G^2 is exactly a quarter
+    # and G^2 / i0^2 gives back the full-amplitude value: identical forces (round-off)
+    np.testing.assert_array_equal(b[schema.G2], 0.25 * a[schema.G2])
+    np.testing.assert_allclose(b[schema.FORCE], a[schema.FORCE], rtol=1e-12)
+    assert a[schema.FORCE].iloc[0] == pytest.approx(0.6 / cal.load_slope, rel=0.02)
+    np.testing.assert_array_equal(b[schema.SATURATED], [False, True])
+    np.testing.assert_array_equal(a[schema.SATURATED], [False, True])
+
+
+def test_contact_columns_equal_shares_when_all_probes_read_zero():
+    # a flat (clipped or unloaded) frame: every probe reads G^2 = 0, so no weight says how
+    # a disk's load F splits, and each of its n contacts gets the equal share 2 F / n
+    disks = pd.DataFrame({schema.ID: [0, 1], schema.X: [40.0, 80.0], schema.Y: [40.0, 40.0],
+                          schema.R: [20.0, 20.0], schema.FORCE: [3.0, 4.0]})
+    contacts = pd.DataFrame({schema.I: [0, 0, 0], schema.J: [1, -1, -1],
+                             schema.X: [60.0, 40.0, 20.0], schema.Y: [40.0, 60.0, 40.0],
+                             schema.KIND: [schema.KIND_DISK, schema.KIND_WALL,
+                                           schema.KIND_WALL]})
+    out = photo.contact_columns(contacts, disks, np.zeros((80, 130), np.float32))
+    np.testing.assert_array_equal(out[schema.G2], [0.0, 0.0, 0.0])
+    # disk 0: three contacts, 2 * 3 / 3 = 2 each; disk 1: one contact, 2 * 4 = 8; the
+    # disk-disk contact is the mean of its two disks' shares, (2 + 8) / 2 = 5 (exact)
+    np.testing.assert_allclose(out[schema.FORCE], [5.0, 2.0, 2.0], rtol=1e-12)
+
+
+def test_disk_wavenumber_is_nan_below_four_noise_variances():
+    # the rule: var(I) minus the noise variance s^2 must exceed 4 s^2, else NaN. A weak
+    # fringe of amplitude A (var A^2 / 8) under noise s: A = 0.09 at s = 0.02 leaves
+    # ~2.5 s^2 of signal variance (no wavenumber), A = 0.16 leaves ~8 s^2 (a wavenumber)
+    s = 0.02
+    rng = np.random.default_rng(7)
+    yy, xx = np.mgrid[:100, :200].astype(np.float64)
+    fringe = np.sin(np.pi * xx / 14.0) ** 2
+    amp = np.where(xx < 100, 0.09, 0.16)
+    img = (0.3 + amp * fringe + rng.normal(0, s, xx.shape)).astype(np.float32)
+    disks = np.array([[50.0, 50.0, 40.0], [150.0, 50.0, 40.0]])
+    sn = photo.noise_sigma(img)
+    m1 = photo.disk_g2(img, disks)
+    m2 = photo.disk_g2(img.astype(np.float64) ** 2, disks)
+    var = (m2 - m1 * m1 - sn * sn) / (sn * sn)
+    # ~4000 pixels per disk: the variance is known to ~3 %, so the two disks sit clearly
+    # inside (1, 4) and above 4 noise variances
+    assert 1.5 < var[0] < 3.5 and var[1] > 6.0, var
+    k = photo.disk_wavenumber(img, disks, noise=None)
+    assert np.isnan(k[0])
+    # sin^2(pi x / 14): k = sqrt(2) pi / 14 = 0.317 px^-1; central differences read ~3 %
+    # low at this period and the noise residue adds a few %
+    assert k[1] == pytest.approx(np.sqrt(2) * np.pi / 14.0, rel=0.1)

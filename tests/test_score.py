@@ -665,3 +665,184 @@ def test_single_point_rays_predict_nothing(scene):
     score = score_frame(half, chains, disks, contacts, loads, n_walks=2)
     assert score["scored"] and score["empty_rays"] == [[0, "-"]] and score["n_rays"] == 1
     assert score["f1"]["1"] == pytest.approx(0.5, abs=0.01)
+
+
+# --------------------------------------------------------------------------------
+# rules the planted scenes cannot tell apart (mutation audit)
+# --------------------------------------------------------------------------------
+
+def _edges(contacts):
+    ij = contacts[[S.I, S.J]].to_numpy()
+    return set(map(tuple, ij)) | set(map(tuple, ij[:, ::-1]))
+
+
+def test_null_walk_never_steps_behind_the_load_line():
+    # a load mid-packing pushing along +x on the left rim of grain 12 of row 7: the load
+    # line x = 240 px passes exactly through the centres of the grain's up-left and
+    # down-left neighbours (x = 12 d, rows 6 and 8) and half the packing lies behind it.
+    # Every step after the load grain must go to a centre strictly ahead: x > 240
+    disks, contacts = lattice()
+    g = 7 * 24 + 12
+    c = disks.loc[g, [S.X, S.Y]].to_numpy(float)
+    p = c - [D / 2, 0.0]
+    assert p[0] == 240.0
+    on_line = disks.index[disks[S.X] == p[0]]
+    assert len(set(on_line) & set(contacts.loc[contacts[S.I] == g, S.J]) |
+               set(on_line) & set(contacts.loc[contacts[S.J] == g, S.I])) == 2
+    loads = pd.DataFrame({S.LOAD: [0], S.X: [p[0]], S.Y: [p[1]], S.FX: [3.0], S.FY: [0.0],
+                          S.DISK: [g]})
+    walks = null_curves("random_walk", loads, disks, contacts, diameter=D, length=D, rng=5,
+                        n_walks=20, n_grains=12)
+    x = disks.set_index(S.ID)[S.X]
+    for w in walks:
+        for _, br in w.groupby(S.BRANCH):
+            grains = br.sort_values(S.STEP)[S.DISK].to_numpy()[1:]
+            assert grains[0] == g and len(grains) == 12   # room enough ahead for 12
+            assert (x.loc[grains[1:]].to_numpy() > p[0]).all()
+
+
+def test_null_walk_never_uses_an_invalid_contact():
+    # every horizontal contact (same lattice row) rejected: the walks must go along the
+    # +-60 deg lattice lines only, through the valid contacts
+    disks, contacts = lattice()
+    y = disks[S.Y].to_numpy()
+    flat = np.isclose(y[contacts[S.I]], y[contacts[S.J]], rtol=0.0, atol=1e-9)
+    contacts = contacts.assign(**{S.VALID: ~flat})
+    assert flat.sum() > 300
+    _, _, _, _, loads = planted_scene()
+    walks = null_curves("random_walk", loads, disks, contacts, diameter=D, length=D, rng=1,
+                        n_walks=20, n_grains=10)
+    valid = _edges(contacts[contacts[S.VALID]])
+    for w in walks:
+        for _, br in w.groupby(S.BRANCH):
+            grains = br.sort_values(S.STEP)[S.DISK].to_numpy()[1:]
+            assert len(grains) == 10
+            assert all((a, b) in valid for a, b in zip(grains[:-1], grains[1:]))
+
+
+def test_pair_jaccard_counts_only_the_ray_cut_to_the_chain_reach():
+    # a correct ray along the top row, 20 d long, past a chain of the row's first 5 grains:
+    # cut at the chain's reach (4.5 d from the load point) + 0.5 d, the ray's grains are
+    # exactly the chain's (Jaccard 1); the whole ray crosses 20 grains (it would be 1/4).
+    # Points every 7 px never land on a contact (multiples of 20 px from the load point),
+    # where the grain label would be a tie
+    disks, _ = lattice()
+    row = disks.index[disks[S.Y] == D / 2][:5].to_numpy()
+    p = np.array([-D / 2, D / 2])
+    pts = ray(p, 90.0, 20 * D, 7.0)
+    cv = curves_df({(0, "+"): pts}, disks)
+    assert len(set(cv[S.DISK]) - {-1}) == 20
+    ch = chains_df({0: (0, disks.loc[row, [S.X, S.Y]].to_numpy(float), row)})
+    res = compare(cv, ch, diameter=D)
+    (pair,) = res["pairs"]
+    assert pair["length_pred_scored_d"] == pytest.approx(5.0, abs=1e-12)
+    assert pair["f1"]["0.5"] == pytest.approx(1.0, abs=1e-12)
+    assert pair["jaccard"] == 1.0
+
+
+def test_straight_and_fixed_null_rays_are_as_long_as_the_longest_ray_of_their_load(
+        monkeypatch):
+    # docs/scoring.md: "the straight and fixed rays are as long as the longest predicted ray
+    # of the same load". Load 0: rays of 12 d and 7 d; load 1 (a second load on the top
+    # row): one ray of 5 d
+    import photoelastic.score as score_mod
+
+    curves, chains, disks, contacts, loads = planted_scene()
+    p0 = loads[[S.X, S.Y]].to_numpy(float)[0]
+    p1 = p0 + [-8 * D, 0.0]
+    cv = curves_df({(0, "+"): ray(p0, 55.0, 12 * D, D / 2), (0, "-"): ray(p0, -55.0, 7 * D, D / 2),
+                    (1, "+"): ray(p1, 30.0, 5 * D, D / 2)}, disks)
+    two = pd.concat([loads, loads.assign(**{S.LOAD: 1, S.X: p1[0], S.DISK: -1})],
+                    ignore_index=True)
+    got = {}
+
+    def spy(kind, *a, **k):
+        out = null_curves(kind, *a, **k)
+        got[kind] = out
+        return out
+
+    monkeypatch.setattr(score_mod, "null_curves", spy)
+    score = score_frame(cv, chains, disks, contacts, two, n_walks=2)
+    assert score["scored"]
+    want = {0: 12 * D, 1: 5 * D}
+    for kind, n_rays in (("straight", 2), ("fixed30", 4)):
+        (null,) = got[kind]
+        rays = list(null.groupby([S.LOAD, S.BRANCH]))
+        assert len(rays) == n_rays
+        for (load, _), r in rays:
+            xy = r.sort_values(S.STEP)[[S.X, S.Y]].to_numpy()
+            assert polyline_length(xy) == pytest.approx(want[load], abs=1e-9)  # round-off, px
+
+
+def test_pooled_skill_against_the_best_null_takes_the_null_of_highest_mean_f1():
+    from photoelastic.score import aggregate_rows
+
+    # two frames of an imperfect prediction (F1 0.6, 0.4: mean 0.5); the nulls' mean F1:
+    # straight 0.15, fixed30 0.3, random walk 0.2. The best null is fixed30: skill
+    # (0.5 - 0.3) / (1 - 0.3) = 2/7 (against the worst, straight, it would be 0.41)
+    rows = [{"scored": True, "f1_w1": f, "straight_f1_w1": s, "fixed30_f1_w1": x,
+             "random_walk_f1_w1": r, "skill_straight_w1": skill(f, s),
+             "skill_fixed30_w1": skill(f, x), "skill_random_walk_w1": skill(f, r),
+             "skill_best_null_w1": skill(f, max(s, x, r))}
+            for f, s, x, r in ((0.6, 0.1, 0.4, 0.3), (0.4, 0.2, 0.2, 0.1))]
+    agg = aggregate_rows(rows)
+    means = {k: np.mean([r[f"{k}_f1_w1"] for r in rows]) for k in ("straight", "fixed30",
+                                                                    "random_walk")}
+    best = max(means.values())
+    assert best == means["fixed30"] and len(set(means.values())) == 3
+    assert agg["skill_pooled_best_null_w1"] == pytest.approx((0.5 - best) / (1 - best),
+                                                             abs=1e-12)
+    assert agg["skill_pooled_best_null_w1"] == pytest.approx(2 / 7, abs=1e-12)
+    assert agg["skill_pooled_straight_w1"] == pytest.approx((0.5 - 0.15) / 0.85, abs=1e-12)
+
+
+def test_pooled_skill_against_the_best_null_on_scored_frames():
+    # the same through score_frame and aggregate, on frames with 0 < F1 < 1
+    scores = [score_frame(*planted_scene(55.0, ct), n_walks=4) for ct in (45.0, 65.0)]
+    agg = aggregate(scores)
+    for w in ("0.5", "1"):
+        f1 = np.mean([s["f1"][w] for s in scores])
+        assert 0.0 < f1 < 1.0
+        pooled = {k: np.mean([s["nulls"][k]["f1"][w] for s in scores]) for k in scores[0]["nulls"]}
+        assert max(pooled.values()) > min(pooled.values()) + 0.05
+        assert agg[f"skill_pooled_best_null_w{w}"] == pytest.approx(
+            skill(f1, max(pooled.values())), abs=1e-12)
+
+
+def test_null_f1_std_is_the_spread_over_the_walks(scene, monkeypatch):
+    import photoelastic.score as score_mod
+
+    got = {}
+
+    def spy(kind, *a, **k):
+        out = null_curves(kind, *a, **k)
+        got[kind] = out
+        return out
+
+    monkeypatch.setattr(score_mod, "null_curves", spy)
+    score = score_frame(*scene, n_walks=8)
+    chains, loads = scene[1], scene[4]
+    lp = {int(r[S.LOAD]): (r[S.X], r[S.Y]) for _, r in loads.iterrows()}
+    for kind in ("straight", "fixed30", "random_walk"):
+        f1 = [compare(c, chains, diameter=D, load_points=lp)["f1"] for c in got[kind]]
+        for w in ("0.5", "1"):
+            vals = [f[w] for f in f1]
+            assert score["nulls"][kind]["f1"][w] == pytest.approx(np.mean(vals), abs=1e-12)
+            assert score["nulls"][kind]["f1_std"][w] == pytest.approx(np.std(vals), abs=1e-12)
+    assert score["nulls"]["straight"]["f1_std"] == {"0.5": 0.0, "1": 0.0}  # one sample
+    assert score["nulls"]["random_walk"]["f1_std"]["1"] > 0.01            # walks differ
+
+
+def test_pairing_of_equal_f1_is_decided_by_direction():
+    # chains far from both rays (no load column: not prefixed with the load point), so
+    # every pair has F1 = 0; the direction breaks the tie: the +40 deg ray takes the
+    # +40 deg chain (id 1), though the ids' order would pair it with chain 0
+    p = np.array([100.0, 0.0])
+    cv = curves_df({(0, "+"): ray(p, 40.0, 10 * D, D / 4), (0, "-"): ray(p, -40.0, 10 * D, D / 4)})
+    far = p + [0.0, 40 * D]
+    ch = chains_df({0: (0, ray(far + [-30 * D, 0.0], -40.0, 8 * D, D), None),
+                    1: (0, ray(far + [30 * D, 0.0], 40.0, 8 * D, D), None)}, with_load=False)
+    res = compare(cv, ch, diameter=D)
+    assert res["f1"] == {"0.5": 0.0, "1": 0.0}
+    assert {p["branch"]: p["chain"] for p in res["pairs"]} == {"+": 1, "-": 0}
+    assert res["direction_error_deg"] == pytest.approx(0.0, abs=1e-9)
