@@ -574,3 +574,221 @@ def test_field_mode_reports_the_coherence_along_each_ray(jammed150, caplog):
     assert any("coherence" in r.getMessage() for r in caplog.records)
     grain = trace(pk.disks, pk.contacts, fab, loads, walls=pk.walls)
     assert "coherence_plus" not in grain.attrs["loads"][0]     # exact per-grain P: no field
+
+
+# --- pinned tracer rules and constants -------------------------------------------------
+def _first_entry(p0, u, xy, r, rows):
+    """Smallest t >= 0 at which the line p0 + t u enters one of the disks ``rows``, and
+    that disk (a chord of positive length: tangent lines do not enter)."""
+    w = p0 - xy[rows]
+    b = w @ u
+    disc = b * b - (np.einsum("ij,ij->i", w, w) - r[rows] ** 2)
+    t_in = np.where(disc > 0, -b - np.sqrt(np.clip(disc, 0, None)), np.inf)
+    t_in = np.where(t_in >= 0, t_in, np.inf)
+    k = int(np.argmin(t_in))
+    return float(t_in[k]), int(rows[k])
+
+
+def test_ray_stops_on_entering_the_rim_after_the_interior():
+    # module docstring: a boundary grain is crossed straight while the ray has not yet
+    # entered an interior grain, and is a stop afterwards. The 24 x 24 square packing with
+    # a 'boundary' rim: the load (230, -10) enters a top-rim grain first (crossed), the
+    # rays then run straight at 30 deg from the vertical through interior grains and stop
+    # at the first rim grain they enter, whose entry point is the last row.
+    disks, con = square_packing(24)
+    fab = uniform_fabric(disks)
+    loads = resolve_loads([{"x": 230.0, "y": -10.0, "along": "inward"}], disks, con)
+    cur = trace(disks, con, fab, loads)
+    info = cur.attrs["loads"][0]
+    xy, r = disks[[S.X, S.Y]].to_numpy(), disks[S.R].to_numpy()
+    rim = np.flatnonzero((fab[S.REGIME] == S.BOUNDARY).to_numpy())
+    interior = np.flatnonzero((fab[S.REGIME] == S.HYPERBOLIC).to_numpy())
+    p0 = np.array([230.0, -10.0])
+    for b, name in ((S.BRANCH_PLUS, "plus"), (S.BRANCH_MINUS, "minus")):
+        c = cur[cur[S.BRANCH] == b].sort_values(S.STEP)
+        assert info[f"stop_{name}"] == "boundary"
+        pts = c[[S.X, S.Y]].to_numpy()
+        u = (pts[-1] - p0) / np.hypot(*(pts[-1] - p0))
+        # independent geometry: the first interior grain on the line, then the first rim
+        # grain entered beyond it (touching disks: every cell is the whole disk)
+        t_int, _ = _first_entry(p0, u, xy, r, interior)
+        beyond = rim[np.array([_first_entry(p0, u, xy, r, np.array([k]))[0] > t_int
+                               for k in rim])]
+        t_rim, g_rim = _first_entry(p0, u, xy, r, beyond)
+        last = c.iloc[-1]
+        assert int(last[S.DISK]) == int(disks[S.ID][g_rim])
+        assert last[FLAG] == "boundary" and last[S.REGIME] == S.BOUNDARY
+        # the entry point on the rim grain's circle, at round-off of 1e2 px coordinates
+        assert np.allclose(pts[-1], p0 + t_rim * u, rtol=0, atol=1e-9)
+        assert np.hypot(*(pts[-1] - xy[g_rim])) == pytest.approx(r[g_rim], abs=1e-9)
+        # the only other boundary row is the top-rim grain crossed before the interior
+        bd = c[c[FLAG] == "boundary"]
+        assert len(bd) == 2 and bd[S.Y].iloc[0] < 0.0
+
+
+def test_cycle_among_five_overlapping_grains_stops_as_cycle():
+    # A ray turns by less than 90 deg at each bend (branch continuity), so a closed orbit
+    # needs at least five bends: five disks of r = 12 px on a regular pentagon of side 20
+    # (neighbours overlap by 4 px, others are apart). Grain k+1 has one characteristic
+    # along q_k -> q_{k+1} (q_k: midpoint of centres k, k+1, on their radical line) and
+    # the other at 90 deg to the incoming direction (less aligned with it than the 72 deg
+    # turn), so the ray from inside grain 1 runs round the pentagon q_1 q_2 q_3 q_4 q_0 and
+    # re-enters grain 2 at q_1 in the same direction: stop "cycle", not max_steps.
+    n, s, rr = 5, 20.0, 12.0
+    R = s / (2 * np.sin(np.pi / n))
+    ang = 2 * np.pi * np.arange(n) / n
+    c = np.column_stack([200 + R * np.cos(ang), 200 + R * np.sin(ang)])
+    q = 0.5 * (c + np.roll(c, -1, axis=0))            # q[k] between grains k and k+1
+    dirs = np.roll(q, -1, axis=0) - q                 # dirs[k] = q[k+1] - q[k], in grain k+1
+    dirs /= np.hypot(*dirs.T)[:, None]
+    P = np.empty((n, 3))
+    for k in range(n):
+        g = (k + 1) % n
+        t1 = dirs[k]                                  # outgoing direction in grain g
+        t0 = dirs[k - 1]                              # incoming direction
+        t2 = np.array([-t0[1], t0[0]])                # other characteristic: normal to it
+        a, b = np.array([-t1[1], t1[0]]), np.array([-t2[1], t2[0]])
+        Q = 0.5 * (np.outer(a, b) + np.outer(b, a))   # t^T Q t = (t.a)(t.b) = 0 on t1, t2
+        P[g] = (Q[1, 1], -Q[0, 1], Q[0, 0])           # P = adj(Q), so adj(P) = Q
+    tp, tm, hyp = directions(*P.T)
+    assert hyp.all()
+    pair_i = np.arange(n)
+    pair_j = (pair_i + 1) % n
+    cp = contact_points(c[pair_i], np.full(n, rr), c[pair_j], np.full(n, rr))
+    disks = pd.DataFrame({S.ID: np.arange(n), S.X: c[:, 0], S.Y: c[:, 1], S.R: rr})
+    con = pd.DataFrame({S.I: pair_i, S.J: pair_j, S.X: cp[:, 0], S.Y: cp[:, 1],
+                        S.KIND: S.KIND_DISK})
+    fab = pd.DataFrame({S.ID: disks[S.ID], S.PXX: P[:, 0], S.PXY: P[:, 1], S.PYY: P[:, 2],
+                        S.AREA: 400.0, S.REGIME: S.HYPERBOLIC})
+    p0 = 0.5 * (q[0] + q[1])                          # inside grain 1, on the orbit
+    ld = pd.DataFrame([{S.LOAD: 0, S.X: p0[0], S.Y: p0[1], S.FX: dirs[0][0],
+                        S.FY: dirs[0][1], INWARD_X: dirs[0][0], INWARD_Y: dirs[0][1]}])
+    cur = trace(disks, con, fab, ld)
+    info = cur.attrs["loads"][0]
+    assert info["start_disk"] == 1
+    on = S.BRANCH_PLUS if abs(tp[1] @ dirs[0]) > 0.999 else S.BRANCH_MINUS
+    name = "plus" if on == S.BRANCH_PLUS else "minus"
+    assert info[f"stop_{name}"] == "cycle"
+    ray = cur[cur[S.BRANCH] == on].sort_values(S.STEP)
+    # start, then q_1 (grain 2), q_2, q_3, q_4, q_0 (grain 1), q_1 (grain 2) again
+    assert ray[S.DISK].tolist() == [1, 2, 3, 4, 0, 1, 2]
+    expect = np.vstack([p0, q[1], q[2], q[3], q[4], q[0], q[1]])
+    assert np.allclose(ray[[S.X, S.Y]].to_numpy(), expect, rtol=0, atol=1e-9)
+
+
+def test_load_a_micro_radian_outside_the_wedge_is_tension():
+    # exact split: a load 1e-6 rad past the "+" ray has A- = -sin(1e-6) / sin(60 deg)
+    # ~ -1.2e-6 of |F|: tension (only a load on the ray itself, to round-off, is not)
+    t1 = np.array([np.sin(np.radians(30)), np.cos(np.radians(30))])
+    t2 = np.array([-t1[0], t1[1]])
+    for delta, tens in ((1e-6, True), (-1e-6, False)):
+        a = np.radians(30) + delta
+        f = np.array([np.sin(a), np.cos(a)])
+        ap, am, tension = split_load(f, t1, t2)
+        assert tension is tens
+        assert am == pytest.approx(-np.sin(delta) / np.sin(np.radians(60)), rel=1e-6)
+        assert np.allclose(ap * t1 + am * t2, f, rtol=0, atol=1e-15)
+
+
+def test_field_mode_locates_the_elliptic_edge_by_bisection():
+    # the smoothed field of a packing whose lower half is elliptic turns elliptic along
+    # the ray; with elliptic="stop" the last row is the crossing, located by bisection on
+    # the last straight step: 20 halvings of h = 0.25 d put it within 2^-20 h ~ 1e-6 h past
+    # the hyperbolic side. Checked on the field the tracer samples (bilinear).
+    from photoelastic.fabric_field import sample_field, smoothed_field
+
+    disks, con = square_packing(24)
+    fab = uniform_fabric(disks)
+    low = (disks[S.Y] > 230).to_numpy()
+    fab.loc[low, [S.PXX, S.PXY, S.PYY, S.REGIME]] = [1.0, 0.0, 1.0, S.ELLIPTIC]
+    loads = resolve_loads([{"x": 230.0, "y": -10.0, "along": "inward"}], disks, con)
+    cur = trace(disks, con, fab, loads, field="smooth", elliptic="stop", smooth_width=1.0)
+    f = smoothed_field(disks, fab, width=1.0)
+    h = 0.25 * 20.0
+
+    def hyperbolic(p):
+        pxx, pxy, pyy, _ = sample_field(f, p[0], p[1])
+        return bool(directions(pxx, pxy, pyy)[2])
+
+    for b, name in ((S.BRANCH_PLUS, "plus"), (S.BRANCH_MINUS, "minus")):
+        assert cur.attrs["loads"][0][f"stop_{name}"] == "elliptic"
+        c = cur[cur[S.BRANCH] == b].sort_values(S.STEP)
+        pts = c[[S.X, S.Y]].to_numpy()
+        assert c[S.REGIME].iloc[-1] == S.ELLIPTIC and c[S.REGIME].iloc[-2] == S.HYPERBOLIC
+        step = pts[-1] - pts[-2]
+        u = step / np.hypot(*step)
+        assert 0 < np.hypot(*step) <= h * (1 + 1e-12)
+        assert not hyperbolic(pts[-1])
+        assert hyperbolic(pts[-1] - 3e-6 * h * u)  # 2^-20 h = 0.95e-6 h, and slack
+
+
+def test_start_grain_must_lie_within_three_diameters():
+    # the tracer starts from a hyperbolic grain within 3 mean diameters (centre distance)
+    # of the load, else reports no direction: 2.9 d and 3.1 d above a top grain's centre
+    disks, con = square_packing(12)
+    fab = uniform_fabric(disks, rim=False)
+    d = 20.0
+    ld = pd.DataFrame([{S.LOAD: k, S.X: 110.0, S.Y: -dist * d, S.FX: 0.0, S.FY: 1.0,
+                        INWARD_X: 0.0, INWARD_Y: 1.0} for k, dist in enumerate((2.9, 3.1))])
+    cur = trace(disks, con, fab, ld)
+    near, far = cur.attrs["loads"]
+    assert near["start_disk"] == 5 and near["split"] == "ok"
+    assert far["start_disk"] == -1 and far["split"] == "no_direction"
+    assert far["stop_plus"] == far["stop_minus"] == "no_direction"
+
+
+def test_inward_normal_takes_the_nearest_of_two_walls_at_a_corner():
+    # corner of the walls x = -10 (left) and y = -10 (top), both within one diameter of
+    # the point: the nearer wall's inward normal, exactly
+    xy = np.array([(20.0 * i, 20.0 * j) for j in range(4) for i in range(8)])
+    disks = pd.DataFrame({S.ID: np.arange(len(xy)), S.X: xy[:, 0], S.Y: xy[:, 1], S.R: 10.0})
+    walls = box_walls(left=-10.0, top=-10.0)
+    assert tuple(inward_normal(-7.0, -2.0, disks, walls=walls)) == (1.0, 0.0)  # 3 vs 8 px
+    assert tuple(inward_normal(-2.0, -7.0, disks, walls=walls)) == (0.0, 1.0)  # 8 vs 3 px
+
+
+def test_inward_normal_is_local_on_an_elongated_packing():
+    # a 40 x 4 square packing (800 x 80 px), a load on its top edge at x = 100, far from
+    # the packing's centre (390, 30): the grains within 3 d = 60 px are symmetric about
+    # x = 100, so the normal is straight down to round-off, not towards the centroid
+    xy = np.array([(20.0 * i, 20.0 * j) for j in range(4) for i in range(40)])
+    disks = pd.DataFrame({S.ID: np.arange(len(xy)), S.X: xy[:, 0], S.Y: xy[:, 1], S.R: 10.0})
+    n = inward_normal(100.0, -10.0, disks)
+    assert n == pytest.approx((0.0, 1.0), abs=1e-12)
+    # near the corner the local centroid of the grains within 60 px decides
+    p = np.array([10.0, -10.0])
+    near = xy[np.hypot(*(xy - p).T) <= 60.0]
+    v = near.mean(axis=0) - p
+    assert inward_normal(*p, disks) == pytest.approx(v / np.hypot(*v), abs=1e-12)
+
+
+def test_ray_stops_at_a_hole_wider_than_half_a_diameter():
+    # a 16 x 16 square packing with grains (100, 60) and (120, 60) removed: a hole inside
+    # the contact network (a bounded face), crossed by the "+" ray from (150, -10) along
+    # a 24.8 px chord (< the 2 d void reach) whose middle is 12.1 px = 0.60 d from every
+    # grain surface (> 0.5 d: the documented test for a void too wide to be in the
+    # packing): stop "outside", the last row the exit point from the last grain
+    disks, con = square_packing(16)
+    xy0 = disks[[S.X, S.Y]].to_numpy()
+    keep = ~((xy0[:, 1] == 60.0) & np.isin(xy0[:, 0], [100.0, 120.0]))
+    d2 = disks[keep].reset_index(drop=True)
+    c2 = con[keep[con[S.I]] & keep[con[S.J]]].reset_index(drop=True)
+    fab = uniform_fabric(d2)
+    p0 = np.array([150.0, -10.0])
+    ld = pd.DataFrame([{S.LOAD: 0, S.X: p0[0], S.Y: p0[1], S.FX: 0.0, S.FY: 1.0,
+                        INWARD_X: 0.0, INWARD_Y: 1.0}])
+    cur = trace(d2, c2, fab, ld)
+    assert cur.attrs["loads"][0]["stop_plus"] == "outside"
+    c = cur[cur[S.BRANCH] == S.BRANCH_PLUS].sort_values(S.STEP)
+    last = c[[S.X, S.Y]].to_numpy()[-1]
+    assert c[FLAG].iloc[-1] == "outside" and c[S.DISK].iloc[-1] == -1
+    u = np.array([-0.5, np.sqrt(3) / 2])               # the ray: 30 deg from the vertical
+    assert ray_offsets(c, p0, u).max() < 1e-9
+    xy, r = d2[[S.X, S.Y]].to_numpy(), d2[S.R].to_numpy()
+    # the exit point lies on the rim of grain (120, 40), the last grain before the hole
+    assert np.hypot(*(last - [120.0, 40.0])) == pytest.approx(10.0, abs=1e-9)
+    # independent geometry of the void ahead: its chord and the gap at its middle
+    t, _ = _first_entry(last + 1e-9 * u, u, xy, r, np.arange(len(xy)))
+    mid = last + 0.5 * t * u
+    gap = float(np.min(np.hypot(*(xy - mid).T) - r))
+    assert t < 2 * 20.0 and 0.55 * 20.0 < gap < 0.65 * 20.0

@@ -671,3 +671,48 @@ def test_disks_off_the_fringe_image_are_reported(caplog):
     with caplog.at_level("WARNING", logger="photoelastic.contacts"):
         find_contacts(sc.packing.disks, f)
     assert not any("outside" in r.getMessage() for r in caplog.records)
+
+
+def test_disk_behind_a_wall_is_no_wall_candidate():
+    # a disk whose centre lies outside the box (behind the wall's inner face) does not
+    # touch that wall from the inside, however deep its "overlap": no wall row. Disk 0 is
+    # 4 px outside the left face (gap -14 px), disk 1 straddles it with its centre 4 px
+    # inside (overlap 6 px < r: a candidate), disk 2 lies wholly outside the bottom
+    walls = box_walls(left=0.0, right=200.0, top=0.0, bottom=100.0)
+    disks = pd.DataFrame({schema.ID: [0, 1, 2], schema.X: [-4.0, 4.0, 100.0],
+                          schema.Y: [20.0, 60.0, 130.0], schema.R: [10.0, 10.0, 10.0]})
+    out = find_contacts(disks, gap_tol=0.03, walls=walls, validate=False)
+    w = out[out[schema.KIND] == schema.KIND_WALL]
+    assert pairs_of(w) == {(1, -1)}
+    assert w[schema.GAP].tolist() == pytest.approx([-6.0], abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", [301, 302])
+def test_force_fit_never_adds_a_dark_spot_that_fits_a_large_force(seed):
+    # the weak-chain lattice with 6 fringe-px on (19, 20), but the contact's spots painted
+    # at the unloaded level (dark field: extinction 0.03 + 5 % noise) within 9 px of the
+    # contact point: the first level rejects it (contrast < 0), while the fit of disks 19
+    # and 20 explains their fringes by a force of ~9 fringe-px there with overwhelming
+    # evidence (~900, measured). A force above FIT_MAX_FORCE (2) would have lit the spot,
+    # so it is the model's mismatch: the candidate stays invalid. Disks 18-21 only (two
+    # fitted disks, ~0.3 s).
+    from photoelastic.contacts import FIT_EVIDENCE, FIT_FORCE
+    from photoelastic.forcefit import FIT_MAX_FORCE, FIT_THRESHOLD
+
+    disks, loads, shape = _faint_lattice(6.0, 0.0, **WEAK)
+    img = render_fringe(disks, loads, shape, noise=0.05, rng=seed)
+    x, y, r = (disks[c].to_numpy() for c in (schema.X, schema.Y, schema.R))
+    cx, cy = contact_points(x[19], y[19], r[19], x[20], y[20], r[20])
+    yy, xx = np.mgrid[:shape[0], :shape[1]]
+    m = np.hypot(xx - cx, yy - cy) <= 9.0
+    dark = 0.03 + 0.05 * np.random.default_rng(seed).standard_normal(int(m.sum()))
+    img[m] = np.round(np.clip(dark, 0, 1) * 255) / 255
+    sub = disks[disks[schema.ID].between(18, 21)].reset_index(drop=True)
+    out = find_contacts(sub, img, touch_threshold=None, force_fit=True)
+    row = _row(out, 19, 20)
+    assert row[CONTRAST] < 1.0                      # a dark spot: the first level says no
+    assert row[FIT_EVIDENCE] > 10 * FIT_THRESHOLD   # the fit's evidence is overwhelming
+    assert row[FIT_FORCE] > 2 * FIT_MAX_FORCE       # for a large force
+    assert not bool(row[schema.VALID])
+    # the chain contacts either side are lit and valid by the first level
+    assert bool(_row(out, 18, 19)[schema.VALID]) and bool(_row(out, 20, 21)[schema.VALID])

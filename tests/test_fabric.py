@@ -318,3 +318,88 @@ def test_pegs2_detections_make_a_closed_walled_network(real_dir):
     assert np.allclose(moved, grain_tensors(net)["P"], atol=1e-6)
     pm = phase_map(fab, disks, con)
     assert 3.0 < pm["z_mean"] < 4.5
+
+
+def _walled_square(nx=6, ny=5, r=10.0):
+    """A touching nx x ny square lattice in a box whose four walls touch the rim grains:
+    every rim grain has one wall contact, the four corner grains two."""
+    xy = lattice_xy("square", nx, ny, r)
+    disks, con = touching(xy, r)
+    walls = box_walls(left=-r, right=2 * r * (nx - 1) + r, top=-r, bottom=2 * r * (ny - 1) + r)
+    rows = []
+    for w in walls:
+        for q in np.flatnonzero(np.isclose(w.distance(xy[:, 0], xy[:, 1]), r)):
+            fx, fy = w.foot(*xy[q])
+            rows.append({S.I: q, S.J: w.id, S.X: fx, S.Y: fy, S.KIND: S.KIND_WALL})
+    return disks, con, pd.DataFrame(rows), walls
+
+
+def test_phase_map_counts_wall_contacts_once_in_the_coordination():
+    # 6 x 5 lattice: 6*4 + 5*5 = 49 disk contacts and 2*6 + 2*5 = 22 wall contacts, so
+    # z = (2 * 49 + 22) / 30 = 4 exactly (98 / 30 without the walls)
+    disks, con, wrows, walls = _walled_square()
+    assert len(con) == 49 and len(wrows) == 22
+    full = pd.concat([con, wrows], ignore_index=True)
+    fab = fabric_tensors(disks, full, walls=walls)
+    assert (fab[S.REGIME] != S.RATTLER).all()
+    pm = phase_map(fab, disks, full)
+    assert pm["z_mean"] == pytest.approx(4.0, abs=1e-12)
+    assert pm["dz"] == pytest.approx(1.0, abs=1e-12)
+    assert phase_map(fab, disks, con)["z_mean"] == pytest.approx(98 / 30, abs=1e-12)
+    # a wall contact listed twice is one contact; the corner grains' two walls are two
+    twice = pd.concat([con, wrows, wrows, wrows.iloc[::-1]], ignore_index=True)
+    assert phase_map(fab, disks, twice)["z_mean"] == pytest.approx(4.0, abs=1e-12)
+
+
+def test_degenerate_tolerance_is_relative_to_the_quadron_area():
+    # classify: degenerate iff ||P||_F <= tol * |A|; a tensor 10 % above and 10 % below
+    # the bound falls on either side (the pinned constant is the tolerance itself)
+    from photoelastic.fabric import classify
+
+    tol, area = 1e-3, 400.0
+    P = np.array([3.0, 1.0, -2.0])
+    P = P / np.sqrt(P[0] ** 2 + 2 * P[1] ** 2 + P[2] ** 2)  # unit Frobenius norm
+    above, below = 1.1 * tol * area * P, 0.9 * tol * area * P
+    assert classify(*above[:, None], [area], degenerate_tol=tol)[0] == S.HYPERBOLIC
+    assert classify(*below[:, None], [area], degenerate_tol=tol)[0] == S.DEGENERATE
+    # through fabric_tensors: the tolerance set at 1/1.1 and 1/0.9 of a grain's own
+    # ||P|| / |A| classifies it hyperbolic-or-elliptic, then degenerate
+    disks, con = random_planar(10, 0.3, 0)
+    net = build_network(disks, con)
+    gt = grain_tensors(net)
+    ref = fabric_tensors(disks, con, network=net)
+    Pg = gt["P"]
+    norm = np.sqrt(Pg[:, 0, 0] ** 2 + 2 * Pg[:, 0, 1] ** 2 + Pg[:, 1, 1] ** 2)
+    a = gt["area_abs"]
+    q = np.divide(norm, a, out=np.full(len(a), np.inf), where=a > 0)
+    inner = np.flatnonzero(ref[S.REGIME].isin([S.HYPERBOLIC, S.ELLIPTIC]).to_numpy()
+                           & (q < 0.8))
+    assert len(inner) > 5
+    g = int(inner[0])
+    hi = fabric_tensors(disks, con, network=net, degenerate_tol=q[g] / 1.1)
+    lo = fabric_tensors(disks, con, network=net, degenerate_tol=q[g] / 0.9)
+    assert hi[S.REGIME][g] == ref[S.REGIME][g]
+    assert lo[S.REGIME][g] == S.DEGENERATE
+
+
+@pytest.mark.parametrize("shape", ["rectangle", "line"])
+def test_extent_of_a_large_elliptic_cluster(shape):
+    # clusters of more than 64 grains take the convex hull (or, collinear, the two
+    # extremes) before the pairwise distances: a 10 x 8 block of an 14 x 12 square
+    # lattice spans hypot(9, 7) spacings of one diameter; a straight chain of 70, 69
+    disks, con = touching(lattice_xy("square", 14, 12) if shape == "rectangle"
+                          else lattice_xy("square", 80, 1))
+    fab = fabric_tensors(disks, con)
+    fab[S.REGIME] = S.HYPERBOLIC
+    ix, iy = (disks[S.X] / 20.0).round(), (disks[S.Y] / 20.0).round()
+    if shape == "rectangle":
+        sel = ix.between(2, 11) & iy.between(2, 9)
+        size, span = 80, np.hypot(9, 7)
+    else:
+        sel = ix.between(5, 74)
+        size, span = 70, 69.0
+    fab.loc[sel, S.REGIME] = S.ELLIPTIC
+    pm = phase_map(fab, disks, con)
+    assert pm["elliptic_cluster_sizes"] == [size]
+    # max centre distance / d + 1, with d the mean diameter (20 px): exact to round-off
+    assert pm["elliptic_cluster_max_d"] == pytest.approx(span + 1.0, abs=1e-12)
