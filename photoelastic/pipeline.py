@@ -479,6 +479,8 @@ def _stage_chains(st: FrameState) -> None:
         # no load point (the loads stage was skipped): an overview of the image's chains
         if c.without_load == "none":
             raise Skip("no load point, and chains.without_load = 'none'")
+        if st.disks is None or not len(st.disks):
+            raise Skip("no disk detected")
         st.chains = chains.network_chains(st.disks, valid_contacts(st.contacts), k=c.k,
                                           cone_deg=c.cone_deg, min_grains=c.min_grains)
         return
