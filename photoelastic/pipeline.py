@@ -480,7 +480,7 @@ def _stage_chains(st: FrameState) -> None:
         if c.without_load == "none":
             raise Skip("no load point, and chains.without_load = 'none'")
         if st.disks is None or not len(st.disks):
-            raise Skip("no disk detected")
+            raise Skip("no disk detected (and loads was skipped)")
         st.chains = chains.network_chains(st.disks, valid_contacts(st.contacts), k=c.k,
                                           cone_deg=c.cone_deg, min_grains=c.min_grains)
         return
