@@ -7,7 +7,7 @@ The stage functions are importable from the package (loaded on first use, so
     frames = pe.list_frames(["data/"], layout="channels")
     frame = pe.load_frame(frames[0], layout="channels")
     disks = pe.detect_disks(frame.particle, radius_range=(40, 60))
-    contacts = pe.find_contacts(disks, frame.fringe)
+    contacts = pe.find_contacts(disks, frame.fringe)   # gap_tol=0.1 where rims fit inside
     fabric = pe.fabric_tensors(disks, pe.valid_only(contacts))
 
 Coordinates are pixels, x = column, y = row, origin at the centre of the top-left pixel; column

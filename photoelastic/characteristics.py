@@ -797,8 +797,9 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
         info = _no_trace_info(int(ld[S.LOAD]))
         info["start_disk"] = int(tr.ids[g0]) if g0 >= 0 else -1
         if tp is None:
-            log.warning("load %s: no hyperbolic grain within 3 diameters; no trace",
-                        ld[S.LOAD])
+            log.warning("load %d at (%.1f, %.1f) px: no hyperbolic grain within 3 "
+                        "diameters, so no characteristic direction; no trace",
+                        int(ld[S.LOAD]), p0[0], p0[1])
             for b in (S.BRANCH_PLUS, S.BRANCH_MINUS):
                 g, _ = tr.locate(p0)
                 out.append((int(ld[S.LOAD]), b) + tr._row(0, p0, g, "", "no_direction"))
@@ -835,9 +836,9 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
                 med = float(np.median(coh)) if len(coh) else float("nan")
                 info[f"coherence_{name}"] = med
                 if not med >= LOW_COHERENCE:
-                    log.warning("load %s branch %s: the smoothed fabric field's coherence "
+                    log.warning("load %d branch %s: the smoothed fabric field's coherence "
                                 "along the ray is %.2f (median; below %.1f the field is "
-                                "mostly noise)", ld[S.LOAD], b, med, LOW_COHERENCE)
+                                "mostly noise)", int(ld[S.LOAD]), b, med, LOW_COHERENCE)
         meta.append(info)
     df = pd.DataFrame(out, columns=cols)
     df = df.astype({S.LOAD: np.int64, S.STEP: np.int64, S.DISK: np.int64})

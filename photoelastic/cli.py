@@ -59,6 +59,10 @@ def _setup_logging(quiet: bool = False, verbose: bool = False) -> None:
     level = logging.WARNING if quiet else (logging.DEBUG if verbose else logging.INFO)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
+    from .pipeline import FrameNameFilter
+    for h in logging.getLogger().handlers:    # "[frame] message" while a frame runs
+        if not any(isinstance(f, FrameNameFilter) for f in h.filters):
+            h.addFilter(FrameNameFilter())
     if not verbose:   # dask's cluster start-up chatter (~30 INFO lines) is not the run's
         logging.getLogger("distributed").setLevel(max(level, logging.WARNING))
 

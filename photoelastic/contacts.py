@@ -513,6 +513,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     tol_px = float(gap_tol) * 2.0 * float(r.mean())
 
     a, b, gap = disk_candidates(x, y, r, tol_px=tol_px)
+    _warn_if_few_candidates(x, y, r, len(a), gap_tol, tol_px)
     xc, yc = contact_points(x[a], y[a], r[a], x[b], y[b], r[b])
     wa, wid, wgap, wxf, wyf = wall_candidates(x, y, r, walls, tol_px=tol_px)
     nd, nw = len(a), len(wa)
@@ -721,6 +722,29 @@ def _probe_g2(field, from_image, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, probe):
         from .photo import probe_g2
         g = probe_g2(field, x[side_k], y[side_k], cx, cy, rad)
     return np.concatenate([np.fmin(g[:nd], g[nd:2 * nd]), g[2 * nd:]])
+
+
+#: fewer disk-disk candidates than this per disk, in a frame of at least _FEW_MIN_DISKS
+#: disks, is worth a warning: a packing whose disks touch has ~2 per disk (z ~ 4), and
+#: rims fitted a few px inside the contact line (soft, bevelled or banded rims: PeGS-style
+#: frames) leave every pair beyond a small gap_tol (pegs-step09: 0 of ~40 at the default)
+_FEW_PER_DISK = 0.5
+_FEW_MIN_DISKS = 10
+
+
+def _warn_if_few_candidates(x, y, r, n_pairs, gap_tol, tol_px):
+    n = len(x)
+    if n < _FEW_MIN_DISKS or n_pairs >= _FEW_PER_DISK * n:
+        return
+    dist, k = cKDTree(np.column_stack([x, y])).query(np.column_stack([x, y]), k=2)
+    near = dist[:, 1] - r - r[k[:, 1]]          # each disk's nearest surface gap, px
+    med = float(np.median(near))
+    d = 2.0 * float(np.mean(r))
+    log.warning("only %d disk-disk contact candidates among %d disks within gap_tol = %g "
+                "diameters (%.1f px); the median nearest-neighbour gap is %.1f px (%.3f "
+                "diameters): if the disks touch, their fitted rims sit inside the contact "
+                "line; raise contacts.gap_tol above it", n_pairs, n, gap_tol, tol_px, med,
+                med / d)
 
 
 def valid_only(contacts: pd.DataFrame) -> pd.DataFrame:

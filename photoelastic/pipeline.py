@@ -12,6 +12,7 @@ The science lives in the stage modules; this module only wires them.
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import functools
 import hashlib
@@ -136,6 +137,38 @@ def frame_key(ref, cfg: Config) -> str:
 # ---------------------------------------------------------------------------------
 # the stages, each a thin call into its module
 # ---------------------------------------------------------------------------------
+
+#: the name of the frame being processed (None between frames): FrameNameFilter reads it
+_FRAME: contextvars.ContextVar[str | None] = contextvars.ContextVar("photoelastic_frame",
+                                                                    default=None)
+
+
+class FrameNameFilter(logging.Filter):
+    """A filter for console handlers: prefixes what is logged while a frame is processed
+    with ``[frame name]``, so a warning in a run of many frames says which one it is about.
+    The CLI (and the runner's worker processes) put it on their handlers."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        name = _FRAME.get()
+        if name is not None and not getattr(record, "_pe_frame", False):
+            record.msg = f"[{name}] {record.msg}"
+            record._pe_frame = True
+        return True
+
+
+class _Collect(logging.Handler):
+    """The warnings of one frame, for its frame.json."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        msg = record.getMessage()
+        if getattr(record, "_pe_frame", False):
+            msg = msg.split("] ", 1)[-1]
+        self.messages.append(f"{record.name}: {' '.join(msg.split())}")
+
 
 class Skip(Exception):
     """A stage the frame does not allow; the message is the reason."""
@@ -596,6 +629,10 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
     status, error, failed_stage = schema.STATUS_OK, None, None
     st: FrameState | None = None
     t_write = 0.0
+    collect = _Collect()
+    pe_log = logging.getLogger("photoelastic")
+    pe_log.addHandler(collect)
+    token = _FRAME.set(ref.name)
     try:
         t0 = time.perf_counter()
         frame = load_frame(ref, **dataclasses.asdict(cfg.input))
@@ -642,8 +679,14 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
         status = schema.STATUS_FAILED
         msg = " ".join(str(exc).split()) or type(exc).__name__
         error = f"{failed_stage}: {msg}" if failed_stage else msg
+        _FRAME.reset(token)
+        token = None
         log.warning("frame %s failed: %s", ref.name, error)
         log.debug("%s", traceback.format_exc())
+    finally:
+        if token is not None:
+            _FRAME.reset(token)
+        pe_log.removeHandler(collect)
     seconds = time.perf_counter() - t_start
     row = summary_row(ref, st, status, error, seconds)
     info = {
@@ -653,7 +696,7 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *, prior: pd.DataFrame 
         "outputs": sorted(set(written)), "requested": list(outputs),
         "timings": {k: round(v, 5) for k, v in timings.items()},
         "write_seconds": round(t_write, 5),
-        "skipped": skipped, "summary": row,
+        "skipped": skipped, "warnings": collect.messages, "summary": row,
     }
     if st is not None and st.calibration:
         info["calibration"] = [c.to_dict() for c in st.calibration]

@@ -151,6 +151,7 @@ def build_report(out_dir: str | Path) -> Path:
     parts.append(_scores_section(summary, run.get("score_summary")))
     parts.append(_timing_section(infos))
     parts.append(_plots_section(out, summary, frames, infos))
+    parts.append(_warnings_section(infos))
     parts.append(_skips_section(infos))
 
     parts.append("<h2>Frames</h2>")
@@ -242,6 +243,14 @@ def _skips_section(infos: dict) -> str:
     if not rows:
         return ""
     return "<h2>Skipped stages</h2>" + _table(pd.DataFrame(rows))
+
+
+def _warnings_section(infos: dict) -> str:
+    rows = [{"frame": name, "warning": w} for name, info in infos.items()
+            for w in (info.get("warnings") or [])]
+    if not rows:
+        return ""
+    return "<h2>Warnings</h2>" + _table(pd.DataFrame(rows))
 
 
 def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list,

@@ -93,6 +93,9 @@ def _worker_init(log_setup: tuple[int, str | None] | None = None,
         level, fmt = log_setup
         logging.basicConfig(level=level, stream=sys.stderr,
                             **({"format": fmt} if fmt else {}))
+        from .pipeline import FrameNameFilter
+        for h in logging.getLogger().handlers:
+            h.addFilter(FrameNameFilter())
     if ppid is not None and ppid != os.getpid():
         import threading
         threading.Thread(target=_watch_parent, args=(ppid,), daemon=True).start()

@@ -8,6 +8,7 @@ sink's folder.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -68,12 +69,23 @@ def dumps_json(obj: Any) -> str:
     return json.dumps(_clean(obj), indent=2, default=_json_default, allow_nan=False)
 
 
+@functools.lru_cache(maxsize=1)
+def _umask() -> int:
+    """The process umask, read once (reading it means setting it and setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_atomic(path: str | Path, data: bytes) -> None:
     """Write bytes to ``path`` via a temporary file in the same folder and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     try:
+        # mkstemp makes the file private (0600): give it the mode an ordinary open() would,
+        # so the lab can read the report and tables
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

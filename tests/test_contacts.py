@@ -716,3 +716,23 @@ def test_force_fit_never_adds_a_dark_spot_that_fits_a_large_force(seed):
     assert not bool(row[schema.VALID])
     # the chain contacts either side are lit and valid by the first level
     assert bool(_row(out, 18, 19)[schema.VALID]) and bool(_row(out, 20, 21)[schema.VALID])
+
+
+def test_a_packing_without_candidates_warns_with_the_gap_to_raise(caplog):
+    # PeGS-style frames: rims fitted ~2-3 px inside the contact line leave no pair within
+    # the default gap_tol (pegs-step09: 0 of ~40 contacts, with only a rattler warning
+    # downstream); the warning gives the median nearest gap to set gap_tol above
+    import logging
+    r = 50.0
+    xs, ys = np.meshgrid(np.arange(5) * (2 * r + 5.0), np.arange(4) * (2 * r + 5.0))
+    disks = pd.DataFrame({schema.ID: np.arange(20), schema.X: xs.ravel() + 60.0,
+                          schema.Y: ys.ravel() + 60.0, schema.R: r})
+    with caplog.at_level(logging.WARNING, logger="photoelastic.contacts"):
+        out = find_contacts(disks, None, validate=False)
+    assert len(out) == 0
+    msg = [rec.getMessage() for rec in caplog.records if "candidates" in rec.getMessage()]
+    assert len(msg) == 1 and "5.0 px (0.050 diameters)" in msg[0]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="photoelastic.contacts"):
+        out = find_contacts(disks, None, validate=False, gap_tol=0.06)
+    assert len(out) == 31 and not caplog.records   # 4 x 4 + 5 x 3 lattice neighbours

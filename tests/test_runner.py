@@ -234,6 +234,37 @@ def test_quiet_cli_stays_quiet_on_a_dask_cluster(scene_dir, tmp_path):
     assert not [ln for ln in res.stderr.splitlines() if ln.startswith("INFO")], res.stderr
 
 
+def test_frame_warnings_are_in_frame_json_and_name_the_frame_on_the_console(scene_dir,
+                                                                           tmp_path):
+    # an 11-frame run printed three identical, frame-less warnings, and frame.json said
+    # nothing of them
+    import io
+    import logging
+
+    from photoelastic.pipeline import FrameNameFilter
+    cfg = _cfg(scene_dir, contacts={"gap_tol": -0.5}, output={"outputs": ["contacts"]})
+    from photoelastic.report import build_report
+    buf = io.StringIO()
+    h = logging.StreamHandler(buf)
+    h.addFilter(FrameNameFilter())
+    root = logging.getLogger()
+    root.addHandler(h)
+    try:
+        run([str(_frames(scene_dir)[0])], cfg, tmp_path / "out", write_report=False)
+    finally:
+        root.removeHandler(h)
+    name = _frames(scene_dir)[0].stem
+    info = json.loads((tmp_path / "out" / name / schema.FRAME_FILE).read_text())
+    assert any(w.startswith("photoelastic.contacts: only 0 disk-disk contact candidates")
+               for w in info["warnings"]), info["warnings"]
+    assert f"[{name}] only 0 disk-disk contact candidates" in buf.getvalue()
+    assert "only 0 disk-disk contact candidates" in build_report(tmp_path / "out").read_text()
+    # outside a frame nothing is prefixed
+    rec = logging.LogRecord("photoelastic", logging.WARNING, __file__, 0, "between frames",
+                            None, None)
+    assert FrameNameFilter().filter(rec) and rec.getMessage() == "between frames"
+
+
 def test_time_series_keeps_track_ids(scene_dir, tmp_path):
     cfg = _cfg(scene_dir, output={"outputs": ["disks"]})
     cfg.run.series = True

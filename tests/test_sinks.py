@@ -66,3 +66,17 @@ def test_csv_keeps_sub_pixel_digits_far_from_the_origin():
     back = pd.read_csv(io.BytesIO(table_bytes(df)))
     # 6 digits had rounded x to 4000.12 and det by 1.9
     assert abs(back["x"][0] - 4000.12345) < 1e-5 and abs(back["det"][0] - 1234567.891) < 1e-2
+
+
+def test_written_files_get_the_umask_mode_not_mkstemps_private_one(tmp_path):
+    # every output was 0600 (tempfile.mkstemp), so labmates could not read a report
+    import os
+    import stat
+
+    from photoelastic.sinks import _umask, write_atomic
+    write_atomic(tmp_path / "a.txt", b"x")
+    mode = stat.S_IMODE(os.stat(tmp_path / "a.txt").st_mode)
+    assert mode == 0o666 & ~_umask()
+    with open(tmp_path / "b.txt", "wb") as fh:     # what a plain open() gives
+        fh.write(b"x")
+    assert mode == stat.S_IMODE(os.stat(tmp_path / "b.txt").st_mode)
