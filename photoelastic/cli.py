@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import time
@@ -168,7 +169,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
 
 def _cmd_synth(a: argparse.Namespace) -> int:
     from synthetic_images.__main__ import main as synth_main
-    return synth_main(a.args)
+    return synth_main(a.args, prog="photoelastic synth")
 
 
 def _cmd_report(a: argparse.Namespace) -> int:
@@ -239,7 +240,13 @@ def main(argv: list[str] | None = None) -> int:
     _setup_logging(getattr(a, "quiet", False), getattr(a, "verbose", False))
     handlers = {"run": _cmd_run, "synth": _cmd_synth, "report": _cmd_report,
                 "config": _cmd_config, "radius": _cmd_radius}
-    return handlers[a.command](a)
+    try:
+        return handlers[a.command](a)
+    except BrokenPipeError:
+        # the reader left (`photoelastic config | head`): not an error of ours; point stdout
+        # at devnull so the interpreter's final flush does not raise again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -27,7 +27,8 @@ WALL_COLOUR = (205, 133, 63)        # brown: apart from the yellow '-' branch
 LOAD_COLOUR = (255, 0, 255)
 CURVE_COLOURS = {schema.BRANCH_PLUS: (0, 255, 255), schema.BRANCH_MINUS: (255, 255, 0)}
 CHAIN_COLOUR = (255, 40, 40)
-GLYPH_COLOUR = (255, 255, 255)
+GLYPH_COLOUR = (255, 255, 255)        # P's axis of its positive eigenvalue
+GLYPH_NEG_COLOUR = (255, 120, 120)    # ... and of its negative one (thin; chains are thick)
 
 
 def _base_image(frame, scale: float) -> np.ndarray:
@@ -146,7 +147,7 @@ def _draw_glyphs(img, disks, fabric, s, lw) -> None:
             if L * s < 1:
                 continue
             e = vecs[k, :, m]
-            col = GLYPH_COLOUR if vals[k, m] > 0 else (255, 120, 120)
+            col = GLYPH_COLOUR if vals[k, m] > 0 else GLYPH_NEG_COLOUR
             p0, p1 = _pts([c - L * e], s)[0], _pts([c + L * e], s)[0]
             cv2.line(img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), col,
                      max(1, lw), cv2.LINE_AA, 4)
@@ -155,17 +156,20 @@ def _draw_glyphs(img, disks, fabric, s, lw) -> None:
 def _legend(img, lw, with_regimes: bool) -> None:
     items = []
     if with_regimes:
-        items += [(name, col) for name, col in REGIME_COLOURS.items()]
+        # a "rattler" here is a disk without a valid contact (not only a caged grain)
+        items += [("rattler (no valid contact)" if name == schema.RATTLER else name, col)
+                  for name, col in REGIME_COLOURS.items()]
     else:
         items.append(("disk", DISK_COLOUR))
     items += [("contact", CONTACT_COLOUR), ("load", LOAD_COLOUR),
               ("predicted +", CURVE_COLOURS[schema.BRANCH_PLUS]),
               ("predicted -", CURVE_COLOURS[schema.BRANCH_MINUS]),
               ("observed chain", CHAIN_COLOUR), ("wall", WALL_COLOUR),
-              ("P axes (+ / -)", GLYPH_COLOUR)]
+              ("P axis, eigenvalue > 0", GLYPH_COLOUR),
+              ("P axis, eigenvalue < 0", GLYPH_NEG_COLOUR)]
     fs = 0.4 * lw
     lh = int(16 * lw)
-    wbox, hbox = int(150 * lw), lh * len(items) + 8
+    wbox, hbox = int(190 * lw), lh * len(items) + 8
     H, W = img.shape[:2]
     if W < wbox + 10 or H < hbox + 10:
         return

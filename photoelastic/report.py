@@ -209,7 +209,9 @@ def _scores_section(summary: pd.DataFrame | None, agg: dict | None = None) -> st
     run_part = ""
     if agg:
         # the run's aggregate (run.json score_summary): counts, mean F1 and pooled skills
-        rows = [{"quantity": k, "value": v} for k, v in agg.items()
+        label = {"n_frames": "n_frames (with a score.json)",
+                 "n_tension": "n_tension (among the scored frames)"}
+        rows = [{"quantity": label.get(k, k), "value": v} for k, v in agg.items()
                 if k in ("n_frames", "n_scored", "n_tension", "not_scored")
                 or k.startswith(("f1_w", "skill_pooled_", "frechet_d_", "jaccard_"))]
         run_part = ("<p class=\"muted\">Over the run (run.json <code>score_summary</code>; "
@@ -269,7 +271,10 @@ def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list,
     skill = {c: pd.to_numeric(summary[c], errors="coerce").to_numpy()
              for c in summary.columns if c.startswith("score_skill")}
     if skill:
-        plots.append(line_chart("skill vs nulls", x, dict(list(skill.items())[:6])))
+        # one frame whose null nearly matches gives a skill of -10 or less and would flatten
+        # the rest: the axis stops at [-1, 1], beyond it points sit on the edge
+        plots.append(line_chart("skill vs nulls (axis clipped to -1..1)", x,
+                                dict(list(skill.items())[:6]), ylim=(-1.0, 1.0)))
     g2, aniso = [], []
     for name in frames[:2000]:
         info = infos.get(str(name))

@@ -50,6 +50,11 @@ class RunResult:
     def exit_code(self) -> int:
         return 1 if self.n_failed else 0
 
+    def __repr__(self) -> str:
+        # the rows are the summary table: a run of 3000 frames must not print them all
+        return (f"RunResult({len(self.rows)} frames, {self.n_failed} failed, {self.n_skipped} "
+                f"resumed, {self.seconds:.2f} s, out_dir={str(self.out_dir)!r})")
+
 
 def versions() -> dict:
     import cv2

@@ -44,11 +44,15 @@ def _frame(title: str, x0: float, x1: float, y0: float, y1: float, xlabel: str) 
     return out
 
 
-def line_chart(title: str, x, series: dict[str, np.ndarray], *, xlabel: str = "frame") -> str:
-    """Lines (with dots) of several series against x; NaNs leave gaps."""
+def line_chart(title: str, x, series: dict[str, np.ndarray], *, xlabel: str = "frame",
+               ylim: tuple[float, float] | None = None) -> str:
+    """Lines (with dots) of several series against x; NaNs leave gaps. ``ylim``: the y axis
+    is at most this range; values beyond it are drawn at its edge."""
     x = np.asarray(x, float)
     vals = np.concatenate([np.asarray(v, float) for v in series.values()]) if series else np.array([])
     fin = vals[np.isfinite(vals)]
+    if ylim is not None:
+        fin = np.clip(fin, *ylim)
     y0, y1 = _axis(float(fin.min()) if fin.size else 0.0, float(fin.max()) if fin.size else 1.0)
     x0, x1 = _axis(float(np.nanmin(x)) if x.size else 0.0, float(np.nanmax(x)) if x.size else 1.0)
     out = _frame(title, x0, x1, y0, y1, xlabel)

@@ -14,9 +14,9 @@ from .scenes import KINDS, demo, make_scene, write_scene, write_series
 log = logging.getLogger("synthetic_images")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(prog: str = "python -m synthetic_images") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="python -m synthetic_images",
+        prog=prog,
         description="Write synthetic photoelastic scenes with ground truth.")
     ap.add_argument("-o", "--out", required=True, type=Path, help="output folder")
     ap.add_argument("--kind", choices=KINDS, default="jammed")
@@ -47,9 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status (0 on success, 2 on a bad option)."""
-    args = build_parser().parse_args(argv)
+def main(argv: list[str] | None = None, *, prog: str = "python -m synthetic_images") -> int:
+    """Entry point; returns the exit status (0 on success, 2 on a bad option). ``prog``:
+    the command name usage messages give (``photoelastic synth`` from the package CLI)."""
+    args = build_parser(prog).parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     if args.demo:

@@ -65,3 +65,21 @@ def test_missing_radius_range_is_named_before_any_work(tmp_path, capsys):
     assert main(["run", str(tmp_path / "f.png"), "-o", str(out)]) == 2
     assert "detect.radius_min" in capsys.readouterr().err
     assert not (out / "f").exists()
+
+
+def test_a_reader_that_leaves_early_is_not_a_traceback(tmp_path):
+    # `photoelastic config --check FILE | head` ended in a BrokenPipeError traceback, rc 1
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[detect]\nradius_min = 10\nradius_max = 20\n")
+    proc = subprocess.Popen([sys.executable, "-m", "photoelastic", "config", "--check",
+                             str(cfg)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()                  # the reader is gone before the first write
+    with proc.stderr:
+        err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0 and "Traceback" not in err, err
+
+
+def test_synth_usage_names_the_command_it_was_called_as(capsys):
+    with pytest.raises(SystemExit):
+        main(["synth", "--help"])
+    assert capsys.readouterr().out.startswith("usage: photoelastic synth")

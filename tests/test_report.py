@@ -137,3 +137,19 @@ def test_report_renders_with_its_images_in_headless_chromium(tmp_path):
     assert m, "the page's load handler did not run"
     assert int(m.group(2)) == 3 and m.group(1) == m.group(2)  # all three thumbnails decoded
     assert "photoelastic run report" in res.stdout
+
+
+def test_skill_axis_is_clipped_so_one_outlier_does_not_flatten_the_rest():
+    # a frame at skill -12.8 squashed every other frame's line onto one pixel row
+    import re
+
+    from photoelastic.svgplot import line_chart
+    ys = np.array([0.2, 0.6, -12.8, 0.4])
+    svg = line_chart("s", np.arange(4), {"a": ys}, ylim=(-1.0, 1.0))
+    cy = [float(v) for v in re.findall(r'<circle cx="[^"]+" cy="([^"]+)"', svg)]
+    free = line_chart("s", np.arange(4), {"a": ys})
+    cy_free = [float(v) for v in re.findall(r'<circle cx="[^"]+" cy="([^"]+)"', free)]
+    # 0.2 and 0.6 are 0.4 apart on a <= 2-unit axis: >= 1/5 of the plot height apart
+    # (they were ~1/33 apart on the free axis spanning -12.8..0.6)
+    assert abs(cy[0] - cy[1]) > 4 * abs(cy_free[0] - cy_free[1])
+    assert "nan" not in svg and cy[2] == max(cy)       # the outlier sits on the lower edge
