@@ -15,7 +15,9 @@ Chains from a load (``observed_chains``)
       image coordinates (x right, y down) "+" is the positive rotation of the (x, y)
       frame, i.e. it *looks clockwise* on the displayed image; for a load pointing down
       the image (+y), "+" goes towards -x (left) and "-" towards +x (right). The first
-      link of each branch is its side's candidate with the highest G^2.
+      link of each branch is its side's candidate with the highest G^2; a candidate
+      within ``straddle_deg`` (10 deg) of d0 counts for both sides (if both would take
+      it, its own side does and the other takes its next best).
     * Growth. From the current grain, with the chain direction the last link's
       direction (or, with ``memory`` m > 1, the direction from the grain m links back),
       the candidates are strong neighbours whose link makes at most ``cone_deg``
@@ -239,7 +241,8 @@ def _strength(disks: pd.DataFrame, g: np.ndarray, strength: str) -> np.ndarray:
 def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: pd.DataFrame,
                     *, k: float = 0.0, cone_deg: float = 45.0, min_grains: int = 3,
                     memory: int = 1, strength: str = "g2", select: str = "strongest",
-                    min_ratio: float = 0.0, stop_at_walls: bool = True) -> pd.DataFrame:
+                    min_ratio: float = 0.0, stop_at_walls: bool = True,
+                    straddle_deg: float = 10.0) -> pd.DataFrame:
     """Force chains grown through the strong network from each load disk.
 
     Parameters
@@ -273,6 +276,11 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
         its neighbours at a fraction of it). 0 (default) is Peters' rule.
     stop_at_walls : a chain ends at a grain with a valid wall contact that lies within
         the cone ahead (the wall takes the force); default True.
+    straddle_deg : a first-link candidate within this angle of the load direction may
+        start either branch (when both branches want it, the side it lies on takes it
+        and the other branch its next best): a chain running straight on from the load
+        would otherwise compete with every brighter grain on its side, by a fraction of a
+        degree, and be lost (bar-descent frame_174: the column under the bar).
 
     Returns
     -------
@@ -292,6 +300,9 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
                          f"{select!r}")
     if not 0.0 <= min_ratio <= 1.0:
         raise ValueError(f"observed_chains: min_ratio must be in [0, 1], got {min_ratio}")
+    if not 0.0 <= straddle_deg < 90.0:
+        raise ValueError(f"observed_chains: straddle_deg must be in [0, 90), got "
+                         f"{straddle_deg}")
     if schema.G2 not in disks.columns:
         raise ValueError("observed_chains: disks has no 'g2' column (run photo.disk_g2 first)")
     if len(disks) == 0 or loads is None or len(loads) == 0:
@@ -330,10 +341,21 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
             u = _unit(xy[cand] - xy[p0])
             ahead = u @ d0 > 0
             side = d0[0] * u[:, 1] - d0[1] * u[:, 0]
-            for name, on in ((schema.BRANCH_PLUS, side >= 0), (schema.BRANCH_MINUS, side < 0)):
-                sel = [c for c, a, o in zip(cand, ahead, on) if a and o]
-                if sel:
-                    firsts[name] = max(sel, key=lambda n: (gkey[n], -n))
+            eps = np.sin(np.radians(straddle_deg))
+            P, M = schema.BRANCH_PLUS, schema.BRANCH_MINUS
+            ranked = {name: sorted((c for c, a, o in zip(cand, ahead, on) if a and o),
+                                   key=lambda n: (-gkey[n], n))
+                      for name, on in ((P, side >= -eps), (M, side < eps))}
+            if ranked[P] and ranked[M] and ranked[P][0] == ranked[M][0]:
+                c0 = ranked[P][0]          # a straddling grain both want: its own side's
+                own = P if side[cand.index(c0)] >= 0 else M
+                firsts[own] = c0
+                other = M if own == P else P
+                rest = [n for n in ranked[other] if n != c0]
+                if rest:
+                    firsts[other] = rest[0]
+            else:
+                firsts.update({name: r[0] for name, r in ranked.items() if r})
         used.update(firsts.values())
         for name in (schema.BRANCH_PLUS, schema.BRANCH_MINUS):
             if name not in firsts:

@@ -209,6 +209,9 @@ class ChainOptions:
                            "the chain's median strength so far (0 = Peters)", lo=0.0, hi=1.0)
     stop_at_walls: bool = opt(True, "end a chain at a grain whose wall contact lies ahead")
     min_grains: int = opt(3, "shortest chain kept, grains", lo=2)
+    straddle_deg: float = opt(10.0, "a first link within this angle of the load direction may "
+                              "start either branch (a chain straight on from the load)",
+                              lo=0.0, hi=89.9)
     without_load: Literal["network", "none"] = opt(
         "network", "a frame without a load point on a grain: every quasi-linear chain of the "
         "strong network (chains.network_chains; load -1, no branch; whatever the method), "

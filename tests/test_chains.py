@@ -316,7 +316,9 @@ def test_chain_rules_hold_for_any_load_direction(angle, seed):
         u /= np.hypot(*u.T)[:, None]
         assert all(tuple(sorted(p)) in pairs for p in zip(ids[:-1], ids[1:]))
         assert u[0] @ d0 > 0
-        assert (np.sign(d0[0] * u[0, 1] - d0[1] * u[0, 0]) >= 0) == (br == "+")
+        # its own side, unless it lies within straddle_deg (10) of the load direction
+        side = d0[0] * u[0, 1] - d0[1] * u[0, 0]
+        assert (np.sign(side) >= 0) == (br == "+") or abs(side) <= np.sin(np.radians(10))
         assert np.all(np.sum(u[1:] * u[:-1], axis=1) >= np.cos(np.radians(45)) - 1e-9)
 
 
@@ -576,3 +578,31 @@ def test_load_disk_is_the_nearest_surface_not_the_nearest_centre():
     out = chains.observed_chains(disks, contacts, loads)
     got = {b: _path(g) for b, g in out.groupby(schema.BRANCH)}
     assert got == {"+": [0, 2, 3], "-": [0, 4, 5]}
+
+
+def test_a_chain_straight_on_from_the_load_is_not_lost_to_a_brighter_side_grain():
+    # bar-descent frame_174: the column under the bar leaves the load disk 1 deg to the
+    # "-" side, where a brighter grain at 50 deg (a dead end) took the "-" first link, and
+    # the column was extracted nowhere. Within straddle_deg of the load direction a
+    # first link may start either branch.
+    h = 2 * R
+    a = np.radians(1.0)
+    pts = [(0, 0), (h * np.sin(a), h * np.cos(a)), (h * np.sin(a), 2 * h * np.cos(a)),
+           (h * np.sin(a), 3 * h * np.cos(a)), (h * np.sin(np.radians(50)), h * np.cos(np.radians(50)))]
+    disks, contacts = _scene(pts, [R] * 5, [1.0, 1.0, 1.0, 1.0, 1.5],
+                             [(0, 1), (1, 2), (2, 3), (0, 4)])
+    loads = pd.DataFrame({schema.LOAD: [0], schema.X: [0.0], schema.Y: [-R], schema.FX: [0.0],
+                          schema.FY: [1.0], schema.DISK: [0]})
+    out = chains.observed_chains(disks, contacts, loads)
+    assert {b: _path(g) for b, g in out.groupby(schema.BRANCH)} == {"+": [0, 1, 2, 3]}
+    # without the straddle the column competes with the side grain on its own side and loses
+    none = chains.observed_chains(disks, contacts, loads, straddle_deg=0.0)
+    assert len(none) == 0
+    # a grain both branches want goes to its own side; the other takes its next best
+    pts2 = pts + [(-h * np.sin(np.radians(30)), h * np.cos(np.radians(30))),
+                  (-h * np.sin(np.radians(30)) * 2, 2 * h * np.cos(np.radians(30)))]
+    disks2, contacts2 = _scene(pts2, [R] * 7, [1.0, 2.0, 1.0, 1.0, 1.5, 1.2, 1.2],
+                               [(0, 1), (1, 2), (2, 3), (0, 4), (0, 5), (5, 6)])
+    out2 = chains.observed_chains(disks2, contacts2, loads)
+    got = {b: _path(g) for b, g in out2.groupby(schema.BRANCH)}
+    assert got == {"-": [0, 1, 2, 3], "+": [0, 5, 6]}
