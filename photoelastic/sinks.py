@@ -85,7 +85,8 @@ def write_atomic(path: str | Path, data: bytes) -> None:
     try:
         # mkstemp makes the file private (0600): give it the mode an ordinary open() would,
         # so the lab can read the report and tables
-        os.fchmod(fd, 0o666 & ~_umask())
+        if hasattr(os, "fchmod"):       # POSIX; elsewhere mkstemp's mode is the default
+            os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
