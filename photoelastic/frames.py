@@ -149,6 +149,11 @@ class Frame:
     polarity: str
     meta: dict = field(default_factory=dict)
 
+    @property
+    def name(self) -> str:
+        """The frame's output name (``ref.name``: the file stem, ``_p0003`` for a page)."""
+        return self.ref.name
+
 
 # --------------------------------------------------------------------------------
 # small helpers

@@ -213,7 +213,11 @@ def _scores_section(summary: pd.DataFrame | None, agg: dict | None = None) -> st
                  "n_tension": "n_tension (among the scored frames)"}
         rows = [{"quantity": label.get(k, k), "value": v} for k, v in agg.items()
                 if k in ("n_frames", "n_scored", "n_tension", "not_scored")
-                or k.startswith(("f1_w", "skill_pooled_", "frechet_d_", "jaccard_"))]
+                or k.startswith(("f1_w", "skill_pooled_", "frechet_d_", "jaccard_"))
+                # the nulls' mean F1 beside the prediction's: what each skill is against
+                or (k.endswith("_mean") and any(k.startswith(f"{n}_f1_w")
+                                                for n in ("straight", "fixed30",
+                                                          "random_walk")))]
         run_part = ("<p class=\"muted\">Over the run (run.json <code>score_summary</code>; "
                     "means over the scored frames, pooled skill = skill of the mean F1 "
                     "against the null's mean F1):</p>" + _table(pd.DataFrame(rows)))

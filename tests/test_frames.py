@@ -534,6 +534,7 @@ def test_iter_frames_takes_all_input_options(tmp_path):
                 particle_token="_unpol", fringe_token="_pol", polarity="bright", px_per_mm=None)
     frames = list(iter_frames(tmp_path, **opts))
     assert [f.ref.name for f in frames] == ["frame_1", "frame_2", "frame_10"]
+    assert [f.name for f in frames] == ["frame_1", "frame_2", "frame_10"]  # a loop can say
     assert all(isinstance(f, Frame) and f.polarity == "bright" for f in frames)
 
 

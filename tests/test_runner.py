@@ -197,7 +197,10 @@ def test_run_record_aggregates_the_frame_scores(scene_dir, tmp_path, monkeypatch
     assert set(agg) == set(want)
     for k, v in want.items():
         assert agg[k] == pytest.approx(v, rel=1e-9) if isinstance(v, float) else agg[k] == v, k
-    assert "score_summary" in (out / schema.REPORT_FILE).read_text()
+    html = (out / schema.REPORT_FILE).read_text()
+    assert "score_summary" in html
+    # the nulls' mean F1 beside the prediction's, so a skill can be read
+    assert "fixed30_f1_w1_mean" in html and "f1_w1_mean" in html
 
 
 def test_process_pool_gives_the_same_tables_as_one_process(scene_dir, tmp_path):
