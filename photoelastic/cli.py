@@ -56,6 +56,12 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _print_error(exc: BaseException) -> None:
+    """One "photoelastic: error:" line per problem (a config file can have several)."""
+    for line in str(exc).splitlines() or [type(exc).__name__]:
+        print(f"photoelastic: error: {line}", file=sys.stderr)
+
+
 def _setup_logging(quiet: bool = False, verbose: bool = False) -> None:
     level = logging.WARNING if quiet else (logging.DEBUG if verbose else logging.INFO)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
@@ -129,7 +135,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
                                   f"(known: {', '.join(OUTPUT_NAMES)})")
             cfg.output.outputs = outs
     except ConfigError as exc:
-        print(f"photoelastic: error: {exc}", file=sys.stderr)
+        _print_error(exc)
         return 2
     prog = _Progress(enabled=not a.quiet)
     old_term = _term_as_interrupt()
@@ -138,7 +144,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
                   command=sys.argv, write_report=not a.no_report)
     except (FrameError, ConfigError, ValueError) as exc:
         prog.close()
-        print(f"photoelastic: error: {exc}", file=sys.stderr)
+        _print_error(exc)
         return 2
     except OSError as exc:      # e.g. an output folder that cannot be written
         prog.close()
@@ -191,7 +197,7 @@ def _cmd_config(a: argparse.Namespace) -> int:
             cfg = load_config(a.check)
             check_runnable(cfg)     # what `run` would refuse, refused here too
         except ConfigError as exc:
-            print(f"photoelastic: error: {exc}", file=sys.stderr)
+            _print_error(exc)
             return 2
         from .sinks import dumps_json
         print(dumps_json(config_to_dict(cfg)))
@@ -211,7 +217,7 @@ def _cmd_radius(a: argparse.Namespace) -> int:
                            fringe_token=cfg.input.fringe_token)
         est = estimate_radius(refs[0], cfg)
     except (ConfigError, FrameError, ValueError) as exc:
-        print(f"photoelastic: error: {exc}", file=sys.stderr)
+        _print_error(exc)
         return 2
     print(f"{refs[0].name}: radius bands tried (score = quality-weighted share of the image "
           f"the band's disks cover)")

@@ -337,20 +337,28 @@ def _check_range(value: float, key: str, meta: dict) -> None:
 
 
 def _build(cls: type, data: dict, prefix: str) -> Any:
+    # every bad key and value of the file is named at once, one line each (a file with
+    # three mistakes took three runs to fix); cross-field rules only on well-typed fields
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    errors: list[str] = []
     for k in data:
         if k not in fields:
             where = f"{prefix}.{k}" if prefix else k
             known = ", ".join(sorted(fields))
-            raise ConfigError(f"{where}: unknown key (known: {known})")
+            errors.append(f"{where}: unknown key (known: {known})")
     kwargs = {}
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name
-        if name in data:
-            kwargs[name] = _coerce(data[name], hints[name], key, dict(f.metadata))
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise ConfigError(f"{key}: required key is missing")
+        try:
+            if name in data:
+                kwargs[name] = _coerce(data[name], hints[name], key, dict(f.metadata))
+            elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{key}: required key is missing")
+        except ConfigError as exc:
+            errors.extend(str(exc).splitlines())
+    if errors:
+        raise ConfigError("\n".join(errors))
     obj = cls(**kwargs)
     _check_object(obj, prefix)
     return obj
@@ -407,7 +415,8 @@ def config_from_dict(data: dict, *, source: str = "config") -> Config:
     try:
         return _build(Config, data, "")
     except ConfigError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
+        raise ConfigError("\n".join(f"{source}: {line}" for line in str(exc).splitlines())
+                          ) from None
 
 
 def load_config(path: str | Path | None) -> Config:

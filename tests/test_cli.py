@@ -83,3 +83,15 @@ def test_synth_usage_names_the_command_it_was_called_as(capsys):
     with pytest.raises(SystemExit):
         main(["synth", "--help"])
     assert capsys.readouterr().out.startswith("usage: photoelastic synth")
+
+
+def test_every_mistake_of_a_config_file_is_named_at_once(tmp_path, capsys):
+    # one run per mistake: the check stopped at the first bad key or value
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[input]\nlayout = "channel"\n[detect]\nradius = 30\nradius_min = 10\n'
+                   'radius_max = "x"\n')
+    assert main(["config", "--check", str(cfg)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 3 and all(ln.startswith(f"photoelastic: error: {cfg}: ") for ln in lines)
+    assert ["input.layout" in lines[0], "detect.radius:" in lines[1],
+            "detect.radius_max" in lines[2]] == [True] * 3

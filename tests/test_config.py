@@ -64,8 +64,8 @@ along = "inward"
 def test_errors_name_the_key(data, key):
     with pytest.raises(ConfigError) as err:
         config_from_dict(data)
-    msg = str(err.value)
-    assert key in msg and "\n" not in msg
+    lines = str(err.value).splitlines()     # one line per problem, the first names the key
+    assert key in lines[0] and all(ln.startswith("config: ") for ln in lines)
 
 
 def test_bad_toml_and_missing_file_name_the_file(tmp_path):
