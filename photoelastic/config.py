@@ -230,6 +230,9 @@ class OutputOptions:
     outputs: list[str] = opt(factory=lambda: ["all"], doc="what to write: all, or a list of "
                              "disks, contacts, fabric, curves, chains, score, overlay")
     table_format: Literal["csv", "parquet"] = opt("csv", "table format (parquet needs pyarrow)")
+    overlay_background: Literal["mix", "particle", "fringe"] = opt(
+        "mix", "picture under the overlay: the mean of the particle and fringe signals, or "
+        "one of them (fringe: check the chains against the fringes)")
 
 
 @dataclass

@@ -31,8 +31,12 @@ GLYPH_COLOUR = (255, 255, 255)        # P's axis of its positive eigenvalue
 GLYPH_NEG_COLOUR = (255, 120, 120)    # ... and of its negative one (thin; chains are thick)
 
 
-def _base_image(frame, scale: float) -> np.ndarray:
-    """The frame as a grey RGB picture, already downscaled (so big frames stay cheap)."""
+BACKGROUNDS = ("mix", "particle", "fringe")
+
+
+def _base_image(frame, scale: float, background: str = "mix") -> np.ndarray:
+    """The frame as a grey RGB picture, already downscaled (so big frames stay cheap):
+    the mean of the particle and fringe signals (``"mix"``), or one of them alone."""
     def prep(a):
         a = np.nan_to_num(np.asarray(a, dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0)
         if scale < 1.0:
@@ -41,9 +45,14 @@ def _base_image(frame, scale: float) -> np.ndarray:
                            interpolation=cv2.INTER_AREA)
         return a
 
-    fr = prep(frame.fringe)
+    if background not in BACKGROUNDS:
+        raise ValueError(f"overlay background must be one of {BACKGROUNDS}, got {background!r}")
     same = frame.particle is frame.fringe or np.shares_memory(frame.particle, frame.fringe)
-    grey = fr if same else 0.5 * fr + 0.5 * prep(frame.particle)
+    if background == "particle" and not same:
+        grey = prep(frame.particle)
+    else:
+        fr = prep(frame.fringe)
+        grey = fr if same or background == "fringe" else 0.5 * fr + 0.5 * prep(frame.particle)
     lo, hi = np.percentile(grey, [0.5, 99.5]) if grey.size else (0.0, 1.0)
     k = 1.0 / (hi - lo) if hi > lo else 1.0
     g8 = (np.clip((grey - lo) * k, 0, 1) * 200).astype(np.uint8)  # headroom for drawn colours
@@ -60,11 +69,13 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
                  fabric: pd.DataFrame | None = None, loads: pd.DataFrame | None = None,
                  curves: pd.DataFrame | None = None, chains: pd.DataFrame | None = None,
                  walls: list | None = None, max_side: int = 1600,
-                 px_per_mm: float | None = None) -> np.ndarray:
-    """Render the overlay; returns an (H', W', 3) uint8 RGB image."""
+                 px_per_mm: float | None = None, background: str = "mix") -> np.ndarray:
+    """Render the overlay; returns an (H', W', 3) uint8 RGB image. ``background``: the
+    picture under the drawing, ``"mix"`` (mean of particle and fringe signals),
+    ``"particle"`` or ``"fringe"`` (to check chains against the fringes themselves)."""
     h, w = np.asarray(frame.fringe).shape[:2]
     s = min(1.0, max_side / max(h, w, 1))
-    img = np.ascontiguousarray(_base_image(frame, s))
+    img = np.ascontiguousarray(_base_image(frame, s, background))
     H, W = img.shape[:2]
     lw = max(1, round(max(H, W) / 800))
     sh = 4  # 4 fractional bits -> coordinates * 16

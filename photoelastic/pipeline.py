@@ -541,7 +541,8 @@ def _stage_overlay(st: FrameState) -> None:
     from .overlay import draw_overlay
     st.overlay = draw_overlay(st.frame, disks=st.disks, contacts=st.contacts, fabric=st.fabric,
                               loads=st.loads, curves=st.curves, chains=st.chains, walls=st.walls,
-                              px_per_mm=st.cfg.input.px_per_mm)
+                              px_per_mm=st.cfg.input.px_per_mm,
+                              background=st.cfg.output.overlay_background)
 
 
 _RUNNERS = {

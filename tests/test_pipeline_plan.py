@@ -182,6 +182,30 @@ def test_overlay_stage_passes_the_pixel_scale(monkeypatch):
     st.cfg = cfg
     pipeline._stage_overlay(st)
     assert st.overlay == "img" and seen["px_per_mm"] == 10.0
+    assert seen["background"] == "mix"
+    cfg.output.overlay_background = "fringe"
+    pipeline._stage_overlay(st)
+    assert seen["background"] == "fringe"
+
+
+def test_overlay_background_is_the_chosen_signal():
+    # weak fringes were hidden under the particle image in the mixed picture; "fringe"
+    # shows the fringe signal alone (a ramp here) and "particle" the particle one (flat)
+    import numpy as np
+
+    from photoelastic.frames import Frame
+    from photoelastic.overlay import draw_overlay
+    ramp = np.tile(np.linspace(0, 1, 64, dtype=np.float32), (48, 1))
+    fr = Frame(ref=None, particle=np.zeros((48, 64), np.float32), fringe=ramp, polarity="dark")
+    f_img = draw_overlay(fr, background="fringe")[:, :, 0].astype(int)
+    p_img = draw_overlay(fr, background="particle")[:, :, 0].astype(int)
+    m_img = draw_overlay(fr, background="mix")[:, :, 0].astype(int)
+    row = 40                                   # below the legend box (too small here anyway)
+    assert np.all(np.diff(f_img[row]) >= 0) and f_img[row, -1] - f_img[row, 0] > 150
+    assert np.ptp(p_img[row]) == 0
+    assert np.all(np.diff(m_img[row]) >= 0)
+    with pytest.raises(ValueError, match="background"):
+        draw_overlay(fr, background="colour")
 
 
 def test_resume_key_follows_the_options_that_change_a_frame(tmp_path):
