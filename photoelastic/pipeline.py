@@ -164,10 +164,9 @@ class _Collect(logging.Handler):
         self.messages: list[str] = []
 
     def emit(self, record: logging.LogRecord) -> None:
-        msg = record.getMessage()
-        if getattr(record, "_pe_frame", False):
-            msg = msg.split("] ", 1)[-1]
-        self.messages.append(f"{record.name}: {' '.join(msg.split())}")
+        # on the "photoelastic" logger, so it sees records before the console's
+        # FrameNameFilter (on the root's handlers) prefixes them
+        self.messages.append(f"{record.name}: {' '.join(record.getMessage().split())}")
 
 
 class Skip(Exception):

@@ -177,14 +177,12 @@ def test_run_record_aggregates_the_frame_scores(scene_dir, tmp_path, monkeypatch
     from photoelastic.score import aggregate
     from test_score import planted_scene
     made = iter([planted_scene(), planted_scene(theta=40.0), None])
+    real = score_mod.score_frame
 
     def fake(*args, **kw):
         sc = next(made)
-        if sc is None:
-            return score_mod.not_scored("no observed chain")
-        return score_mod.score_frame.__wrapped__(*sc, n_walks=4)
+        return score_mod.not_scored("no observed chain") if sc is None else real(*sc, n_walks=4)
 
-    fake.__wrapped__ = score_mod.score_frame
     monkeypatch.setattr(score_mod, "score_frame", fake)
     out = tmp_path / "out"
     run([str(scene_dir)], _cfg(scene_dir), out, write_report=True)

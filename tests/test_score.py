@@ -740,20 +740,10 @@ def test_pair_jaccard_counts_only_the_ray_cut_to_the_chain_reach():
     assert pair["jaccard"] == 1.0
 
 
-def test_straight_and_fixed_null_rays_are_as_long_as_the_longest_ray_of_their_load(
-        monkeypatch):
-    # docs/scoring.md: "the straight and fixed rays are as long as the longest predicted ray
-    # of the same load". Load 0: rays of 12 d and 7 d; load 1 (a second load on the top
-    # row): one ray of 5 d
+@pytest.fixture
+def null_spy(monkeypatch):
+    """The null curves score_frame draws, by kind (the real ones, recorded)."""
     import photoelastic.score as score_mod
-
-    curves, chains, disks, contacts, loads = planted_scene()
-    p0 = loads[[S.X, S.Y]].to_numpy(float)[0]
-    p1 = p0 + [-8 * D, 0.0]
-    cv = curves_df({(0, "+"): ray(p0, 55.0, 12 * D, D / 2), (0, "-"): ray(p0, -55.0, 7 * D, D / 2),
-                    (1, "+"): ray(p1, 30.0, 5 * D, D / 2)}, disks)
-    two = pd.concat([loads, loads.assign(**{S.LOAD: 1, S.X: p1[0], S.DISK: -1})],
-                    ignore_index=True)
     got = {}
 
     def spy(kind, *a, **k):
@@ -762,6 +752,22 @@ def test_straight_and_fixed_null_rays_are_as_long_as_the_longest_ray_of_their_lo
         return out
 
     monkeypatch.setattr(score_mod, "null_curves", spy)
+    return got
+
+
+def test_straight_and_fixed_null_rays_are_as_long_as_the_longest_ray_of_their_load(
+        null_spy):
+    # docs/scoring.md: "the straight and fixed rays are as long as the longest predicted ray
+    # of the same load". Load 0: rays of 12 d and 7 d; load 1 (a second load on the top
+    # row): one ray of 5 d
+    curves, chains, disks, contacts, loads = planted_scene()
+    p0 = loads[[S.X, S.Y]].to_numpy(float)[0]
+    p1 = p0 + [-8 * D, 0.0]
+    cv = curves_df({(0, "+"): ray(p0, 55.0, 12 * D, D / 2), (0, "-"): ray(p0, -55.0, 7 * D, D / 2),
+                    (1, "+"): ray(p1, 30.0, 5 * D, D / 2)}, disks)
+    two = pd.concat([loads, loads.assign(**{S.LOAD: 1, S.X: p1[0], S.DISK: -1})],
+                    ignore_index=True)
+    got = null_spy
     score = score_frame(cv, chains, disks, contacts, two, n_walks=2)
     assert score["scored"]
     want = {0: 12 * D, 1: 5 * D}
@@ -809,17 +815,8 @@ def test_pooled_skill_against_the_best_null_on_scored_frames():
             skill(f1, max(pooled.values())), abs=1e-12)
 
 
-def test_null_f1_std_is_the_spread_over_the_walks(scene, monkeypatch):
-    import photoelastic.score as score_mod
-
-    got = {}
-
-    def spy(kind, *a, **k):
-        out = null_curves(kind, *a, **k)
-        got[kind] = out
-        return out
-
-    monkeypatch.setattr(score_mod, "null_curves", spy)
+def test_null_f1_std_is_the_spread_over_the_walks(scene, null_spy):
+    got = null_spy
     score = score_frame(*scene, n_walks=8)
     chains, loads = scene[1], scene[4]
     lp = {int(r[S.LOAD]): (r[S.X], r[S.Y]) for _, r in loads.iterrows()}
