@@ -15,26 +15,31 @@ Chains from a load (``observed_chains``)
       image coordinates (x right, y down) "+" is the positive rotation of the (x, y)
       frame, i.e. it *looks clockwise* on the displayed image; for a load pointing down
       the image (+y), "+" goes towards -x (left) and "-" towards +x (right). The first
-      link of each branch is its side's candidate with the highest G^2; a candidate
+      link of each branch is its side's strongest candidate (strength below); a candidate
       within ``straddle_deg`` (10 deg) of d0 counts for both sides (if both would take
       it, its own side does and the other takes its next best).
     * Growth. From the current grain, with the chain direction the last link's
       direction (or, with ``memory`` m > 1, the direction from the grain m links back),
       the candidates are strong neighbours whose link makes at most ``cone_deg``
-      (Peters' alpha, 45 deg) with it; the one with the highest G^2 is taken. A
+      (Peters' alpha, 45 deg) with it; the strongest is taken. Once the chain has
+      ``min_grains`` grains a candidate must also carry ``min_ratio`` (0.6) x the median
+      strength of the chain's grains after L: a chain is a path of comparable forces,
+      and the load leaving a chain's end lights its neighbours at a fraction of it. A
       branch stops when no candidate is left. Disks taken by one branch of a load are
       not used by its other branch (the branches of different loads may share disks).
     * Branches that reach ``min_grains`` grains, the load disk included, are kept.
     * Boundary: a chain ends at a grain with a valid wall contact ahead of it (within the
       cone of the chain direction), since the wall takes its force (``stop_at_walls``).
 
-    Options beyond Peters' rule (off by default): ``strength="force"`` ranks candidates by
-    the calibrated force column (G^2 r^2 without one) instead of G^2, since in a
-    bidisperse packing a large disk shows about half the G^2 of a small one under the same
-    load; ``select="aligned"`` takes the highest ``strength x (1 + cos turn) / 2``;
-    ``min_ratio`` > 0 admits only candidates carrying at least that fraction of the
-    median strength of the chain so far (a chain is a path of comparable forces; the load
-    leaving a chain's end lights its neighbours at a fraction of it).
+    * Strength (``strength="force"``, default): the calibrated force column (G^2 r^2
+      without one), since in a bidisperse packing a large disk shows about half the G^2 of
+      a small one under the same load.
+
+    Peters et al.'s rule itself is ``strength="g2", min_ratio=0`` (the brightest candidate,
+    no floor). The defaults recover chains planted along the characteristics better
+    (docs/photo_and_chains.md: grain Jaccard >= 0.9 on 47 of 58 planted chains of seeds
+    1-70 against 29 with Peters' rule). ``select="aligned"`` takes the highest
+    ``strength x (1 + cos turn) / 2``.
 
 Overview (``network_chains``)
     Without a load: every quasi-linear chain of the strong network, seeded from the
@@ -175,13 +180,13 @@ def _wall_points(contacts: pd.DataFrame | None, pos: dict) -> dict[int, list[np.
 
 
 def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="strongest",
-          min_ratio=0.0, walls=None):
+          min_ratio=0.0, min_grains=3, walls=None):
     """Extend ``start`` (load disk, first link) greedily through free strong neighbours.
 
     A candidate link must make an angle of at most the cone with the chain direction
     (from the grain ``memory`` links back to the current one) and, with ``min_ratio`` > 0,
-    the candidate's strength must be at least ``min_ratio`` x the median strength of the
-    chain's grains after the load disk. ``select = "strongest"`` takes the highest
+    once the path has ``min_grains`` grains, the candidate's strength must be at least
+    ``min_ratio`` x the median strength of the path's grains after the load disk. ``select = "strongest"`` takes the highest
     strength (then lowest index; Peters); ``"aligned"`` the highest
     ``strength x (1 + cos turn) / 2``. The chain stops at a grain touching a wall it runs
     into (``walls``: the grain's wall contact points; the direction towards one is within
@@ -192,7 +197,8 @@ def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="stro
     def options(path, taken):
         cur, back = path[-1], path[max(len(path) - 1 - memory, 0)]
         dirn = _unit(xy[cur] - xy[back])
-        floor = min_ratio * float(np.median(gkey[path[1:]])) if min_ratio > 0 else -np.inf
+        floor = (min_ratio * float(np.median(gkey[path[1:]]))
+                 if min_ratio > 0 and len(path) >= min_grains else -np.inf)
         out = []
         for n in set(nbrs[cur]):
             if not strong[n] or n in taken or gkey[n] < floor:
@@ -240,8 +246,8 @@ def _strength(disks: pd.DataFrame, g: np.ndarray, strength: str) -> np.ndarray:
 
 def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: pd.DataFrame,
                     *, k: float = 0.0, cone_deg: float = 45.0, min_grains: int = 3,
-                    memory: int = 1, strength: str = "g2", select: str = "strongest",
-                    min_ratio: float = 0.0, stop_at_walls: bool = True,
+                    memory: int = 1, strength: str = "force", select: str = "strongest",
+                    min_ratio: float = 0.6, stop_at_walls: bool = True,
                     straddle_deg: float = 10.0) -> pd.DataFrame:
     """Force chains grown through the strong network from each load disk.
 
@@ -262,18 +268,22 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
         at the grain scale (successive links turn by up to ~80 deg), which Peters'
         45 deg rule cannot follow; ``cone_deg=90, memory=3`` (only forward progress
         along the chain's 3-link direction) follows them (docs/photo_and_chains.md).
-    strength : what ranks the admissible strong neighbours: ``"g2"`` (default, Peters:
-        the brightest) or ``"force"``: the calibrated ``force`` column when present (else
-        G^2 r^2): in a bidisperse packing a large disk carries the same load with about
-        half the G^2 of a small one, so G^2 favours small side disks over large chain disks.
-        The strong network itself is always defined by G^2.
+    strength : what ranks the admissible strong neighbours: ``"force"`` (default): the
+        calibrated ``force`` column when present (else G^2 r^2): in a bidisperse packing a
+        large disk carries the same load with about half the G^2 of a small one, so G^2
+        favours small side disks over large chain disks; or ``"g2"`` (Peters: the
+        brightest). The strong network itself is always defined by G^2.
     select : ``"strongest"`` (default): the admissible neighbour of highest strength;
         ``"aligned"``: the highest ``strength x (1 + cos turn) / 2`` (turn = angle of the
         link to the chain direction), which prefers the straighter of comparable grains.
-    min_ratio : > 0: a neighbour qualifies only when its strength is at least this
-        fraction of the median strength of the chain's grains after the load disk (a
-        chain is a path of comparable forces; the load that leaves a chain's end lights
-        its neighbours at a fraction of it). 0 (default) is Peters' rule.
+    min_ratio : > 0 (default 0.6): once a chain has ``min_grains`` grains, a neighbour
+        qualifies only when its strength is at least this fraction of the median strength
+        of the chain's grains after the load disk (a chain is a path of comparable
+        forces; the load that leaves a chain's end lights its neighbours at a fraction of
+        it). A shorter chain is not judged yet: its median is its first link's, lit by
+        the point load itself, while a chain's last grain, which spreads the force over
+        several contacts, shows about half that. 0 is Peters' rule
+        (``strength="g2", min_ratio=0`` reproduces it).
     stop_at_walls : a chain ends at a grain with a valid wall contact that lies within
         the cone ahead (the wall takes the force); default True.
     straddle_deg : a first-link candidate within this angle of the load direction may
@@ -361,7 +371,8 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
             if name not in firsts:
                 continue
             path = _grow(xy, gkey, strong, nbrs, [p0, firsts[name]], used, cos_cone, memory,
-                         select=select, min_ratio=min_ratio, walls=walls)
+                         select=select, min_ratio=min_ratio, min_grains=min_grains,
+                         walls=walls)
             used.update(path)
             if len(path) < min_grains:
                 continue

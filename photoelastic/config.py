@@ -201,12 +201,13 @@ class ChainOptions:
                           lo=0.0, hi=180.0)
     memory: int = opt(1, "links averaged for the chain's current direction", lo=1, hi=20)
     strength: Literal["g2", "force"] = opt(
-        "g2", "rank candidate neighbours by disk G^2 (Peters) or by calibrated force (G^2 r^2 "
-        "without a calibration)")
+        "force", "rank candidate neighbours by calibrated force (G^2 r^2 without a "
+        "calibration) or by disk G^2 (Peters)")
     select: Literal["strongest", "aligned"] = opt(
         "strongest", "among admissible neighbours take the strongest, or the best aligned")
-    min_ratio: float = opt(0.0, "admit a neighbour only if it carries at least this fraction of "
-                           "the chain's median strength so far (0 = Peters)", lo=0.0, hi=1.0)
+    min_ratio: float = opt(0.6, "once a chain has min_grains grains, admit a neighbour only if "
+                           "it carries at least this fraction of the chain's median strength "
+                           "(0 and strength g2 = Peters)", lo=0.0, hi=1.0)
     stop_at_walls: bool = opt(True, "end a chain at a grain whose wall contact lies ahead")
     min_grains: int = opt(3, "shortest chain kept, grains", lo=2)
     straddle_deg: float = opt(10.0, "a first link within this angle of the load direction may "

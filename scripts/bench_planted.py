@@ -9,8 +9,8 @@ characteristics traced from the TRUE geometry -> chains planted along them
 (``make_scene("planted", curves="characteristics")``) -> rendered (channels, noise 0.02) ->
 written as a scene folder -> the full pipeline (``pipeline.process_frame`` with the scene's
 config.toml: detection, contacts, G^2, fabric from the DETECTED geometry, trace, chains with
-the default Peters rule, score), and the same outputs re-extracted with the "robust" options
-(ROBUST) and scored with the stage functions. Control (``--control``): one straight chain
+the default rule, score), and the same outputs re-extracted with Peters et al.'s rule
+(PETERS) and scored with the stage functions. Control (``--control``): one straight chain
 from the load point along the load direction (``straight="load"``, default); ``rays``: two
 straight rays, one each side of the load direction, as far from the prediction as the
 packing allows (``straight=True``); ``turned``: the predicted curves turned by ``rotate``
@@ -20,7 +20,7 @@ prediction, and on a control the F1 a correct extractor gets. Prints the machine
 Markdown table: grain Jaccard of each planted chain (>= 3 grains) with its best
 extracted chain (detected grains matched to truth by nearest centre within 0.5 r), the
 frame's F1 per width, skill per null, the agreement of the pipeline's rays with the truth
-rays, the robust variant, seconds; then per-rotation summaries over all scored frames and
+rays, the Peters variant, seconds; then per-rotation summaries over all scored frames and
 over those whose two planted chains both have >= 3 grains (the extractor's min_grains: a
 shorter planted chain cannot be recovered, which caps F1 at 0.5 by construction).
 """
@@ -55,8 +55,8 @@ from synthetic_images.truth import planted_chains, planted_jaccards  # noqa: E40
 scenes = importlib.import_module("synthetic_images.scenes")
 render = importlib.import_module("synthetic_images.render")
 NULLS = ("straight", "fixed30", "random_walk")
-#: observed_chains options of the "robust" variant (docs/photo_and_chains.md)
-ROBUST = {"strength": "force", "min_ratio": 0.4}
+#: observed_chains options of Peters et al.'s rule (the brightest neighbour, no strength floor)
+PETERS = {"strength": "g2", "min_ratio": 0.0}
 
 
 def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
@@ -115,7 +115,7 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
                 "skill_best": score.get("skill_vs_best_null") or {},
                 "n_chains": score.get("n_chains"), "n_rays": score.get("n_rays"),
                 "seconds": time.perf_counter() - t0})
-    # the same frame with the robust extractor options (chains.strength / min_ratio in a
+    # the same frame with Peters' rule (chains.strength / min_ratio in a
     # run config; re-extracted here from the same outputs), and the planted chains themselves (truth.planted_chains): what an extractor
     # that recovers them exactly scores against the prediction, its ceiling along it and
     # on a control how far "elsewhere" the planted chains are
@@ -127,11 +127,11 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
     own = score_frame(curves, planted_chains(sc.packing, det), det, vc, loads, n_walks=1,
                       seed=cfg.score.seed)
     row["oracle_f1"] = (own.get("f1") or {}).get("1")
-    rch = chains.observed_chains(det, vc, loads, **ROBUST)
+    rch = chains.observed_chains(det, vc, loads, **PETERS)
     rs = score_frame(curves, rch, det, vc, loads, n_walks=cfg.score.null_walks, seed=cfg.score.seed)
-    row.update({"jaccard_robust": planted_jaccards(sc.packing, det, rch),
-                "f1_robust": rs.get("f1") or {},
-                "skill_best_robust": rs.get("skill_vs_best_null") or {}})
+    row.update({"jaccard_peters": planted_jaccards(sc.packing, det, rch),
+                "f1_peters": rs.get("f1") or {},
+                "skill_best_peters": rs.get("skill_vs_best_null") or {}})
     return row
 
 
@@ -180,7 +180,7 @@ def main(argv=None) -> int:
     print("| rotate | seed | grains per planted chain | Jaccard (chains >= 3 grains) | F1 w=0.5 "
           "| F1 w=1 | skill w=1 straight / fixed30 / random_walk | best null w=1 "
           "| rays vs truth rays F1 | planted chains' own F1 w=1 "
-          "| robust: Jaccard / F1 w=1 / best null w=1 | s |")
+          "| Peters: Jaccard / F1 w=1 / best null w=1 | s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "f1" not in r:
@@ -193,8 +193,8 @@ def main(argv=None) -> int:
               f"{_f(r['f1'].get('1'))} | {sk} | {_f(r['skill_best'].get('1'))} | "
               f"{', '.join(f'{v:.2f}' for v in r['pred_vs_truth_f1']) or '-'} | "
               f"{_f(r['oracle_f1'])} | "
-              f"{', '.join(f'{j:.2f}' for j in r['jaccard_robust']) or '-'} / "
-              f"{_f(r['f1_robust'].get('1'))} / {_f(r['skill_best_robust'].get('1'))} | "
+              f"{', '.join(f'{j:.2f}' for j in r['jaccard_peters']) or '-'} / "
+              f"{_f(r['f1_peters'].get('1'))} / {_f(r['skill_best_peters'].get('1'))} | "
               f"{r['seconds']:.1f} |")
     for rot, qual in ((0.0, False), (0.0, True), (a.rotate, False), (a.rotate, True)):
         sub = [r for r in rows if r["rotate"] == rot and r.get("scored")
@@ -220,10 +220,10 @@ def main(argv=None) -> int:
                      f"max {np.max(s):.2f}")
         sb = [r["skill_best"].get("1") for r in sub if r["skill_best"].get("1") is not None]
         line += f"; skill vs best null w=1 mean {np.mean(sb):.2f} max {np.max(sb):.2f}"
-        jr = [j for r in sub for j in r["jaccard_robust"]]
-        fr = [r["f1_robust"].get("1") for r in sub if r["f1_robust"].get("1") is not None]
+        jr = [j for r in sub for j in r["jaccard_peters"]]
+        fr = [r["f1_peters"].get("1") for r in sub if r["f1_peters"].get("1") is not None]
         jm = np.mean(jr) if jr else float("nan")
-        line += (f"; robust extractor {ROBUST}: Jaccard mean {jm:.2f}"
+        line += (f"; Peters' rule {PETERS}: Jaccard mean {jm:.2f}"
                  f", >= 0.9: {sum(j >= 0.9 for j in jr)}/{len(jr)}, F1 w=1 mean {np.mean(fr):.2f}")
         orc = [r["oracle_f1"] for r in sub if r.get("oracle_f1") is not None]
         if orc:

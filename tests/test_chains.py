@@ -15,6 +15,8 @@ from hypothesis import strategies as st
 from photoelastic import chains, schema
 
 R = 10.0  # disk radius of the lattice fixtures, px
+#: Peters et al.'s rule: the brightest admissible neighbour, no strength floor
+PETERS = {"strength": "g2", "min_ratio": 0.0}
 
 
 def lattice(nx=21, ny=14, r=R, x0=30.0, y0=30.0):
@@ -240,9 +242,11 @@ def test_select_aligned_prefers_the_straighter_of_comparable_grains():
 def test_strength_force_ranks_by_calibrated_load_not_g2():
     # a large disk carrying the larger load has the smaller G^2 (G^2 ~ F / R^2)
     disks, contacts, loads = _fork(1.0, 0.6, r_a=R, r_b=1.4 * R)
-    assert _path(chains.observed_chains(disks, contacts, loads, min_grains=2))[:3] == [0, 1, 2]
-    out = chains.observed_chains(disks, contacts, loads, min_grains=2, strength="force")
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, **PETERS)
+    assert _path(out)[:3] == [0, 1, 2]
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, min_ratio=0.0)
     assert _path(out)[:3] == [0, 1, 3]          # no force column: G^2 r^2, 0.6 x 1.96 > 1
+    assert _path(chains.observed_chains(disks, contacts, loads, min_grains=2))[:3] == [0, 1, 3]
     force = [1.0, 1.0, 1.0, 0.9, 1.0, 1.0]       # a calibrated force column overrides it
     disks, contacts, loads = _fork(1.0, 0.6, r_a=R, r_b=1.4 * R, force=force)
     out = chains.observed_chains(disks, contacts, loads, min_grains=2, strength="force")
@@ -255,7 +259,8 @@ def test_min_ratio_stops_where_the_force_drops():
     g[left[5:]] = 0.3            # still strong (above the mean) but a third of the chain
     disks[schema.G2] = g
     plus = lambda out: _path(out.loc[out[schema.BRANCH] == "+"])  # noqa: E731
-    assert plus(chains.observed_chains(disks, contacts, loads)) == [ld, *left]
+    assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.0)) == [ld, *left]
+    assert plus(chains.observed_chains(disks, contacts, loads)) == [ld, *left[:5]]  # 0.6
     assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.4)) == [ld, *left[:5]]
     assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.2)) == [ld, *left]
 
@@ -454,16 +459,23 @@ def test_planted_chain_disks_are_strong(seed):
 
 # straight +-30 deg rays (default_curves) through jammed packings: the chain follows the
 # ray only as far as a contact path turning <= 45 deg can, and the load that leaves its end
-# lights its neighbours, which the extractor then follows
-@pytest.mark.xfail(strict=True, reason="target not met: best Jaccard 0.86 (seed 1), 0.83 "
-                   "(seed 2), 0.83 and 0.71 (seed 7) with the Peters rule (the extracted chain "
-                   "runs a grain or two past the planted end)")
-@pytest.mark.parametrize("seed", [1, 2, 7])
+# lights its neighbours, which Peters' rule then follows (best Jaccard 0.86, 0.83 / 1.00,
+# 0.83 / 0.86 on seeds 1, 2, 7); the default's strength floor stops there
+@pytest.mark.parametrize("seed", [1, 2, pytest.param(7, marks=pytest.mark.xfail(
+    strict=True, reason="target not met, measured: best Jaccard 0.83, 1.00"))])
 def test_planted_chains_recovered_with_jaccard_09(seed):
     packing, disks = _planted_scene(seed)
     out = chains.observed_chains(disks, packing.contacts, packing.loads)
     js = _best_jaccards(packing, out)
     assert js and min(js) >= 0.9
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_peters_rule_runs_past_the_planted_end(seed):
+    # the same scenes with Peters' rule: the chain runs on into the lit neighbours
+    packing, disks = _planted_scene(seed)
+    out = chains.observed_chains(disks, packing.contacts, packing.loads, **PETERS)
+    assert min(_best_jaccards(packing, out)) < 0.9
 
 
 @pytest.mark.real
@@ -542,6 +554,25 @@ def test_min_ratio_floor_is_the_median_not_the_minimum():
     out = chains.observed_chains(disks, contacts, loads, min_ratio=0.4)
     assert _path(out.loc[out[schema.BRANCH] == "+"]) == [ld, *left[:4]]
     assert _path(out.loc[out[schema.BRANCH] == "-"]) == [ld, *right]
+
+
+def test_min_ratio_judges_a_chain_once_it_has_min_grains():
+    # the first link, lit by the point load, at 1; the next grain at half that (a chain's
+    # last grain spreads the force over several contacts); then 0.25. A floor from the
+    # first link would refuse the second grain (0.5 < 0.6 x 1) and drop the chain; judged
+    # from min_grains (3) on, the chain keeps it and stops at 0.25 < 0.6 x median(1, 0.5)
+    disks, contacts, loads, ld, left, right = planted(length=8, noise=0.0)
+    g = disks[schema.G2].to_numpy().copy()
+    g[left[0]], g[left[1]] = 1.0, 0.5
+    g[left[2:]] = 0.25           # strong still: the mean G^2 of the frame is ~0.1
+    disks[schema.G2] = g
+    assert chains.strong_network(g)[left].all()
+    out = chains.observed_chains(disks, contacts, loads)
+    assert _path(out.loc[out[schema.BRANCH] == "+"]) == [ld, left[0], left[1]]
+    # with min_grains 4 the fourth grain is admitted unjudged; the fifth meets the floor
+    # 0.6 x median(1, 0.5, 0.25) = 0.3 and is refused
+    out = chains.observed_chains(disks, contacts, loads, min_grains=4)
+    assert _path(out.loc[out[schema.BRANCH] == "+"]) == [ld, *left[:3]]
 
 
 @pytest.mark.parametrize("r_b,want", [(R, 2), (1.4 * R, 3)])

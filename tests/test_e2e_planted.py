@@ -9,9 +9,9 @@ network and none below 0.1 of it, every disk balanced exactly; plant and trace a
 load stops turning) -> rendered (channels, noise 0.02) -> written as a scene folder -> the
 full pipeline (``pipeline.process_frame`` with the scene's config.toml, defaults otherwise:
 detect.disks, contacts.find_contacts (validated), photo, fabric and characteristics.trace
-from the DETECTED geometry, chains.observed_chains with the Peters rule, score.score_frame).
-The "robust" extractor (strength = calibrated force, min_ratio 0.4) is run on the same
-pipeline outputs with the stage functions.
+from the DETECTED geometry, chains.observed_chains with its defaults, score.score_frame).
+Peters et al.'s rule (strength G^2, no strength floor) is run on the same pipeline outputs
+with the stage functions.
 
 Targets (issue 5): planted chains recovered with grain Jaccard >= 0.9; F1 >= 0.9 at
 w = 1 d and skill >= 0.5 against every null (straight, fixed30, random_walk). Control
@@ -60,7 +60,7 @@ LOAD = [{"disk": "top-centre", "fx": 0.0, "fy": 0.3}]
 ROTATE = 40.0
 SEEDS = (3, 4, 5, 11, 12, 13)
 CONTROL_SEEDS = (3, 4, 7, 8, 10, 13)
-ROBUST = {"strength": "force", "min_ratio": 0.4}
+PETERS = {"strength": "g2", "min_ratio": 0.0}
 NULLS = ("straight", "fixed30", "random_walk")
 _CACHE: dict = {}
 
@@ -73,7 +73,7 @@ def _scene(seed: int, rotate: float = 0.0):
 
 
 def _run(seed: int, rotate: float, extractor: str, tmp_path_factory):
-    """(scene, detected disks, chains, score) of the pipeline run; "robust" re-extracts."""
+    """(scene, detected disks, chains, score) of the pipeline run; "peters" re-extracts."""
     key = (seed, rotate)
     if key not in _CACHE:
         work = tmp_path_factory.mktemp(f"planted_{seed}_{int(rotate)}")
@@ -91,13 +91,13 @@ def _run(seed: int, rotate: float, extractor: str, tmp_path_factory):
         curves = pd.read_csv(od / schema.CURVES_FILE)
         curves.attrs["loads"] = json.loads((od / schema.FRAME_FILE).read_text())["loads"]
         loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
-        rch = chains.observed_chains(det, vc, loads, **ROBUST)
+        rch = chains.observed_chains(det, vc, loads, **PETERS)
         rscore = score_frame(curves, rch, det, vc, loads, n_walks=cfg.score.null_walks,
                              seed=cfg.score.seed, fabric=pd.read_csv(od / schema.FABRIC_FILE))
         och = planted_chains(sc.packing, det)
         oscore = score_frame(curves, och, det, vc, loads, n_walks=cfg.score.null_walks,
                              seed=cfg.score.seed)
-        _CACHE[key] = {"peters": (sc, det, ch, score), "robust": (sc, det, rch, rscore),
+        _CACHE[key] = {"default": (sc, det, ch, score), "peters": (sc, det, rch, rscore),
                        "planted": (sc, det, och, oscore)}
     return _CACHE[key][extractor]
 
@@ -106,7 +106,7 @@ def _cases(xfails: dict, seeds=SEEDS):
     """(seed, extractor) parameters, xfail(strict) where the measured figure misses."""
     out = []
     for seed in seeds:
-        for ex in ("peters", "robust"):
+        for ex in ("default", "peters"):
             why = xfails.get((seed, ex))
             marks = [pytest.mark.xfail(strict=True, reason=f"target not met, measured: {why}")] \
                 if why else []
@@ -207,10 +207,15 @@ def test_default_chain_force_is_in_the_linear_g2_range(r):
 # end to end through the pipeline
 # --------------------------------------------------------------------------------
 
-JACCARD_XFAIL = {(3, "peters"): "Jaccard 0.38, 1.00", (3, "robust"): "Jaccard 0.75, 1.00",
-                 (4, "peters"): "Jaccard 0.80, 1.00", (4, "robust"): "Jaccard 0.80, 1.00",
-                 (11, "peters"): "Jaccard 0.57, 0.50", (11, "robust"): "Jaccard 0.57, 0.50",
-                 (13, "peters"): "Jaccard 1.00, 0.80", (13, "robust"): "Jaccard 1.00, 0.80"}
+# the default rule: seeds 3, 4 and 5 miss by one grain (a 5- or 4-grain planted chain
+# recovered with one grain more or less), seed 11 where a side disk is as bright as the
+# chain's next (a planted chain that bends needs side support, so its bends light them)
+JACCARD_XFAIL = {(3, "default"): "Jaccard 1.00, 0.80", (4, "default"): "Jaccard 0.80, 1.00",
+                 (5, "default"): "Jaccard 1.00, 0.89", (11, "default"): "Jaccard 0.80, 0.60",
+                 (3, "peters"): "Jaccard 0.38, 1.00",
+                 (4, "peters"): "Jaccard 0.80, 1.00",
+                 (11, "peters"): "Jaccard 0.57, 0.50",
+                 (13, "peters"): "Jaccard 1.00, 0.80"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(JACCARD_XFAIL))
@@ -225,10 +230,11 @@ def test_planted_chains_recovered_with_jaccard_09(seed, extractor, tmp_path_fact
 # rays on all six seeds (F1 1.00 on both branches but seed 12's 0.87): the network it
 # validates is the prediction's. Before, seed 11's rays agreed at 0.99 / 0.27 (it missed
 # contacts of < 0.007 N the least-squares balance left). What misses now is the observed
-# side: on seeds 3 and 11 the extracted chains leave the planted ones (Jaccard 0.38 and
-# 0.57 / 0.50), where a background disk beside the chain is as bright as the chain's next.
-F1_XFAIL = {(3, "peters"): "F1 0.74 at w = 1 d", (3, "robust"): "F1 0.86 at w = 1 d",
-            (11, "peters"): "F1 0.76 at w = 1 d", (11, "robust"): "F1 0.76 at w = 1 d"}
+# side: with Peters' rule on seeds 3 and 11 the extracted chains leave the planted ones
+# (Jaccard 0.38 and 0.57 / 0.50), where a background disk beside the chain is as bright as
+# the chain's next; the default's strength floor stops them (F1 0.98 and 0.94).
+F1_XFAIL = {(3, "peters"): "F1 0.74 at w = 1 d",
+            (11, "peters"): "F1 0.76 at w = 1 d"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(F1_XFAIL))
@@ -239,9 +245,7 @@ def test_planted_along_prediction_f1_09_at_1d(seed, extractor, tmp_path_factory)
 
 SKILL_XFAIL = {(3, "peters"): "skill at w = 1 d 0.68 / 0.11 / 0.25 (straight / fixed30 / "
                               "random walk)",
-               (3, "robust"): "skill at w = 1 d vs the best null 0.38",
-               (11, "peters"): "skill at w = 1 d 0.60 / 0.09 / 0.36",
-               (11, "robust"): "skill at w = 1 d vs the best null 0.09"}
+               (11, "peters"): "skill at w = 1 d 0.60 / 0.09 / 0.36"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(SKILL_XFAIL))
@@ -281,8 +285,9 @@ def test_control_chains_themselves_are_elsewhere(seed, tmp_path_factory):
 # seed 10: the planted chain's own F1 is 0.16, the extracted chains score 0.60: the "+"
 # branch's 1.6 d ray pairs with a 2.4 d chain beside the load (F1 1.00) and the long "-"
 # chain leaves the planted one; seed 13: as its planted chains' own F1 (above)
-CONTROL_F1_XFAIL = {(10, "peters"): "F1 0.60 at w = 1 d", (10, "robust"): "F1 0.60 at w = 1 d",
-                    (13, "peters"): "F1 0.50 at w = 1 d", (13, "robust"): "F1 0.50 at w = 1 d"}
+CONTROL_F1_XFAIL = {(10, "default"): "F1 0.60 at w = 1 d", (13, "default"): "F1 0.50 at w = 1 d",
+                    (10, "peters"): "F1 0.60 at w = 1 d",
+                    (13, "peters"): "F1 0.50 at w = 1 d"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(CONTROL_F1_XFAIL, CONTROL_SEEDS))

@@ -398,7 +398,11 @@ def test_interrupted_run_records_what_it_finished(scene_dir, tmp_path, sig, jobs
     record = json.loads((out / schema.RUN_FILE).read_text())
     assert record["interrupted"] is True
     status = [f["status"] for f in record["frame_status"]]
-    assert status.count("ok") >= 3 and set(status) <= {"ok", schema.STATUS_NOT_RUN}
+    # a frame a worker finished as the signal came may be listed as not run (its result had
+    # not reached the runner; seen once in a full run on a loaded machine): the rerun
+    # resumes it from its outputs
+    assert status.count("ok") >= len(done) - jobs
+    assert set(status) <= {"ok", schema.STATUS_NOT_RUN}
     assert len(pd.read_csv(out / schema.SUMMARY_FILE)) == 12
     deadline = time.monotonic() + 10   # the workers leave with the run
     while time.monotonic() < deadline:
@@ -411,7 +415,7 @@ def test_interrupted_run_records_what_it_finished(scene_dir, tmp_path, sig, jobs
         os.killpg(proc.pid, signal.SIGKILL)
         pytest.fail("worker processes outlived the interrupted run")
     res = run([str(folder)], load_config(cfg_path), out, write_report=False)
-    assert res.exit_code == 0 and res.n_skipped >= status.count("ok")
+    assert res.exit_code == 0 and res.n_skipped >= max(len(done), status.count("ok"))
 
 
 def test_a_dead_worker_fails_its_frame_alone(scene_dir, tmp_path, monkeypatch):
