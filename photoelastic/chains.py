@@ -27,7 +27,9 @@ Chains from a load (``observed_chains``)
       and the load leaving a chain's end lights its neighbours at a fraction of it. A
       branch stops when no candidate is left. Disks taken by one branch of a load are
       not used by its other branch (the branches of different loads may share disks).
-    * Branches that reach ``min_grains`` grains, the load disk included, are kept.
+    * Branches that reach ``min_grains`` grains, the load disk included, are kept, but for
+      one whose median strength is below ``branch_ratio`` (0.5) x its other branch's: the
+      load's spill beside a chain (the load disk lights its side neighbours).
     * Boundary: a chain ends at a grain with a valid wall contact ahead of it (within the
       cone of the chain direction), since the wall takes its force (``stop_at_walls``).
 
@@ -35,8 +37,8 @@ Chains from a load (``observed_chains``)
       without one), since in a bidisperse packing a large disk shows about half the G^2 of
       a small one under the same load.
 
-    Peters et al.'s rule itself is ``strength="g2", min_ratio=0`` (the brightest candidate,
-    no floor). The defaults recover chains planted along the characteristics better
+    Peters et al.'s rule itself is ``strength="g2", min_ratio=0, branch_ratio=0`` (the
+    brightest candidate, no floor, every branch kept). The defaults recover chains planted along the characteristics better
     (docs/photo_and_chains.md: grain Jaccard >= 0.9 on 47 of 58 planted chains of seeds
     1-70 against 29 with Peters' rule). ``select="aligned"`` takes the highest
     ``strength x (1 + cos turn) / 2``.
@@ -248,7 +250,7 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
                     *, k: float = 0.0, cone_deg: float = 45.0, min_grains: int = 3,
                     memory: int = 1, strength: str = "force", select: str = "strongest",
                     min_ratio: float = 0.6, stop_at_walls: bool = True,
-                    straddle_deg: float = 10.0) -> pd.DataFrame:
+                    straddle_deg: float = 10.0, branch_ratio: float = 0.5) -> pd.DataFrame:
     """Force chains grown through the strong network from each load disk.
 
     Parameters
@@ -282,8 +284,8 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
         forces; the load that leaves a chain's end lights its neighbours at a fraction of
         it). A shorter chain is not judged yet: its median is its first link's, lit by
         the point load itself, while a chain's last grain, which spreads the force over
-        several contacts, shows about half that. 0 is Peters' rule
-        (``strength="g2", min_ratio=0`` reproduces it).
+        several contacts, shows about half that. 0 is Peters' rule (with
+        ``strength="g2", branch_ratio=0``).
     stop_at_walls : a chain ends at a grain with a valid wall contact that lies within
         the cone ahead (the wall takes the force); default True.
     straddle_deg : a first-link candidate within this angle of the load direction may
@@ -291,6 +293,10 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
         and the other branch its next best): a chain running straight on from the load
         would otherwise compete with every brighter grain on its side, by a fraction of a
         degree, and be lost (bar-descent frame_174: the column under the bar).
+    branch_ratio : a load's branch whose median strength (grains after the load disk) is
+        below this fraction of its other branch's is dropped: it is the load's spill
+        beside a chain (the load disk lights its side neighbours), not a second chain
+        (default 0.5; 0 keeps every branch of ``min_grains``).
 
     Returns
     -------
@@ -310,6 +316,8 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
                          f"{select!r}")
     if not 0.0 <= min_ratio <= 1.0:
         raise ValueError(f"observed_chains: min_ratio must be in [0, 1], got {min_ratio}")
+    if not 0.0 <= branch_ratio <= 1.0:
+        raise ValueError(f"observed_chains: branch_ratio must be in [0, 1], got {branch_ratio}")
     if not 0.0 <= straddle_deg < 90.0:
         raise ValueError(f"observed_chains: straddle_deg must be in [0, 90), got "
                          f"{straddle_deg}")
@@ -367,6 +375,7 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
             else:
                 firsts.update({name: r[0] for name, r in ranked.items() if r})
         used.update(firsts.values())
+        kept = []
         for name in (schema.BRANCH_PLUS, schema.BRANCH_MINUS):
             if name not in firsts:
                 continue
@@ -374,8 +383,12 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
                          select=select, min_ratio=min_ratio, min_grains=min_grains,
                          walls=walls)
             used.update(path)
-            if len(path) < min_grains:
-                continue
+            if len(path) >= min_grains:
+                kept.append((name, path))
+        if branch_ratio > 0 and len(kept) > 1:
+            med = [float(np.median(gkey[path[1:]])) for _, path in kept]
+            kept = [b for b, m in zip(kept, med) if m >= branch_ratio * max(med)]
+        for name, path in kept:
             for order, p in enumerate(path):
                 rows.append((chain_id, order, int(ids[p]), float(xy[p, 0]), float(xy[p, 1]),
                              int(ld[schema.LOAD]), name))

@@ -207,12 +207,15 @@ class ChainOptions:
         "strongest", "among admissible neighbours take the strongest, or the best aligned")
     min_ratio: float = opt(0.6, "once a chain has min_grains grains, admit a neighbour only if "
                            "it carries at least this fraction of the chain's median strength "
-                           "(0 and strength g2 = Peters)", lo=0.0, hi=1.0)
+                           "(0, with strength g2 and branch_ratio 0: Peters)", lo=0.0, hi=1.0)
     stop_at_walls: bool = opt(True, "end a chain at a grain whose wall contact lies ahead")
     min_grains: int = opt(3, "shortest chain kept, grains", lo=2)
     straddle_deg: float = opt(10.0, "a first link within this angle of the load direction may "
                               "start either branch (a chain straight on from the load)",
                               lo=0.0, hi=89.9)
+    branch_ratio: float = opt(0.5, "drop a load's branch whose median strength is below this "
+                              "fraction of its other branch's (the load's spill beside a "
+                              "chain; 0 keeps both)", lo=0.0, hi=1.0)
     without_load: Literal["network", "none"] = opt(
         "network", "a frame without a load point on a grain: every quasi-linear chain of the "
         "strong network (chains.network_chains; load -1, no branch; whatever the method), "

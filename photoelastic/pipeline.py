@@ -525,7 +525,8 @@ def _stage_chains(st: FrameState) -> None:
                                            k=c.k, cone_deg=c.cone_deg, min_grains=c.min_grains,
                                            memory=c.memory, strength=c.strength, select=c.select,
                                            min_ratio=c.min_ratio, stop_at_walls=c.stop_at_walls,
-                                           straddle_deg=c.straddle_deg)
+                                           straddle_deg=c.straddle_deg,
+                                           branch_ratio=c.branch_ratio)
 
 
 def _stage_score(st: FrameState) -> None:

@@ -16,7 +16,7 @@ from photoelastic import chains, schema
 
 R = 10.0  # disk radius of the lattice fixtures, px
 #: Peters et al.'s rule: the brightest admissible neighbour, no strength floor
-PETERS = {"strength": "g2", "min_ratio": 0.0}
+PETERS = {"strength": "g2", "min_ratio": 0.0, "branch_ratio": 0.0}
 
 
 def lattice(nx=21, ny=14, r=R, x0=30.0, y0=30.0):
@@ -287,7 +287,8 @@ def test_chain_stops_at_a_wall_it_runs_into():
 
 @pytest.mark.parametrize("kw,match", [({"strength": "area"}, "strength"),
                                       ({"select": "first"}, "select"),
-                                      ({"min_ratio": 1.5}, "min_ratio")])
+                                      ({"min_ratio": 1.5}, "min_ratio"),
+                                      ({"branch_ratio": -0.1}, "branch_ratio")])
 def test_bad_extractor_options_name_the_option(kw, match):
     disks, contacts, loads, *_ = planted()
     with pytest.raises(ValueError, match=match):
@@ -535,10 +536,26 @@ def test_branches_of_one_load_do_not_share_grains():
                              [(0, 1), (0, 2), (1, 3), (2, 3), (3, 4), (4, 5), (2, 6)])
     loads = pd.DataFrame({schema.LOAD: [0], schema.X: [0.0], schema.Y: [-R], schema.FX: [0.0],
                           schema.FY: [1.0], schema.DISK: [0]})
-    out = chains.observed_chains(disks, contacts, loads)
+    # (branch_ratio 0: the "-" branch, median 0.9 against 2, would be dropped as spill)
+    out = chains.observed_chains(disks, contacts, loads, branch_ratio=0.0)
     got = {b: _path(g) for b, g in out.groupby(schema.BRANCH)}
     assert got == {"+": [0, 1, 3, 4, 5], "-": [0, 2, 6]}
     assert not set(got["+"][1:]) & set(got["-"][1:])
+
+
+@pytest.mark.parametrize("side,kept", [(0.45, False), (0.55, True), (1.0, True)])
+def test_a_branch_far_fainter_than_its_sibling_is_the_loads_spill(side, kept):
+    # planted control seeds 10, 29, 66: one chain carries the whole load and the load disk
+    # lights its side neighbours at ~1/3 of it, which grow a 3-grain "branch"; below
+    # branch_ratio (0.5) x the other branch's median strength it is dropped
+    disks, contacts, loads, ld, left, right = planted(length=8, noise=0.0)
+    g = disks[schema.G2].to_numpy().copy()
+    g[right] = side               # the "+" (left) chain stays at 1
+    disks[schema.G2] = g
+    out = chains.observed_chains(disks, contacts, loads)
+    assert set(out[schema.BRANCH]) == ({"+", "-"} if kept else {"+"})
+    out = chains.observed_chains(disks, contacts, loads, branch_ratio=0.0)
+    assert set(out[schema.BRANCH]) == {"+", "-"}
 
 
 def test_min_ratio_floor_is_the_median_not_the_minimum():

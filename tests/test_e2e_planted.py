@@ -60,7 +60,7 @@ LOAD = [{"disk": "top-centre", "fx": 0.0, "fy": 0.3}]
 ROTATE = 40.0
 SEEDS = (3, 4, 5, 11, 12, 13)
 CONTROL_SEEDS = (3, 4, 7, 8, 10, 13)
-PETERS = {"strength": "g2", "min_ratio": 0.0}
+PETERS = {"strength": "g2", "min_ratio": 0.0, "branch_ratio": 0.0}
 NULLS = ("straight", "fixed30", "random_walk")
 _CACHE: dict = {}
 
@@ -282,10 +282,11 @@ def test_control_chains_themselves_are_elsewhere(seed, tmp_path_factory):
     assert score["scored"] and score["f1"]["1"] <= 0.3, score["f1"]
 
 
-# seed 10: the planted chain's own F1 is 0.16, the extracted chains score 0.60: the "+"
-# branch's 1.6 d ray pairs with a 2.4 d chain beside the load (F1 1.00) and the long "-"
-# chain leaves the planted one; seed 13: as its planted chains' own F1 (above)
-CONTROL_F1_XFAIL = {(10, "default"): "F1 0.60 at w = 1 d", (13, "default"): "F1 0.50 at w = 1 d",
+# seed 10 with Peters' rule: the planted chain's own F1 is 0.16, the extracted chains score
+# 0.60: the "+" branch's 1.6 d ray pairs with a 2.4 d chain beside the load (F1 1.00), the
+# load's spill at a third of the planted chain's strength, which the default drops
+# (branch_ratio); seed 13: as its planted chains' own F1 (above)
+CONTROL_F1_XFAIL = {(13, "default"): "F1 0.50 at w = 1 d",
                     (10, "peters"): "F1 0.60 at w = 1 d",
                     (13, "peters"): "F1 0.50 at w = 1 d"}
 
