@@ -38,10 +38,10 @@ Chains from a load (``observed_chains``)
       a small one under the same load.
 
     Peters et al.'s rule itself is ``strength="g2", min_ratio=0, branch_ratio=0`` (the
-    brightest candidate, no floor, every branch kept). The defaults recover chains planted along the characteristics better
-    (docs/photo_and_chains.md: grain Jaccard >= 0.9 on 47 of 58 planted chains of seeds
-    1-70 against 29 with Peters' rule). ``select="aligned"`` takes the highest
-    ``strength x (1 + cos turn) / 2``.
+    brightest candidate, no floor, every branch kept). The defaults recover chains planted
+    along the characteristics better (docs/photo_and_chains.md: grain Jaccard >= 0.9 on 47
+    of 58 planted chains of seeds 1-70 against 29 with Peters' rule). ``select="aligned"``
+    takes the highest ``strength x (1 + cos turn) / 2``.
 
 Overview (``network_chains``)
     Without a load: every quasi-linear chain of the strong network, seeded from the
@@ -188,9 +188,9 @@ def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="stro
     A candidate link must make an angle of at most the cone with the chain direction
     (from the grain ``memory`` links back to the current one) and, with ``min_ratio`` > 0,
     once the path has ``min_grains`` grains, the candidate's strength must be at least
-    ``min_ratio`` x the median strength of the path's grains after the load disk. ``select = "strongest"`` takes the highest
-    strength (then lowest index; Peters); ``"aligned"`` the highest
-    ``strength x (1 + cos turn) / 2``. The chain stops at a grain touching a wall it runs
+    ``min_ratio`` x the median strength of the path's grains after the load disk.
+    ``select = "strongest"`` takes the highest strength (then lowest index; Peters);
+    ``"aligned"`` the highest ``strength x (1 + cos turn) / 2``. The chain stops at a grain touching a wall it runs
     into (``walls``: the grain's wall contact points; the direction towards one is within
     the cone of the chain direction): the wall takes the chain's force there. (A
     depth-first search for the longest admissible path was tried and recovered planted

@@ -115,8 +115,9 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
                 "skill_best": score.get("skill_vs_best_null") or {},
                 "n_chains": score.get("n_chains"), "n_rays": score.get("n_rays"),
                 "seconds": time.perf_counter() - t0})
-    # the same frame with Peters' rule (chains.strength / min_ratio in a
-    # run config; re-extracted here from the same outputs), and the planted chains themselves (truth.planted_chains): what an extractor
+    # the same frame with Peters' rule (chains.strength, min_ratio, branch_ratio in a run
+    # config; re-extracted here from the same outputs), and the planted chains themselves
+    # (truth.planted_chains): what an extractor
     # that recovers them exactly scores against the prediction, its ceiling along it and
     # on a control how far "elsewhere" the planted chains are
     con = pd.read_csv(od / schema.CONTACTS_FILE)

@@ -10,8 +10,8 @@ load stops turning) -> rendered (channels, noise 0.02) -> written as a scene fol
 full pipeline (``pipeline.process_frame`` with the scene's config.toml, defaults otherwise:
 detect.disks, contacts.find_contacts (validated), photo, fabric and characteristics.trace
 from the DETECTED geometry, chains.observed_chains with its defaults, score.score_frame).
-Peters et al.'s rule (strength G^2, no strength floor) is run on the same pipeline outputs
-with the stage functions.
+Peters et al.'s rule (strength G^2, no strength floor, every branch kept) is run on the same
+pipeline outputs with the stage functions.
 
 Targets (issue 5): planted chains recovered with grain Jaccard >= 0.9; F1 >= 0.9 at
 w = 1 d and skill >= 0.5 against every null (straight, fixed30, random_walk). Control
@@ -207,9 +207,11 @@ def test_default_chain_force_is_in_the_linear_g2_range(r):
 # end to end through the pipeline
 # --------------------------------------------------------------------------------
 
-# the default rule: seeds 3, 4 and 5 miss by one grain (a 5- or 4-grain planted chain
-# recovered with one grain more or less), seed 11 where a side disk is as bright as the
-# chain's next (a planted chain that bends needs side support, so its bends light them)
+# the default rule: seeds 3, 4 and 5 miss by one grain at a chain's end (3 and 5: the
+# planted chain ends in the bulk, its last grain spreads the force and falls below the
+# floor; 4: it ends at a grain touching a wall 78 deg off the chain direction, outside the
+# stop cone, and the extracted chain runs one grain on), seed 11 where a side disk is as
+# bright as the chain's next (a planted chain that bends needs side support at its bends)
 JACCARD_XFAIL = {(3, "default"): "Jaccard 1.00, 0.80", (4, "default"): "Jaccard 0.80, 1.00",
                  (5, "default"): "Jaccard 1.00, 0.89", (11, "default"): "Jaccard 0.80, 0.60",
                  (3, "peters"): "Jaccard 0.38, 1.00",
