@@ -181,6 +181,11 @@ def _wall_points(contacts: pd.DataFrame | None, pos: dict) -> dict[int, list[np.
     return out
 
 
+def _chain_strength(gkey: np.ndarray, path: list[int]) -> float:
+    """Median strength of a chain's grains after the load disk (``path[0]``)."""
+    return float(np.median(gkey[path[1:]]))
+
+
 def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="strongest",
           min_ratio=0.0, min_grains=3, walls=None):
     """Extend ``start`` (load disk, first link) greedily through free strong neighbours.
@@ -199,7 +204,7 @@ def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="stro
     def options(path, taken):
         cur, back = path[-1], path[max(len(path) - 1 - memory, 0)]
         dirn = _unit(xy[cur] - xy[back])
-        floor = (min_ratio * float(np.median(gkey[path[1:]]))
+        floor = (min_ratio * _chain_strength(gkey, path)
                  if min_ratio > 0 and len(path) >= min_grains else -np.inf)
         out = []
         for n in set(nbrs[cur]):
@@ -386,7 +391,7 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
             if len(path) >= min_grains:
                 kept.append((name, path))
         if branch_ratio > 0 and len(kept) > 1:
-            med = [float(np.median(gkey[path[1:]])) for _, path in kept]
+            med = [_chain_strength(gkey, path) for _, path in kept]
             kept = [b for b, m in zip(kept, med) if m >= branch_ratio * max(med)]
         for name, path in kept:
             for order, p in enumerate(path):
