@@ -39,8 +39,8 @@ Chains from a load (``observed_chains``)
 
     Peters et al.'s rule itself is ``strength="g2", min_ratio=0, branch_ratio=0`` (the
     brightest candidate, no floor, every branch kept). The defaults recover chains planted
-    along the characteristics better (docs/photo_and_chains.md: grain Jaccard >= 0.9 on 47
-    of 58 planted chains of seeds 1-70 against 29 with Peters' rule). ``select="aligned"``
+    along the characteristics better (docs/photo_and_chains.md: grain Jaccard >= 0.9 on 55
+    of 66 planted chains of seeds 1-70 against 34 with Peters' rule). ``select="aligned"``
     takes the highest ``strength x (1 + cos turn) / 2``.
 
 Overview (``network_chains``)

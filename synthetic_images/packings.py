@@ -981,7 +981,7 @@ def _project(points: np.ndarray, curve: np.ndarray):
 
 
 def _walk_chain(curve, p, r, dist, s, tan, nbrs, deg, *, width, max_turn=45.0,
-                stop=None, avoid=frozenset(), ahead=None) -> np.ndarray:
+                walls=None, avoid=frozenset(), ahead=None) -> np.ndarray:
     """Disks along a curve, contiguous through contacts, ordered from the curve's start.
 
     A path through the contact network from the disk nearest the curve's first point:
@@ -991,10 +991,14 @@ def _walk_chain(curve, p, r, dist, s, tan, nbrs, deg, *, width, max_turn=45.0,
     al.'s quasi-linear rule) and make at most 90 deg with the curve's local direction.
     Each link costs ``(1 - cos(link, curve)) + dist / (2 r)`` (alignment with the curve's
     direction at the foot of the link's midpoint, then closeness of the new centre to
-    the curve). Among the admissible paths it takes the cheapest one that ends at a disk
-    for which ``stop`` is true (touching a wall) within 2 r of the curve's end, so the
-    chain hands its force to the wall the curve runs into; when no admissible path gets
-    there, the one that gets furthest along the curve (then the cheapest). Since ``s``
+    the curve). Among the admissible paths it takes the cheapest one that ends within 2 r
+    of the curve's end at a disk touching a wall ahead of its last link (``walls``: per
+    disk, the unit vectors from its centre to its wall contacts; one within ``max_turn``
+    of the link), so the chain hands its force to the wall the curve runs into; when no
+    admissible path gets there, the one that gets furthest along the curve (then the
+    cheapest). A wall contact beside the last link (49-101 deg off it on the planted
+    scenes of seeds 1-70) cannot take the chain's force: the balance sends it on through
+    the disk's neighbours, which the image then shows as the chain going on. Since ``s``
     grows along a path, paths are found exactly by dynamic programming over directed
     links in order of ``s``. With ``ahead`` (the load direction at the start disk) the
     first link must point into the load's half-space (link . ahead > 0). Returns disk
@@ -1046,10 +1050,11 @@ def _walk_chain(curve, p, r, dist, s, tan, nbrs, deg, *, width, max_turn=45.0,
     reached = np.flatnonzero(np.isfinite(best))
     if not len(reached):
         return np.array([start], dtype=int)
-    if stop is not None:
-        goal = reached[stop[lb[reached]] & (s_end - s[lb[reached]] < 2.0 * r[lb[reached]])]
+    goal = reached[s_end - s[lb[reached]] < 2.0 * r[lb[reached]]]
+    if walls:
+        goal = goal[[any(u @ e[q] >= cmin for u in walls.get(int(lb[q]), ())) for q in goal]]
     else:
-        goal = reached[:0]
+        goal = goal[:0]
     if len(goal):
         q = int(goal[np.argmin(best[goal])])
     else:
@@ -1220,8 +1225,9 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
     width : px; each chain is a contact path from the disk nearest the curve's start
         through disks further along the curve with their centres within r + ``width`` of
         it (default the mean r), the cheapest in alignment with the curve's local direction
-        and closeness to it, preferably ending at a wall the curve runs into (see
-        ``_walk_chain``); its first link points into the half-space of its load.
+        and closeness to it, preferably ending at a wall the curve runs into, through a
+        wall contact within ``max_turn`` of its last link (see ``_walk_chain``); its first
+        link points into the half-space of its load.
     max_turn : degrees; largest turn between successive links (Peters et al.'s
         quasi-linear chain rule; 45 deg); links also make < 90 deg with the curve.
     chain_weight : weight of the chain contacts' normal forces in the balancing least
@@ -1273,8 +1279,11 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
                                                                 packing.box, packing.loads))
     nc = len(c)
     deg = np.bincount(ci, minlength=n) + np.bincount(cj[cj >= 0], minlength=n)
-    at_wall = np.zeros(n, bool)
-    at_wall[ci[cj < 0]] = True
+    wall_dirs: dict[int, list[np.ndarray]] = {}
+    cxy = c[[schema.X, schema.Y]].to_numpy(float)
+    for k in np.flatnonzero(cj < 0):
+        u = cxy[k] - p[ci[k]]
+        wall_dirs.setdefault(int(ci[k]), []).append(u / np.hypot(*u))
     pair_row = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(ci, cj)) if b >= 0}
     nbrs: list[list[int]] = [[] for _ in range(n)]
     for a, b in pair_row:
@@ -1310,7 +1319,7 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
         avoid = frozenset(int(m) for ms in members_out for m in ms[1:])
         ahead = feed.get(first)
         members = _walk_chain(curve, p, r, dist, s, tan, nbrs, deg, width=width,
-                              max_turn=max_turn, stop=at_wall if has_walls else None,
+                              max_turn=max_turn, walls=wall_dirs,
                               avoid=avoid, ahead=ahead if ahead is not None and
                               np.hypot(*ahead) > 0 else None)
         members_out.append([int(m) for m in members])

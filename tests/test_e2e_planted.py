@@ -207,15 +207,15 @@ def test_default_chain_force_is_in_the_linear_g2_range(r):
 # end to end through the pipeline
 # --------------------------------------------------------------------------------
 
-# the default rule: seeds 3, 4 and 5 miss by one grain at a chain's end (3 and 5: the
-# planted chain ends in the bulk, its last grain spreads the force and falls below the
-# floor; 4: it ends at a grain touching a wall 78 deg off the chain direction, outside the
-# stop cone, and the extracted chain runs one grain on), seed 11 where a side disk is as
-# bright as the chain's next (a planted chain that bends needs side support at its bends)
-JACCARD_XFAIL = {(3, "default"): "Jaccard 1.00, 0.80", (4, "default"): "Jaccard 0.80, 1.00",
+# the default rule: seeds 3 and 5 miss by one grain at a chain's end (the planted chain
+# ends in the bulk, its last grain spreads the force and falls below the floor), seed 11
+# where a side disk is as bright as the chain's next (a planted chain that bends needs side
+# support at its bends). Seed 4 (0.80 with both rules) was a planted chain ending at a
+# grain whose wall contact lay 78 deg off the chain, so the force went on to the next
+# grain; chains now end at a wall only through a contact ahead (packings._walk_chain)
+JACCARD_XFAIL = {(3, "default"): "Jaccard 1.00, 0.80",
                  (5, "default"): "Jaccard 1.00, 0.89", (11, "default"): "Jaccard 0.80, 0.60",
                  (3, "peters"): "Jaccard 0.38, 1.00",
-                 (4, "peters"): "Jaccard 0.80, 1.00",
                  (11, "peters"): "Jaccard 0.57, 0.50",
                  (13, "peters"): "Jaccard 1.00, 0.80"}
 
