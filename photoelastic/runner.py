@@ -26,8 +26,8 @@ import pandas as pd
 
 from . import __version__, schema
 from .config import Config, config_to_dict
-from .pipeline import (FrameResult, expand_outputs, frame_key, process_frame, resolve_radius,
-                       summary_row)
+from .pipeline import (NEXT_TRACK, FrameResult, expand_outputs, frame_key, process_frame,
+                       resolve_radius, summary_row)
 from .sinks import FolderSink, listed_output, read_table
 
 log = logging.getLogger(__name__)
@@ -300,11 +300,19 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
         if not parallel:
             todo = {ref.index: key for ref, key in pending}
             prior = None
+            # one above every track id of the series so far, resumed frames included: a
+            # stored table holds only its own frame's ids, and a disk that left before it
+            # must not lend its id to one that appears later
+            next_track = 0
             for ref in refs:
                 if ref.index not in todo:
                     # resumed: a series links the next frame to its stored disks
                     if cfg.run.series:
                         prior = _stored_disks(out, ref)
+                        if prior is not None:
+                            if schema.TRACK in prior and len(prior):
+                                next_track = max(next_track, int(prior[schema.TRACK].max()) + 1)
+                            prior.attrs[NEXT_TRACK] = next_track
                     continue
                 if cfg.run.series and prior is None and ref is not refs[0]:
                     log.warning("run.series: track ids restart at %s (no disks of an earlier "
@@ -312,6 +320,7 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
                 res = process_frame(ref, cfg, out, prior=prior, key=todo[ref.index])
                 if cfg.run.series and res.disks is not None:
                     prior = res.disks   # a failed frame is bridged: its successor links past it
+                    next_track = max(next_track, int(prior.attrs.get(NEXT_TRACK, 0)))
                 finish(ref, res)
         else:
             # workers start on the first submit (pool) or with the cluster (dask): they must

@@ -301,6 +301,39 @@ def test_series_resume_links_to_the_stored_frames(scene_dir, tmp_path):
         assert b[schema.TRACK].max() > 0
 
 
+def test_series_resume_never_reuses_a_departed_disks_track_id(tmp_path, monkeypatch):
+    # frame 0 holds disks at x = 40, 140, 240; the one at 240 leaves in frame 1; a disk
+    # appears at 340 in frame 2. Rerun with frame 2 redone and frames 0-1 resumed, the new
+    # disk took id 2, the departed one's: the next id came from the stored frame 1 only
+    from photoelastic import detect
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    xs = {0: [40.0, 140.0, 240.0], 1: [40.0, 140.0], 2: [40.0, 140.0, 340.0]}
+    for k in xs:
+        img = np.zeros((100, 400), np.uint8)
+        img[0, 0] = 10 * (k + 1)      # which frame the fake detector is looking at
+        cv2.imwrite(str(folder / f"f{k}.png"), img)
+
+    def fake(image, **kw):
+        k = int(round(float(image[0, 0]) * 255 / 10)) - 1
+        return pd.DataFrame({schema.ID: np.arange(len(xs[k])), schema.X: xs[k],
+                             schema.Y: 50.0, schema.R: 10.0})
+
+    monkeypatch.setattr(detect, "disks", fake)
+    cfg = load_config(None)
+    cfg.detect.radius_min, cfg.detect.radius_max = 8.0, 12.0
+    cfg.run.series = True
+    cfg.output.outputs = ["disks"]
+    out = tmp_path / "out"
+    run([str(folder)], cfg, out, write_report=False)
+    first = pd.read_csv(out / "f2" / schema.DISKS_FILE)[schema.TRACK].tolist()
+    shutil.rmtree(out / "f2")
+    res = run([str(folder)], cfg, out, write_report=False)
+    assert res.n_skipped == 2
+    again = pd.read_csv(out / "f2" / schema.DISKS_FILE)[schema.TRACK].tolist()
+    assert first == again == [0, 1, 3]
+
+
 def test_frame_interrupted_under_another_config_is_redone(scene_dir, tmp_path, monkeypatch):
     # config A finishes; a run with config B is killed after B's disks.csv replaced A's; a
     # rerun with A must not take the frame's old frame.json (A's) for the mixed folder
