@@ -102,16 +102,16 @@ class _Grains:
         return np.where(got, self.ids[idx[np.arange(len(pts)), best]], -1)
 
 
-def _ray(ld: dict, direction: np.ndarray, length: float, spacing: float, grains: _Grains,
-         branch: str) -> pd.DataFrame:
+def _ray(ld: dict, direction: np.ndarray, length: float, spacing: float,
+         grains: _Grains) -> tuple[np.ndarray, np.ndarray]:
+    """(xy (M, 2) px, disk (M,)) of a straight ray from the load point."""
     s = np.arange(0.0, length, spacing)
     s = np.append(s, length) if length > 0 else s[:1]
     pts = ld["p"][None, :] + s[:, None] * direction[None, :]
     disk = grains.of(pts)
     if ld["disk"] >= 0:
         disk[0] = ld["disk"]
-    return pd.DataFrame({S.LOAD: ld["load"], S.BRANCH: branch, S.STEP: np.arange(len(s)),
-                         S.X: pts[:, 0], S.Y: pts[:, 1], S.DISK: disk})
+    return pts, disk
 
 
 def _rot(u: np.ndarray, deg: float) -> np.ndarray:
@@ -150,14 +150,15 @@ def _start_grain(ld: dict, grains: _Grains) -> int:
 
 
 def _walk(ld: dict, start: int, n_grains: int, adj: dict, grains: _Grains,
-          rng: np.random.Generator, branch: str, budget: int = 50) -> pd.DataFrame:
+          rng: np.random.Generator, budget: int = 50) -> tuple[np.ndarray, np.ndarray]:
     """A random self-avoiding path of ``n_grains`` grains ahead of the load line.
 
     Each step goes to a uniformly chosen unvisited neighbour ahead of the line; at
     a dead end the walk backs up and tries another neighbour (a randomised
     depth-first search, at most ``budget * n_grains`` moves), so the walk has the
     ray's grain count whenever the network allows. Dead ends are not drawn; if
-    no long enough path is found, the longest one seen is returned.
+    no long enough path is found, the longest one seen is returned: (xy (M, 2) px, disk
+    (M,)), from the load point through the grains' centres.
     """
 
     def options(g: int) -> list[int]:
@@ -190,8 +191,7 @@ def _walk(ld: dict, start: int, n_grains: int, adj: dict, grains: _Grains,
     path = path if len(path) >= n_grains else best
     centres = grains.xy[[grains.index[g] for g in path]]
     pts = np.vstack([ld["p"][None, :], centres])
-    return pd.DataFrame({S.LOAD: ld["load"], S.BRANCH: branch, S.STEP: np.arange(len(pts)),
-                         S.X: pts[:, 0], S.Y: pts[:, 1], S.DISK: [start] + path})
+    return pts, np.array([start] + path, dtype=np.int64)
 
 
 def null_curves(kind: str, loads: pd.DataFrame, disks: pd.DataFrame | None,
@@ -234,28 +234,57 @@ def null_curves(kind: str, loads: pd.DataFrame, disks: pd.DataFrame | None,
     list of DataFrames: one for "straight" and "fixed30", ``n_walks`` for
     "random_walk", each holding the curves of every load.
     """
+    return [_as_curves(sample) for sample in null_rays(
+        kind, loads, disks, contacts, diameter=diameter, length=length, rng=rng,
+        n_walks=n_walks, n_grains=n_grains, spacing=spacing, angle_deg=angle_deg)]
+
+
+def _as_curves(sample: dict) -> pd.DataFrame:
+    """One :func:`null_rays` sample as a curves DataFrame (load, branch, step, x, y, disk)."""
+    cols = list(S.CURVE_COLUMNS)
+    parts = [pd.DataFrame({S.LOAD: load, S.BRANCH: branch, S.STEP: np.arange(len(xy)),
+                           S.X: xy[:, 0], S.Y: xy[:, 1], S.DISK: disk})
+             for (load, branch), (xy, disk) in sample.items()]
+    if not parts:
+        return pd.DataFrame({c: pd.Series(dtype=object if c == S.BRANCH else float)
+                             for c in cols})
+    return pd.concat(parts, ignore_index=True)[cols]
+
+
+def null_rays(kind: str, loads: pd.DataFrame, disks: pd.DataFrame | None,
+              contacts: pd.DataFrame | None, *, diameter: float, length: Any,
+              rng: Any = None, n_walks: int = 50, n_grains: Any = None,
+              spacing: float = 0.25, angle_deg: float = 30.0) -> list[dict]:
+    """The curves of :func:`null_curves` (same parameters, same draws) as arrays.
+
+    Returns
+    -------
+    list (one per sample) of dicts ``{(load, branch): (xy (M, 2) px, disk (M,))}`` in
+    the loads' order, "+" before "-", points in step order. The scorer takes them as
+    they are: building and parsing a DataFrame per random walk cost it more than
+    scoring the walk.
+    """
     if kind not in NULL_KINDS:
         raise ValueError(f"null_curves: unknown kind {kind!r} (use one of {', '.join(NULL_KINDS)})")
     if not diameter > 0:
         raise ValueError(f"null_curves: diameter must be positive, got {diameter!r}")
     rows = _load_rows(loads)
     grains = _Grains(disks)
-    cols = list(S.CURVE_COLUMNS)
-    empty = pd.DataFrame({c: pd.Series(dtype=object if c == S.BRANCH else float) for c in cols})
     if not rows:
-        return [empty] if kind != "random_walk" else [empty] * int(n_walks)
+        return [{}] if kind != "random_walk" else [{} for _ in range(int(n_walks))]
     lengths = _per_load(length, rows, "length")
     if kind in ("straight", "fixed30"):
-        parts = []
+        rays = {}
         for ld in rows:
             ell = max(lengths[ld["load"]], 0.0)
             if kind == "straight":
-                parts.append(_ray(ld, ld["u"], ell, spacing * diameter, grains, S.BRANCH_PLUS))
+                rays[ld["load"], S.BRANCH_PLUS] = _ray(ld, ld["u"], ell, spacing * diameter,
+                                                        grains)
             else:
                 for br, sign in ((S.BRANCH_PLUS, 1.0), (S.BRANCH_MINUS, -1.0)):
-                    parts.append(_ray(ld, _rot(ld["u"], sign * angle_deg), ell,
-                                      spacing * diameter, grains, br))
-        return [pd.concat(parts, ignore_index=True)[cols]]
+                    rays[ld["load"], br] = _ray(ld, _rot(ld["u"], sign * angle_deg), ell,
+                                                spacing * diameter, grains)
+        return [rays]
 
     if grains.tree is None:
         raise ValueError("null_curves: the random walk needs disks")
@@ -270,9 +299,7 @@ def null_curves(kind: str, loads: pd.DataFrame, disks: pd.DataFrame | None,
             return int(n_grains.get((load, branch), round(lengths[load] / diameter) + 1))
         return int(n_grains)
 
-    out = []
-    for _ in range(int(n_walks)):
-        parts = [_walk(ld, starts[ld["load"]], max(count(ld["load"], br), 1), adj, grains, gen, br)
-                 for ld in rows for br in (S.BRANCH_PLUS, S.BRANCH_MINUS)]
-        out.append(pd.concat(parts, ignore_index=True)[cols])
-    return out
+    return [{(ld["load"], br): _walk(ld, starts[ld["load"]], max(count(ld["load"], br), 1),
+                                     adj, grains, gen)
+             for ld in rows for br in (S.BRANCH_PLUS, S.BRANCH_MINUS)}
+            for _ in range(int(n_walks))]

@@ -30,7 +30,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from . import schema as S
-from .nulls import NULL_KINDS, null_curves
+from .nulls import NULL_KINDS, null_curves, null_rays
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +112,11 @@ def resample(polyline: Any, step: float) -> np.ndarray:
     """
     if not step > 0:
         raise ValueError(f"resample: step must be positive, got {step!r}")
-    a = _polyline(polyline)
+    return _resample(_polyline(polyline), step)
+
+
+def _resample(a: np.ndarray, step: float) -> np.ndarray:
+    """:func:`resample` of a clean polyline (the scorer's own, already checked)."""
     total = _arclength(a)[-1]
     if total == 0:
         return a[:1].copy()
@@ -144,7 +148,11 @@ def cut_to_reach(pred: Any, obs: Any, *, margin: float) -> np.ndarray:
     (K, 2) array: a prefix of ``pred``, its last point on the circle of radius
     R + margin about ``pred[0]`` when it was cut.
     """
-    p, o = _polyline(pred, "pred"), _polyline(obs, "obs")
+    return _cut(_polyline(pred, "pred"), _polyline(obs, "obs"), margin)
+
+
+def _cut(p: np.ndarray, o: np.ndarray, margin: float) -> np.ndarray:
+    """:func:`cut_to_reach` of clean polylines."""
     origin = p[0]
     limit = float(np.max(np.hypot(*(o - origin).T))) + margin
     dist = np.hypot(*(p - origin).T)
@@ -211,18 +219,25 @@ def _candidate_pairs(a: np.ndarray, b: np.ndarray, width: float):
     return k, m
 
 
-def _coverage(a: np.ndarray, b: np.ndarray, width: float):
-    """Parts of a's segments within ``width`` of polyline b, as intervals.
+def _coverage(a: np.ndarray, b: np.ndarray, widths: np.ndarray):
+    """Parts of a's segments within each width of polyline b, as intervals.
+
+    All widths in one pass: the scorer asks for two or more per curve pair, and the cost
+    of a pass is mostly per call, not per segment pair.
 
     Returns
     -------
-    row, lo, hi : (K,) arrays, sorted by (row, lo)
-        Segment ``row`` of a, parametrised by t in [0, 1], has [lo, hi] inside
-        the capsule (segment dilated by width) of one of b's segments; only
-        non-empty intervals are listed.
+    wi, row, lo, hi : (K,) arrays, sorted by (wi, row, lo)
+        For width ``widths[wi]``, segment ``row`` of a, parametrised by t in [0, 1], has
+        [lo, hi] inside the capsule (segment dilated by the width) of one of b's
+        segments; only non-empty intervals are listed.
     seglen : (n_seg_a,) segment lengths of a, px.
     """
-    k, m = _candidate_pairs(a, b, width)
+    k, m = _candidate_pairs(a, b, float(np.max(widths)))
+    nw, npair = len(widths), len(k)
+    w = np.repeat(widths, npair)
+    wi = np.repeat(np.arange(nw), npair)
+    k, m = np.tile(k, nw), np.tile(m, nw)
     p0 = a[:-1][k]
     d = (a[1:] - a[:-1])[k]
     dd = np.sum(d * d, axis=-1)
@@ -239,12 +254,12 @@ def _coverage(a: np.ndarray, b: np.ndarray, width: float):
     q0 = -f[..., 0] * uy + f[..., 1] * ux
     q1 = -d[..., 0] * uy + d[..., 1] * ux
     sa, sb = _linear_in(s0, s1, 0.0, L)
-    qa, qb = _linear_in(q0, q1, -width, width)
+    qa, qb = _linear_in(q0, q1, -w, w)
     slab_lo = np.maximum(sa, qa)
     slab_hi = np.minimum(sb, qb)
     slab_hi = np.where(L > 0, slab_hi, -np.inf)  # a point segment is covered by its disk
-    da_lo, da_hi = _disk_in(f, d, dd, width)
-    db_lo, db_hi = _disk_in(p0 - B, d, dd, width)
+    da_lo, da_hi = _disk_in(f, d, dd, w)
+    db_lo, db_hi = _disk_in(p0 - B, d, dd, w)
     los, his = [], []
     for lo_k, hi_k in ((slab_lo, slab_hi), (da_lo, da_hi), (db_lo, db_hi)):
         lo_c, hi_c = np.maximum(lo_k, 0.0), np.minimum(hi_k, 1.0)
@@ -255,9 +270,10 @@ def _coverage(a: np.ndarray, b: np.ndarray, width: float):
     lo = np.minimum.reduce(los)
     hi = np.maximum.reduce(his)
     keep = lo <= hi
-    row, lo, hi = k[keep], lo[keep], hi[keep]
-    order = np.lexsort((lo, row))
-    return row[order], lo[order], hi[order], np.sqrt(np.sum(np.diff(a, axis=0) ** 2, axis=1))
+    wi, row, lo, hi = wi[keep], k[keep], lo[keep], hi[keep]
+    order = np.lexsort((lo, row, wi))
+    return (wi[order], row[order], lo[order], hi[order],
+            np.sqrt(np.sum(np.diff(a, axis=0) ** 2, axis=1)))
 
 
 def _point_dist(p: np.ndarray, b: np.ndarray) -> float:
@@ -272,40 +288,65 @@ def _point_dist(p: np.ndarray, b: np.ndarray) -> float:
     return float(np.min(np.hypot(*(p - q).T)))
 
 
-def _covered_fraction(a: np.ndarray, b: np.ndarray, width: float) -> float:
-    """Fraction of a's arc length within ``width`` of b (a point curve: 1 or 0)."""
+def _covered_fractions(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """(W,) fraction of a's arc length within each width of b (a point curve: 1 or 0)."""
     if len(a) == 1:
-        return float(_point_dist(a[0], b) <= width)
-    row, lo, hi, seglen = _coverage(a, b, width)
-    if len(row) == 0:
-        return 0.0
-    # offsetting row r's t values by 2r makes one running max serve every row:
-    # a row's values all exceed the previous rows', so nothing leaks across rows
-    lo2, hi2 = lo + 2.0 * row, hi + 2.0 * row
-    prev = np.concatenate([[-np.inf], np.maximum.accumulate(hi2)[:-1]])
-    gain = np.maximum(hi2 - np.maximum(lo2, prev), 0.0)
-    measure = np.bincount(row, weights=gain, minlength=len(seglen))
-    return float(np.clip(np.sum(np.minimum(measure, 1.0) * seglen) / np.sum(seglen), 0.0, 1.0))
+        return (_point_dist(a[0], b) <= widths).astype(np.float64)
+    wi, row, lo, hi, seglen = _coverage(a, b, widths)
+    out = np.zeros(len(widths))
+    cut = np.searchsorted(wi, np.arange(len(widths) + 1))
+    for j in range(len(widths)):
+        r, l0, h0 = (v[cut[j]:cut[j + 1]] for v in (row, lo, hi))
+        if len(r) == 0:
+            continue
+        # offsetting row r's t values by 2r makes one running max serve every row:
+        # a row's values all exceed the previous rows', so nothing leaks across rows
+        lo2, hi2 = l0 + 2.0 * r, h0 + 2.0 * r
+        prev = np.concatenate([[-np.inf], np.maximum.accumulate(hi2)[:-1]])
+        gain = np.maximum(hi2 - np.maximum(lo2, prev), 0.0)
+        measure = np.bincount(r, weights=gain, minlength=len(seglen))
+        out[j] = np.clip(np.sum(np.minimum(measure, 1.0) * seglen) / np.sum(seglen), 0.0, 1.0)
+    return out
 
 
-def _covered_prefix(a: np.ndarray, b: np.ndarray, width: float) -> float:
-    """Arc length (px) along a from its start until a first leaves b's width-buffer."""
+def _covered_prefixes(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """(W,) arc length (px) along a from its start until a first leaves b's buffer of each
+    width."""
     if len(a) == 1:
-        return 0.0
-    row, lo, hi, seglen = _coverage(a, b, width)
-    bounds = np.searchsorted(row, np.arange(len(seglen) + 1))
-    done = 0.0
-    for k in range(len(seglen)):
-        eps = _GAP_TOL * width / seglen[k]
-        cur = 0.0
-        for l0, h0 in zip(lo[bounds[k]:bounds[k + 1]], hi[bounds[k]:bounds[k + 1]]):
-            if l0 > cur + eps:
+        return np.zeros(len(widths))
+    wi, row, lo, hi, seglen = _coverage(a, b, widths)
+    nseg = len(seglen)
+    bounds = np.searchsorted(wi * nseg + row, np.arange(len(widths) * nseg + 1))
+    out = np.zeros(len(widths))
+    for j, width in enumerate(widths):
+        done = 0.0
+        for k in range(nseg):
+            eps = _GAP_TOL * width / seglen[k]
+            cur = 0.0
+            g = j * nseg + k
+            for l0, h0 in zip(lo[bounds[g]:bounds[g + 1]], hi[bounds[g]:bounds[g + 1]]):
+                if l0 > cur + eps:
+                    break
+                cur = max(cur, h0)
+            if cur < 1.0 - eps:
+                done += cur * seglen[k]
                 break
-            cur = max(cur, h0)
-        if cur < 1.0 - eps:
-            return done + cur * seglen[k]
-        done += seglen[k]
-    return done
+            done += seglen[k]
+        out[j] = done
+    return out
+
+
+def _buffers(p: np.ndarray, o: np.ndarray, widths: np.ndarray) -> list[dict]:
+    """:func:`buffer_scores` of two clean polylines at each width (px)."""
+    precision = _covered_fractions(p, o, widths)
+    recall = _covered_fractions(o, p, widths)
+    lp, lo = float(_arclength(p)[-1]), float(_arclength(o)[-1])
+    out = []
+    for pr, rc in zip(precision.tolist(), recall.tolist()):
+        tot = pr + rc
+        out.append({"precision": pr, "recall": rc, "f1": 2.0 * pr * rc / tot if tot > 0 else 0.0,
+                    "length_pred": lp, "length_obs": lo})
+    return out
 
 
 def buffer_scores(pred: Any, obs: Any, *, width: float) -> dict:
@@ -330,12 +371,12 @@ def buffer_scores(pred: Any, obs: Any, *, width: float) -> dict:
     if not width > 0:
         raise ValueError(f"buffer_scores: width must be positive, got {width!r}")
     p, o = _polyline(pred, "pred"), _polyline(obs, "obs")
-    precision = _covered_fraction(p, o, width)
-    recall = _covered_fraction(o, p, width)
-    tot = precision + recall
-    f1 = 2.0 * precision * recall / tot if tot > 0 else 0.0
-    return {"precision": precision, "recall": recall, "f1": f1,
-            "length_pred": float(_arclength(p)[-1]), "length_obs": float(_arclength(o)[-1])}
+    return _buffers(p, o, np.array([float(width)]))[0]
+
+
+def _coherence(p: np.ndarray, o: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """:func:`coherence_depth` of two clean polylines at each width (px)."""
+    return np.minimum(_covered_prefixes(p, o, widths), _covered_prefixes(o, p, widths))
 
 
 def coherence_depth(pred: Any, obs: Any, *, width: float) -> float:
@@ -352,7 +393,7 @@ def coherence_depth(pred: Any, obs: Any, *, width: float) -> float:
     if not width > 0:
         raise ValueError(f"coherence_depth: width must be positive, got {width!r}")
     p, o = _polyline(pred, "pred"), _polyline(obs, "obs")
-    return float(min(_covered_prefix(p, o, width), _covered_prefix(o, p, width)))
+    return float(_coherence(p, o, np.array([float(width)]))[0])
 
 
 # --------------------------------------------------------------------------------
@@ -368,8 +409,11 @@ def frechet(pred: Any, obs: Any) -> float:
     distance of the two point sets, and 0 only for identical sequences (after
     consecutive duplicates are dropped).
     """
-    p = _polyline(pred, "pred")
-    o = _polyline(obs, "obs")
+    return _frechet(_polyline(pred, "pred"), _polyline(obs, "obs"))
+
+
+def _frechet(p: np.ndarray, o: np.ndarray) -> float:
+    """:func:`frechet` of clean point sequences."""
     if len(p) < len(o):
         p, o = o, p  # the sweep's vectors run along the shorter curve; the value is symmetric
     n, m = len(p), len(o)
@@ -382,15 +426,16 @@ def frechet(pred: Any, obs: Any) -> float:
     i = k - j
     ok = (i >= 0) & (i < n)
     skew = np.where(ok, d[np.clip(i, 0, n - 1), j], np.inf)
-    inf = np.full(1, np.inf)
-    prev2 = np.full(m, np.inf)
-    prev = np.full(m, np.inf)
-    prev[0] = d[0, 0]
+    # each diagonal sits in a buffer of m + 1 whose slot 0 stays inf, so diagonal[j - 1]
+    # is buffer[:-1] with no copy; three buffers take turns (the sweep allocates nothing)
+    prev2, prev, cur = (np.full(m + 1, np.inf) for _ in range(3))
+    prev[1] = d[0, 0]
     for kk in range(1, n + m - 1):
-        shifted = np.concatenate([inf, prev[:-1]])
-        best = np.minimum(np.minimum(prev, shifted), np.concatenate([inf, prev2[:-1]]))
-        cur = np.maximum(best, skew[kk])
-        prev2, prev = prev, cur
+        out = cur[1:]
+        np.minimum(prev[1:], prev[:-1], out=out)
+        np.minimum(out, prev2[:-1], out=out)
+        np.maximum(out, skew[kk], out=out)
+        prev2, prev, cur = prev, cur, prev2
     return float(prev[-1])
 
 
@@ -411,7 +456,11 @@ def direction_error(pred: Any, obs: Any, *, length: float) -> float:
     """
     if not length > 0:
         raise ValueError(f"direction_error: length must be positive, got {length!r}")
-    p, o = _polyline(pred, "pred"), _polyline(obs, "obs")
+    return _direction(_polyline(pred, "pred"), _polyline(obs, "obs"), length)
+
+
+def _direction(p: np.ndarray, o: np.ndarray, length: float) -> float:
+    """:func:`direction_error` of clean polylines."""
     span = min(length, _arclength(p)[-1], _arclength(o)[-1])
     if span <= 0:
         return float("nan")
@@ -548,8 +597,9 @@ def _grains_within(xy: np.ndarray, disk: np.ndarray, length: float) -> set[int]:
 
 
 def _pair_buffer(pred_xy, obs_xy, d, widths, reach):
-    cut = pred_xy if reach is None else cut_to_reach(pred_xy, obs_xy, margin=reach * d)
-    return cut, {width_key(w): buffer_scores(cut, obs_xy, width=w * d) for w in widths}
+    cut = pred_xy if reach is None else _cut(pred_xy, obs_xy, reach * d)
+    buf = _buffers(cut, obs_xy, np.asarray(widths, float) * d)
+    return cut, {width_key(w): b for w, b in zip(widths, buf)}
 
 
 def _pair_metrics(ray, chain, cut, buf, d, widths, step, direction_length):
@@ -562,10 +612,11 @@ def _pair_metrics(ray, chain, cut, buf, d, widths, step, direction_length):
         "f1": {k: b["f1"] for k, b in buf.items()},
         "precision": {k: b["precision"] for k, b in buf.items()},
         "recall": {k: b["recall"] for k, b in buf.items()},
-        "coherence_depth_d": {width_key(w): coherence_depth(cut, o_xy, width=w * d) / d
-                              for w in widths},
-        "frechet_d": frechet(resample(cut, step * d), resample(o_xy, step * d)) / d,
-        "direction_error_deg": direction_error(p_xy, o_xy, length=direction_length * d),
+        "coherence_depth_d": dict(zip(map(width_key, widths), (
+            _coherence(cut, o_xy, np.asarray(widths, float) * d) / d).tolist())),
+        "frechet_d": _frechet(*(r[_distinct(r)] for r in (_resample(cut, step * d),
+                                                         _resample(o_xy, step * d)))) / d,
+        "direction_error_deg": _direction(p_xy, o_xy, direction_length * d),
         "jaccard": jaccard(_grains_within(p_xy, p_disk, l_cut), o_disk),
     }
     return out
@@ -681,7 +732,7 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
                     cache[a, b] = (cut, buf)
                     mean_f1 = float(np.mean([buf[k]["f1"] for k in keys]))
                     # direction breaks ties between pairs of equal F1 (e.g. all 0)
-                    de = direction_error(rays[rk][0], chains[cid][1], length=direction_length * d)
+                    de = _direction(rays[rk][0], chains[cid][1], direction_length * d)
                     cost[a, b] = (1.0 - mean_f1) + 1e-6 * (de / 180.0 if np.isfinite(de) else 1.0)
             ra, cb = linear_sum_assignment(cost)
             for a, b in zip(ra, cb):
@@ -933,10 +984,11 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
 
     out["nulls"], out["skill"] = {}, {}
     for kind in NULL_KINDS:
-        samples = null_curves(kind, loads, disks, contacts, diameter=d, length=lengths,
-                              rng=np.random.default_rng(seed), n_walks=n_walks,
-                              n_grains=n_grains)
-        results = [_compare(_rays(c), *parsed, load_points=load_points, **opts) for c in samples]
+        samples = null_rays(kind, loads, disks, contacts, diameter=d, length=lengths,
+                            rng=np.random.default_rng(seed), n_walks=n_walks,
+                            n_grains=n_grains)
+        results = [_compare({k: _dedup(*v) for k, v in sorted(c.items())}, *parsed,
+                            load_points=load_points, **opts) for c in samples]
         out["nulls"][kind] = _average(results, keys)
         out["skill"][kind] = {}
         for k in keys:

@@ -11,6 +11,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from photoelastic import schema as S
+from photoelastic.nulls import null_rays
 from photoelastic.score import (aggregate, buffer_scores, coherence_depth, compare, cut_to_reach,
                                 direction_error, flatten, frechet, jaccard, null_curves,
                                 polyline_length, resample, score_frame, skill, width_key)
@@ -605,9 +606,9 @@ def test_random_walk_budget_of_an_unlabelled_ray(monkeypatch):
     def spy(kind, *a, **k):
         if kind == "random_walk":
             seen.append(k["n_grains"])
-        return null_curves(kind, *a, **k)
+        return null_rays(kind, *a, **k)
 
-    monkeypatch.setattr(score_mod, "null_curves", spy)
+    monkeypatch.setattr(score_mod, "null_rays", spy)
     bare = curves.drop(columns=[S.DISK])
     bare.attrs = curves.attrs
     score_frame(bare, chains, disks, contacts, loads, n_walks=2)
@@ -742,16 +743,17 @@ def test_pair_jaccard_counts_only_the_ray_cut_to_the_chain_reach():
 
 @pytest.fixture
 def null_spy(monkeypatch):
-    """The null curves score_frame draws, by kind (the real ones, recorded)."""
+    """The null curves score_frame draws, by kind (the real ones, recorded as curves)."""
     import photoelastic.score as score_mod
+    from photoelastic.nulls import _as_curves
     got = {}
 
     def spy(kind, *a, **k):
-        out = null_curves(kind, *a, **k)
-        got[kind] = out
+        out = null_rays(kind, *a, **k)
+        got[kind] = [_as_curves(c) for c in out]
         return out
 
-    monkeypatch.setattr(score_mod, "null_curves", spy)
+    monkeypatch.setattr(score_mod, "null_rays", spy)
     return got
 
 

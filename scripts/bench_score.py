@@ -1,0 +1,142 @@
+#!/usr/bin/env python
+"""Score-stage benchmark: seconds per frame, its share of the frame, and identity against a
+git revision.
+
+Usage: python scripts/bench_score.py [--seeds 10] [--against REV] [--repeat 3]
+
+Per seed: a planted scene (as ``scripts/bench_planted.py``: 100 disks, chains along the
+predicted characteristics, and its load control) run once through the pipeline, untimed but
+for its own stage timings; then ``score.score_frame`` on the frame's outputs (detected disks,
+valid contacts, resolved loads, curves, chains; the config's null walks and seed), timed
+``--repeat`` times (the median is kept). With ``--against REV`` the same inputs are scored by
+the ``photoelastic`` package of that revision (``git archive``, imported under another
+name) in alternation with the working tree's, so both see the same machine load, and the
+two score dicts are compared whole (JSON). Prints the machine, per-frame rows and the means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import importlib.util
+import json
+import logging
+import platform
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from io import BytesIO
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from photoelastic import schema  # noqa: E402
+from photoelastic.characteristics import resolve_loads  # noqa: E402
+from photoelastic.config import load_config  # noqa: E402
+from photoelastic.score import score_frame  # noqa: E402
+
+import bench_planted  # noqa: E402
+
+
+def package_at(rev: str, into: Path):
+    """The photoelastic package of git revision ``rev``, imported as ``photoelastic_ref``."""
+    tar = subprocess.run(["git", "archive", rev, "photoelastic"], cwd=ROOT, check=True,
+                         capture_output=True).stdout
+    with tarfile.open(fileobj=BytesIO(tar)) as t:
+        t.extractall(into, filter="data")
+    spec = importlib.util.spec_from_file_location(
+        "photoelastic_ref", into / "photoelastic" / "__init__.py",
+        submodule_search_locations=[str(into / "photoelastic")])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["photoelastic_ref"] = mod
+    spec.loader.exec_module(mod)
+    return importlib.import_module("photoelastic_ref.score")
+
+
+def inputs(work: Path, seed: int, rotate: float):
+    """score_frame's inputs from a frame's pipeline outputs, and its frame.json timings."""
+    od = next((work / f"out_{seed}_{rotate:g}").iterdir())
+    if not (od / schema.CURVES_FILE).exists() or not (od / schema.CHAINS_FILE).exists():
+        return None
+    cfg = load_config(work / f"scene_{seed}_{rotate:g}" / "config.toml")
+    det = pd.read_csv(od / schema.DISKS_FILE)
+    con = pd.read_csv(od / schema.CONTACTS_FILE)
+    vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
+    loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
+    curves = pd.read_csv(od / schema.CURVES_FILE)
+    info = json.loads((od / schema.FRAME_FILE).read_text())
+    curves.attrs["loads"] = info.get("loads", [])
+    ch = pd.read_csv(od / schema.CHAINS_FILE)
+    args = (curves, ch, det, vc, loads)
+    kw = dict(n_walks=cfg.score.null_walks, seed=cfg.score.seed)
+    return args, kw, info.get("timings", {})
+
+
+def timed(fn, args, kw) -> tuple[float, dict]:
+    t = time.perf_counter()
+    out = fn(*args, **kw)
+    return time.perf_counter() - t, out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--against", default=None, help="git revision to compare with")
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.ERROR)
+    print(f"machine: {platform.platform()}, python {platform.python_version()}, "
+          f"numpy {np.__version__}")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        ref = package_at(a.against, Path(tmp) / "ref").score_frame if a.against else None
+        for seed in range(1, a.seeds + 1):
+            for rotate in (0.0, 40.0):
+                work = Path(tmp) / f"w{seed}_{rotate:g}"
+                work.mkdir()
+                bench_planted.run_scene(seed, rotate=rotate, work=work, straight="load")
+                got = inputs(work, seed, rotate)
+                if got is None:
+                    continue
+                args, kw, timings = got
+                new_t, ref_t = [], []
+                for _ in range(a.repeat):
+                    t, new = timed(score_frame, args, kw)
+                    new_t.append(t)
+                    if ref is not None:
+                        t, old = timed(ref, args, kw)
+                        ref_t.append(t)
+                row = {"seed": seed, "rotate": rotate, "scored": bool(new.get("scored")),
+                       "score_s": statistics.median(new_t),
+                       "frame_s": float(sum(timings.values())),
+                       "pipeline_score_s": float(timings.get("score", np.nan))}
+                if ref is not None:
+                    row["ref_s"] = statistics.median(ref_t)
+                    row["identical"] = (json.dumps(new, sort_keys=True)
+                                        == json.dumps(old, sort_keys=True))
+                rows.append(row)
+    df = pd.DataFrame(rows)
+    print(df.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    sc = df[df.scored]
+    line = (f"{len(df)} frames ({len(sc)} scored): score_frame {sc.score_s.mean():.3f} s per "
+            f"scored frame; in the pipeline the score stage took {sc.pipeline_score_s.mean():.3f}"
+            f" s of {sc.frame_s.mean():.3f} s per scored frame")
+    if a.against:
+        line += (f"; revision {a.against}: {sc.ref_s.mean():.3f} s, ratio (this tree / it) "
+                 f"{sc.score_s.sum() / sc.ref_s.sum():.2f}; identical score dicts on "
+                 f"{int(df.identical.sum())} of {len(df)} frames")
+    print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
