@@ -50,6 +50,9 @@ def _load_rows(loads: pd.DataFrame) -> list[dict]:
             raise ValueError(f"loads: load {load} has no direction (fx, fy = {f[0]}, {f[1]})")
         disk = r.get(S.DISK, -1)
         disk = int(disk) if disk is not None and np.isfinite(disk) else -1
+        if any(ld["load"] == load for ld in rows):
+            # the curves of one load are one (load, branch) key: a second would be merged in
+            raise ValueError(f"loads: load id {load} appears more than once")
         rows.append({"load": load, "p": np.array([r[S.X], r[S.Y]], float), "u": f / nf,
                      "disk": disk})
     return rows
@@ -105,8 +108,8 @@ class _Grains:
 def _ray(ld: dict, direction: np.ndarray, length: float, spacing: float,
          grains: _Grains) -> tuple[np.ndarray, np.ndarray]:
     """(xy (M, 2) px, disk (M,)) of a straight ray from the load point."""
-    s = np.arange(0.0, length, spacing)
-    s = np.append(s, length) if length > 0 else s[:1]
+    # a ray of no length is its load point (the tracer's one-point ray)
+    s = np.append(np.arange(0.0, length, spacing), length) if length > 0 else np.zeros(1)
     pts = ld["p"][None, :] + s[:, None] * direction[None, :]
     disk = grains.of(pts)
     if ld["disk"] >= 0:

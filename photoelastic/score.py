@@ -116,7 +116,7 @@ def resample(polyline: Any, step: float) -> np.ndarray:
 
 
 def _resample(a: np.ndarray, step: float) -> np.ndarray:
-    """:func:`resample` of a clean polyline (the scorer's own, already checked)."""
+    """:func:`resample` of a clean polyline (as :func:`_polyline` returns one)."""
     total = _arclength(a)[-1]
     if total == 0:
         return a[:1].copy()
@@ -596,13 +596,23 @@ def _grains_within(xy: np.ndarray, disk: np.ndarray, length: float) -> set[int]:
     return {int(g) for g in disk[cum <= length + 1e-9] if g >= 0}
 
 
-def _pair_buffer(pred_xy, obs_xy, d, widths, reach):
-    cut = pred_xy if reach is None else _cut(pred_xy, obs_xy, reach * d)
-    buf = _buffers(cut, obs_xy, np.asarray(widths, float) * d)
-    return cut, {width_key(w): b for w, b in zip(widths, buf)}
+def _tidy(a: np.ndarray) -> np.ndarray:
+    """``a`` without points within round-off of the previous one (what the public metrics'
+    checks drop: a ray cut on a vertex, or a chain prefixed with a load point it starts
+    within round-off of, gains such a point)."""
+    return a[_distinct(a)]
 
 
-def _pair_metrics(ray, chain, cut, buf, d, widths, step, direction_length):
+def _pair_buffer(pred_xy, obs_tidy, d, widths, reach):
+    """(cut, tidy cut, {width key: buffer scores}) of a ray and a tidy chain."""
+    cut = pred_xy if reach is None else _cut(pred_xy, obs_tidy, reach * d)
+    cut_tidy = _tidy(cut)
+    buf = _buffers(cut_tidy, obs_tidy, np.asarray(widths, float) * d)
+    return cut, cut_tidy, {width_key(w): b for w, b in zip(widths, buf)}
+
+
+def _pair_metrics(ray, chain, obs_tidy, cut, cut_tidy, buf, d, widths, step,
+                  direction_length):
     (p_xy, p_disk), (o_xy, o_disk) = ray, chain
     l_cut = float(_arclength(cut)[-1])
     out = {
@@ -613,10 +623,10 @@ def _pair_metrics(ray, chain, cut, buf, d, widths, step, direction_length):
         "precision": {k: b["precision"] for k, b in buf.items()},
         "recall": {k: b["recall"] for k, b in buf.items()},
         "coherence_depth_d": dict(zip(map(width_key, widths), (
-            _coherence(cut, o_xy, np.asarray(widths, float) * d) / d).tolist())),
-        "frechet_d": _frechet(*(r[_distinct(r)] for r in (_resample(cut, step * d),
-                                                         _resample(o_xy, step * d)))) / d,
-        "direction_error_deg": _direction(p_xy, o_xy, direction_length * d),
+            _coherence(cut_tidy, obs_tidy, np.asarray(widths, float) * d) / d).tolist())),
+        "frechet_d": _frechet(_tidy(_resample(cut_tidy, step * d)),
+                              _tidy(_resample(obs_tidy, step * d))) / d,
+        "direction_error_deg": _direction(p_xy, obs_tidy, direction_length * d),
         "jaccard": jaccard(_grains_within(p_xy, p_disk, l_cut), o_disk),
     }
     return out
@@ -710,6 +720,8 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
             continue
         if has_load and load in starts:
             p = starts[load]
+            if not np.all(np.isfinite(p)):
+                raise ValueError(f"load_points: load {load} has non-finite x, y {tuple(p)}")
             if np.any(xy[0] != p):
                 chains[cid] = (load, np.vstack([p, xy]), np.concatenate([disk[:1], disk]))
         if len(chains[cid][1]) < 2:
@@ -726,20 +738,20 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
         if rkeys and cids:
             cost = np.zeros((len(rkeys), len(cids)))
             cache = {}
+            tidy = {cid: _tidy(chains[cid][1]) for cid in cids}
             for a, rk in enumerate(rkeys):
                 for b, cid in enumerate(cids):
-                    cut, buf = _pair_buffer(rays[rk][0], chains[cid][1], d, widths, reach)
-                    cache[a, b] = (cut, buf)
+                    cut, cut_tidy, buf = _pair_buffer(rays[rk][0], tidy[cid], d, widths, reach)
+                    cache[a, b] = (cut, cut_tidy, buf)
                     mean_f1 = float(np.mean([buf[k]["f1"] for k in keys]))
                     # direction breaks ties between pairs of equal F1 (e.g. all 0)
-                    de = _direction(rays[rk][0], chains[cid][1], direction_length * d)
+                    de = _direction(rays[rk][0], tidy[cid], direction_length * d)
                     cost[a, b] = (1.0 - mean_f1) + 1e-6 * (de / 180.0 if np.isfinite(de) else 1.0)
             ra, cb = linear_sum_assignment(cost)
             for a, b in zip(ra, cb):
                 rk, cid = rkeys[a], cids[b]
-                cut, buf = cache[a, b]
-                m = _pair_metrics(rays[rk], chains[cid][1:], cut, buf, d, widths, frechet_step,
-                                  direction_length)
+                m = _pair_metrics(rays[rk], chains[cid][1:], tidy[cid], *cache[a, b], d, widths,
+                                  frechet_step, direction_length)
                 pairs.append({"load": rk[0], "branch": rk[1], "chain": cid, **m})
             unmatched_rays += [list(rkeys[a]) for a in range(len(rkeys)) if a not in set(ra)]
             unmatched_chains += [cids[b] for b in range(len(cids)) if b not in set(cb)]

@@ -77,20 +77,30 @@ def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
     return out
 
 
+def planted_scene(seed: int, *, n: int = 100, rotate: float = 0.0,
+                  background: float | None = None, width: float | None = None,
+                  field: str = "grain", overlap: float = 0.06, straight: bool | str = True,
+                  scene_kw: dict | None = None):
+    """The bench's scene of one seed (chains along the prediction, or its control)."""
+    opts = render.RenderOptions(layout="channels", noise=0.02)
+    return scenes.make_scene("planted", n=n, radii=(20.0, 28.0), rng=seed, render=opts,
+                             loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.3}],
+                             curves="characteristics", rotate_deg=rotate, field=field,
+                             overlap=overlap,
+                             **({"straight": straight} if straight and rotate else {}),
+                             **(scene_kw or {}),
+                             **({} if background is None else {"background": background}),
+                             **({} if width is None else {"width": width}))
+
+
 def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
               background: float | None = None, validate: bool = True,
               width: float | None = None, field: str = "grain",
               overlap: float = 0.06, straight: bool | str = True,
               scene_kw: dict | None = None, force_fit: bool = False) -> dict:
     t0 = time.perf_counter()
-    opts = render.RenderOptions(layout="channels", noise=0.02)
-    sc = scenes.make_scene("planted", n=n, radii=(20.0, 28.0), rng=seed, render=opts,
-                           loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.3}],
-                           curves="characteristics", rotate_deg=rotate, field=field,
-                           overlap=overlap, **({"straight": straight} if straight and rotate else {}),
-                           **(scene_kw or {}),
-                           **({} if background is None else {"background": background}),
-                           **({} if width is None else {"width": width}))
+    sc = planted_scene(seed, n=n, rotate=rotate, background=background, width=width,
+                       field=field, overlap=overlap, straight=straight, scene_kw=scene_kw)
     folder = scenes.write_scene(sc, work / f"scene_{seed}_{rotate:g}")
     cfg = load_config(folder / "config.toml")
     cfg.contacts.validate = validate

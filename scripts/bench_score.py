@@ -133,7 +133,8 @@ def main(argv=None) -> int:
     if a.against:
         line += (f"; revision {a.against}: {sc.ref_s.mean():.3f} s, ratio (this tree / it) "
                  f"{sc.score_s.sum() / sc.ref_s.sum():.2f}; identical score dicts on "
-                 f"{int(df.identical.sum())} of {len(df)} frames")
+                 f"{int(sc.identical.sum())} of {len(sc)} scored frames (unscored: "
+                 f"{int(df[~df.scored].identical.sum())} of {int((~df.scored).sum())})")
     print(line)
     return 0
 

@@ -465,6 +465,27 @@ def test_null_errors(scene):
         null_curves("zigzag", loads, disks, contacts, diameter=D, length=D)
     with pytest.raises(ValueError, match="no direction"):
         null_curves("straight", loads.assign(fy=0.0), disks, contacts, diameter=D, length=D)
+    # two loads of one id would merge into one (load, branch) curve
+    with pytest.raises(ValueError, match="load id 0 appears more than once"):
+        null_curves("straight", pd.concat([loads, loads.assign(**{S.X: loads[S.X] - 4 * D})]),
+                    disks, contacts, diameter=D, length=D)
+
+
+def test_null_ray_of_no_length_is_its_load_point(scene):
+    # it raised IndexError on a load with a disk (an empty ray whose first point was labelled)
+    _, _, disks, contacts, loads = scene
+    for kind, n in (("straight", 1), ("fixed30", 2)):
+        (c,) = null_curves(kind, loads, disks, contacts, diameter=D, length=0.0)
+        assert len(c) == n
+        np.testing.assert_array_equal(c[[S.X, S.Y]].to_numpy(),
+                                      np.repeat(loads[[S.X, S.Y]].to_numpy(float), n, axis=0))
+        assert (c[S.DISK] == loads[S.DISK].iloc[0]).all()
+
+
+def test_a_non_finite_load_point_is_named(scene):
+    curves, chains, *_ = scene
+    with pytest.raises(ValueError, match=r"load_points: load 0 has non-finite x, y"):
+        compare(curves, chains, diameter=D, load_points={0: (float("nan"), 0.0)})
 
 
 # --------------------------------------------------------------------------------
@@ -636,6 +657,34 @@ def test_pruned_pairs_agree_with_all_pairs(monkeypatch):
             assert p[k] == pytest.approx(q[k], abs=1e-12)  # same intervals, summed in order
     assert pruned[2] == pytest.approx(dense[2], abs=1e-9)
     assert 0.0 < pruned[0]["f1"] < 1.0  # a case with partial coverage, not a trivial one
+
+
+@pytest.mark.parametrize("dense", [False, True])
+def test_several_widths_in_one_pass_equal_one_width_at_a_time(monkeypatch, dense):
+    # the scorer computes every width of a curve pair in one pass (candidate pairs pruned
+    # with the largest width): each must equal the public one-width call exactly
+    import photoelastic.score as score_mod
+
+    if dense:
+        monkeypatch.setattr(score_mod, "_DENSE_PAIRS", 10**9)
+    rng = np.random.default_rng(11)
+    a = np.cumsum(rng.normal(0.0, 1.0, (300, 2)), axis=0)
+    b = a[::-1] + rng.normal(0.0, 1.5, a.shape)
+    b[100:130] += 30.0
+    # and a curve 5 px beside a straight one: only the widest width reaches it, through
+    # segment pairs farther apart than the narrower widths would keep
+    line = np.column_stack([np.arange(300.0), np.zeros(300)])
+    assert dense or 299 * 299 > score_mod._DENSE_PAIRS
+    widths = np.array([0.3, 0.7, 2.0, 6.0])
+    for p, q in ((a, b), (line, line + [0.0, 5.0])):
+        many = score_mod._buffers(p, q, widths)
+        depth = score_mod._coherence(p, q[::-1], widths)
+        for w, got, dep in zip(widths, many, depth):
+            assert got == buffer_scores(p, q, width=w)
+            assert dep == coherence_depth(p, q[::-1], width=w)
+        f1 = [g["f1"] for g in many]
+        assert f1 == sorted(f1) and f1[0] < f1[-1]   # growing with w, not all equal
+    assert [g["f1"] for g in many] == [0.0, 0.0, 0.0, 1.0]
 
 
 def test_score_frame_without_optional_columns(scene):

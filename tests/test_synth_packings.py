@@ -442,24 +442,23 @@ def test_a_load_the_network_cannot_carry_is_refused():
 
 @pytest.mark.parametrize("wall_ahead", [True, False])
 def test_walked_chain_ends_at_a_wall_only_through_a_contact_ahead(wall_ahead):
-    # a row of unit disks along a curve that ends past the third one; the third touches
-    # a wall beside the row (its contact at 90 deg to the last link: it cannot take the
-    # chain's force), the fourth, a little off the curve (so the path to it costs more),
-    # touches a wall straight ahead or none
-    p = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [6.0, 0.3]])
-    r = np.ones(4)
-    nbrs = [[1], [0, 2], [1, 3], [2]]
-    deg = np.array([1, 2, 3, 2])
-    curve = np.array([[0.0, 0.0], [5.0, 0.0]])
+    # a row of disks (r = 1.5) along a curve; near its end the third touches a wall beside
+    # the row (its contact at 90 deg to the last link: it cannot take the chain's force),
+    # the fourth touches a wall straight ahead or none, and a fifth lies furthest along
+    p = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [6.0, 0.3], [8.0, 0.6]])
+    r = np.full(5, 1.5)
+    nbrs = [[1], [0, 2], [1, 3], [2, 4], [3]]
+    deg = np.array([1, 2, 3, 3, 1])
+    curve = np.array([[0.0, 0.0], [6.5, 0.0]])
     dist, s, tan = pk._project(p, curve)
     walls = {2: [np.array([0.0, 1.0])]}
     if wall_ahead:
         walls[3] = [np.array([1.0, 0.0])]
     got = pk._walk_chain(curve, p, r, dist, s, tan, nbrs, deg, width=1.0, walls=walls)
-    # the cheaper path to the third disk is no end: with the wall ahead the chain hands
-    # its force to it from the fourth, without one it goes as far along the curve as it can
-    assert got.tolist() == [0, 1, 2, 3]
+    # the cheapest end, the third disk (the old rule's), is no end: the chain hands its
+    # force to the wall ahead from the fourth, or without one goes as far as it can
+    assert got.tolist() == ([0, 1, 2, 3] if wall_ahead else [0, 1, 2, 3, 4])
     # a wall within max_turn (45 deg) of the last link is ahead
-    walls[2] = [np.array([np.cos(np.radians(40.0)), np.sin(np.radians(40.0))])]
+    walls = {2: [np.array([np.cos(np.radians(40.0)), np.sin(np.radians(40.0))])]}
     got = pk._walk_chain(curve, p, r, dist, s, tan, nbrs, deg, width=1.0, walls=walls)
     assert got.tolist() == [0, 1, 2]
