@@ -195,9 +195,10 @@ def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="stro
     once the path has ``min_grains`` grains, the candidate's strength must be at least
     ``min_ratio`` x the median strength of the path's grains after the load disk.
     ``select = "strongest"`` takes the highest strength (then lowest index; Peters);
-    ``"aligned"`` the highest ``strength x (1 + cos turn) / 2``. The chain stops at a grain touching a wall it runs
-    into (``walls``: the grain's wall contact points; the direction towards one is within
-    the cone of the chain direction): the wall takes the chain's force there. (A
+    ``"aligned"`` the highest ``strength x (1 + cos turn) / 2``. The chain stops at a grain
+    touching a wall it runs into (``walls``: the grain's wall contact points; the direction
+    towards one is within the cone of the chain direction): the wall takes the chain's
+    force there. (A
     depth-first search for the longest admissible path was tried and recovered planted
     chains worse: it wanders through the strong neighbours of a chain.)
     """

@@ -77,6 +77,19 @@ def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
     return out
 
 
+def stage_inputs(od: Path, cfg) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame,
+                                          pd.DataFrame]:
+    """(disks, valid contacts, resolved loads, curves with their load splits) of a frame's
+    pipeline outputs ``od``: what the chain and score stages take."""
+    det = pd.read_csv(od / schema.DISKS_FILE)
+    con = pd.read_csv(od / schema.CONTACTS_FILE)
+    vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
+    loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
+    curves = pd.read_csv(od / schema.CURVES_FILE)
+    curves.attrs["loads"] = json.loads((od / schema.FRAME_FILE).read_text()).get("loads", [])
+    return det, vc, loads, curves
+
+
 def planted_scene(seed: int, *, n: int = 100, rotate: float = 0.0,
                   background: float | None = None, width: float | None = None,
                   field: str = "grain", overlap: float = 0.06, straight: bool | str = True,
@@ -116,7 +129,7 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
         row["error"] = res.row.get("error")
         return row
     score = json.loads((od / schema.SCORE_FILE).read_text())
-    det = pd.read_csv(od / schema.DISKS_FILE)
+    det, vc, loads, curves = stage_inputs(od, cfg)
     ch = pd.read_csv(od / schema.CHAINS_FILE) if (od / schema.CHAINS_FILE).exists() else \
         pd.DataFrame(columns=[schema.CHAIN, schema.DISK])
     row["pred_vs_truth_f1"] = prediction_agreement(sc.params["curves"], od, rotate)
@@ -130,11 +143,6 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
     # (truth.planted_chains): what an extractor
     # that recovers them exactly scores against the prediction, its ceiling along it and
     # on a control how far "elsewhere" the planted chains are
-    con = pd.read_csv(od / schema.CONTACTS_FILE)
-    vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
-    loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
-    curves = pd.read_csv(od / schema.CURVES_FILE)
-    curves.attrs["loads"] = json.loads((od / schema.FRAME_FILE).read_text()).get("loads", [])
     own = score_frame(curves, planted_chains(sc.packing, det), det, vc, loads, n_walks=1,
                       seed=cfg.score.seed)
     row["oracle_f1"] = (own.get("f1") or {}).get("1")

@@ -17,7 +17,6 @@ two score dicts are compared whole (JSON). Prints the machine, per-frame rows an
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import importlib
 import importlib.util
 import json
@@ -40,7 +39,6 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
 from photoelastic import schema  # noqa: E402
-from photoelastic.characteristics import resolve_loads  # noqa: E402
 from photoelastic.config import load_config  # noqa: E402
 from photoelastic.score import score_frame  # noqa: E402
 
@@ -68,17 +66,10 @@ def inputs(work: Path, seed: int, rotate: float):
     if not (od / schema.CURVES_FILE).exists() or not (od / schema.CHAINS_FILE).exists():
         return None
     cfg = load_config(work / f"scene_{seed}_{rotate:g}" / "config.toml")
-    det = pd.read_csv(od / schema.DISKS_FILE)
-    con = pd.read_csv(od / schema.CONTACTS_FILE)
-    vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
-    loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
-    curves = pd.read_csv(od / schema.CURVES_FILE)
-    info = json.loads((od / schema.FRAME_FILE).read_text())
-    curves.attrs["loads"] = info.get("loads", [])
-    ch = pd.read_csv(od / schema.CHAINS_FILE)
-    args = (curves, ch, det, vc, loads)
+    det, vc, loads, curves = bench_planted.stage_inputs(od, cfg)
+    args = (curves, pd.read_csv(od / schema.CHAINS_FILE), det, vc, loads)
     kw = dict(n_walks=cfg.score.null_walks, seed=cfg.score.seed)
-    return args, kw, info.get("timings", {})
+    return args, kw, json.loads((od / schema.FRAME_FILE).read_text()).get("timings", {})
 
 
 def timed(fn, args, kw) -> tuple[float, dict]:

@@ -45,7 +45,6 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
 from photoelastic import chains, photo, schema  # noqa: E402
-from photoelastic.characteristics import resolve_loads  # noqa: E402
 from photoelastic.config import load_config  # noqa: E402
 from photoelastic.frames import list_frames, load_frame  # noqa: E402
 from synthetic_images.truth import planted_chains  # noqa: E402
@@ -93,10 +92,7 @@ def frame_rows(work: Path, seed: int, rotate: float) -> list[dict]:
         return []
     scene = work / f"scene_{seed}_{rotate:g}"
     cfg = load_config(scene / "config.toml")
-    det = pd.read_csv(od / schema.DISKS_FILE)
-    con = pd.read_csv(od / schema.CONTACTS_FILE)
-    vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
-    loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
+    det, vc, loads, _ = bench_planted.stage_inputs(od, cfg)
     if loads is None or not len(loads):
         return []
     ext = chains.observed_chains(det, vc, loads)
