@@ -68,6 +68,7 @@ import numpy as np
 import pandas as pd
 
 from . import schema
+from .photo import interior_mask
 
 log = logging.getLogger(__name__)
 
@@ -512,20 +513,6 @@ def ridge_mask(g2map: np.ndarray, *, disk_scale: float, smooth: float = 0.25,
     return s, skeletonize(mask)
 
 
-def _interior_mask(shape, disks: pd.DataFrame, *, rim: float) -> np.ndarray:
-    import cv2
-
-    from .photo import inner_radius
-
-    m = np.zeros(shape, dtype=np.uint8)
-    ri = inner_radius(np.asarray(disks[schema.R], float), rim=rim)
-    for x, y, r in zip(np.asarray(disks[schema.X], float), np.asarray(disks[schema.Y], float), ri):
-        if np.isfinite(x) and np.isfinite(y) and np.isfinite(r):
-            cv2.circle(m, (int(round(x * 16)), int(round(y * 16))), int(round(r * 16)), 1, -1,
-                       shift=4)
-    return m.astype(bool)
-
-
 def _skeleton_graph(skel: np.ndarray):
     from scipy import sparse
 
@@ -623,7 +610,7 @@ def ridge_chains(g2map: np.ndarray, loads: pd.DataFrame, *, disk_scale: float,
     if disks is not None and len(disks):
         # disk rims (edge glints, refraction rings) carry strong G^2 in every grain:
         # keep only the interiors used for disk G^2
-        g2map = np.where(_interior_mask(np.shape(g2map), disks, rim=rim), g2map, 0.0)
+        g2map = np.where(interior_mask(np.shape(g2map), disks, rim=rim), g2map, 0.0)
     _, skel = ridge_mask(g2map, disk_scale=disk_scale, smooth=smooth, k=k)
     if not skel.any():
         return _empty()

@@ -228,6 +228,17 @@ def inner_radius(r, *, rim: float = 0.1) -> np.ndarray:
     return np.maximum(r - np.maximum(rim * r, MIN_RIM_PX), 0.5)
 
 
+def interior_mask(shape, disks, *, rim: float) -> np.ndarray:
+    """Boolean mask of shape ``shape``: the pixels within :func:`inner_radius` of a disk centre."""
+    m = np.zeros(shape, dtype=np.uint8)
+    ri = inner_radius(np.asarray(disks[schema.R], float), rim=rim)
+    for x, y, r in zip(np.asarray(disks[schema.X], float), np.asarray(disks[schema.Y], float), ri):
+        if np.isfinite(x) and np.isfinite(y) and np.isfinite(r):
+            cv2.circle(m, (int(round(x * 16)), int(round(y * 16))), int(round(r * 16)), 1, -1,
+                       shift=4)
+    return m.astype(bool)
+
+
 def disk_g2(g2: np.ndarray, disks, *, rim: float = 0.1) -> np.ndarray:
     """Mean G^2 over the interior of each disk, rim excluded.
 
@@ -645,15 +656,6 @@ def contact_columns(contacts, disks, g2: np.ndarray, *, probe: float = 0.2):
     return out
 
 
-def __getattr__(name: str):
-    # calibration imports this module, so its names are re-exported lazily
-    if name in ("Calibration", "calibrate"):
-        from . import calibration
-
-        return getattr(calibration, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 def fringe_amplitude(fringe: np.ndarray, disks) -> float:
     """Fringe amplitude I0 of I = I0 sin^2(...): the 0.5-99.5 % intensity spread inside the disks.
 
@@ -661,12 +663,10 @@ def fringe_amplitude(fringe: np.ndarray, disks) -> float:
     G^2-derived forces); set ``photo.i0`` when the polariscope's full-fringe level is known.
     Returns 1.0 when there are no disk pixels.
     """
-    from .chains import _interior_mask
-
     if disks is None or not len(disks):
         return 1.0
     f = np.asarray(fringe, dtype=np.float32)
-    v = f[_interior_mask(f.shape, disks, rim=0.1)]
+    v = f[interior_mask(f.shape, disks, rim=0.1)]
     v = v[np.isfinite(v)]
     if v.size < 16:
         return 1.0
