@@ -28,7 +28,8 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from photoelastic import detect, schema  # noqa: E402
+from photoelastic import detect
+from photoelastic import schema  # noqa: E402
 from synthetic_images.truth import match_disks  # noqa: E402
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"

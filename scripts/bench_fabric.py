@@ -25,9 +25,10 @@ from scipy.spatial import Delaunay
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from photoelastic import schema as S  # noqa: E402
-from photoelastic.characteristics import resolve_loads, trace  # noqa: E402
-from photoelastic.fabric import fabric_tensors, phase_map  # noqa: E402
-from photoelastic.network import build_network, contact_points  # noqa: E402
+from photoelastic.theory.loads import resolve_loads
+from photoelastic.theory.tracer import trace  # noqa: E402
+from photoelastic.theory.fabric import fabric_tensors, phase_map  # noqa: E402
+from photoelastic.theory.network import build_network, contact_points  # noqa: E402
 
 
 def packing(n: int, seed: int = 0, r: float = 20.0):

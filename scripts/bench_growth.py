@@ -14,7 +14,7 @@ Two sweeps, one scene per size (generated once, not timed):
 
 Each scene runs with its own run config (``synthetic_images`` config.toml: radius range,
 walls, load, f_sigma; every other option at its default) through the pipeline's own stage
-functions (``pipeline._RUNNERS``, in plan order, on an in-memory frame of the rendered float
+functions (``pipeline_stages._RUNNERS``, in plan order, on an in-memory frame of the rendered float
 signals: no file I/O). ``--lattice`` uses touching triangular lattices instead (cheap to
 make at any size, but force-free: contact validation off, gap tolerance 0.1 d, and every
 grain degenerate, so the tracer stops at once). The calibration is warmed by one untimed
@@ -46,13 +46,15 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from photoelastic import pipeline, schema  # noqa: E402
-from photoelastic.config import config_from_dict  # noqa: E402
-from photoelastic.frames import Frame, FrameRef  # noqa: E402
-from photoelastic.runner import machine, versions  # noqa: E402
+from photoelastic import pipeline
+from photoelastic import schema  # noqa: E402
+from photoelastic.pipeline.config import config_from_dict  # noqa: E402
+from photoelastic.io.frames import Frame, FrameRef  # noqa: E402
+from photoelastic.pipeline.runner import machine, versions  # noqa: E402
 from synthetic_images import RenderOptions, make_scene  # noqa: E402
 from synthetic_images.render import image_shape  # noqa: E402
 from synthetic_images.scenes import config_toml, make_packing  # noqa: E402
+from photoelastic.pipeline import stages as pipeline_stages
 
 log = logging.getLogger("bench_growth")
 # lattice disorder, in radii: 0, a perfect touching lattice (a jittered touching lattice
@@ -118,7 +120,7 @@ def config_for(sc) -> object:
 
 
 def run_stages(frame: Frame, cfg, *, memory: bool) -> dict:
-    st = pipeline.FrameState(frame=frame, cfg=cfg)
+    st = pipeline_stages.FrameState(frame=frame, cfg=cfg)
     out = {}
     for stage in STAGES:
         if memory:
@@ -128,8 +130,8 @@ def run_stages(frame: Frame, cfg, *, memory: bool) -> dict:
         t0 = time.perf_counter()
         skipped = False
         try:
-            pipeline._RUNNERS[stage](st)
-        except pipeline.Skip as why:
+            pipeline_stages._RUNNERS[stage](st)
+        except pipeline_stages.Skip as why:
             log.warning("%s skipped: %s", stage, why)
             skipped = True
         dt = time.perf_counter() - t0

@@ -22,8 +22,10 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from photoelastic import chains, photo, schema  # noqa: E402
-from photoelastic.calibration import _disk_values, calibrate  # noqa: E402
+from photoelastic import chains
+from photoelastic import photo
+from photoelastic import schema  # noqa: E402
+from photoelastic.photo.calibration import _disk_values, calibrate  # noqa: E402
 
 log = logging.getLogger("bench_photo")
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
@@ -99,7 +101,7 @@ def geometric_contacts(disks: pd.DataFrame, tol: float) -> pd.DataFrame:
 
 def find_contacts(disks, fringe, g2):
     try:
-        from photoelastic.contacts import find_contacts as fc
+        from photoelastic.contacts.find import find_contacts as fc
         c = fc(disks, fringe, g2=g2, gap_tol=0.05)
         return c[c[schema.J] >= 0].reset_index(drop=True)
     except Exception as exc:  # the contacts module is another helper's, may be in flux

@@ -44,12 +44,13 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from photoelastic import chains, schema  # noqa: E402
-from photoelastic.characteristics import resolve_loads  # noqa: E402
-from photoelastic.config import load_config  # noqa: E402
-from photoelastic.frames import list_frames  # noqa: E402
-from photoelastic.pipeline import process_frame  # noqa: E402
-from photoelastic.score import score_frame  # noqa: E402
+from photoelastic import chains
+from photoelastic import schema  # noqa: E402
+from photoelastic.theory.loads import resolve_loads  # noqa: E402
+from photoelastic.pipeline.config import load_config  # noqa: E402
+from photoelastic.io.listing import list_frames  # noqa: E402
+from photoelastic.pipeline.frame import process_frame  # noqa: E402
+from photoelastic.score.frame import score_frame  # noqa: E402
 from synthetic_images.truth import planted_chains, planted_jaccards  # noqa: E402
 
 scenes = importlib.import_module("synthetic_images.scenes")
@@ -62,7 +63,7 @@ PETERS = {"strength": "g2", "min_ratio": 0.0, "branch_ratio": 0.0}
 def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
     """F1 at w = 1 d of each pipeline ray (detected geometry) with the truth-geometry ray
     it was planted from (without rotation), best match; diagnostic of the trace's input."""
-    from photoelastic.score import buffer_scores
+    from photoelastic.score.buffers import buffer_scores
 
     if rotate or not (od / schema.CURVES_FILE).exists():
         return []

@@ -23,11 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from photoelastic import detect, schema
-from photoelastic.config import load_config
-from photoelastic.frames import list_frames, load_frame
-from photoelastic.pipeline import FrameState, detection_image, radius_range
-from photoelastic.radius import estimate_radius_range
+from photoelastic import detect
+from photoelastic import schema
+from photoelastic.pipeline.config import load_config
+from photoelastic.io.listing import list_frames
+from photoelastic.io.frames import load_frame
+from photoelastic.pipeline.radius import detection_image, radius_range
+from photoelastic.detect.radius import estimate_radius_range
 from synthetic_images import RenderOptions, make_scene
 from synthetic_images.truth import match_disks
 
@@ -79,8 +81,7 @@ def real() -> None:
     for name, rel in FRAMES.items():
         cfg = load_config(ROOT / "docs" / "examples" / f"{name}.toml")
         ref = list_frames([REAL / rel], layout=cfg.input.layout)[0]
-        img = detection_image(FrameState(
-            frame=load_frame(ref, **dataclasses.asdict(cfg.input)), cfg=cfg))
+        img = detection_image(load_frame(ref, **dataclasses.asdict(cfg.input)), cfg)
         pol = cfg.detect.polarity
         est, dt = _estimate(img, pol)
         rr = radius_range(cfg)

@@ -36,8 +36,8 @@ from pathlib import Path  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from photoelastic import schema  # noqa: E402
-from photoelastic.config import load_config  # noqa: E402
-from photoelastic.runner import run  # noqa: E402
+from photoelastic.pipeline.config import load_config  # noqa: E402
+from photoelastic.pipeline.runner import run  # noqa: E402
 from synthetic_images import scenes  # noqa: E402
 from synthetic_images.render import RenderOptions  # noqa: E402
 
@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{over / w1 * 100:.2f} % of wall time ({over / a.frames * 1000:.1f} ms per frame)")
     out = work / "out_j1_0"
     t = time.perf_counter()
-    from photoelastic.report import build_report
+    from photoelastic.output.report import build_report
     build_report(out)
     rep = time.perf_counter() - t
     print(f"report build: {rep:.2f} s ({rep / (w1 + rep) * 100:.2f} % of a run with report)")

@@ -39,8 +39,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
 from photoelastic import schema  # noqa: E402
-from photoelastic.config import load_config  # noqa: E402
-from photoelastic.score import score_frame  # noqa: E402
+from photoelastic.pipeline.config import load_config  # noqa: E402
+from photoelastic.score.frame import score_frame  # noqa: E402
 
 import bench_planted  # noqa: E402
 

@@ -51,14 +51,16 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from photoelastic import pipeline, schema  # noqa: E402
-from photoelastic.characteristics import directions  # noqa: E402
-from photoelastic.config import config_from_dict, config_to_dict, load_config  # noqa: E402
-from photoelastic.fabric import fabric_tensors  # noqa: E402
-from photoelastic.frames import list_frames  # noqa: E402
-from photoelastic.runner import machine, versions  # noqa: E402
-from photoelastic.score import flatten  # noqa: E402
+from photoelastic import pipeline
+from photoelastic import schema  # noqa: E402
+from photoelastic.theory.eigenform import directions  # noqa: E402
+from photoelastic.pipeline.config import config_from_dict, config_to_dict, load_config  # noqa: E402
+from photoelastic.theory.fabric import fabric_tensors  # noqa: E402
+from photoelastic.io.listing import list_frames  # noqa: E402
+from photoelastic.pipeline.runner import machine, versions  # noqa: E402
+from photoelastic.score.aggregate import flatten  # noqa: E402
 from synthetic_images import RenderOptions, make_scene, write_scene  # noqa: E402
+from photoelastic.pipeline import graph as pipeline_graph
 
 log = logging.getLogger("bench_time_error")
 
@@ -78,7 +80,7 @@ SETTINGS: dict[str, dict] = {
 }
 ERRORS = ("centre_rms_px", "radius_rms_px", "contact_1mF1", "P_rel_err", "angle_err_deg",
           "chain_1mF1")
-STAGES = ("load",) + tuple(pipeline.STAGES)
+STAGES = ("load",) + tuple(pipeline_graph.STAGES)
 NEAR = 0.10             # relative time within which a setting counts as near the front
 
 

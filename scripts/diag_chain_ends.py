@@ -44,9 +44,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from photoelastic import chains, photo, schema  # noqa: E402
-from photoelastic.config import load_config  # noqa: E402
-from photoelastic.frames import list_frames, load_frame  # noqa: E402
+from photoelastic import chains
+from photoelastic import photo
+from photoelastic import schema  # noqa: E402
+from photoelastic.pipeline.config import load_config  # noqa: E402
+from photoelastic.io.listing import list_frames
+from photoelastic.io.frames import load_frame  # noqa: E402
 from synthetic_images.truth import planted_chains  # noqa: E402
 
 import bench_planted  # noqa: E402

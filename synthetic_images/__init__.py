@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import logging
 
-from .packings import Packing, honeycomb, jammed, plant_chains, square, triangular
-from .render import Rendered, RenderOptions, render
-from .scenes import Scene, demo, make_scene, write_scene, write_series
-from .stress import disk_stress
+from synthetic_images.packings import Packing, honeycomb, jammed, plant_chains, square, triangular
+from synthetic_images.render import Rendered, RenderOptions, render
+from synthetic_images.scenes import Scene, demo, make_scene, write_scene, write_series
+from synthetic_images.stress import disk_stress
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 

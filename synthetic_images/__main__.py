@@ -7,14 +7,15 @@ import logging
 import sys
 from pathlib import Path
 
-from .packings import CHAIN_FORCE
-from .render import LAYOUTS, POLARITIES, RenderOptions
-from .scenes import KINDS, demo, make_scene, write_scene, write_series
+from synthetic_images.packings import CHAIN_FORCE
+from synthetic_images.render import LAYOUTS, POLARITIES, RenderOptions
+from synthetic_images.scenes import KINDS, demo, make_scene, write_scene, write_series
 
 log = logging.getLogger("synthetic_images")
 
 
 def build_parser(prog: str = "python -m synthetic_images") -> argparse.ArgumentParser:
+    """The command line parser; ``prog`` is the command name its usage shows."""
     ap = argparse.ArgumentParser(
         prog=prog,
         description="Write synthetic photoelastic scenes with ground truth.")

@@ -22,6 +22,7 @@ sink through the packing. Loads act through the loaded disk's centre, so they ex
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,7 +32,7 @@ import scipy.sparse.linalg
 from scipy.spatial import cKDTree
 
 from photoelastic import schema
-from photoelastic.walls import Wall, box_walls
+from photoelastic.detect.walls import Wall, box_walls
 
 log = logging.getLogger(__name__)
 
@@ -51,12 +52,14 @@ def _rng(rng) -> np.random.Generator:
 
 
 def empty_contacts() -> pd.DataFrame:
+    """An empty contacts table: ``CONTACT_COLS`` with their dtypes (i, j int64; kind object)."""
     return pd.DataFrame({c: pd.Series(dtype="int64" if c in (schema.I, schema.J) else
                                       ("object" if c == schema.KIND else "float64"))
                          for c in CONTACT_COLS})
 
 
 def empty_loads() -> pd.DataFrame:
+    """An empty loads table: ``LOAD_COLS`` with their dtypes (load, disk int64)."""
     return pd.DataFrame({c: pd.Series(dtype="int64" if c in (schema.LOAD, schema.DISK)
                                       else "float64") for c in LOAD_COLS})
 
@@ -87,6 +90,7 @@ class Packing:
 
     @property
     def n(self) -> int:
+        """Number of disks."""
         return len(self.disks)
 
     def force_balance(self) -> pd.DataFrame:
@@ -162,7 +166,7 @@ def _disk_frame(x, y, r, extra: dict | None = None) -> pd.DataFrame:
     return df
 
 
-def geometric_contacts(x, y, r, *, gap_tol: float, walls: list[Wall] = ()) -> pd.DataFrame:
+def geometric_contacts(x, y, r, *, gap_tol: float, walls: Sequence[Wall] = ()) -> pd.DataFrame:
     """All disk pairs (and disk-wall pairs) with surface gap <= gap_tol px; forces zero.
 
     Contact points lie on the line of centres at r_i / (r_i + r_j) of the centre distance
@@ -935,8 +939,8 @@ def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float 
     d = cj >= 0
     gap[d] = np.hypot(*(p[cj[d]] - p[ci[d]]).T) - r[ci[d]] - r[cj[d]]
     wmap = {w_.id: w_ for w_ in walls}
-    for k in np.flatnonzero(~d):
-        gap[k] = wmap[int(cj[k])].distance(p[ci[k], 0], p[ci[k], 1]) - r[ci[k]]
+    for iw in np.flatnonzero(~d):
+        gap[iw] = wmap[int(cj[iw])].distance(p[ci[iw], 0], p[ci[iw], 1]) - r[ci[iw]]
     contacts = pd.DataFrame({
         schema.I: ci.astype(np.int64), schema.J: cj.astype(np.int64), schema.X: cpt[:, 0],
         schema.Y: cpt[:, 1], schema.KIND: np.where(d, schema.KIND_DISK, schema.KIND_WALL),
@@ -952,7 +956,8 @@ def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float 
     if len(loads_df):
         loads_df = loads_df.astype({schema.LOAD: np.int64, schema.DISK: np.int64})
     pk = Packing(disks=_disk_frame(p[:, 0], p[:, 1], r), contacts=contacts, walls=walls,
-                 box=tuple(float(b) for b in box), loads=loads_df, info=info)
+                 box=(float(box[0]), float(box[1]), float(box[2]), float(box[3])),
+                 loads=loads_df, info=info)
     return pk
 
 
@@ -1115,7 +1120,7 @@ _FLOOR_DUAL_MAX = 2500
 
 
 def _balanced(bmat, f0, winv, rhs_ext, multipliers=False):
-    """f closest to f0 in the norm weighted by 1 / winv^2 with bmat f + rhs_ext = 0 (and,
+    """The f closest to f0 in the norm weighted by 1 / winv^2 with bmat f + rhs_ext = 0 (and,
     with ``multipliers``, y with (f - f0) / winv^2 + bmat^T y = 0 where winv > 0)."""
     f = f0
     ytot = 0.0
@@ -1281,9 +1286,9 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
     deg = np.bincount(ci, minlength=n) + np.bincount(cj[cj >= 0], minlength=n)
     wall_dirs: dict[int, list[np.ndarray]] = {}
     cxy = c[[schema.X, schema.Y]].to_numpy(float)
-    for k in np.flatnonzero(cj < 0):
-        u = cxy[k] - p[ci[k]]
-        wall_dirs.setdefault(int(ci[k]), []).append(u / np.hypot(*u))
+    for iw in np.flatnonzero(cj < 0):
+        u = cxy[iw] - p[ci[iw]]
+        wall_dirs.setdefault(int(ci[iw]), []).append(u / np.hypot(*u))
     pair_row = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(ci, cj)) if b >= 0}
     nbrs: list[list[int]] = [[] for _ in range(n)]
     for a, b in pair_row:
@@ -1301,8 +1306,9 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
     new_loads = []
     has_walls = bool((cj < 0).any())
     ends: set[int] = set()
-    members_out = []
-    proj, feed = [], {}
+    members_out: list[list[int]] = []
+    proj: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]] = []
+    feed: dict[int, np.ndarray] = {}
     for ic, curve in enumerate(curves):
         curve = np.asarray(curve, float)
         if curve.ndim != 2 or curve.shape[1] != 2 or len(curve) < 2:
@@ -1357,19 +1363,20 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
         # origin; every load acts through its disk's centre): adjust the reactions by the
         # smallest change that does it
         keys = list(merged)
-        fsum = sum(merged[k] for k in keys)
+        fsum = sum((merged[k] for k in keys), np.zeros(2))
         tsum = sum(p[k, 0] * merged[k][1] - p[k, 1] * merged[k][0] for k in keys)
         for k in range(len(packing.loads)):
             row = packing.loads.iloc[k]
             fsum = fsum + np.array([row[schema.FX], row[schema.FY]])
             tsum += row[schema.X] * row[schema.FY] - row[schema.Y] * row[schema.FX]
-        a = np.zeros((3, 2 * len(reactions)))
+        amat = np.zeros((3, 2 * len(reactions)))
         for q, k in enumerate(reactions):
-            a[0, 2 * q] = 1.0
-            a[1, 2 * q + 1] = 1.0
-            a[2, 2 * q] = -p[k, 1]
-            a[2, 2 * q + 1] = p[k, 0]
-        corr = -a.T @ np.linalg.lstsq(a @ a.T, np.array([fsum[0], fsum[1], tsum]), rcond=None)[0]
+            amat[0, 2 * q] = 1.0
+            amat[1, 2 * q + 1] = 1.0
+            amat[2, 2 * q] = -p[k, 1]
+            amat[2, 2 * q + 1] = p[k, 0]
+        corr = -amat.T @ np.linalg.lstsq(amat @ amat.T, np.array([fsum[0], fsum[1], tsum]),
+                                         rcond=None)[0]
         for q, k in enumerate(reactions):
             merged[k] = merged[k] + corr[2 * q:2 * q + 2]
     on_chain = np.flatnonzero(chain >= 0)
@@ -1392,10 +1399,10 @@ def plant_chains(packing: Packing, curves, *, chain_force=CHAIN_FORCE,
         fext[int(row[schema.DISK])] += (row[schema.FX], row[schema.FY])
     text = np.zeros(n)
     if len(packing.loads):
-        k = packing.loads[schema.DISK].to_numpy(int)
-        lx = packing.loads[schema.X].to_numpy(float) - p[k, 0]
-        ly = packing.loads[schema.Y].to_numpy(float) - p[k, 1]
-        np.add.at(text, k, lx * packing.loads[schema.FY].to_numpy(float)
+        ld_disk = packing.loads[schema.DISK].to_numpy(int)
+        lx = packing.loads[schema.X].to_numpy(float) - p[ld_disk, 0]
+        ly = packing.loads[schema.Y].to_numpy(float) - p[ld_disk, 1]
+        np.add.at(text, ld_disk, lx * packing.loads[schema.FY].to_numpy(float)
                   - ly * packing.loads[schema.FX].to_numpy(float))
     bmat = equilibrium_matrix(n, ci, cj, [nvec, tvec], arm_i, arm_j)
     f0 = np.concatenate([fn0, ft0])

@@ -23,9 +23,8 @@ import cv2
 import numpy as np
 
 from photoelastic import schema
-
-from .packings import Packing
-from .stress import flamant_sum
+from synthetic_images.packings import Packing
+from synthetic_images.stress import flamant_sum
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +62,7 @@ class RenderOptions:
     bit_depth: int = 8           # 8 or 16 (quantisation); 0 = keep float32
 
     def validate(self) -> None:
+        """Raise ValueError if an option is out of range (layout, polarity, bit depth, ...)."""
         if self.layout not in LAYOUTS:
             raise ValueError(f"layout: {self.layout!r} is not one of {LAYOUTS}")
         if self.polarity not in POLARITIES:
@@ -228,13 +228,13 @@ def _rasterise(packing: Packing, shape, options: RenderOptions, fsig: np.ndarray
             # is exact there (touching disks share edge pixels, which then add up)
             for q in range(b):
                 m = valid[q]
-                fq = flat[q][m] if not m.all() else flat[q]
-                sel = (lambda a: a[q][m]) if not m.all() else (lambda a: a[q])
-                cov[fq] += sel(c)
-                sdiff[fq] += sel(sd)
-                inten[fq] += sel(ii)
+                sel = m if not m.all() else slice(None)
+                fq = flat[q][sel]
+                cov[fq] += c[q][sel]
+                sdiff[fq] += sd[q][sel]
+                inten[fq] += ii[q][sel]
                 if rim is not None:
-                    rim[fq] += sel(prof)
+                    rim[fq] += prof[q][sel]
     # s1 - s2 is a value per disk, not an amount: its coverage-weighted mean (the sum at an
     # edge two disks share was twice either disk's)
     inside = cov > 0
@@ -247,7 +247,7 @@ def _rasterise(packing: Packing, shape, options: RenderOptions, fsig: np.ndarray
         if rim is not None:
             rim *= scale
         cov = np.minimum(cov, 1)
-    out = [a.reshape(h, w) for a in (cov, sdiff, inten)]
+    out: list[np.ndarray | None] = [a.reshape(h, w) for a in (cov, sdiff, inten)]
     out.append(rim.reshape(h, w) if rim is not None else None)
     return tuple(out)
 
@@ -314,7 +314,7 @@ def render(packing: Packing, options: RenderOptions | None = None, *, rng=None) 
         fsig = fsig * np.clip(1.0 + options.fsigma_scatter * g.normal(size=n), 0.2, None)
     cov, sdiff, inten, rim = _rasterise(packing, shape, options, fsig)
     h, w = shape
-    illum = np.ones((1, w), np.float32)
+    illum: np.ndarray = np.ones((1, w), np.float32)
     if options.gradient:
         illum = (1.0 + options.gradient * (np.arange(w, dtype=np.float32) / max(w - 1, 1) - 0.5))
         illum = illum[None, :].astype(np.float32)

@@ -22,14 +22,15 @@ import logging
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, cast
 
 import cv2
 import numpy as np
 
 from photoelastic import schema
-
-from . import packings as pk
-from .render import Rendered, RenderOptions, quantise, render as render_packing
+from synthetic_images import packings as pk
+from synthetic_images.render import Rendered, RenderOptions, quantise
+from synthetic_images.render import render as render_packing
 
 log = logging.getLogger(__name__)
 
@@ -66,8 +67,9 @@ def default_curves(packing: pk.Packing, *, angle_deg: float = 30.0) -> list[np.n
     xc = 0.5 * (box[0] + box[2]) if box else float(d[schema.X].mean())
     top = d[schema.Y] - d[schema.R]
     band = (d[schema.X] - xc).abs() < 2 * d[schema.R].mean()
-    k = int(top[band].idxmin()) if band.any() else int(top.idxmin())
-    x0, y0 = float(d.at[k, schema.X]), float(d.at[k, schema.Y] - d.at[k, schema.R])
+    # disks have an integer index: idxmin's label (typed Hashable) is an int
+    k = int(cast(int, top[band].idxmin() if band.any() else top.idxmin()))
+    x0, y0 = float(d[schema.X].at[k]), float(d[schema.Y].at[k] - d[schema.R].at[k])
     y1 = box[3] if box else float((d[schema.Y] + d[schema.R]).max())
     length = (y1 - y0) / np.cos(np.radians(angle_deg))
     out = []
@@ -87,8 +89,9 @@ def characteristic_curves(packing: pk.Packing, *, field: str = "grain",
     and force). Returns the rays as (M, 2) arrays of (x, y) px from the load point, in the
     tracer's order (per load, branch "+" then "-"); rays of a single point are left out.
     """
-    from photoelastic.characteristics import resolve_loads, trace
-    from photoelastic.fabric import fabric_tensors
+    from photoelastic.theory.fabric import fabric_tensors
+    from photoelastic.theory.loads import resolve_loads
+    from photoelastic.theory.tracer import trace
 
     ld = packing.loads
     if not len(ld):
@@ -302,13 +305,15 @@ def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), load
     if kind not in KINDS:
         raise ValueError(f"kind: {kind!r} is not one of {KINDS}")
     g = np.random.default_rng(rng)
-    params = {"kind": kind}
+    params: dict[str, Any] = {"kind": kind}
     if kind in ("jammed", "planted"):
-        jkw = {k: kw.pop(k) for k in ("fractions", "polydispersity", "aspect", "pressure",
-                                      "overlap", "friction", "mu", "margin") if k in kw}
+        jkw: dict[str, Any] = {
+            k: kw.pop(k) for k in ("fractions", "polydispersity", "aspect", "pressure",
+                                   "overlap", "friction", "mu", "margin") if k in kw}
         curves = kw.pop("curves", None)
-        pkw = {k: kw.pop(k) for k in ("chain_force", "background", "width", "max_turn",
-                                      "min_force") if k in kw}
+        pkw: dict[str, Any] = {
+            k: kw.pop(k) for k in ("chain_force", "background", "width", "max_turn",
+                                   "min_force") if k in kw}
         angle = kw.pop("angle_deg", 30.0)
         rotate = float(kw.pop("rotate_deg", 0.0))
         field = kw.pop("field", "grain")
@@ -424,7 +429,7 @@ def write_images(rendered: Rendered, options: RenderOptions, folder: Path, stem:
 
 
 def write_truth(packing: pk.Packing, folder: Path, *, f_sigma=None) -> None:
-    """truth CSVs (disks, contacts, loads) in the photoelastic schema."""
+    """Truth CSVs (disks, contacts, loads) in the photoelastic schema."""
     folder.mkdir(parents=True, exist_ok=True)
     cols = [schema.ID, schema.X, schema.Y, schema.R]
     for extra in (pk.CHAIN, pk.CHAIN_ORDER, schema.TRACK):
@@ -457,7 +462,7 @@ def config_toml(packing: pk.Packing, options: RenderOptions) -> str:
     lay = options.layout
     pc, fc = {"channels": ("red", "green")}.get(lay, ("grey", "grey"))
     r = packing.disks[schema.R]
-    sections = {
+    sections: dict[str, dict[str, Any]] = {
         "input": {"layout": lay, "polarity": options.polarity, "particle_channel": pc,
                   "fringe_channel": fc,
                   "crosstalk": float(min(max(options.crosstalk, 0), 1)) if lay == "channels"
@@ -483,6 +488,8 @@ def config_toml(packing: pk.Packing, options: RenderOptions) -> str:
 
 
 def scene_metadata(scene: Scene, *, frames: list[str], extra: dict | None = None) -> dict:
+    """The scene.json content: generator, seed, parameters, render options, units, frame
+    names, image shape, box, walls and conventions; ``extra`` entries are merged in."""
     d = {
         "generator": "synthetic_images", "version": GENERATOR_VERSION, "seed": scene.seed,
         "params": scene.params, "render": dataclasses.asdict(scene.options),
@@ -563,9 +570,9 @@ def displaced(packing: pk.Packing, dxy: np.ndarray) -> pk.Packing:
         c[schema.X], c[schema.Y], c[schema.GAP] = cx, cy, gap
     ld = packing.loads.copy()
     if len(ld):
-        k = ld[schema.DISK].to_numpy(int)
-        ld[schema.X] = ld[schema.X] + dxy[k, 0]
-        ld[schema.Y] = ld[schema.Y] + dxy[k, 1]
+        ld_disk = ld[schema.DISK].to_numpy(int)
+        ld[schema.X] = ld[schema.X] + dxy[ld_disk, 0]
+        ld[schema.Y] = ld[schema.Y] + dxy[ld_disk, 1]
     return pk.Packing(disks=d, contacts=c, walls=list(packing.walls), box=packing.box, loads=ld)
 
 
@@ -585,11 +592,12 @@ def write_series(folder, *, frames: int = 5, drift: float = 0.3, rng=0, **scene_
     g = np.random.default_rng(np.random.SeedSequence(scene.seed).spawn(3)[2])
     base = scene.packing
     if scene.options.shape is None:
-        from .render import image_shape
+        from synthetic_images.render import image_shape
         shape = image_shape(base, scene.options.margin + 3 * drift * np.sqrt(frames))
     else:
         shape = scene.options.shape
-    opts = dataclasses.replace(scene.options, shape=tuple(shape))
+    h, w = shape
+    opts = dataclasses.replace(scene.options, shape=(h, w))
     walk = np.zeros((base.n, 2))
     names = []
     for f in range(frames):

@@ -7,7 +7,7 @@ import pandas as pd
 from scipy.spatial import Delaunay, cKDTree
 
 from photoelastic import schema as S
-from photoelastic.network import contact_points
+from photoelastic.theory.network import contact_points
 
 
 def lattice_xy(kind: str, nx: int, ny: int, r: float = 10.0) -> np.ndarray:

@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from photoelastic import photo
-from photoelastic.calibration import (Calibration, _disk_values, calibrate,
-                                      diametric_retardation, render_diametric)
+from photoelastic.photo.calibration import Calibration, _disk_values, calibrate, diametric_retardation, render_diametric
+from photoelastic.photo import columns as photo_columns
 
 
 @lru_cache(maxsize=None)
@@ -222,10 +222,10 @@ def test_bidisperse_disk_columns_pick_their_class_in_newtons():
         # curve gives 2.08x (20 px disk) or 0.495x (28 px disk)
         np.testing.assert_allclose(out[schema.FORCE], want, rtol=0.03)
         # the nearest radius on a log scale picks each disk's class, in either list order
-        np.testing.assert_array_equal(photo._pick_calibration(cals, radii)[1], picked)
+        np.testing.assert_array_equal(photo_columns._pick_calibration(cals, radii)[1], picked)
     # the boundary is the geometric mean sqrt(20 * 28) = 23.66 px
     np.testing.assert_array_equal(
-        photo._pick_calibration([small, large], np.array([1.0, 23.5, 23.8, 100.0]))[1],
+        photo_columns._pick_calibration([small, large], np.array([1.0, 23.5, 23.8, 100.0]))[1],
         [0, 0, 1, 1])
 
 
@@ -265,7 +265,7 @@ def test_generator_diametric_disks_recovered(radius, noise):
 def test_a_sweep_without_a_linear_range_is_refused():
     # only the seed point lies within 15 % of the through-origin fit: the whole rising
     # branch was reported as the linear range (fit deviations -0.998 .. -0.40)
-    from photoelastic.calibration import _linear_range
+    from photoelastic.photo.calibration import _linear_range
     with pytest.raises(ValueError, match="no linear range"):
         _linear_range(np.array([0.1, 1.0, 3.0, 6.0]), np.array([1e-4, 0.5, 0.9, 1.0]), 0.15)
     # a sweep that has one: the run is the points within tolerance

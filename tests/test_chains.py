@@ -12,7 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from photoelastic import chains, schema
+from photoelastic import chains
+from photoelastic import schema
+from photoelastic.chains import extract as chains_extract
 
 R = 10.0  # disk radius of the lattice fixtures, px
 #: Peters et al.'s rule: the brightest admissible neighbour, no strength floor
@@ -106,7 +108,7 @@ def test_strong_network_drops_isolated_when_asked():
 def test_planted_straight_chains_recovered(noise, k, seed):
     disks, contacts, loads, ld, left, right = planted(rng=seed, noise=noise)
     out = chains.observed_chains(disks, contacts, loads, k=k)
-    assert list(out.columns) == list(chains.OUTPUT_COLUMNS)
+    assert list(out.columns) == list(chains_extract.OUTPUT_COLUMNS)
     got = {b: out.loc[out[schema.BRANCH] == b].sort_values(schema.ORDER)
            for b in (schema.BRANCH_PLUS, schema.BRANCH_MINUS)}
     # load pointing +y (down the image): "+" = cross(d0, u) >= 0 -> towards -x (left)
@@ -195,7 +197,7 @@ def test_load_disk_found_when_missing_and_empty_inputs():
         out = chains.observed_chains(bad, contacts, loads)
         assert (out.loc[out[schema.ORDER] == 0, schema.DISK] == ld).all() and len(out)
     empty = chains.observed_chains(disks, contacts, loads.iloc[:0])
-    assert list(empty.columns) == list(chains.OUTPUT_COLUMNS) and len(empty) == 0
+    assert list(empty.columns) == list(chains_extract.OUTPUT_COLUMNS) and len(empty) == 0
     with pytest.raises(ValueError, match="g2"):
         chains.observed_chains(disks.drop(columns=[schema.G2]), contacts, loads)
 

@@ -8,13 +8,13 @@ import pytest
 from scipy.spatial import cKDTree
 
 from photoelastic import schema as S
-from photoelastic import halfplane as hp
-from photoelastic.characteristics import (A_MINUS, A_PLUS, FLAG, INWARD_X, INWARD_Y, TENSION,
-                                          directions, inward_normal, resolve_loads, split_load,
-                                          trace)
-from photoelastic.fabric import fabric_tensors
-from photoelastic.network import contact_points
-from photoelastic.walls import box_walls
+from photoelastic.theory import halfplane as hp
+from photoelastic.theory.tracer import A_MINUS, A_PLUS, FLAG, TENSION, trace
+from photoelastic.theory.eigenform import INWARD_X, INWARD_Y, directions, split_load
+from photoelastic.theory.loads import inward_normal, resolve_loads
+from photoelastic.theory.fabric import fabric_tensors
+from photoelastic.theory.network import contact_points
+from photoelastic.detect.walls import box_walls
 
 
 def angle_deg(t):
@@ -485,7 +485,7 @@ def test_halfplane_rejects_bad_tensors():
 
 
 def test_scalar_directions_used_by_the_tracer_match_the_vectorised_ones():
-    from photoelastic.characteristics import _directions1
+    from photoelastic.theory.eigenform import _directions1
 
     g = np.random.default_rng(5)
     P = g.normal(size=(500, 3)) * g.uniform(1e-3, 1e3, (500, 1))
@@ -556,13 +556,13 @@ def test_elliptic_crossings_are_disk_ids(jammed150):
 def test_field_mode_reports_the_coherence_along_each_ray(jammed150, caplog):
     # THEORY 1: the smoothed field comes with its coherence; on a jammed packing at the
     # default 2 d width it is ~0.1 along the rays (measured), so the user is warned
-    from photoelastic.fabric_field import sample_field, smoothed_field
+    from photoelastic.theory.field import sample_field, smoothed_field
     pk, fab = jammed150
     x0, y0, x1, _ = pk.box
     loads = resolve_loads([{"x": x, "y": y0 + 1, "along": "inward"}
                            for x in np.linspace(x0 + 60, x1 - 60, 3)], pk.disks, pk.contacts,
                           walls=pk.walls)
-    with caplog.at_level("WARNING", logger="photoelastic.characteristics"):
+    with caplog.at_level("WARNING", logger="photoelastic.theory"):
         cur = trace(pk.disks, pk.contacts, fab, loads, walls=pk.walls, field="smooth")
     f = smoothed_field(pk.disks, fab, width=2.0)
     for m in cur.attrs["loads"]:
@@ -695,7 +695,7 @@ def test_field_mode_locates_the_elliptic_edge_by_bisection():
     # the ray; with elliptic="stop" the last row is the crossing, located by bisection on
     # the last straight step: 20 halvings of h = 0.25 d put it within 2^-20 h ~ 1e-6 h past
     # the hyperbolic side. Checked on the field the tracer samples (bilinear).
-    from photoelastic.fabric_field import sample_field, smoothed_field
+    from photoelastic.theory.field import sample_field, smoothed_field
 
     disks, con = square_packing(24)
     fab = uniform_fabric(disks)

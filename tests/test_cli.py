@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from photoelastic.cli import main
+from photoelastic.pipeline.cli import main
 
 
 def test_bad_config_key_is_named_and_nothing_is_written(tmp_path, capsys):

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from photoelastic.config import (Config, ConfigError, config_from_dict, config_to_dict,
-                                 load_config, reference)
+from photoelastic.pipeline.config import Config, ConfigError, config_from_dict, config_to_dict, load_config, reference
 
 
 def test_defaults_validate_and_round_trip():
@@ -90,7 +89,7 @@ def test_reference_defaults_are_toml_that_gives_the_defaults():
     import re
     import tomllib
 
-    from photoelastic.config import Config, reference
+    from photoelastic.pipeline.config import Config, reference
     cfg = Config()
     n = 0
     for key, lit in re.findall(r"^\| `([^`]+)` \| `([^`]+)` \|", reference(), flags=re.M):

@@ -11,10 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from photoelastic import schema
-from photoelastic.contacts import (CONTRAST, OUTPUT_COLUMNS, contact_points, find_contacts,
-                                   probe_means, valid_only)
-from photoelastic.photo import contact_g2, g2_map
-from photoelastic.walls import Wall, box_walls
+from photoelastic.contacts.find import CONTRAST, OUTPUT_COLUMNS, find_contacts, valid_only
+from photoelastic.contacts.candidates import contact_points
+from photoelastic.contacts.levels import probe_means
+from photoelastic.photo.g2 import contact_g2, g2_map
+from photoelastic.detect.walls import Wall, box_walls
 
 
 # --------------------------------------------------------------------------------------
@@ -491,7 +492,7 @@ def test_precomputed_g2_gives_the_same_answer():
     # validation does not use the map: identical
     pd.testing.assert_frame_equal(a.drop(columns=[schema.G2]), b.drop(columns=[schema.G2]))
     # on a map the g2 column is photo.contact_columns' (one probe definition for both)
-    from photoelastic.photo import contact_columns
+    from photoelastic.photo.columns import contact_columns
     np.testing.assert_allclose(b[schema.G2], contact_columns(b, disks, g2)[schema.G2],
                                rtol=1e-12)
     # without one, G^2 at the probe pixels with centres rounded to whole pixels: close on
@@ -504,8 +505,8 @@ def test_precomputed_g2_gives_the_same_answer():
 def test_real_frame_contacts_follow_the_fringes(real_dir):
     import cv2
 
-    from photoelastic.photo import disc_mean
-    from photoelastic.walls import detect_walls
+    from photoelastic.photo.g2 import disc_mean
+    from photoelastic.detect.walls import detect_walls
 
     d = real_dir / "pegs-step09"
     img = cv2.imread(str(d / "pegs2-Step09-0001.tif"), cv2.IMREAD_UNCHANGED)
@@ -588,7 +589,7 @@ def colour_bright_field(disks, loads, shape, *, noise, rng):
 @pytest.mark.parametrize("noise", [0.01, 0.03])
 @pytest.mark.parametrize("seed", [1, 3])
 def test_colour_fringes_validate_through_colourdev(noise, seed):
-    from photoelastic.frames import colour_deviation
+    from photoelastic.io.signals import colour_deviation
 
     # forces of 2-10 fringe-order px keep the colours resolved (orders up to ~3 away
     # from the contacts): the regime where white light shows colour fringes at all
@@ -603,7 +604,8 @@ def test_colour_fringes_validate_through_colourdev(noise, seed):
 @pytest.mark.real
 def test_real_brightfield_contacts_follow_the_colour_fringes(real_dir):
     from photoelastic import detect
-    from photoelastic.frames import list_frames, load_frame
+    from photoelastic.io.listing import list_frames
+    from photoelastic.io.frames import load_frame
 
     ref = list_frames([real_dir / "brightfield-box" / "image.jpg"])[0]
     frame = load_frame(ref, layout="channels", particle_channel="chroma",
@@ -631,7 +633,7 @@ def test_real_brightfield_contacts_follow_the_colour_fringes(real_dir):
 def test_spot_noise_counts_the_pixels_a_spot_averages(rad):
     # wide spots are sampled on a sub-grid: their noise is that of the sampled pixels
     # (counting the whole disc made it 1.9x too small at radius 8-9 px)
-    from photoelastic.contacts import _probe_offsets, probe_means
+    from photoelastic.contacts.levels import _probe_offsets, probe_means
     rng = np.random.default_rng(0)
     img = (0.5 + 0.05 * rng.standard_normal((600, 600))).astype(np.float32)
     px, py = rng.uniform(20, 580, 4000), rng.uniform(20, 580, 4000)
@@ -642,7 +644,7 @@ def test_spot_noise_counts_the_pixels_a_spot_averages(rad):
 
 
 def test_repeated_disk_or_wall_ids_are_refused():
-    from photoelastic.walls import box_walls
+    from photoelastic.detect.walls import box_walls
     disks = pd.DataFrame({schema.ID: [0, 1, 0], schema.X: [20.0, 60.0, 100.0],
                           schema.Y: [20.0, 20.0, 20.0], schema.R: [20.0, 20.0, 20.0]})
     with pytest.raises(ValueError, match="unique"):      # gave an i == j row
@@ -696,8 +698,8 @@ def test_force_fit_never_adds_a_dark_spot_that_fits_a_large_force(seed):
     # evidence (~900, measured). A force above FIT_MAX_FORCE (2) would have lit the spot,
     # so it is the model's mismatch: the candidate stays invalid. Disks 18-21 only (two
     # fitted disks, ~0.3 s).
-    from photoelastic.contacts import FIT_EVIDENCE, FIT_FORCE
-    from photoelastic.forcefit import FIT_MAX_FORCE, FIT_THRESHOLD
+    from photoelastic.contacts.find import FIT_EVIDENCE, FIT_FORCE
+    from photoelastic.contacts.forcefit import FIT_MAX_FORCE, FIT_THRESHOLD
 
     disks, loads, shape = _faint_lattice(6.0, 0.0, **WEAK)
     img = render_fringe(disks, loads, shape, noise=0.05, rng=seed)

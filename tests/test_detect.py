@@ -15,8 +15,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from photoelastic import detect, schema
+from photoelastic import detect
+from photoelastic import schema
 from synthetic_images.truth import match_disks as match
+from photoelastic.detect import detector as detect_detector
+from photoelastic.detect import holes as detect_holes
 
 # ---------------------------------------------------------------------------------------
 # local scene renderer
@@ -462,7 +465,7 @@ def banded(xs, ys, rs, shape, *, band=4.0, rim=0.6, core=0.25, bg=0.02, noise=0.
 
 
 def _smoothed(img):
-    a = detect._normalise(img)
+    a = detect_detector._normalise(img)
     return cv2.GaussianBlur(a, (0, 0), 1.0)
 
 
@@ -483,7 +486,7 @@ def test_holes_in_a_dark_field_background_are_flagged(look):
     # a minority, as in a real frame (a majority of void "disks" means bright field)
     holes = holes[np.linspace(0, len(holes) - 1, len(xs) // 5).astype(int)]
     assert len(holes) >= 5
-    flagged = detect._holes(sm, np.r_[real, holes])
+    flagged = detect_holes._holes(sm, np.r_[real, holes])
     assert not flagged[:len(real)].any()
     assert flagged[len(real):].all()
 
@@ -492,7 +495,7 @@ def test_bright_field_is_not_taken_for_dark_field():
     # In bright field the darkest pixels are the disks: the hole filter must stay off.
     xs, ys, rs = touching_packing(40, (18.0, 24.0), SHAPE, rng=5, gap=(0.0, 1.0))
     img = render(xs, ys, rs, SHAPE, fg=0.35, bg=0.9, noise=0.02)  # dark disks, back-lit
-    assert not detect._holes(_smoothed(img), np.c_[xs, ys, rs]).any()
+    assert not detect_holes._holes(_smoothed(img), np.c_[xs, ys, rs]).any()
 
 
 @pytest.mark.xfail(strict=True, reason="banded dark-field rims: 'auto' picks the dark sign "
@@ -511,7 +514,7 @@ def test_banded_rims_radius_is_the_outer_edge():
 def test_first_pass_suppression_rule(overlap_frac, clash):
     # _suppress's documented rule: two circles clash when they overlap by more than
     # _FIRST_OVERLAP (0.25) x the smaller radius + 1 px; the better (first) one is kept
-    from photoelastic.detect import _FIRST_OVERLAP, _suppress
+    from photoelastic.detect.detector import _FIRST_OVERLAP, _suppress
     r1, r2 = 30.0, 20.0
     ov = overlap_frac * r2 + 1.0          # overlap depth, px
     fit = np.array([[100.0, 100.0, r1, 0.9], [100.0 + r1 + r2 - ov, 100.0, r2, 0.8]])

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from photoelastic import detect, schema
+from photoelastic import detect
+from photoelastic import schema
 
 pytestmark = pytest.mark.real
 

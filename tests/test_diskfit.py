@@ -11,7 +11,9 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
-from photoelastic import detect, diskfit, schema
+from photoelastic import detect
+from photoelastic.detect import pixelfit as diskfit
+from photoelastic import schema
 from synthetic_images.truth import match_disks as match
 from test_detect import SHAPE, _interior, render, touching_packing
 

@@ -41,13 +41,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from photoelastic import chains, schema
-from photoelastic.calibration import calibrate
-from photoelastic.characteristics import resolve_loads
-from photoelastic.config import load_config
-from photoelastic.frames import list_frames
-from photoelastic.pipeline import process_frame, valid_contacts
-from photoelastic.score import score_frame
+from photoelastic import chains
+from photoelastic import schema
+from photoelastic.photo.calibration import calibrate
+from photoelastic.theory.loads import resolve_loads
+from photoelastic.pipeline.config import load_config
+from photoelastic.io.listing import list_frames
+from photoelastic.pipeline.frame import process_frame
+from photoelastic.pipeline.stages import valid_contacts
+from photoelastic.score.frame import score_frame
 from synthetic_images.truth import planted_chains, planted_jaccards
 
 scenes = importlib.import_module("synthetic_images.scenes")

@@ -8,10 +8,10 @@ import pytest
 from scipy.spatial import ConvexHull, cKDTree
 
 from photoelastic import schema as S
-from photoelastic.fabric import (corner_geometry, fabric_tensors, grain_tensors, phase_map)
-from photoelastic.fabric_field import sample_field, smoothed_field
-from photoelastic.network import build_network
-from photoelastic.walls import box_walls
+from photoelastic.theory.fabric import corner_geometry, fabric_tensors, grain_tensors, phase_map
+from photoelastic.theory.field import sample_field, smoothed_field
+from photoelastic.theory.network import build_network
+from photoelastic.detect.walls import box_walls
 from planar_fixtures import frames, lattice_xy, random_planar, touching
 
 # Round-off scale: coordinates ~1e2 px, tensors ~1e2-1e4 px^2.
@@ -354,7 +354,7 @@ def test_phase_map_counts_wall_contacts_once_in_the_coordination():
 def test_degenerate_tolerance_is_relative_to_the_quadron_area():
     # classify: degenerate iff ||P||_F <= tol * |A|; a tensor 10 % above and 10 % below
     # the bound falls on either side (the pinned constant is the tolerance itself)
-    from photoelastic.fabric import classify
+    from photoelastic.theory.fabric import classify
 
     tol, area = 1e-3, 400.0
     P = np.array([3.0, 1.0, -2.0])

@@ -7,8 +7,8 @@ import pandas as pd
 import pytest
 
 from photoelastic import schema
-from photoelastic.contacts import FIT_EVIDENCE, FIT_FORCE, find_contacts
-from photoelastic.forcefit import FIT_MAX_FORCE, FIT_THRESHOLD, fit_disks
+from photoelastic.contacts.find import FIT_EVIDENCE, FIT_FORCE, find_contacts
+from photoelastic.contacts.forcefit import FIT_MAX_FORCE, FIT_THRESHOLD, fit_disks
 from test_contacts import WEAK, _faint_lattice, lattice_scene, render_fringe
 
 
@@ -184,8 +184,8 @@ def test_pipeline_passes_the_force_fit_options(tmp_path):
     # with contacts.force_fit the contacts table gains the fit columns, and the fit adds
     # contacts (never removes one) to the run without it
     from photoelastic import pipeline
-    from photoelastic.config import config_from_dict
-    from photoelastic.frames import list_frames
+    from photoelastic.pipeline.config import config_from_dict
+    from photoelastic.io.listing import list_frames
     from synthetic_images import RenderOptions, make_scene, write_scene
 
     sc = make_scene("jammed", n=40, radii=(20.0, 28.0), render=RenderOptions(

@@ -14,8 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from photoelastic.frames import (Frame, FrameError, FrameRef, _safe_name, count_pages,
-                                 iter_frames, list_frames, load_frame, natural_key, read_image)
+from photoelastic.io.frames import Frame, FrameRef, load_frame
+from photoelastic.io.decode import FrameError, count_pages, natural_key, read_image
+from photoelastic.io.listing import _safe_name, iter_frames, list_frames
 
 H, W = 24, 32
 SCALE = {np.uint8: 255.0, np.uint16: 65535.0, np.float32: 1.0}
@@ -792,7 +793,7 @@ def colour_scene(noise: float, seed: int = 0):
 
 @pytest.mark.parametrize("noise", [0.0, 0.01, 0.03])
 def test_unstressed_colours_are_the_backlight_and_the_unloaded_disk(noise):
-    from photoelastic.frames import unstressed_colours
+    from photoelastic.io.signals import unstressed_colours
 
     rgb, _, _ = colour_scene(noise)
     found = unstressed_colours(rgb)
@@ -804,7 +805,7 @@ def test_unstressed_colours_are_the_backlight_and_the_unloaded_disk(noise):
 
 
 def test_colour_deviation_is_the_distance_to_the_nearest_reference():
-    from photoelastic.frames import colour_deviation
+    from photoelastic.io.signals import colour_deviation
 
     rgb, unloaded, stressed = colour_scene(0.0)
     dev = colour_deviation(rgb)
@@ -821,7 +822,7 @@ def test_colour_deviation_is_the_distance_to_the_nearest_reference():
 
 @pytest.mark.parametrize("hue", ["green", "purple"])
 def test_colourdev_makes_stress_bright_whatever_the_disk_colour(tmp_path, hue):
-    from photoelastic.frames import colour_deviation
+    from photoelastic.io.signals import colour_deviation
 
     rgb, unloaded, stressed = colour_scene(0.01, seed=3)
     if hue == "purple":  # the same frame with another disk dye: channels permuted
@@ -838,7 +839,7 @@ def test_colourdev_makes_stress_bright_whatever_the_disk_colour(tmp_path, hue):
 
 
 def test_dark_field_colour_deviation_is_the_distance_from_extinction():
-    from photoelastic.frames import colour_deviation, unstressed_colours
+    from photoelastic.io.signals import colour_deviation, unstressed_colours
 
     rgb, unloaded, stressed = colour_scene(0.0)
     # dark field: everything unstressed is extinct; stress shows the complementary colours
@@ -854,7 +855,7 @@ def test_dark_field_colour_deviation_is_the_distance_from_extinction():
 
 
 def test_colour_deviation_keeps_non_finite_pixels_and_checks_shapes():
-    from photoelastic.frames import colour_deviation, unstressed_colours
+    from photoelastic.io.signals import colour_deviation, unstressed_colours
 
     rgb, _, _ = colour_scene(0.0)
     rgb[3, 4, 1] = np.nan

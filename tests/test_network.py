@@ -7,8 +7,8 @@ import pandas as pd
 import pytest
 
 from photoelastic import schema as S
-from photoelastic.network import build_network, infer_walls
-from photoelastic.walls import box_walls
+from photoelastic.theory.network import build_network, infer_walls
+from photoelastic.detect.walls import box_walls
 from planar_fixtures import frames, lattice_xy, random_planar, touching
 
 
@@ -165,8 +165,9 @@ def jammed_packing():
 
 
 def test_jammed_packing_network_fabric_and_trace(jammed_packing):
-    from photoelastic.characteristics import resolve_loads, trace
-    from photoelastic.fabric import fabric_tensors
+    from photoelastic.theory.loads import resolve_loads
+    from photoelastic.theory.tracer import trace
+    from photoelastic.theory.fabric import fabric_tensors
 
     pk = jammed_packing
     net = build_network(pk.disks, pk.contacts, walls=pk.walls)
@@ -209,7 +210,7 @@ def test_nearly_parallel_side_walls_get_no_far_corner(tilt):
     # lines cross ~10^5 px away; a corner edge there closed the free top surface into one
     # loop of ~10^7 px^2 and gave the rim grains a P instead of the boundary flag
     from synthetic_images import packings
-    from photoelastic.walls import Wall
+    from photoelastic.detect.walls import Wall
     pk = packings.jammed(150, rng=1)
     c = pk.contacts[pk.contacts[S.J] != -3]          # no top wall
     w = {x.id: x for x in pk.walls}

@@ -8,7 +8,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from photoelastic import photo, schema
+from photoelastic import photo
+from photoelastic import schema
+from photoelastic.photo import disks as photo_disks
+from photoelastic.photo import g2 as photo_g2
 
 
 def brute_disk_mean(f, x, y, r, rim):
@@ -139,7 +142,7 @@ def test_contact_columns_split_and_wall_rows():
 
 
 def test_disk_columns_without_and_with_calibration():
-    from photoelastic.calibration import calibrate, render_diametric
+    from photoelastic.photo.calibration import calibrate, render_diametric
 
     r = 20.0
     cal = calibrate(f_sigma=None, radius_px=r, px_per_m=None)
@@ -156,8 +159,8 @@ def test_disk_columns_without_and_with_calibration():
     assert not out[schema.SATURATED].iloc[0]
 
 
-def test_calibration_reexported_from_photo():
-    from photoelastic import calibration
+def test_calibration_exported_by_photo():
+    from photoelastic.photo import calibration
 
     assert photo.calibrate is calibration.calibrate
     with pytest.raises(AttributeError):
@@ -204,7 +207,7 @@ def test_noise_g2_of_each_stencil(stencil):
     noise = np.random.default_rng(4).normal(0.0, s, (400, 400))
     g = photo.g2_map(noise, stencil=stencil)[2:-2, 2:-2]
     # 160k correlated samples: the mean is within ~1 % of its expectation
-    assert g.mean() / s ** 2 == pytest.approx(photo.NOISE_G2[stencil], rel=0.02)
+    assert g.mean() / s ** 2 == pytest.approx(photo_g2.NOISE_G2[stencil], rel=0.02)
 
 
 def _pegs(real_dir):
@@ -222,7 +225,7 @@ def _pegs(real_dir):
 
 @pytest.mark.real
 def test_pegs_frame_disk_g2_orders_loaded_and_unloaded_disks(real_dir):
-    from photoelastic.calibration import calibrate
+    from photoelastic.photo.calibration import calibrate
 
     fringe, disks = _pegs(real_dir)
     g2 = photo.g2_map(fringe)
@@ -275,12 +278,12 @@ def test_disc_mean_matches_the_full_frame_filter(path, h, w, radius, seed):
     # points inside, on the last row/column, and outside (NaN)
     x = np.concatenate([rng.uniform(-1, w, 20), [0.0, w - 1.0, -0.5]])
     y = np.concatenate([rng.uniform(-1, h, 20), [h - 1.0, 0.0, 0.0]])
-    old = photo._DIRECT_FACTOR
-    photo._DIRECT_FACTOR = np.inf if path == "direct" else 0.0
+    old = photo_g2._DIRECT_FACTOR
+    photo_g2._DIRECT_FACTOR = np.inf if path == "direct" else 0.0
     try:
         got = photo.disc_mean(f, x, y, radius)
     finally:
-        photo._DIRECT_FACTOR = old
+        photo_g2._DIRECT_FACTOR = old
     want = _filtered_disc_mean(f, x, y, radius)
     np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
     # values in [0, 1]: float32 filtering round-off (cv2 may use a DFT for big kernels)
@@ -298,9 +301,9 @@ def test_contact_columns_direct_probes_match_the_filtered_field(monkeypatch):
                              schema.Y: [40.5, 56.0, 60.0, 70.0],
                              schema.KIND: [schema.KIND_DISK, schema.KIND_DISK,
                                            schema.KIND_WALL, schema.KIND_WALL]})
-    monkeypatch.setattr(photo, "_DIRECT_FACTOR", np.inf)
+    monkeypatch.setattr(photo_g2, "_DIRECT_FACTOR", np.inf)
     direct = photo.contact_columns(contacts, disks, g2)
-    monkeypatch.setattr(photo, "_DIRECT_FACTOR", 0.0)
+    monkeypatch.setattr(photo_g2, "_DIRECT_FACTOR", 0.0)
     filtered = photo.contact_columns(contacts, disks, g2)
     # same probes, float64 sums against cv2's float32 filter: round-off only
     for col in (schema.G2, schema.FORCE):
@@ -337,12 +340,12 @@ def test_exact_median_is_np_median(n, levels, seed):
     a = rng.random(n).astype(np.float32)
     if levels:
         a = np.floor(a * levels).astype(np.float32)
-    assert float(photo._exact_median(a.copy())) == float(np.median(a))
+    assert float(photo_disks._exact_median(a.copy())) == float(np.median(a))
 
 
 @pytest.mark.parametrize("with_nan", [False, True])
 def test_disk_wavenumber_and_disk_columns_match_separate_means(with_nan):
-    from photoelastic.calibration import calibrate
+    from photoelastic.photo.calibration import calibrate
 
     rng = np.random.default_rng(5)
     yy, xx = np.mgrid[:130, :150].astype(np.float64)
@@ -379,7 +382,7 @@ def test_exact_median_when_the_subsample_misleads(n):
     # every subsampled value is 0 but most values are 1: the bracket misses, full partition
     a = np.ones(n, np.float32)
     a[::61] = 0.0
-    assert float(photo._exact_median(a.copy())) == float(np.median(a)) == 1.0
+    assert float(photo_disks._exact_median(a.copy())) == float(np.median(a)) == 1.0
 
 
 @settings(deadline=None, derandomize=True, max_examples=40)
@@ -391,19 +394,19 @@ def test_percentiles_match_np_percentile(n, levels, seed):
         a = np.floor(a * levels).astype(np.float32) / levels
     want = np.percentile(a, [0.5, 99.5]).astype(np.float64)
     # exact order statistics; the interpolation differs from numpy's only in round-off
-    np.testing.assert_allclose(photo._percentiles(a.copy(), (0.5, 99.5)), want, rtol=1e-6,
+    np.testing.assert_allclose(photo_disks._percentiles(a.copy(), (0.5, 99.5)), want, rtol=1e-6,
                                atol=1e-7)
 
 
 def test_fringe_amplitude_is_the_interior_percentile_spread():
-    from photoelastic.chains import _interior_mask
+    from photoelastic.photo.disks import interior_mask
 
     rng = np.random.default_rng(6)
     img = (0.1 + 0.7 * rng.random((320, 300)) ** 2).astype(np.float32)
     img[5:9, 5:200] = np.nan
     disks = pd.DataFrame({schema.ID: [0, 1, 2], schema.X: [80.0, 200.0, 150.0],
                           schema.Y: [80.0, 90.0, 240.0], schema.R: [70.0, 60.0, 75.0]})
-    v = img[_interior_mask(img.shape, disks, rim=0.1)]
+    v = img[interior_mask(img.shape, disks, rim=0.1)]
     lo, hi = np.percentile(v[np.isfinite(v)], [0.5, 99.5])
     # intensities in [0, 1]: float32 round-off of the interpolation only
     assert photo.fringe_amplitude(img, disks) == pytest.approx(hi - lo, abs=1e-6)
@@ -429,7 +432,7 @@ def _side_by_side(imgs):
 
 
 def test_disk_columns_divides_g2_by_i0_squared():
-    from photoelastic.calibration import calibrate, render_diametric
+    from photoelastic.photo.calibration import calibrate, render_diametric
 
     r = 20.0
     cal = calibrate(f_sigma=None, radius_px=r, px_per_m=None)

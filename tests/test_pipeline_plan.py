@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import pandas as pd
 import pytest
 
-from photoelastic.pipeline import ALL_OUTPUTS, STAGES, plan
+from photoelastic.pipeline.graph import ALL_OUTPUTS, STAGES, plan
+from photoelastic.data import FrameData
+from photoelastic.pipeline import stages as pipeline_stages
+
+
+def _ctx(frame=None, cfg=None, prior=None, **fields):
+    """A stage adapter's context with the given FrameData fields."""
+    return pipeline_stages._Ctx(frame=frame, cfg=cfg, prior=prior, data=FrameData(**fields))
 
 
 def test_disks_and_contacts_never_compute_g2_fabric_or_scores():
@@ -37,8 +45,9 @@ def test_dependencies_come_first(out):
 def test_detect_stage_passes_the_config_options(monkeypatch, blur_auto, expected):
     import numpy as np
 
-    from photoelastic import detect, pipeline
-    from photoelastic.config import Config
+    from photoelastic import detect
+    from photoelastic import pipeline
+    from photoelastic.pipeline.config import Config
 
     seen = {}
 
@@ -53,8 +62,8 @@ def test_detect_stage_passes_the_config_options(monkeypatch, blur_auto, expected
     cfg.detect.downscale = 0.5
     img = np.zeros((20, 20), np.float32)
     frame = type("F", (), {"particle": img, "fringe": img})()
-    st = type("S", (), {"cfg": cfg, "frame": frame, "prior": None})()
-    pipeline._stage_detect(st)
+    st = _ctx(cfg=cfg, frame=frame, prior=None)
+    pipeline_stages._stage_detect(st)
     assert seen["blur"] == expected and seen["min_quality"] == 0.4 and seen["downscale"] == 0.5
     assert seen["radius_range"] == (5.0, 8.0)
 
@@ -63,16 +72,16 @@ def test_g2_map_is_computed_only_where_the_roi_needs_it():
     import numpy as np
 
     from photoelastic import pipeline
-    from photoelastic.config import Config
+    from photoelastic.pipeline.config import Config
 
     rng = np.random.default_rng(0)
     img = rng.random((120, 160)).astype(np.float32)
     frame = type("F", (), {"particle": img, "fringe": img})()
     cfg = Config()
     cfg.detect.radius_min, cfg.detect.radius_max = 5.0, 8.0
-    full = pipeline._g2(pipeline.FrameState(frame=frame, cfg=cfg))
+    full = pipeline_stages._g2(_ctx(frame, cfg))
     cfg.run.roi = [40, 30, 100, 80]
-    part = pipeline._g2(pipeline.FrameState(frame=frame, cfg=cfg))
+    part = pipeline_stages._g2(_ctx(frame, cfg))
     # box = roi grown by rmax + 2 = 10 px: (30, 20, 110, 90); inside it, one pixel in from
     # its edge (the stencil's reach), the map is the full frame's to round-off
     assert np.array_equal(part[21:89, 31:109], full[21:89, 31:109])
@@ -85,7 +94,7 @@ def test_a_reference_frame_of_another_size_is_named(tmp_path):
     import numpy as np
 
     from photoelastic import pipeline
-    from photoelastic.config import Config
+    from photoelastic.pipeline.config import Config
 
     ref = tmp_path / "unloaded.png"
     cv2.imwrite(str(ref), np.zeros((50, 70), np.uint8))
@@ -96,17 +105,18 @@ def test_a_reference_frame_of_another_size_is_named(tmp_path):
     cfg.photo.reference = str(ref)
     with pytest.raises(ValueError, match="photo.reference: .*unloaded.png is 70x50 px, the "
                                          "frame 80x60"):
-        pipeline._g2(pipeline.FrameState(frame=frame, cfg=cfg))
+        pipeline_stages._g2(_ctx(frame, cfg))
     cfg.run.roi = [10, 10, 40, 40]   # a ROI does not hide the mismatch
     with pytest.raises(ValueError, match="photo.reference"):
-        pipeline._g2(pipeline.FrameState(frame=frame, cfg=cfg))
+        pipeline_stages._g2(_ctx(frame, cfg))
 
 
 def test_contacts_stage_passes_the_force_fit_options(monkeypatch):
     import numpy as np
 
-    from photoelastic import contacts, pipeline
-    from photoelastic.config import Config
+    from photoelastic import contacts
+    from photoelastic import pipeline
+    from photoelastic.pipeline.config import Config
 
     seen = {}
 
@@ -119,48 +129,52 @@ def test_contacts_stage_passes_the_force_fit_options(monkeypatch):
     cfg.contacts.force_fit, cfg.contacts.fit_radius, cfg.contacts.fit_cap = True, 14.0, 1.2
     img = np.zeros((20, 20), np.float32)
     frame = type("F", (), {"particle": img, "fringe": img})()
-    st = type("S", (), {"cfg": cfg, "frame": frame, "disks": None, "walls": None,
-                        "g2map": img})()
-    pipeline._stage_contacts(st)
-    assert st.contacts == "contacts"
+    st = _ctx(cfg=cfg, frame=frame, disks=None, walls=None,
+                        g2map=img)
+    pipeline_stages._stage_contacts(st)
+    assert st.data.contacts == "contacts"
     assert seen["force_fit"] is True and seen["fit_radius"] == 14.0 and seen["fit_cap"] == 1.2
 
 
 def test_trace_stage_passes_the_tracer_options(monkeypatch):
-    from photoelastic import characteristics, pipeline
-    from photoelastic.config import Config
+    from photoelastic import theory
+    from photoelastic import pipeline
+    from photoelastic.pipeline.config import Config
 
     seen = {}
 
+    curves = pd.DataFrame()
+
     def fake(disks, contacts, fabric, loads, **kw):
         seen.update(kw)
-        return "curves"
+        return curves
 
-    monkeypatch.setattr(characteristics, "trace", fake)
-    monkeypatch.setattr(pipeline, "_network_contacts", lambda st: None)
+    monkeypatch.setattr(theory, "trace", fake)
+    monkeypatch.setattr(pipeline_stages, "_network_contacts", lambda st: None)
     cfg = Config()
     cfg.trace.field, cfg.fabric.smooth, cfg.fabric.degenerate_tol = "smooth", 1.5, 0.02
-    st = type("S", (), {"cfg": cfg, "disks": None, "fabric": None, "loads": None,
-                        "walls": None, "network": None})()
-    pipeline._stage_trace(st)
-    assert st.curves == "curves"
+    st = _ctx(cfg=cfg, disks=None, fabric=None, loads=None,
+                        walls=None, network=None)
+    pipeline_stages._stage_trace(st)
+    assert st.data.curves is curves
     assert seen["field"] == "smooth" and seen["smooth_width"] == 1.5
     assert seen["degenerate_tol"] == 0.02
 
 
 def test_smooth_width_default_is_the_documented_one_and_zero_is_refused(monkeypatch, tmp_path):
     # fabric.smooth = 0 was documented as "off" but traced with a 2 d kernel
-    from photoelastic import characteristics, pipeline
-    from photoelastic.config import Config, ConfigError, load_config
+    from photoelastic import theory
+    from photoelastic import pipeline
+    from photoelastic.pipeline.config import Config, ConfigError, load_config
 
     seen = {}
-    monkeypatch.setattr(characteristics, "trace", lambda *a, **kw: seen.update(kw) or "c")
-    monkeypatch.setattr(pipeline, "_network_contacts", lambda st: None)
+    monkeypatch.setattr(theory, "trace", lambda *a, **kw: seen.update(kw) or pd.DataFrame())
+    monkeypatch.setattr(pipeline_stages, "_network_contacts", lambda st: None)
     cfg = Config()
     cfg.trace.field = "smooth"
-    st = type("S", (), {"cfg": cfg, "disks": None, "fabric": None, "loads": None,
-                        "walls": None, "network": None})()
-    pipeline._stage_trace(st)
+    st = _ctx(cfg=cfg, disks=None, fabric=None, loads=None,
+                        walls=None, network=None)
+    pipeline_stages._stage_trace(st)
     assert seen["smooth_width"] == cfg.fabric.smooth == 2.0
     bad = tmp_path / "c.toml"
     bad.write_text("[fabric]\nsmooth = 0.0\n")
@@ -170,21 +184,21 @@ def test_smooth_width_default_is_the_documented_one_and_zero_is_refused(monkeypa
 
 def test_overlay_stage_passes_the_pixel_scale(monkeypatch):
     # the scale bar read "10 px" on a frame with input.px_per_mm = 10
-    from photoelastic import overlay, pipeline
-    from photoelastic.config import Config
+    from photoelastic import output
+    from photoelastic.pipeline.config import Config
 
     seen = {}
-    monkeypatch.setattr(overlay, "draw_overlay", lambda frame, **kw: seen.update(kw) or "img")
+    monkeypatch.setattr(output, "draw_overlay", lambda frame, **kw: seen.update(kw) or "img")
     cfg = Config()
     cfg.input.px_per_mm = 10.0
-    st = type("S", (), {k: None for k in ("frame", "disks", "contacts", "fabric", "loads",
-                                          "curves", "chains", "walls")})()
+    st = _ctx(**{k: None for k in ("frame", "disks", "contacts", "fabric", "loads",
+                                          "curves", "chains", "walls")})
     st.cfg = cfg
-    pipeline._stage_overlay(st)
-    assert st.overlay == "img" and seen["px_per_mm"] == 10.0
+    pipeline_stages._stage_overlay(st)
+    assert st.data.overlay == "img" and seen["px_per_mm"] == 10.0
     assert seen["background"] == "mix"
     cfg.output.overlay_background = "fringe"
-    pipeline._stage_overlay(st)
+    pipeline_stages._stage_overlay(st)
     assert seen["background"] == "fringe"
 
 
@@ -193,8 +207,8 @@ def test_overlay_background_is_the_chosen_signal():
     # shows the fringe signal alone (a ramp here) and "particle" the particle one (flat)
     import numpy as np
 
-    from photoelastic.frames import Frame
-    from photoelastic.overlay import draw_overlay
+    from photoelastic.io.frames import Frame
+    from photoelastic.output.overlay import draw_overlay
     ramp = np.tile(np.linspace(0, 1, 64, dtype=np.float32), (48, 1))
     fr = Frame(ref=None, particle=np.zeros((48, 64), np.float32), fringe=ramp, polarity="dark")
     f_img = draw_overlay(fr, background="fringe")[:, :, 0].astype(int)
@@ -211,9 +225,9 @@ def test_overlay_background_is_the_chosen_signal():
 def test_resume_key_follows_the_options_that_change_a_frame(tmp_path):
     # run.max_displacement sets a series' track ids (disks.csv) but was not in the key, so a
     # changed reach resumed frames tracked with the old one; jobs never change a result
-    from photoelastic.config import Config
-    from photoelastic.frames import list_frames
-    from photoelastic.pipeline import frame_key
+    from photoelastic.pipeline.config import Config
+    from photoelastic.io.listing import list_frames
+    from photoelastic.pipeline.keys import frame_key
 
     img = tmp_path / "f.png"
     import cv2

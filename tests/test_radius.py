@@ -10,11 +10,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from photoelastic import detect, schema
-from photoelastic.cli import main
-from photoelastic.radius import estimate_radius_range
+from photoelastic import detect
+from photoelastic import schema
+from photoelastic.pipeline.cli import main
+from photoelastic.detect.radius import estimate_radius_range
 from synthetic_images import RenderOptions, make_scene
 from synthetic_images.truth import match_disks
+from photoelastic.pipeline import radius as pipeline_radius
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
 
@@ -72,7 +74,7 @@ def test_a_packing_in_a_corner_of_a_large_frame_is_found():
 
 
 def test_bands_reach_the_ceiling():
-    from photoelastic.radius import _bands
+    from photoelastic.detect.radius import _bands
     assert _bands(10.0, 35.0)[-1] == (17.5, 35.0)     # radii 28-35 px were never scanned
     assert _bands(10.0, 40.0)[-1] == pytest.approx((20.0, 40.0))   # lost to round-off
     assert all(hi == pytest.approx(2 * lo) for lo, hi in _bands(4.0, 100.0))
@@ -107,8 +109,8 @@ def test_radius_auto_run_estimates_once_and_records_the_range(tmp_path, monkeypa
     frames.mkdir()
     scs = [_write_scene(frames, f"f{k}", seed=k + 1)[0] for k in range(2)]
     calls = []
-    real = pl.estimate_radius
-    monkeypatch.setattr(pl, "estimate_radius", lambda ref, cfg: calls.append(ref.name)
+    real = pipeline_radius.estimate_radius
+    monkeypatch.setattr(pipeline_radius, "estimate_radius", lambda ref, cfg: calls.append(ref.name)
                         or real(ref, cfg))
     cfg = tmp_path / "c.toml"
     cfg.write_text('[detect]\nradius_auto = true\n[output]\noutputs = ["disks"]\n')
@@ -167,14 +169,14 @@ def test_radius_command_prints_the_config_lines(tmp_path, capsys):
 def _real(real_dir, name, path):
     import dataclasses
 
-    from photoelastic.config import load_config
-    from photoelastic.frames import list_frames, load_frame
-    from photoelastic.pipeline import FrameState, detection_image, estimate_radius, radius_range
+    from photoelastic.pipeline.config import load_config
+    from photoelastic.io.listing import list_frames
+    from photoelastic.io.frames import load_frame
+    from photoelastic.pipeline.radius import detection_image, estimate_radius, radius_range
     cfg = load_config(EXAMPLES / f"{name}.toml")
     ref = list_frames([real_dir / path], layout=cfg.input.layout)[0]
     est = estimate_radius(ref, cfg)
-    img = detection_image(FrameState(frame=load_frame(ref, **dataclasses.asdict(cfg.input)),
-                                     cfg=cfg))
+    img = detection_image(load_frame(ref, **dataclasses.asdict(cfg.input)), cfg)
     pol = cfg.detect.polarity
     by_cfg = detect.disks(img, radius_range=radius_range(cfg), polarity=pol)
     by_est = detect.disks(img, radius_range=(est["radius_min"], est["radius_max"]),

@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from photoelastic import schema
-from photoelastic.config import load_config
-from photoelastic.runner import run
+from photoelastic.pipeline.config import load_config
+from photoelastic.pipeline.runner import run
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
 

@@ -13,8 +13,8 @@ import pandas as pd
 import pytest
 
 from photoelastic import schema
-from photoelastic.report import build_report
-from photoelastic.sinks import FolderSink
+from photoelastic.output.report import build_report
+from photoelastic.output.sinks import FolderSink
 
 EVIL = "<img src=x onerror=alert(1)>"
 
@@ -95,14 +95,14 @@ def test_report_of_frames_named_like_numbers(tmp_path):
 def test_plots_of_extreme_or_flat_values(vals):
     # np.histogram refused "too many bins" and line charts wrote cy="nan" (the report
     # of a folder with such a g2 column exited with a traceback)
-    from photoelastic.svgplot import histogram, line_chart
+    from photoelastic.output.plots import histogram, line_chart
     v = np.array(vals)
     for svg in (histogram("t", v), line_chart("t", np.arange(len(v)), {"a": v})):
         assert "<svg" in svg and "nan" not in svg and "inf" not in svg
 
 
 def test_many_frames_embed_a_bounded_number_of_thumbnails(tmp_path, monkeypatch):
-    import photoelastic.report as report
+    from photoelastic.output import report as report
     monkeypatch.setattr(report, "MAX_THUMBS", 2)
     _fake_run(tmp_path, ["a", "b", "c", "d"])
     html = build_report(tmp_path).read_text()
@@ -143,7 +143,7 @@ def test_skill_axis_is_clipped_so_one_outlier_does_not_flatten_the_rest():
     # a frame at skill -12.8 squashed every other frame's line onto one pixel row
     import re
 
-    from photoelastic.svgplot import line_chart
+    from photoelastic.output.plots import line_chart
     ys = np.array([0.2, 0.6, -12.8, 0.4])
     svg = line_chart("s", np.arange(4), {"a": ys}, ylim=(-1.0, 1.0))
     cy = [float(v) for v in re.findall(r'<circle cx="[^"]+" cy="([^"]+)"', svg)]

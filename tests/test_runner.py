@@ -18,10 +18,11 @@ import pandas as pd
 import pytest
 
 from photoelastic import schema
-from photoelastic.config import load_config
-from photoelastic.runner import run
+from photoelastic.pipeline.config import load_config
+from photoelastic.pipeline.runner import run
 from synthetic_images import scenes
 from synthetic_images.render import RenderOptions
+from photoelastic.pipeline import stages as pipeline_stages
 
 
 @pytest.fixture(scope="module")
@@ -140,8 +141,8 @@ def test_no_load_point_skips_tracing_and_scoring(scene_dir, tmp_path):
     assert "fabric" in info["timings"]
     # without a load the chains are the strong network's (chains.without_load = "network"),
     # so the overlay of an unloaded-config frame still shows the image's chains
-    from photoelastic.chains import network_chains
-    from photoelastic.pipeline import valid_contacts
+    from photoelastic.chains.extract import network_chains
+    from photoelastic.pipeline.stages import valid_contacts
     folder = tmp_path / "out" / _frames(scene_dir)[0].stem
     assert "chains" in info["timings"] and "chains" not in info["skipped"]
     got = pd.read_csv(folder / schema.CHAINS_FILE)
@@ -174,7 +175,7 @@ def test_run_record_aggregates_the_frame_scores(scene_dir, tmp_path, monkeypatch
     # scene has no observed chain, so its frames get real scores of the score tests'
     # planted lattice scene, a different one per frame (one unscored)
     import photoelastic.score as score_mod
-    from photoelastic.score import aggregate
+    from photoelastic.score.aggregate import aggregate
     from test_score import planted_scene
     made = iter([planted_scene(), planted_scene(theta=40.0), None])
     real = score_mod.score_frame
@@ -242,9 +243,9 @@ def test_frame_warnings_are_in_frame_json_and_name_the_frame_on_the_console(scen
     import io
     import logging
 
-    from photoelastic.pipeline import FrameNameFilter
+    from photoelastic.pipeline.frame import FrameNameFilter
     cfg = _cfg(scene_dir, contacts={"gap_tol": -0.5}, output={"outputs": ["contacts"]})
-    from photoelastic.report import build_report
+    from photoelastic.output.report import build_report
     buf = io.StringIO()
     h = logging.StreamHandler(buf)
     h.addFilter(FrameNameFilter())
@@ -256,7 +257,7 @@ def test_frame_warnings_are_in_frame_json_and_name_the_frame_on_the_console(scen
         root.removeHandler(h)
     name = _frames(scene_dir)[0].stem
     info = json.loads((tmp_path / "out" / name / schema.FRAME_FILE).read_text())
-    assert any(w.startswith("photoelastic.contacts: only 0 disk-disk contact candidates")
+    assert any(w.startswith("photoelastic.contacts.candidates: only 0 disk-disk contact candidates")
                for w in info["warnings"]), info["warnings"]
     assert f"[{name}] only 0 disk-disk contact candidates" in buf.getvalue()
     assert "only 0 disk-disk contact candidates" in build_report(tmp_path / "out").read_text()
@@ -348,7 +349,7 @@ def test_frame_interrupted_under_another_config_is_redone(scene_dir, tmp_path, m
         raise KeyboardInterrupt
 
     with monkeypatch.context() as m:
-        m.setitem(pl._RUNNERS, "contacts", killed)
+        m.setitem(pipeline_stages._RUNNERS, "contacts", killed)
         with pytest.raises(KeyboardInterrupt):
             run([str(scene_dir)], cfg_b, out, write_report=False)
     first = _frames(scene_dir)[0].stem
@@ -456,8 +457,8 @@ def test_a_dead_worker_fails_its_frame_alone(scene_dir, tmp_path, monkeypatch):
     from concurrent.futures import Future, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    import photoelastic.runner as runner
-    from photoelastic.pipeline import process_frame
+    from photoelastic.pipeline import runner as runner
+    from photoelastic.pipeline.frame import process_frame
 
     victim = _frames(scene_dir)[1].stem
 
@@ -492,7 +493,7 @@ def test_worker_warnings_reach_the_console(scene_dir, tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1
     # the worker's own log line (the parent only prints its summary line "failed: ...")
-    assert "photoelastic.pipeline: frame broken failed" in proc.stderr, proc.stderr
+    assert "photoelastic.pipeline.frame: frame broken failed" in proc.stderr, proc.stderr
 
 
 def test_radius_range_beyond_the_frame(scene_dir, tmp_path, caplog):
@@ -516,7 +517,7 @@ def test_radius_range_beyond_the_frame(scene_dir, tmp_path, caplog):
 
 
 def test_missing_reference_frame_is_named_before_any_work(scene_dir, tmp_path):
-    from photoelastic.config import ConfigError
+    from photoelastic.pipeline.config import ConfigError
     cfg = _cfg(scene_dir, photo={"reference": str(tmp_path / "nonexist.png")})
     with pytest.raises(ConfigError, match="photo.reference"):
         run([str(scene_dir)], cfg, tmp_path / "out", write_report=False)

@@ -11,10 +11,14 @@ import pytest
 from scipy.spatial import cKDTree
 
 from photoelastic import schema as S
-from photoelastic.nulls import null_rays
-from photoelastic.score import (aggregate, buffer_scores, coherence_depth, compare, cut_to_reach,
-                                direction_error, flatten, frechet, jaccard, null_curves,
-                                polyline_length, resample, score_frame, skill, width_key)
+from photoelastic.score.nulls import null_rays
+from photoelastic.score.aggregate import aggregate, flatten
+from photoelastic.score.buffers import buffer_scores, coherence_depth
+from photoelastic.score.matching import compare, skill, width_key
+from photoelastic.score.polylines import cut_to_reach, direction_error, frechet, jaccard, polyline_length, resample
+from photoelastic.score.nulls import null_curves
+from photoelastic.score.frame import score_frame
+from photoelastic.score import buffers as score_buffers
 
 D = 20.0  # px per disk diameter in the synthetic scenes
 
@@ -619,7 +623,7 @@ def test_jaccard_without_grain_labels_is_undefined_not_zero():
 def test_random_walk_budget_of_an_unlabelled_ray(monkeypatch):
     # a ray without grain labels gets its length in grains, not a one-grain walk (which
     # had flipped the sign of skill against the random walk on this scene)
-    import photoelastic.score as score_mod
+    from photoelastic.score import frame as score_mod
 
     curves, chains, disks, contacts, loads = planted_scene(theta=40.0, chain_theta=55.0)
     seen = []
@@ -640,16 +644,16 @@ def test_random_walk_budget_of_an_unlabelled_ray(monkeypatch):
 
 def test_pruned_pairs_agree_with_all_pairs(monkeypatch):
     """Long curves go through the k-d tree pruning; it must not change a single length."""
-    import photoelastic.score as score_mod
+    from photoelastic.score import frame as score_mod
 
     rng = np.random.default_rng(7)
     a = np.cumsum(rng.normal(0.0, 1.0, (400, 2)), axis=0)
     b = a[::-1] + rng.normal(0.0, 1.5, a.shape)
     b[150:170] += 40.0  # a long excursion, so the two segment lengths differ a lot
-    assert 399 * 399 > score_mod._DENSE_PAIRS
+    assert 399 * 399 > score_buffers._DENSE_PAIRS
     pruned = [buffer_scores(a, b, width=w) for w in (0.7, 2.0)] + \
         [coherence_depth(a, b[::-1], width=2.0)]
-    monkeypatch.setattr(score_mod, "_DENSE_PAIRS", 10**9)
+    monkeypatch.setattr(score_buffers, "_DENSE_PAIRS", 10**9)
     dense = [buffer_scores(a, b, width=w) for w in (0.7, 2.0)] + \
         [coherence_depth(a, b[::-1], width=2.0)]
     for p, q in zip(pruned[:2], dense[:2]):
@@ -663,10 +667,10 @@ def test_pruned_pairs_agree_with_all_pairs(monkeypatch):
 def test_several_widths_in_one_pass_equal_one_width_at_a_time(monkeypatch, dense):
     # the scorer computes every width of a curve pair in one pass (candidate pairs pruned
     # with the largest width): each must equal the public one-width call exactly
-    import photoelastic.score as score_mod
+    from photoelastic.score import frame as score_mod
 
     if dense:
-        monkeypatch.setattr(score_mod, "_DENSE_PAIRS", 10**9)
+        monkeypatch.setattr(score_buffers, "_DENSE_PAIRS", 10**9)
     rng = np.random.default_rng(11)
     a = np.cumsum(rng.normal(0.0, 1.0, (300, 2)), axis=0)
     b = a[::-1] + rng.normal(0.0, 1.5, a.shape)
@@ -674,11 +678,11 @@ def test_several_widths_in_one_pass_equal_one_width_at_a_time(monkeypatch, dense
     # and a curve 5 px beside a straight one: only the widest width reaches it, through
     # segment pairs farther apart than the narrower widths would keep
     line = np.column_stack([np.arange(300.0), np.zeros(300)])
-    assert dense or 299 * 299 > score_mod._DENSE_PAIRS
+    assert dense or 299 * 299 > score_buffers._DENSE_PAIRS
     widths = np.array([0.3, 0.7, 2.0, 6.0])
     for p, q in ((a, b), (line, line + [0.0, 5.0])):
-        many = score_mod._buffers(p, q, widths)
-        depth = score_mod._coherence(p, q[::-1], widths)
+        many = score_buffers._buffers(p, q, widths)
+        depth = score_buffers._coherence(p, q[::-1], widths)
         for w, got, dep in zip(widths, many, depth):
             assert got == buffer_scores(p, q, width=w)
             assert dep == coherence_depth(p, q[::-1], width=w)
@@ -793,8 +797,8 @@ def test_pair_jaccard_counts_only_the_ray_cut_to_the_chain_reach():
 @pytest.fixture
 def null_spy(monkeypatch):
     """The null curves score_frame draws, by kind (the real ones, recorded as curves)."""
-    import photoelastic.score as score_mod
-    from photoelastic.nulls import _as_curves
+    from photoelastic.score import frame as score_mod
+    from photoelastic.score.nulls import _as_curves
     got = {}
 
     def spy(kind, *a, **k):
@@ -832,7 +836,7 @@ def test_straight_and_fixed_null_rays_are_as_long_as_the_longest_ray_of_their_lo
 
 
 def test_pooled_skill_against_the_best_null_takes_the_null_of_highest_mean_f1():
-    from photoelastic.score import aggregate_rows
+    from photoelastic.score.aggregate import aggregate_rows
 
     # two frames of an imperfect prediction (F1 0.6, 0.4: mean 0.5); the nulls' mean F1:
     # straight 0.15, fixed30 0.3, random walk 0.2. The best null is fixed30: skill

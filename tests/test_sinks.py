@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from photoelastic import sinks
-from photoelastic.sinks import FolderSink, dumps_json, write_atomic
+from photoelastic.output import sinks
+from photoelastic.output.sinks import FolderSink, dumps_json, write_atomic
 
 
 def test_json_has_no_nan_tokens():
@@ -55,13 +55,13 @@ def test_table_and_image_round_trip(tmp_path):
 
 
 def test_json_cleans_nan_inside_arrays_and_pd_na():
-    from photoelastic.sinks import dumps_json
+    from photoelastic.output.sinks import dumps_json
     out = json.loads(dumps_json({"a": np.array([np.nan, 1.0, np.inf]), "b": pd.NA}))
     assert out == {"a": [None, 1.0, None], "b": None}
 
 
 def test_csv_keeps_sub_pixel_digits_far_from_the_origin():
-    from photoelastic.sinks import table_bytes
+    from photoelastic.output.sinks import table_bytes
     df = pd.DataFrame({"x": [4000.12345], "det": [1234567.891]})
     back = pd.read_csv(io.BytesIO(table_bytes(df)))
     # 6 digits had rounded x to 4000.12 and det by 1.9
@@ -73,7 +73,7 @@ def test_written_files_get_the_umask_mode_not_mkstemps_private_one(tmp_path):
     import os
     import stat
 
-    from photoelastic.sinks import _umask, write_atomic
+    from photoelastic.output.sinks import _umask, write_atomic
     write_atomic(tmp_path / "a.txt", b"x")
     mode = stat.S_IMODE(os.stat(tmp_path / "a.txt").st_mode)
     assert mode == 0o666 & ~_umask()

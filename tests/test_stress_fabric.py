@@ -19,12 +19,13 @@ import pytest
 from scipy.spatial import Delaunay
 
 from photoelastic import schema as S
-from photoelastic.characteristics import (A_MINUS, A_PLUS, FLAG, TENSION, directions,
-                                          resolve_loads, split_load, trace)
-from photoelastic.fabric import classify, fabric_tensors, phase_map
-from photoelastic.fabric_field import smoothed_field
-from photoelastic.network import build_network, contact_points
-from photoelastic.walls import Wall, box_walls
+from photoelastic.theory.tracer import A_MINUS, A_PLUS, FLAG, TENSION, trace
+from photoelastic.theory.eigenform import directions, split_load
+from photoelastic.theory.loads import resolve_loads
+from photoelastic.theory.fabric import classify, fabric_tensors, phase_map
+from photoelastic.theory.field import smoothed_field
+from photoelastic.theory.network import build_network, contact_points
+from photoelastic.detect.walls import Wall, box_walls
 
 FABRIC_COLUMNS = [S.ID, S.PXX, S.PXY, S.PYY, S.AREA, S.REGIME, S.DET, S.NLOOPS]
 CURVE_COLUMNS = [S.LOAD, S.BRANCH, S.STEP, S.X, S.Y, S.DISK, S.REGIME, FLAG]
@@ -172,7 +173,7 @@ def check_sane(disks, fab, summary, sm, loads, cur):
 @pytest.fixture
 def small_field_cap(monkeypatch):
     """A small grid cap, so that the coarsening of huge fields is exercised quickly."""
-    import photoelastic.fabric_field as ff
+    from photoelastic.theory import field as ff
     monkeypatch.setattr(ff, "MAX_CELLS", 100_000)
     return ff.MAX_CELLS
 

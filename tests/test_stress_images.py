@@ -21,13 +21,18 @@ import pytest
 from scipy.spatial import cKDTree
 
 from photoelastic import contacts as contacts_mod
-from photoelastic import detect, photo, pipeline, schema
-from photoelastic.config import config_from_dict
-from photoelastic.fabric import fabric_tensors, phase_map
-from photoelastic.frames import Frame, list_frames
-from photoelastic.overlay import draw_overlay
-from photoelastic.walls import box_walls, detect_walls
+from photoelastic import detect
+from photoelastic import photo
+from photoelastic import pipeline
+from photoelastic import schema
+from photoelastic.pipeline.config import config_from_dict
+from photoelastic.theory.fabric import fabric_tensors, phase_map
+from photoelastic.io.frames import Frame
+from photoelastic.io.listing import list_frames
+from photoelastic.output.overlay import draw_overlay
+from photoelastic.detect.walls import box_walls, detect_walls
 from synthetic_images import RenderOptions, make_scene
+from photoelastic.pipeline import graph as pipeline_graph
 
 RADII = (20.0, 28.0)
 RANGE = (18.0, 31.0)     # detection radius range: the scene's radii -10 % / +10 %
@@ -157,7 +162,7 @@ def test_process_frame_survives(scene, tmp_path, name):
     suffix, img, visible = _images(scene)[name]
     res, info, out = _run(tmp_path, name, suffix, img, _config(scene))
     assert res.row["status"] == schema.STATUS_OK, res.row["error"]
-    for stage in pipeline.STAGES:
+    for stage in pipeline_graph.STAGES:
         assert stage in info["timings"] or info["skipped"].get(stage), stage
     _explained(out)
     n = res.row["n_disks"]
@@ -186,7 +191,7 @@ def test_bright_field_config_survives(scene, tmp_path, name):
     res, info, out = _run(tmp_path, name, suffix, img,
                           _config(scene, input={"polarity": "bright"}))
     assert res.row["status"] == schema.STATUS_OK, res.row["error"]
-    for stage in pipeline.STAGES:
+    for stage in pipeline_graph.STAGES:
         assert stage in info["timings"] or info["skipped"].get(stage), stage
     _explained(out)
 
@@ -312,7 +317,7 @@ def test_overlay_points_follow_the_shrunk_image():
     # a shrunk overlay's base image maps source x to (x + 0.5) s - 0.5 (cv2.resize by pixel
     # areas); drawing at x s put every mark ~0.3 output px off at s = 0.2
     import cv2
-    from photoelastic.overlay import _pts
+    from photoelastic.output.overlay import _pts
     img = np.zeros((1000, 1000), np.float32)
     img[502:507, 301:306] = 1.0          # a 5 x 5 px block centred at (303, 504)
     s = 0.2

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from photoelastic import schema
-from photoelastic.config import load_config
+from photoelastic.pipeline.config import load_config
 from synthetic_images import packings as pk
 from synthetic_images.__main__ import main
 from synthetic_images.render import RenderOptions, render

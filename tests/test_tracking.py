@@ -6,7 +6,8 @@ import numpy as np
 import pandas as pd
 
 from photoelastic import schema
-from photoelastic.tracking import link
+from photoelastic.detect.tracking import link
+from photoelastic import analyse_frame
 
 
 def _disks(xy, r=10.0, track=None):
@@ -60,8 +61,9 @@ def test_series_tracks_through_the_detect_stage(monkeypatch):
     # frame 0 holds disks at x = 0, 100, 200; the one at 200 leaves in frame 1; a disk at
     # 400 appears in frame 2 and must not get the departed disk's id 2 (it did); after an
     # empty frame the ids go on from the series' (they restarted at 0)
-    from photoelastic import detect, pipeline
-    from photoelastic.config import Config
+    from photoelastic import detect
+    from photoelastic import pipeline
+    from photoelastic.pipeline.config import Config
 
     frames = [[0.0, 100.0, 200.0], [0.0, 100.0], [0.0, 100.0, 400.0], [], [0.0]]
     out = iter(frames)
@@ -78,10 +80,9 @@ def test_series_tracks_through_the_detect_stage(monkeypatch):
     frame = type("F", (), {"particle": img, "fringe": img})()
     prior, tracks = None, []
     for _ in frames:
-        st = pipeline.FrameState(frame=frame, cfg=cfg, prior=prior)
-        pipeline._stage_detect(st)
-        tracks.append(st.disks[schema.TRACK].tolist())
-        prior = st.disks
+        data = analyse_frame(frame, cfg, outputs=("disks",), prior=prior)
+        tracks.append(data.disks[schema.TRACK].tolist())
+        prior = data
     assert tracks == [[0, 1, 2], [0, 1], [0, 1, 3], [], [4]]
 
 

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from photoelastic import schema
-from photoelastic.walls import Wall, box_walls, detect_walls, walls_from_options
+from photoelastic.detect.walls import Wall, box_walls, detect_walls, walls_from_options
 
 BOX = (40.3, 31.7, 347.6, 262.2)  # inner faces left, top, right, bottom (px, sub-pixel)
 

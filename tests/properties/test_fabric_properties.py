@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 from scipy.spatial import Delaunay
 
 from photoelastic import schema as S
-from photoelastic.characteristics import directions, split_load
-from photoelastic.fabric import corner_geometry, fabric_tensors, grain_tensors
-from photoelastic.network import build_network, contact_points
+from photoelastic.theory.eigenform import directions, split_load
+from photoelastic.theory.fabric import corner_geometry, fabric_tensors, grain_tensors
+from photoelastic.theory.network import build_network, contact_points
 
 SETTINGS = settings(deadline=None, derandomize=True, max_examples=30)
 

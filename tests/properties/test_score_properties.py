@@ -10,8 +10,9 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from photoelastic import schema as S
-from photoelastic.score import (buffer_scores, coherence_depth, compare, direction_error, frechet,
-                                jaccard, polyline_length, resample, skill)
+from photoelastic.score.buffers import buffer_scores, coherence_depth
+from photoelastic.score.matching import compare, skill
+from photoelastic.score.polylines import direction_error, frechet, jaccard, polyline_length, resample
 
 coord = st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False)
 point = st.tuples(coord, coord)

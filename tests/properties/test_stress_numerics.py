@@ -13,11 +13,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from photoelastic import schema as S
-from photoelastic.characteristics import FLAG, directions, resolve_loads, split_load, trace
-from photoelastic.fabric import classify, fabric_tensors, phase_map
-from photoelastic.fabric_field import smoothed_field
-from photoelastic.network import build_network, contact_points
-from photoelastic.walls import box_walls
+from photoelastic.theory.tracer import FLAG, trace
+from photoelastic.theory.eigenform import directions, split_load
+from photoelastic.theory.loads import resolve_loads
+from photoelastic.theory.fabric import classify, fabric_tensors, phase_map
+from photoelastic.theory.field import smoothed_field
+from photoelastic.theory.network import build_network, contact_points
+from photoelastic.detect.walls import box_walls
 
 SETTINGS = settings(deadline=None, derandomize=True, max_examples=40)
 

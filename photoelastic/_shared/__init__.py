@@ -1,0 +1,1 @@
+"""Helpers more than one stage uses; private to the package."""

@@ -1,0 +1,8 @@
+"""Observed force chains: grain rules on the strong network, and image ridges."""
+
+from __future__ import annotations
+
+from photoelastic.chains.extract import observed_chains, network_chains, strong_network
+from photoelastic.chains.ridges import ridge_chains, ridge_mask
+
+__all__ = ["observed_chains", "network_chains", "strong_network", "ridge_chains", "ridge_mask"]

@@ -1,0 +1,62 @@
+"""Persistent disk ids across the frames of a time series (nearest-neighbour linking)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+
+from photoelastic import schema
+
+
+def link(prev: pd.DataFrame, cur: pd.DataFrame, *, max_displacement: float = 0.5,
+         next_id: int | None = None) -> np.ndarray:
+    """Track ids for ``cur`` continuing those of ``prev``.
+
+    Parameters
+    ----------
+    prev : disks of the previous frame with columns x, y, r, track.
+    cur : disks of this frame with columns x, y, r.
+    max_displacement : largest centre displacement between frames for a link, in units of
+        the disk radius (of the disk in ``prev``).
+    next_id : the first id a new track may take: one above every id the series has used
+        (a disk that left in an earlier frame keeps its id to itself). Default: one above
+        every id in ``prev``.
+
+    Returns
+    -------
+    (len(cur),) int array: the linked disk's track id, or a new id (from ``next_id``) for
+    a disk that has no partner. Links are one-to-one and
+    minimise the total displacement among the candidate pairs.
+    """
+    n = len(cur)
+    if n == 0:
+        return np.zeros(0, dtype=int)
+    prev_tracks = prev[schema.TRACK].to_numpy(dtype=int) if len(prev) else np.zeros(0, int)
+    seen = int(prev_tracks.max()) + 1 if len(prev_tracks) else 0
+    next_id = max(seen, int(next_id)) if next_id is not None else seen
+    out = np.full(n, -1, dtype=int)
+    if len(prev):
+        pp = prev[[schema.X, schema.Y]].to_numpy(float)
+        cp = cur[[schema.X, schema.Y]].to_numpy(float)
+        reach = max_displacement * prev[schema.R].to_numpy(float)
+        tree = cKDTree(cp)
+        rows, cols, cost = [], [], []
+        for a, (pt, rmax) in enumerate(zip(pp, reach)):
+            for b in tree.query_ball_point(pt, rmax):
+                rows.append(a)
+                cols.append(b)
+                cost.append(float(np.hypot(*(cp[b] - pt))))
+        if rows:
+            ua, ra = np.unique(rows, return_inverse=True)
+            ub, cb = np.unique(cols, return_inverse=True)
+            big = 1e9
+            m = np.full((len(ua), len(ub)), big)
+            m[ra, cb] = cost
+            ia, ib = linear_sum_assignment(m)
+            ok = m[ia, ib] < big
+            out[ub[ib[ok]]] = prev_tracks[ua[ia[ok]]]
+    new = out < 0
+    out[new] = np.arange(next_id, next_id + int(new.sum()))
+    return out

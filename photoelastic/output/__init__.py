@@ -1,0 +1,9 @@
+"""Outputs: sinks that write a frame's tables and images, the overlay and the HTML report."""
+
+from __future__ import annotations
+
+from photoelastic.output.sinks import Sink, FolderSink
+from photoelastic.output.overlay import draw_overlay
+from photoelastic.output.report import build_report
+
+__all__ = ["Sink", "FolderSink", "draw_overlay", "build_report"]

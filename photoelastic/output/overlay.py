@@ -1,0 +1,212 @@
+"""Per-frame overlay picture: disks by regime, contacts, P glyphs, loads, curves, chains.
+
+Drawn with OpenCV on the frame itself (fringe signal, with the particle signal
+blended in when the layout has one), downscaled so the longest side is at most
+``max_side`` px; a legend and a scale bar are drawn in a corner.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import cv2
+
+from photoelastic import schema
+
+# RGB colours
+REGIME_COLOURS = {
+    schema.HYPERBOLIC: (60, 140, 255),
+    schema.ELLIPTIC: (255, 150, 30),
+    schema.DEGENERATE: (170, 170, 170),
+    schema.BOUNDARY: (190, 90, 220),
+    schema.RATTLER: (255, 255, 255),
+}
+DISK_COLOUR = (80, 200, 255)         # disks when there is no fabric
+CONTACT_COLOUR = (60, 230, 60)
+WALL_COLOUR = (205, 133, 63)        # brown: apart from the yellow '-' branch
+LOAD_COLOUR = (255, 0, 255)
+CURVE_COLOURS = {schema.BRANCH_PLUS: (0, 255, 255), schema.BRANCH_MINUS: (255, 255, 0)}
+CHAIN_COLOUR = (255, 40, 40)
+GLYPH_COLOUR = (255, 255, 255)        # P's axis of its positive eigenvalue
+GLYPH_NEG_COLOUR = (255, 120, 120)    # ... and of its negative one (thin; chains are thick)
+
+
+BACKGROUNDS = ("mix", "particle", "fringe")
+
+
+def _base_image(frame, scale: float, background: str = "mix") -> np.ndarray:
+    """The frame as a grey RGB picture, already downscaled (so big frames stay cheap):
+    the mean of the particle and fringe signals (``"mix"``), or one of them alone."""
+    def prep(a):
+        a = np.nan_to_num(np.asarray(a, dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0)
+        if scale < 1.0:
+            h, w = a.shape
+            a = cv2.resize(a, (max(1, round(w * scale)), max(1, round(h * scale))),
+                           interpolation=cv2.INTER_AREA)
+        return a
+
+    if background not in BACKGROUNDS:
+        raise ValueError(f"overlay background must be one of {BACKGROUNDS}, got {background!r}")
+    same = frame.particle is frame.fringe or np.shares_memory(frame.particle, frame.fringe)
+    if background == "particle" and not same:
+        grey = prep(frame.particle)
+    else:
+        fr = prep(frame.fringe)
+        grey = fr if same or background == "fringe" else 0.5 * fr + 0.5 * prep(frame.particle)
+    lo, hi = np.percentile(grey, [0.5, 99.5]) if grey.size else (0.0, 1.0)
+    k = 1.0 / (hi - lo) if hi > lo else 1.0
+    g8 = (np.clip((grey - lo) * k, 0, 1) * 200).astype(np.uint8)  # headroom for drawn colours
+    return np.dstack([g8, g8, g8])
+
+
+def _pts(xy: np.ndarray, s: float) -> np.ndarray:
+    # pixel centres are at integer coordinates; cv2 draws with `shift` for sub-pixel accuracy.
+    # A shrunk base image maps source x to (x + 0.5) s - 0.5 (cv2.resize's pixel areas)
+    return np.round(((np.asarray(xy, float) + 0.5) * s - 0.5) * 16).astype(np.int32)
+
+
+def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataFrame | None = None,
+                 fabric: pd.DataFrame | None = None, loads: pd.DataFrame | None = None,
+                 curves: pd.DataFrame | None = None, chains: pd.DataFrame | None = None,
+                 walls: list | None = None, max_side: int = 1600,
+                 px_per_mm: float | None = None, background: str = "mix") -> np.ndarray:
+    """Render the overlay; returns an (H', W', 3) uint8 RGB image. ``background``: the
+    picture under the drawing, ``"mix"`` (mean of particle and fringe signals),
+    ``"particle"`` or ``"fringe"`` (to check chains against the fringes themselves)."""
+    h, w = np.asarray(frame.fringe).shape[:2]
+    s = min(1.0, max_side / max(h, w, 1))
+    img = np.ascontiguousarray(_base_image(frame, s, background))
+    H, W = img.shape[:2]
+    lw = max(1, round(max(H, W) / 800))
+    sh = 4  # 4 fractional bits -> coordinates * 16
+
+    regimes = {}
+    if fabric is not None and len(fabric) and schema.REGIME in fabric:
+        regimes = dict(zip(fabric[schema.ID].to_numpy(), fabric[schema.REGIME].to_numpy()))
+    have_disks = disks is not None and len(disks)
+    if have_disks:
+        xy = _pts(disks[[schema.X, schema.Y]].to_numpy(), s)
+        rr = np.round(disks[schema.R].to_numpy(float) * s * 16).astype(np.int32)
+        for k, did in enumerate(disks[schema.ID].to_numpy()):
+            col = REGIME_COLOURS.get(regimes.get(did), DISK_COLOUR) if regimes else DISK_COLOUR
+            cv2.circle(img, (int(xy[k, 0]), int(xy[k, 1])), int(max(rr[k], 16)), col, lw,
+                       cv2.LINE_AA, sh)
+    if walls:
+        for wall in walls:
+            tx, ty = -wall.ny, wall.nx
+            L = 4 * max(h, w)
+            p0 = _pts([[wall.x0 - L * tx, wall.y0 - L * ty]], s)[0]
+            p1 = _pts([[wall.x0 + L * tx, wall.y0 + L * ty]], s)[0]
+            cv2.line(img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), WALL_COLOUR,
+                     lw, cv2.LINE_AA, sh)
+    if contacts is not None and len(contacts) and have_disks:
+        valid = contacts[schema.VALID].astype(bool).to_numpy() if schema.VALID in contacts \
+            else np.ones(len(contacts), bool)
+        cxy = _pts(contacts[[schema.X, schema.Y]].to_numpy(), s)
+        rad = max(2, lw + 1) * 16
+        for k in range(len(contacts)):
+            if valid[k]:
+                cv2.circle(img, (int(cxy[k, 0]), int(cxy[k, 1])), rad, CONTACT_COLOUR, -1,
+                           cv2.LINE_AA, sh)
+            else:
+                cv2.circle(img, (int(cxy[k, 0]), int(cxy[k, 1])), rad, (120, 120, 120), 1,
+                           cv2.LINE_AA, sh)
+    if fabric is not None and len(fabric) and have_disks:
+        _draw_glyphs(img, disks, fabric, s, lw)
+    if chains is not None and len(chains):
+        for _, ch in chains.sort_values([schema.CHAIN, schema.ORDER]).groupby(schema.CHAIN):
+            p = _pts(ch[[schema.X, schema.Y]].to_numpy(), s).reshape(-1, 1, 2)
+            cv2.polylines(img, [p], False, CHAIN_COLOUR, 3 * lw, cv2.LINE_AA, sh)
+    if curves is not None and len(curves):
+        for (_, br), cu in curves.sort_values([schema.LOAD, schema.BRANCH, schema.STEP]).groupby(
+                [schema.LOAD, schema.BRANCH]):
+            p = _pts(cu[[schema.X, schema.Y]].to_numpy(), s).reshape(-1, 1, 2)
+            cv2.polylines(img, [p], False, CURVE_COLOURS.get(br, (0, 255, 255)), lw + 1,
+                          cv2.LINE_AA, sh)
+    if loads is not None and len(loads):
+        for _, ld in loads.iterrows():
+            f = np.array([ld[schema.FX], ld[schema.FY]], float)
+            n = np.hypot(*f)
+            u = f / n if n > 0 else np.array([0.0, 1.0])
+            tip = np.array([ld[schema.X], ld[schema.Y]])
+            L = 60.0 / max(s, 1e-9)
+            tail = tip - u * L
+            cv2.arrowedLine(img, tuple(int(v) for v in _pts([tail], s)[0]),
+                            tuple(int(v) for v in _pts([tip], s)[0]), LOAD_COLOUR, 2 * lw,
+                            cv2.LINE_AA, sh, 0.25)
+    _legend(img, lw, bool(regimes))
+    _scale_bar(img, s, lw, px_per_mm)
+    return img
+
+
+def _draw_glyphs(img, disks, fabric, s, lw) -> None:
+    f = fabric.merge(disks[[schema.ID, schema.X, schema.Y, schema.R]], on=schema.ID)
+    f = f[np.isfinite(f[schema.PXX]) & np.isfinite(f[schema.PXY]) & np.isfinite(f[schema.PYY])]
+    if not len(f):
+        return
+    P = np.stack([np.stack([f[schema.PXX], f[schema.PXY]], -1),
+                  np.stack([f[schema.PXY], f[schema.PYY]], -1)], -2)
+    vals, vecs = np.linalg.eigh(P)
+    scale = np.nanmax(np.abs(vals)) if np.isfinite(vals).any() else 0.0
+    if not scale > 0:
+        return
+    for k in range(len(f)):
+        c = np.array([f[schema.X].iloc[k], f[schema.Y].iloc[k]])
+        r = f[schema.R].iloc[k] * 0.6
+        for m in range(2):
+            L = r * np.sqrt(abs(vals[k, m]) / scale)
+            if L * s < 1:
+                continue
+            e = vecs[k, :, m]
+            col = GLYPH_COLOUR if vals[k, m] > 0 else GLYPH_NEG_COLOUR
+            p0, p1 = _pts([c - L * e], s)[0], _pts([c + L * e], s)[0]
+            cv2.line(img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), col,
+                     max(1, lw), cv2.LINE_AA, 4)
+
+
+def _legend(img, lw, with_regimes: bool) -> None:
+    items = []
+    if with_regimes:
+        # a "rattler" here is a disk without a valid contact (not only a caged grain)
+        items += [("rattler (no valid contact)" if name == schema.RATTLER else name, col)
+                  for name, col in REGIME_COLOURS.items()]
+    else:
+        items.append(("disk", DISK_COLOUR))
+    items += [("contact", CONTACT_COLOUR), ("load", LOAD_COLOUR),
+              ("predicted +", CURVE_COLOURS[schema.BRANCH_PLUS]),
+              ("predicted -", CURVE_COLOURS[schema.BRANCH_MINUS]),
+              ("observed chain", CHAIN_COLOUR), ("wall", WALL_COLOUR),
+              ("P axis, eigenvalue > 0", GLYPH_COLOUR),
+              ("P axis, eigenvalue < 0", GLYPH_NEG_COLOUR)]
+    fs = 0.4 * lw
+    lh = int(16 * lw)
+    wbox, hbox = int(190 * lw), lh * len(items) + 8
+    H, W = img.shape[:2]
+    if W < wbox + 10 or H < hbox + 10:
+        return
+    roi = img[5:5 + hbox, 5:5 + wbox]
+    roi[:] = (roi * 0.35).astype(np.uint8)
+    for k, (name, col) in enumerate(items):
+        y = 5 + 4 + lh * k + lh // 2
+        cv2.rectangle(img, (10, y - 4 * lw), (10 + 12 * lw, y + 4 * lw), col, -1)
+        cv2.putText(img, name, (16 + 12 * lw, y + 4 * lw), cv2.FONT_HERSHEY_SIMPLEX, fs,
+                    (255, 255, 255), 1, cv2.LINE_AA)
+
+
+def _scale_bar(img, s, lw, px_per_mm) -> None:
+    H, W = img.shape[:2]
+    target = W / 6 / s  # source px
+    if px_per_mm:
+        mm = 10 ** np.floor(np.log10(max(target / px_per_mm, 1e-9)))
+        length, label = mm * px_per_mm, f"{mm:g} mm"
+    else:
+        length = 10 ** np.floor(np.log10(max(target, 1)))
+        label = f"{length:g} px"
+    L = int(round(length * s))
+    if L < 4 or W < L + 20 or H < 30:
+        return
+    y = H - 10 - 4 * lw
+    cv2.line(img, (W - 10 - L, y), (W - 10, y), (255, 255, 255), 2 * lw)
+    (tw, _), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * lw, 1)
+    cv2.putText(img, label, (W - 10 - max(L, tw), y - 6 * lw), cv2.FONT_HERSHEY_SIMPLEX,
+                0.4 * lw, (255, 255, 255), 1, cv2.LINE_AA)

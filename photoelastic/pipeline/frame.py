@@ -1,0 +1,246 @@
+"""One frame end to end on disk: load, analyse, write through a sink; and reading it back.
+
+:func:`process_frame` is load + :func:`~photoelastic.pipeline.stages.analyse_frame` + write:
+each stage's outputs are written atomically as soon as the stage has run, so a failure later
+keeps them; ``frame.json`` (status, timings, skips, warnings, resume key) is deleted first and
+written last, so it vouches only for a complete frame. :func:`read_frame_outputs` reads a
+finished frame's folder back into a :class:`~photoelastic.data.FrameData`.
+"""
+
+from __future__ import annotations
+
+import contextvars
+import dataclasses
+import json
+import logging
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from photoelastic import __version__, schema
+from photoelastic.data import FrameData
+from photoelastic.io.frames import load_frame
+from photoelastic.output.sinks import FolderSink, read_table
+from photoelastic.pipeline.config import Config
+from photoelastic.pipeline.graph import expand_outputs
+from photoelastic.pipeline.stages import StageError, analyse_frame, valid_contacts
+from photoelastic.score.aggregate import flatten
+
+log = logging.getLogger(__name__)
+
+#: the name of the frame being processed (None between frames): FrameNameFilter reads it
+_FRAME: contextvars.ContextVar[str | None] = contextvars.ContextVar("photoelastic_frame",
+                                                                    default=None)
+
+
+class FrameNameFilter(logging.Filter):
+    """A filter for console handlers: prefixes what is logged while a frame is processed
+    with ``[frame name]``, so a warning in a run of many frames says which one it is about.
+    The CLI (and the runner's worker processes) put it on their handlers."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        name = _FRAME.get()
+        if name is not None and not getattr(record, "_pe_frame", False):
+            record.msg = f"[{name}] {record.msg}"
+            record._pe_frame = True
+        return True
+
+
+class _Collect(logging.Handler):
+    """The warnings of one frame, for its frame.json."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        # on the "photoelastic" logger, so it sees records before the console's
+        # FrameNameFilter (on the root's handlers) prefixes them
+        self.messages.append(f"{record.name}: {' '.join(record.getMessage().split())}")
+
+
+# what each stage writes: (output name, file, FrameData field)
+_WRITES = {
+    "detect": [("disks", schema.DISKS_FILE, "disks")],
+    "contacts": [("contacts", schema.CONTACTS_FILE, "contacts")],
+    "fabric": [("fabric", schema.FABRIC_FILE, "fabric")],
+    "trace": [("curves", schema.CURVES_FILE, "curves")],
+    "chains": [("chains", schema.CHAINS_FILE, "chains")],
+    "score": [("score", schema.SCORE_FILE, "score")],
+    "overlay": [("overlay", schema.OVERLAY_FILE, "overlay")],
+    # photo adds columns to disks.csv and contacts.csv: rewritten after it
+    "photo": [("disks", schema.DISKS_FILE, "disks"), ("contacts", schema.CONTACTS_FILE, "contacts")],
+}
+
+
+def _write(sink: FolderSink, name: str, value: Any) -> str:
+    if isinstance(value, pd.DataFrame):
+        return sink.table(name, value)
+    if isinstance(value, np.ndarray):
+        return sink.image(name, value)
+    return sink.json(name, value)
+
+
+def summary_row(ref, st: FrameData | None, status: str, error: str | None,
+                seconds: float) -> dict:
+    row: dict[str, Any] = {"frame": ref.name, "path": str(ref.path), "page": ref.page,
+                           "status": status, "error": error or "", "seconds": round(seconds, 4)}
+    if st is None:
+        return row
+    if st.disks is not None:
+        row["n_disks"] = int(len(st.disks))
+    if st.contacts is not None:
+        vc = valid_contacts(st.contacts)
+        row["n_contacts"] = int(len(vc))
+        if vc is not None and schema.KIND in vc:
+            row["n_wall_contacts"] = int((vc[schema.KIND] == schema.KIND_WALL).sum())
+    if st.phase:
+        for k, v in st.phase.items():
+            if np.isscalar(v):
+                row[k] = v
+    if st.disks is not None and schema.G2 in st.disks and len(st.disks):
+        row["g2_mean"] = float(np.nanmean(st.disks[schema.G2]))
+    if st.score:
+        row.update({f"score_{k}": v for k, v in flatten(st.score).items()})
+    return row
+
+
+@dataclasses.dataclass
+class FrameResult:
+    row: dict
+    data: FrameData | None = None   # kept only for time series (seeds the next frame)
+
+
+def process_frame(ref, cfg: Config, out_dir: str | Path, *,
+                  prior: FrameData | pd.DataFrame | None = None,
+                  key: str | None = None) -> FrameResult:
+    """Run the planned stages on one frame and write its outputs to ``out_dir/<name>/``.
+
+    Returns the frame's summary row (also stored in ``frame.json``) and, for time series,
+    its results (to seed the next frame). Never raises for a bad frame: the error is
+    recorded and the row has status "failed".
+    """
+    t_start = time.perf_counter()
+    folder = Path(out_dir) / ref.name
+    sink = FolderSink(folder, table_format=cfg.output.table_format)
+    # an earlier run's frame.json must not vouch for outputs this run is overwriting: it
+    # goes first and is rewritten last, so a run killed in between leaves the frame to redo
+    try:
+        (folder / schema.FRAME_FILE).unlink(missing_ok=True)
+    except OSError:
+        pass
+    outputs = expand_outputs(cfg.output.outputs)
+    timings: dict[str, float] = {}
+    written: list[str] = []
+    status, error = schema.STATUS_OK, None
+    data: FrameData | None = None
+    t_write = 0.0
+    collect = _Collect()
+    pe_log = logging.getLogger("photoelastic")
+    pe_log.addHandler(collect)
+    token: contextvars.Token | None = _FRAME.set(ref.name)
+
+    def save(stage: str, d: FrameData) -> None:
+        nonlocal t_write, data
+        data = d
+        t0 = time.perf_counter()
+        for out, fname, attr in _WRITES.get(stage, []):
+            value = getattr(d, attr)
+            if out in outputs and value is not None:
+                written.append(_write(sink, fname, value))
+        t_write += time.perf_counter() - t0
+
+    try:
+        t0 = time.perf_counter()
+        frame = load_frame(ref, **dataclasses.asdict(cfg.input))
+        timings["load"] = time.perf_counter() - t0
+        data = analyse_frame(frame, cfg, outputs=outputs, prior=prior, on_stage=save)
+        data.name = ref.name
+        timings.update(data.timings)
+    except Exception as exc:  # a bad frame fails alone, with a one-line reason
+        status = schema.STATUS_FAILED
+        if isinstance(exc, StageError):
+            error = str(exc)
+            data = exc.data
+            timings.update(data.timings if data is not None else {})
+        else:
+            error = " ".join(str(exc).split()) or type(exc).__name__
+        _FRAME.reset(token)
+        token = None
+        log.warning("frame %s failed: %s", ref.name, error)
+        log.debug("%s", traceback.format_exc())
+    finally:
+        if token is not None:
+            _FRAME.reset(token)
+        pe_log.removeHandler(collect)
+    if data is not None:
+        data.warnings = list(collect.messages)
+    seconds = time.perf_counter() - t_start
+    row = summary_row(ref, data, status, error, seconds)
+    info = {
+        "frame": ref.name, "path": str(ref.path), "page": ref.page,
+        "pair": str(ref.pair) if getattr(ref, "pair", None) else None,
+        "status": status, "error": error, "key": key, "version": __version__,
+        "outputs": sorted(set(written)), "requested": list(outputs),
+        "timings": {k: round(v, 5) for k, v in timings.items()},
+        "write_seconds": round(t_write, 5),
+        "skipped": data.skipped if data is not None else {},
+        "warnings": collect.messages, "summary": row,
+    }
+    if data is not None and data.calibration:
+        info["calibration"] = [c.to_dict() for c in data.calibration]
+    if data is not None and data.load_traces is not None:
+        info["loads"] = data.load_traces
+    try:
+        sink.json(schema.FRAME_FILE, info)
+    except OSError as exc:  # pragma: no cover - disk full etc.
+        row["status"], row["error"] = schema.STATUS_FAILED, f"cannot write frame.json: {exc}"
+    keep = None
+    if data is not None and cfg.run.series and status == schema.STATUS_OK:
+        # only what seeds the next frame: the images and maps are not held across frames
+        keep = FrameData(name=ref.name, disks=data.disks, next_track=data.next_track)
+    return FrameResult(row=row, data=keep)
+
+
+_TABLES = (("disks", schema.DISKS_FILE), ("contacts", schema.CONTACTS_FILE),
+           ("fabric", schema.FABRIC_FILE), ("curves", schema.CURVES_FILE),
+           ("chains", schema.CHAINS_FILE))
+
+
+def read_frame_outputs(folder: str | Path) -> FrameData:
+    """Read a finished frame's folder (``OUT/<frame name>/``) back into a FrameData.
+
+    Tables that were written (CSV or Parquet) are read with their schema dtypes, the score
+    and the frame's record (timings, skips, warnings, per-load traces) from their JSON
+    files, and the overlay as an RGB array. Fields not written stay None.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``folder`` has no ``frame.json`` (not a finished frame).
+    """
+    folder = Path(folder)
+    info_path = folder / schema.FRAME_FILE
+    if not info_path.is_file():
+        raise FileNotFoundError(f"{folder}: no {schema.FRAME_FILE} (not a finished frame)")
+    info = json.loads(info_path.read_text())
+    data = FrameData(name=str(info.get("frame", folder.name)))
+    for field, fname in _TABLES:
+        setattr(data, field, read_table(folder, fname))
+    score_path = folder / schema.SCORE_FILE
+    if score_path.is_file():
+        data.score = json.loads(score_path.read_text())
+    ov = folder / schema.OVERLAY_FILE
+    if ov.is_file():
+        import cv2  # only a reader of overlays needs OpenCV's PNG decoder
+        img = cv2.imread(str(ov), cv2.IMREAD_COLOR)
+        data.overlay = None if img is None else img[..., ::-1].copy()
+    data.load_traces = info.get("loads")
+    data.timings = dict(info.get("timings", {}))
+    data.skipped = dict(info.get("skipped", {}))
+    data.warnings = list(info.get("warnings", []))
+    return data

@@ -1,0 +1,390 @@
+"""Batch runner: frames -> executors -> per-frame outputs, resume, run records.
+
+No science here: it lists frames, skips those whose outputs are current (resume),
+hands the rest to an executor (in-process, a process pool, or dask.distributed),
+reports progress through a callback, and writes ``summary.csv``, ``run.json`` and
+the report. A frame that fails is recorded and the run goes on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as _dt
+import json
+import logging
+import os
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Callable, Iterator
+
+import pandas as pd
+
+from photoelastic import __version__
+from photoelastic import schema
+from photoelastic.pipeline.config import Config, config_to_dict
+from photoelastic.data import FrameData
+from photoelastic.pipeline.frame import FrameResult, process_frame, summary_row
+from photoelastic.pipeline.graph import expand_outputs
+from photoelastic.pipeline.keys import frame_key
+from photoelastic.pipeline.radius import resolve_radius
+from photoelastic.output.sinks import FolderSink, listed_output, read_table
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[int, int, dict], None]
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
+
+
+@dataclasses.dataclass
+class RunResult:
+    rows: list[dict]
+    n_failed: int
+    n_skipped: int
+    seconds: float
+    out_dir: Path
+
+    @property
+    def exit_code(self) -> int:
+        return 1 if self.n_failed else 0
+
+    def __repr__(self) -> str:
+        # the rows are the summary table: a run of 3000 frames must not print them all
+        return (f"RunResult({len(self.rows)} frames, {self.n_failed} failed, {self.n_skipped} "
+                f"resumed, {self.seconds:.2f} s, out_dir={str(self.out_dir)!r})")
+
+
+def versions() -> dict:
+    import cv2
+    import numpy
+    import scipy
+    import skimage
+    return {"photoelastic": __version__, "python": sys.version.split()[0],
+            "numpy": numpy.__version__, "scipy": scipy.__version__, "opencv": cv2.__version__,
+            "scikit-image": skimage.__version__, "pandas": pd.__version__}
+
+
+def machine() -> dict:
+    return {"platform": platform.platform(), "machine": platform.machine(),
+            "processor": platform.processor(), "cpus": os.cpu_count(),
+            "python_implementation": platform.python_implementation()}
+
+
+def _log_setup() -> tuple[int, str | None]:
+    """The parent's root log level and format, for workers (a spawned process starts with
+    no handlers, so its frame warnings would be lost)."""
+    root = logging.getLogger()
+    fmt = next((h.formatter._fmt for h in root.handlers if h.formatter is not None), None)
+    return root.getEffectiveLevel(), fmt
+
+
+def _watch_parent(ppid: int) -> None:
+    # a worker whose run was killed (SIGTERM, SIGKILL) must not live on holding memory
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != ppid:
+            os._exit(1)
+
+
+def _worker_init(log_setup: tuple[int, str | None] | None = None,
+                 ppid: int | None = None) -> None:
+    import cv2
+    cv2.setNumThreads(1)
+    for var in _THREAD_VARS:
+        os.environ[var] = "1"
+    if log_setup is not None and not logging.getLogger().handlers:
+        level, fmt = log_setup
+        logging.basicConfig(level=level, stream=sys.stderr,
+                            **({"format": fmt} if fmt else {}))
+        from photoelastic.pipeline.frame import FrameNameFilter
+        for h in logging.getLogger().handlers:
+            h.addFilter(FrameNameFilter())
+    if ppid is not None and ppid != os.getpid():
+        import threading
+        threading.Thread(target=_watch_parent, args=(ppid,), daemon=True).start()
+
+
+def _work(ref, cfg: Config, out_dir: str, key: str,
+          log_setup: tuple[int, str | None] | None = None) -> FrameResult:
+    _worker_init(log_setup)
+    return process_frame(ref, cfg, out_dir, key=key)
+
+
+@contextlib.contextmanager
+def _single_threaded_env() -> Iterator[None]:
+    """Children inherit one-thread BLAS/OpenMP settings (set before they import numpy)."""
+    old = {v: os.environ.get(v) for v in _THREAD_VARS}
+    os.environ.update({v: "1" for v in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for v, val in old.items():
+            if val is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = val
+
+
+def _current(out_dir: Path, ref, key: str, requested: tuple[str, ...]) -> dict | None:
+    """The stored summary row when the frame's outputs are current, else None."""
+    path = out_dir / ref.name / schema.FRAME_FILE
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if info.get("key") != key or info.get("status") != schema.STATUS_OK:
+        return None
+    if not set(requested) <= set(info.get("requested", [])):
+        return None
+    for name in info.get("outputs", []):
+        if not (out_dir / ref.name / name).is_file():
+            return None
+    return info.get("summary")
+
+
+def check_runnable(cfg: Config) -> None:
+    """Options a run needs that the defaults cannot supply (raises ConfigError naming them)."""
+    from photoelastic.pipeline.config import ConfigError
+    from photoelastic.pipeline.radius import radius_range
+    try:
+        rr = radius_range(cfg)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if rr is None and not cfg.detect.radius_auto:
+        raise ConfigError("detect.radius_min: the disk radius range is required (radius_min and "
+                          "radius_max in px, or radius_mm with input.px_per_mm), or set "
+                          "detect.radius_auto = true to estimate it from the first frame "
+                          "(`photoelastic radius FRAME` shows the estimate)")
+    if cfg.photo.reference and not Path(cfg.photo.reference).exists():
+        raise ConfigError(f"photo.reference: {cfg.photo.reference}: no such file or folder")
+    if cfg.walls.mode == "config" and all(v is None for v in (
+            cfg.walls.left, cfg.walls.right, cfg.walls.top, cfg.walls.bottom)):
+        raise ConfigError("walls.mode: 'config' needs at least one of walls.left/right/top/bottom")
+
+
+def _previous_radius(out: Path) -> dict | None:
+    """Where the radius range of an earlier ``detect.radius_auto`` run came from (its
+    run.json's ``radius_auto`` record; see ``pipeline.resolve_radius``)."""
+    try:
+        rec = json.loads((out / schema.RUN_FILE).read_text(encoding="utf-8"))["radius_auto"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if isinstance(rec, dict) and all(k in rec for k in ("radius_min", "radius_max", "frame",
+                                                         "page", "hash")):
+        return rec
+    return None
+
+
+def _stored_disks(out: Path, ref) -> pd.DataFrame | None:
+    """A finished frame's disks table as its frame.json lists it (csv or parquet), or None."""
+    try:
+        info = json.loads((out / ref.name / schema.FRAME_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not listed_output(info, schema.DISKS_FILE):
+        return None
+    return read_table(out / ref.name, schema.DISKS_FILE)
+
+
+def _remove_stale_parts(out: Path) -> None:
+    """Temporary files a killed run left behind (never under a final name)."""
+    for part in list(out.glob(".*.part")) + list(out.glob("*/.*.part")):
+        try:
+            part.unlink()
+        except OSError:
+            pass
+
+
+def _executor(jobs: int, scheduler: str | None):
+    """(submit, iterate-completed futures, close) for the chosen backend."""
+    if scheduler:
+        # importing distributed applies its own logging config ("distributed": INFO) over
+        # the level the caller gave it (the CLI's -q printed ~24 cluster INFO lines)
+        dlog = logging.getLogger("distributed")
+        before = dlog.level
+        try:
+            from dask.distributed import Client, LocalCluster
+            from dask.distributed import as_completed as dask_completed
+        except ImportError as exc:
+            raise ValueError("--scheduler needs dask.distributed "
+                             "(pip install 'photoelastic[dask]')") from exc
+        finally:
+            if before != logging.NOTSET:
+                dlog.setLevel(before)
+        if scheduler.startswith("local"):
+            n = int(scheduler.split(":", 1)[1]) if ":" in scheduler else jobs
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", host="127.0.0.1")
+            client = Client(cluster)
+        else:
+            cluster = None
+            client = Client(scheduler)
+
+        def close() -> None:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+        return (lambda *a: client.submit(_work, *a, _log_setup(), pure=False),
+                dask_completed, close)
+    if jobs > 1:
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
+                                   initializer=_worker_init, initargs=(_log_setup(), os.getpid()))
+        return (lambda *a: pool.submit(_work, *a), as_completed,
+                lambda: pool.shutdown(wait=True, cancel_futures=True))
+    raise AssertionError("no parallel backend requested")  # pragma: no cover
+
+
+def _score_summary(rows: list[dict]) -> dict | None:
+    """The run's score aggregate (``score.aggregate_rows``) over the frames that have a
+    score (summary.csv's ``score_*`` columns), or None when no frame has one."""
+    from photoelastic.score.aggregate import aggregate_rows
+    flat = [{k[len("score_"):]: v for k, v in r.items() if k.startswith("score_")}
+            for r in rows]
+    flat = [f for f in flat if f]
+    return aggregate_rows(flat) if flat else None
+
+
+def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = False,
+        scheduler: str | None = None, progress: Progress | None = None,
+        command: list[str] | None = None, write_report: bool = True) -> RunResult:
+    """Run the pipeline over every frame of ``inputs`` and write the run's records.
+
+    Raises ``FrameError``/``ValueError`` before any work when an input matches nothing
+    or an option is unusable; a frame that fails later is recorded, not raised.
+    """
+    from photoelastic.io.listing import list_frames
+
+    check_runnable(cfg)
+    t_start = time.perf_counter()
+    started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    out = Path(out_dir)
+    refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
+                       fringe_token=cfg.input.fringe_token)
+    cfg, radius_source = resolve_radius(cfg, refs,
+                                        previous=None if force else _previous_radius(out))
+    out.mkdir(parents=True, exist_ok=True)
+    _remove_stale_parts(out)
+    requested = expand_outputs(cfg.output.outputs)
+    total = len(refs)
+    rows: dict[int, dict] = {}
+    pending = []
+    n_skipped = 0
+    for ref in refs:
+        try:
+            key = frame_key(ref, cfg)
+        except OSError:     # unreadable: not current; loading it names the file and fails it
+            key = None
+        row = None if force or key is None else _current(out, ref, key, requested)
+        if row is not None:
+            rows[ref.index] = dict(row, resumed=True)
+            n_skipped += 1
+        else:
+            pending.append((ref, key))
+    done = len(rows)
+    if progress:
+        progress(done, total, {})
+
+    def finish(ref, res: FrameResult) -> None:
+        nonlocal done
+        rows[ref.index] = dict(res.row, resumed=False)
+        done += 1
+        if progress:
+            progress(done, total, res.row)
+
+    parallel = bool(pending) and not cfg.run.series and (cfg.run.jobs > 1 or scheduler)
+    interrupted = False
+    try:
+        if not parallel:
+            todo = {ref.index: key for ref, key in pending}
+            prior = None
+            # one above every track id of the series so far, resumed frames included: a
+            # stored table holds only its own frame's ids, and a disk that left before it
+            # must not lend its id to one that appears later
+            next_track = 0
+            for ref in refs:
+                if ref.index not in todo:
+                    # resumed: a series links the next frame to its stored disks
+                    if cfg.run.series:
+                        stored = _stored_disks(out, ref)
+                        if stored is not None:
+                            if schema.TRACK in stored and len(stored):
+                                next_track = max(next_track, int(stored[schema.TRACK].max()) + 1)
+                            prior = FrameData(name=ref.name, disks=stored, next_track=next_track)
+                    continue
+                if cfg.run.series and prior is None and ref is not refs[0]:
+                    log.warning("run.series: track ids restart at %s (no disks of an earlier "
+                                "frame to link to)", ref.name)
+                res = process_frame(ref, cfg, out, prior=prior, key=todo[ref.index])
+                if cfg.run.series and res.data is not None:
+                    prior = res.data   # a failed frame is bridged: its successor links past it
+                    next_track = max(next_track, int(prior.next_track or 0))
+                finish(ref, res)
+        else:
+            # workers start on the first submit (pool) or with the cluster (dask): they must
+            # inherit one-thread BLAS/OpenMP settings, which are read when numpy loads
+            with _single_threaded_env():
+                submit, completed, close = _executor(cfg.run.jobs, scheduler)
+                try:
+                    futs = {}
+                    for ref, key in pending:
+                        futs[submit(ref, cfg, str(out), key)] = ref
+                    for fut in completed(list(futs)):
+                        ref = futs[fut]
+                        try:
+                            res = fut.result()
+                        except Exception as exc:
+                            # process_frame never raises for a bad frame: this is the worker
+                            # (killed, out of memory, a lost dask worker); its frame fails alone
+                            msg = " ".join(str(exc).split()) or type(exc).__name__
+                            log.warning("frame %s failed: worker: %s", ref.name, msg)
+                            res = FrameResult(row=summary_row(ref, None, schema.STATUS_FAILED,
+                                                              f"worker: {msg}", 0.0))
+                        finish(ref, res)
+                finally:
+                    close()
+    except KeyboardInterrupt:
+        # Ctrl-C (or SIGTERM, which the CLI turns into it): the finished frames keep their
+        # records; the rest are listed as not run, and a rerun resumes
+        interrupted = True
+        log.warning("interrupted: %d of %d frames done", len(rows), total)
+
+    ordered = [rows.get(r.index) or summary_row(r, None, schema.STATUS_NOT_RUN,
+                                                 "the run was interrupted", 0.0) for r in refs]
+    n_failed = sum(1 for r in ordered if r.get("status") == schema.STATUS_FAILED)
+    seconds = time.perf_counter() - t_start
+    sink = FolderSink(out)
+    # one column order whichever frame comes first (a failed first frame put resumed
+    # before n_disks): the summary row's own keys, then the rest as they appear
+    first = ("frame", "path", "page", "status", "error", "seconds", "resumed")
+    cols = list(dict.fromkeys(list(first) + [k for r in ordered for k in r]))
+    sink.table(schema.SUMMARY_FILE, pd.DataFrame(ordered, columns=cols))
+    record = {
+        "photoelastic": __version__, "command": command, "inputs": [str(i) for i in inputs],
+        "started": started, "seconds": round(seconds, 4), "frames": total,
+        "failed": n_failed, "resumed": n_skipped, "interrupted": interrupted,
+        "scheduler": scheduler, "jobs": cfg.run.jobs,
+        "config": config_to_dict(cfg), "radius_auto": radius_source,
+        "versions": versions(), "machine": machine(),
+        "frame_status": [{"frame": r.get("frame"), "status": r.get("status"),
+                          "error": r.get("error") or None} for r in ordered],
+        "score_summary": _score_summary(ordered),
+    }
+    sink.json(schema.RUN_FILE, record)
+    if write_report:
+        from photoelastic.output.report import build_report
+        try:
+            build_report(out)
+        except Exception as exc:  # the tables are the results; a report failure must not lose them
+            log.error("report.html could not be built: %s", exc)
+    if interrupted:
+        raise KeyboardInterrupt
+    return RunResult(rows=ordered, n_failed=n_failed, n_skipped=n_skipped, seconds=seconds,
+                     out_dir=out)
+

@@ -1,0 +1,383 @@
+"""The stage adapters and :func:`analyse_frame`: one frame in memory, every stage a thin call.
+
+Each adapter reads its options from the config section of its stage and calls the public
+function of its subpackage (``detect.disks``, ``contacts.find_contacts``, ...); the science
+lives there. :func:`analyse_frame` runs the stages that the requested outputs need, in order,
+and returns a :class:`~photoelastic.data.FrameData`; a stage that the frame does not allow is
+skipped with the reason, and a stage that fails raises :class:`StageError` naming it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import logging
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from photoelastic import chains, contacts, detect, output, photo, schema, score, theory
+from photoelastic.data import FrameData
+from photoelastic.io.frames import Frame, load_frame
+from photoelastic.io.listing import list_frames
+from photoelastic.pipeline.config import Config
+from photoelastic.pipeline.graph import SOFT_DEPS, STAGES, expand_outputs, plan
+from photoelastic.pipeline.radius import detection_image, radius_range
+
+log = logging.getLogger(__name__)
+
+
+class Skip(Exception):
+    """A stage the frame does not allow; the message is the reason."""
+
+
+class StageError(Exception):
+    """A stage failed on a frame: ``stage`` names it, the message is the cause's."""
+
+    def __init__(self, stage: str, cause: BaseException, data: FrameData | None = None) -> None:
+        super().__init__(f"{stage}: {' '.join(str(cause).split()) or type(cause).__name__}")
+        self.stage = stage
+        self.cause = cause
+        self.data = data    # what the stages before it gave
+
+
+@dataclasses.dataclass
+class _Ctx:
+    """What a stage adapter reads (the frame, the config, the series' previous frame) and
+    the FrameData it fills."""
+    frame: Frame
+    cfg: Config
+    prior: FrameData | None
+    data: FrameData
+
+
+def _frame_radius_range(cfg: Config, shape) -> tuple[float, float] | None:
+    """The configured radius range, px, checked against the frame: a disk larger than half
+    the frame's longer side cannot be seen whole (and the coarse search's cost grows with
+    rmax^2: 3000 px on a 283 px frame took minutes and GiBs), so rmax is capped there with
+    a warning; a range wholly above it finds nothing (None, with a warning naming the
+    option: a tiny frame holds no disk, as an empty one does not)."""
+    rr = radius_range(cfg)
+    if rr is None:
+        raise ValueError("detect.radius_min: the disk radius range is not set")
+    rmin, rmax = rr
+    cap = 0.5 * float(max(shape[:2]))
+    if rmin > cap:
+        log.warning("detect.radius_min: %g px is more than half the frame (%d x %d px): no "
+                    "disk of that size fits, none detected", rmin, shape[1], shape[0])
+        return None
+    if rmax > cap:
+        log.warning("detect.radius_max: %g px capped at %g px, half the frame's longer side",
+                    rmax, cap)
+        rmax = cap
+    return rmin, rmax
+
+
+def next_track_id(disks: pd.DataFrame, prior: pd.DataFrame | None, nxt: int | None) -> int:
+    """The first track id not yet used after this frame: one above every id the frame and
+    the series so far (``prior`` and its ``nxt``) used."""
+    used = [int(disks[schema.TRACK].max()) + 1] if len(disks) else [0]
+    if nxt is not None:
+        used.append(int(nxt))
+    if prior is not None and schema.TRACK in prior and len(prior):
+        used.append(int(prior[schema.TRACK].max()) + 1)
+    return max(used)
+
+
+def _stage_detect(st: _Ctx) -> None:
+    prior = st.prior.disks if st.prior is not None else None
+    nxt = st.prior.next_track if st.prior is not None else None
+    image = detection_image(st.frame, st.cfg)
+    rr = _frame_radius_range(st.cfg, image.shape)
+    if rr is None:
+        st.data.disks = detect.empty_disks()
+    else:
+        st.data.disks = detect.disks(
+            image, radius_range=rr, refine=st.cfg.detect.refine,
+            polarity=st.cfg.detect.polarity,
+            min_quality=st.cfg.detect.min_quality, roi=st.cfg.run.roi, prior=prior,
+            blur="auto" if st.cfg.detect.blur_auto else st.cfg.detect.blur,
+            downscale=st.cfg.detect.downscale,
+            pixel_fit={"auto": "auto", "on": True, "off": False}[st.cfg.detect.pixel_fit])
+    if prior is not None and (schema.TRACK in prior or not len(prior)):
+        # new tracks start above every id the series used (next_track rides from frame to
+        # frame), so a disk that appears never takes a departed disk's id
+        linked = prior if schema.TRACK in prior else prior.assign(**{schema.TRACK: 0})
+        st.data.disks[schema.TRACK] = detect.link(linked, st.data.disks, next_id=nxt,
+                                                  max_displacement=st.cfg.run.max_displacement)
+    else:
+        st.data.disks[schema.TRACK] = st.data.disks[schema.ID].to_numpy()
+    st.data.next_track = next_track_id(st.data.disks, prior, nxt)
+
+
+def _stage_walls(st: _Ctx) -> None:
+    w = st.cfg.walls
+    st.data.walls = detect.walls_from_options(mode=w.mode, left=w.left, right=w.right, top=w.top,
+                                  bottom=w.bottom, image=detection_image(st.frame, st.cfg), disks=st.data.disks)
+
+
+def _g2_box(st: _Ctx, shape) -> tuple[int, int, int, int] | None:
+    """The part of the frame the G^2 map is needed in: the ROI grown by the largest radius
+    (a disk centred inside it reaches that far) plus the stencil's pixel; None: all."""
+    roi = st.cfg.run.roi
+    if roi is None:
+        return None
+    rr = radius_range(st.cfg)
+    pad = int(np.ceil(rr[1] if rr else 0.0)) + 2
+    h, w = shape
+    x0, y0, x1, y1 = (int(round(v)) for v in roi)
+    box = (max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad))
+    return box if box[2] > box[0] and box[3] > box[1] else None
+
+
+def _g2(st: _Ctx) -> np.ndarray:
+    if st.data.g2map is None:
+        fringe = st.frame.fringe
+        ref = st.cfg.photo.reference
+        try:
+            refimg = _reference_fringe(ref, st.cfg) if ref else None
+        except Exception as exc:    # named by its option, whichever stage first needs G^2
+            raise ValueError(f"photo.reference: {' '.join(str(exc).split())}") from None
+        if refimg is not None and refimg.shape != fringe.shape:
+            raise ValueError(f"photo.reference: {ref} is {refimg.shape[1]}x{refimg.shape[0]} "
+                             f"px, the frame {fringe.shape[1]}x{fringe.shape[0]}")
+        box = _g2_box(st, fringe.shape)
+        x0, y0, x1, y1 = box if box else (0, 0, fringe.shape[1], fringe.shape[0])
+        part = fringe[y0:y1, x0:x1]
+        if ref:  # the difference's G^2 isolates the response to the load
+            g2 = photo.reference_difference(part, refimg[y0:y1, x0:x1],
+                                            stencil=st.cfg.photo.stencil)
+        else:
+            g2 = photo.g2_map(part, stencil=st.cfg.photo.stencil)
+        if box:
+            # only the ROI (and the disks reaching out of it) is analysed: outside it the
+            # map is 0 and costs no computation
+            st.data.g2map = np.zeros(fringe.shape, np.float32)
+            st.data.g2map[y0:y1, x0:x1] = g2
+        else:
+            st.data.g2map = g2
+    return st.data.g2map
+
+
+def _reference_fringe(path: str, cfg: Config) -> np.ndarray:
+    opts = dataclasses.asdict(cfg.input)
+    refs = list_frames([path], layout=cfg.input.layout, particle_token=cfg.input.particle_token,
+                       fringe_token=cfg.input.fringe_token)
+    return load_frame(refs[0], **opts).fringe
+
+
+def _stage_contacts(st: _Ctx) -> None:
+    c = st.cfg.contacts
+    st.data.contacts = contacts.find_contacts(st.data.disks, st.frame.fringe, gap_tol=c.gap_tol, validate=c.validate,
+                                threshold=c.threshold,
+                                touch_threshold=c.touch_threshold if c.faint_touches else None,
+                                touch_gap=c.touch_gap, inset=c.inset, walls=st.data.walls,
+                                press_gap=c.press_gap, force_fit=c.force_fit,
+                                fit_threshold=c.fit_threshold, fit_blur=c.fit_blur,
+                                fit_cap=c.fit_cap, fit_radius=c.fit_radius,
+                                # the frame's one G^2 map (the photo stage reuses it), so the
+                                # g2 column is photo.contact_columns' whatever is validated
+                                g2=_g2(st))
+
+
+def valid_contacts(contacts: pd.DataFrame) -> pd.DataFrame:
+    if contacts is None or schema.VALID not in contacts:
+        return contacts
+    return contacts[contacts[schema.VALID].astype(bool)].reset_index(drop=True)
+
+
+def radius_classes(r: np.ndarray, *, spread: float = 0.1) -> list[float]:
+    """Representative radii to calibrate at: the median when radii vary by < ``spread``,
+    else the medians of the groups split at the largest relative gaps (at most 3)."""
+    r = np.sort(np.asarray(r, float)[np.isfinite(r)])
+    if not len(r):
+        return []
+    if r[-1] <= r[0] * (1 + spread):
+        return [float(np.median(r))]
+    gaps = np.diff(np.log(r))
+    cuts = sorted(np.argsort(gaps)[::-1][:2])
+    cuts = [c for c in cuts if gaps[c] > np.log1p(spread / 2)]
+    groups = np.split(r, [c + 1 for c in cuts])
+    return [float(np.median(g)) for g in groups if len(g)]
+
+
+@functools.lru_cache(maxsize=64)
+def _calibration(f_sigma: float, radius_px: float, px_per_m: float, stencil: str, rim: float,
+                 blur_sigma: float, polarity: str):
+    # supersample 2 is within 1 % of 4 and 3x faster; cached per worker across frames
+    return photo.calibrate(f_sigma=f_sigma, radius_px=radius_px, px_per_m=px_per_m, stencil=stencil,
+                     rim=rim, blur_sigma=blur_sigma, polarity=polarity, supersample=2)
+
+
+def _stage_photo(st: _Ctx) -> None:
+    p = st.cfg.photo
+    g2 = _g2(st)
+    cals = None
+    if p.f_sigma is not None and st.cfg.input.px_per_mm is not None and len(st.data.disks):
+        # radii rounded to 0.5 px so frames of one rig share cached calibrations
+        cals = [_calibration(p.f_sigma, round(2 * rc) / 2, st.cfg.input.px_per_mm * 1000.0,
+                             p.stencil, p.rim, p.blur_sigma, st.cfg.input.polarity)
+                for rc in radius_classes(st.data.disks[schema.R].to_numpy())]
+    i0 = p.i0 if p.i0 is not None else photo.fringe_amplitude(st.frame.fringe, st.data.disks)
+    st.data.disks = photo.disk_columns(st.data.disks, g2, rim=p.rim, calibration=cals,
+                                  fringe=st.frame.fringe, i0=i0, noise=None, stencil=p.stencil)
+    if st.data.contacts is not None and len(st.data.contacts):
+        st.data.contacts = photo.contact_columns(st.data.contacts, st.data.disks, g2)
+    st.data.calibration = cals
+
+
+def _stage_fabric(st: _Ctx) -> None:
+    f = st.cfg.fabric
+    vc = valid_contacts(st.data.contacts) if f.contacts == "valid" else st.data.contacts
+    st.data.fabric_contacts = vc
+    st.data.network = theory.build_network(st.data.disks, vc, walls=st.data.walls)
+    st.data.fabric = theory.fabric_tensors(st.data.disks, vc, walls=st.data.walls, loop_centre=f.loop_centre,
+                                      degenerate_tol=f.degenerate_tol, network=st.data.network)
+    st.data.phase = theory.phase_map(st.data.fabric, st.data.disks, vc)
+
+
+def _network_contacts(st: _Ctx) -> pd.DataFrame:
+    """The contacts the fabric was built from (valid ones unless fabric.contacts = 'all')."""
+    return st.data.fabric_contacts if st.data.fabric_contacts is not None else valid_contacts(st.data.contacts)
+
+
+def _stage_loads(st: _Ctx) -> None:
+    if not st.cfg.loads:
+        raise Skip("no load point in the config ([[loads]])")
+    st.data.loads = theory.resolve_loads([dataclasses.asdict(ld) for ld in st.cfg.loads], st.data.disks,
+                             _network_contacts(st), walls=st.data.walls)
+    if st.data.loads is None or not len(st.data.loads):
+        raise Skip("no load point lies on a detected grain")
+
+
+def _stage_trace(st: _Ctx) -> None:
+    t = st.cfg.trace
+    st.data.curves = theory.trace(st.data.disks, _network_contacts(st), st.data.fabric, st.data.loads, walls=st.data.walls,
+                      field=t.field, elliptic=t.elliptic, max_steps=t.max_steps, step=t.step,
+                      smooth_width=st.cfg.fabric.smooth, network=st.data.network,
+                      degenerate_tol=st.cfg.fabric.degenerate_tol)
+    st.data.load_traces = st.data.curves.attrs.get("loads")
+
+
+def _stage_chains(st: _Ctx) -> None:
+    c = st.cfg.chains
+    if st.data.loads is None or not len(st.data.loads):
+        # no load point (the loads stage was skipped): an overview of the image's chains
+        if c.without_load == "none":
+            raise Skip("no load point, and chains.without_load = 'none'")
+        if st.data.disks is None or not len(st.data.disks):
+            raise Skip("no disk detected (and loads was skipped)")
+        st.data.chains = chains.network_chains(st.data.disks, valid_contacts(st.data.contacts), k=c.k,
+                                          cone_deg=c.cone_deg, min_grains=c.min_grains)
+        return
+    if c.method == "ridge":
+        st.data.chains = chains.ridge_chains(_g2(st), st.data.loads, disks=st.data.disks, k=c.k,
+                                        disk_scale=2.0 * float(np.median(st.data.disks[schema.R])),
+                                        cone_deg=c.cone_deg, min_grains=c.min_grains)
+    else:
+        st.data.chains = chains.observed_chains(st.data.disks, valid_contacts(st.data.contacts), st.data.loads,
+                                           k=c.k, cone_deg=c.cone_deg, min_grains=c.min_grains,
+                                           memory=c.memory, strength=c.strength, select=c.select,
+                                           min_ratio=c.min_ratio, stop_at_walls=c.stop_at_walls,
+                                           straddle_deg=c.straddle_deg,
+                                           branch_ratio=c.branch_ratio)
+
+
+def _stage_score(st: _Ctx) -> None:
+    s = st.cfg.score
+    st.data.score = score.score_frame(st.data.curves, st.data.chains, st.data.disks, valid_contacts(st.data.contacts), st.data.loads,
+                           widths=tuple(s.widths), n_walks=s.null_walks, seed=s.seed,
+                           fabric=st.data.fabric)
+
+
+def _stage_overlay(st: _Ctx) -> None:
+    st.data.overlay = output.draw_overlay(st.frame, disks=st.data.disks, contacts=st.data.contacts, fabric=st.data.fabric,
+                              loads=st.data.loads, curves=st.data.curves, chains=st.data.chains, walls=st.data.walls,
+                              px_per_mm=st.cfg.input.px_per_mm,
+                              background=st.cfg.output.overlay_background)
+
+
+_RUNNERS = {
+    "detect": _stage_detect, "walls": _stage_walls, "contacts": _stage_contacts,
+    "photo": _stage_photo, "fabric": _stage_fabric, "loads": _stage_loads, "trace": _stage_trace,
+    "chains": _stage_chains, "score": _stage_score, "overlay": _stage_overlay,
+}
+
+
+def _as_prior(prior: FrameData | pd.DataFrame | None) -> FrameData | None:
+    if prior is None or isinstance(prior, FrameData):
+        return prior
+    return FrameData(disks=prior)   # a bare disks table: no series state beyond its ids
+
+
+def analyse_frame(frame: Frame, cfg: Config | None = None, *,
+                  outputs: Sequence[str] = ("all",),
+                  prior: FrameData | pd.DataFrame | None = None,
+                  on_stage: Callable[[str, FrameData], None] | None = None) -> FrameData:
+    """Analyse one loaded frame in memory: the stages its requested outputs need.
+
+    Parameters
+    ----------
+    frame : Frame
+        The loaded frame (:func:`photoelastic.load_frame`).
+    cfg : Config, optional
+        The configuration; None for the defaults (the disk radius range must then be given
+        some other way: ``detect.radius_min``/``radius_max`` have no default).
+    outputs : sequence of str, keyword-only
+        The outputs wanted (``schema`` output names, or "all"); only the stages they need run.
+    prior : FrameData or DataFrame, optional, keyword-only
+        In a time series, the previous frame's result (or its disks table): disks are seeded
+        from it and track ids continue it.
+    on_stage : callable, optional, keyword-only
+        Called as ``on_stage(stage, data)`` after each stage that ran (a writer uses it to save
+        each result as soon as it exists).
+
+    Returns
+    -------
+    FrameData
+        Every result of the stages that ran; ``skipped`` says why the others did not.
+
+    Raises
+    ------
+    StageError
+        When a stage fails; its message names the stage.
+    """
+    cfg = cfg if cfg is not None else Config()
+    wanted = expand_outputs(list(outputs))
+    stages = plan(wanted)
+    data = FrameData(name=getattr(frame, "name", "") or "", frame=frame)
+    st = _Ctx(frame=frame, cfg=cfg, prior=_as_prior(prior), data=data)
+    blocked: set[str] = set()
+    root: dict[str, str] = {}     # a skipped stage's first cause, "stage: why"
+    for stage in stages:
+        missing = [d for d in STAGES[stage] if d in blocked and d not in SOFT_DEPS.get(stage, ())]
+        if missing:
+            data.skipped[stage] = f"needs {missing[0]}, which was skipped"
+            root[stage] = root[missing[0]]
+            blocked.add(stage)
+            continue
+        t0 = time.perf_counter()
+        try:
+            _RUNNERS[stage](st)
+        except Skip as why:
+            data.skipped[stage] = str(why)
+            root[stage] = f"{stage}: {why}"
+            blocked.add(stage)
+            continue
+        except Exception as exc:
+            raise StageError(stage, exc, data) from exc
+        finally:
+            data.timings[stage] = time.perf_counter() - t0
+        if on_stage is not None:
+            on_stage(stage, data)
+    if "score" in blocked and "score" in wanted:
+        # a requested score says why there is none, like a frame score_frame cannot score
+        data.score = score.not_scored(root["score"], widths=tuple(cfg.score.widths))
+        if on_stage is not None:
+            on_stage("score", data)
+    for stage in STAGES:
+        if stage not in stages and stage not in data.skipped:
+            data.skipped[stage] = "not needed for the requested outputs"
+    return data
