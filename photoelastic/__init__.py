@@ -10,6 +10,11 @@ The stage functions are importable from the package (loaded on first use, so
     contacts = pe.find_contacts(disks, frame.fringe)   # gap_tol=0.1 where rims fit inside
     fabric = pe.fabric_tensors(disks, pe.valid_only(contacts))
 
+or a whole frame in memory, every stage its outputs need (a :class:`FrameData`)::
+
+    data = pe.analyse_frame(frame, pe.load_config("rig.toml"))
+    data.disks, data.contacts, data.fabric, data.curves, data.chains, data.score
+
 Coordinates are pixels, x = column, y = row, origin at the centre of the top-left pixel; column
 names are the constants in :mod:`photoelastic.schema`.
 """
@@ -47,8 +52,11 @@ _API = {
     "trace": ("theory.tracer", "trace"),
     "g2_map": ("photo.g2", "g2_map"),
     "disk_g2": ("photo.disks", "disk_g2"),
+    "disk_columns": ("photo.columns", "disk_columns"),
+    "contact_columns": ("photo.columns", "contact_columns"),
     "calibrate": ("photo.calibration", "calibrate"),
     "observed_chains": ("chains.extract", "observed_chains"),
+    "network_chains": ("chains.extract", "network_chains"),
     "ridge_chains": ("chains.ridges", "ridge_chains"),
     "score_frame": ("score.frame", "score_frame"),
     "load_config": ("pipeline.config", "load_config"),

@@ -1,4 +1,4 @@
-"""The output contract: file names and column names, written once.
+"""The output contract: file names, column names and dtypes per table, written once.
 
 Coordinates everywhere are pixels with x = column, y = row and the origin at the
 centre of the top-left pixel (so y points down the image). Fabric tensors P are
@@ -7,6 +7,12 @@ G^2 units. Every stage and every test uses these constants instead of strings.
 """
 
 from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any, TypedDict
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 # --- per-frame files, in OUT/<frame-stem>/ -----------------------------------
 DISKS_FILE = "disks.csv"
@@ -43,7 +49,7 @@ SATURATED = "saturated"  # bool, G^2 beyond the calibrated linear range
 DISK_COLUMNS = (ID, X, Y, R, QUALITY, BORDER)
 
 # --- contacts.csv ---------------------------------------------------------------
-I = "i"              # int, disk id
+I = "i"  # noqa: E741  (the contacts table column i: its name says what it holds)  int, disk id
 J = "j"              # int, disk id (> i) or wall id (< 0)
 KIND = "kind"        # KIND_DISK or KIND_WALL
 KIND_DISK = "disk"
@@ -88,7 +94,7 @@ FLAG = "flag"        # why a step is special: "elliptic", "boundary", ...
 
 CURVE_COLUMNS = (LOAD, BRANCH, STEP, X, Y, DISK)
 
-# per-load results of the tracer (curves.attrs["loads"], frame.json "loads")
+# per-load results of the tracer (FrameData.load_traces, frame.json "loads", score load_split)
 A_PLUS = "A+"        # load component along t+ (compressive when > 0)
 A_MINUS = "A-"       # load component along t-
 TENSION = "tension"  # bool: the load lies outside the characteristic wedge
@@ -109,3 +115,136 @@ STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 STATUS_SKIPPED = "skipped"
 STATUS_NOT_RUN = "not run"   # summary.csv / run.json: the run was interrupted before it
+
+
+# --- tables: columns and dtypes ----------------------------------------------------
+#: dtype kinds: "int", "float", "bool", "text" (object or pandas string)
+_KINDS = {"int": "int64", "float": "float64", "bool": "bool", "text": "object"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Table:
+    """One table of the contract.
+
+    ``columns``: what its stage writes, in order, name -> dtype kind; ``required``: the
+    columns every table of this name has (truth files included); ``optional``: columns
+    some runs add (a stage option, a later stage).
+    """
+
+    name: str
+    columns: dict[str, str]
+    required: tuple[str, ...]
+    optional: dict[str, str] = dataclasses.field(default_factory=dict)
+
+    def kind(self, column: str) -> str | None:
+        """The dtype kind of ``column``, None when the contract does not name it."""
+        return self.columns.get(column, self.optional.get(column))
+
+
+TABLES: dict[str, Table] = {t.name: t for t in (
+    Table("disks", {ID: "int", X: "float", Y: "float", R: "float", QUALITY: "float",
+                    BORDER: "bool"}, DISK_COLUMNS[:4],
+          {TRACK: "int", G2: "float", FORCE: "float", SATURATED: "bool"}),
+    Table("contacts", {I: "int", J: "int", X: "float", Y: "float", KIND: "text",
+                       GAP: "float", VALID: "bool", G2: "float", CONTRAST: "float"},
+          CONTACT_COLUMNS, {FORCE: "float", FX: "float", FY: "float", FIT_EVIDENCE: "float",
+                            FIT_FORCE: "float"}),
+    Table("fabric", {ID: "int", PXX: "float", PXY: "float", PYY: "float", AREA: "float",
+                     REGIME: "text"}, FABRIC_COLUMNS, {DET: "float", NLOOPS: "int"}),
+    Table("loads", {LOAD: "int", X: "float", Y: "float", FX: "float", FY: "float",
+                    DISK: "int"}, (LOAD, X, Y), {INWARD_X: "float", INWARD_Y: "float"}),
+    Table("curves", {LOAD: "int", BRANCH: "text", STEP: "int", X: "float", Y: "float",
+                     DISK: "int"}, CURVE_COLUMNS, {REGIME: "text", FLAG: "text"}),
+    Table("chains", {CHAIN: "int", ORDER: "int", DISK: "int", X: "float", Y: "float",
+                     LOAD: "int", BRANCH: "text"}, CHAIN_COLUMNS),
+)}
+
+
+def _table(name: str) -> Table:
+    try:
+        return TABLES[name]
+    except KeyError:
+        raise ValueError(f"schema: no table {name!r} (one of {', '.join(TABLES)})") from None
+
+
+def empty(name: str) -> pd.DataFrame:
+    """An empty table ``name`` with the columns its stage writes, in order, and their dtypes."""
+    import pandas as pd
+    t = _table(name)
+    return pd.DataFrame({c: pd.Series(dtype=_KINDS[k]) for c, k in t.columns.items()})
+
+
+def _fits(kind: str, dtype: Any) -> bool:
+    import pandas as pd
+    if kind == "int":
+        return pd.api.types.is_integer_dtype(dtype)
+    if kind == "float":   # integer-valued floats read back from CSV come as integers
+        return pd.api.types.is_float_dtype(dtype) or pd.api.types.is_integer_dtype(dtype)
+    if kind == "bool":
+        return pd.api.types.is_bool_dtype(dtype)
+    return pd.api.types.is_object_dtype(dtype) or pd.api.types.is_string_dtype(dtype)
+
+
+def check(name: str, df: pd.DataFrame) -> pd.DataFrame:
+    """Check ``df`` against table ``name``: its required columns are present, and every
+    column the contract names has a dtype of the right kind (an empty table may have
+    text columns anywhere: CSV readers cannot tell). Returns ``df``; raises ValueError
+    naming the table and the first wrong column."""
+    t = _table(name)
+    missing = [c for c in t.required if c not in df.columns]
+    if missing:
+        raise ValueError(f"{name}: missing column {missing[0]!r} (needs {', '.join(t.required)})")
+    for c in df.columns:
+        kind = t.kind(str(c))
+        if kind is None or (not len(df) and _fits("text", df[c].dtype)):
+            continue
+        if not _fits(kind, df[c].dtype):
+            raise ValueError(f"{name}: column {c!r} is {df[c].dtype}, expected {kind}")
+    return df
+
+
+# --- the tracer's per-load record and the frame's score --------------------------------
+#: one load's trace: its split onto the two characteristics and why each branch stopped
+LoadTrace = TypedDict("LoadTrace", {
+    "load": int, "A+": "float | None", "A-": "float | None", "tension": "bool | None",
+    "split": str, "start_disk": "int | None", "theta_deg": "float | None",
+    "stop_plus": "str | None", "stop_minus": "str | None",
+    "elliptic_plus": "list[int]", "elliptic_minus": "list[int]"}, total=False)
+
+
+class Score(TypedDict, total=False):
+    """A frame's score.json (photoelastic.score.score_frame; docs/scoring.md).
+
+    Per-width metrics are dicts keyed by ``score.width_key(w)`` ("0.5", "1", ...).
+    """
+
+    scored: bool
+    reason: str | None
+    diameter: float | None
+    widths: list[float]
+    frac_hyperbolic: float | None
+    n_traced_grains: int
+    tension: bool | None
+    load_split: list[LoadTrace]
+    dropped_rays: list[list[Any]]
+    empty_rays: list[list[Any]]
+    f1: dict[str, float | None]
+    precision: dict[str, float | None]
+    recall: dict[str, float | None]
+    coherence_depth_d: dict[str, float | None]
+    frechet_d: float | None
+    direction_error_deg: float | None
+    jaccard: float | None
+    n_rays: int
+    n_chains: int
+    n_pairs: int
+    n_unmatched_rays: int
+    n_unmatched_chains: int
+    pairs: list[dict[str, Any]]
+    unmatched_rays: list[Any]
+    unmatched_chains: list[Any]
+    empty_chains: list[Any]
+    nulls: dict[str, dict[str, Any]]
+    skill: dict[str, dict[str, float | None]]
+    skill_vs_best_null: dict[str, float | None]
+    notes: list[str]

@@ -29,10 +29,8 @@ import time
 
 import numpy as np
 
-from photoelastic import detect
-from photoelastic import schema
-from photoelastic.contacts.find import CONTRAST, FIT_EVIDENCE, find_contacts
-from photoelastic.photo.g2 import g2_map
+from photoelastic import detect, find_contacts, g2_map, schema
+from photoelastic.schema import CONTRAST, FIT_EVIDENCE
 from synthetic_images import scenes
 from synthetic_images.truth import match_disks
 

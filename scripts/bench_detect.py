@@ -3,22 +3,25 @@
 Usage::
 
     python scripts/bench_detect.py [--out /tmp/detect_bench] [--quick]
-                                   [--only synth|real|speed] [--baseline OLD_DETECT_PY]
+                                   [--only synth|real|speed] [--baseline OLD_DETECTOR_PY]
 
---baseline times a saved copy of an earlier ``photoelastic/detect.py`` on the same speed
-cases in the same run (column ``x_baseline`` = this version's time / the baseline's), so a
-change's cost is a ratio measured under the same load. Writes overlays (PNG) of every real frame to --out, prints a table of figures and writes
-them to --out/bench_detect.json. Speed is measured on one core (cv2.setNumThreads(1)).
+--baseline times a saved copy of an earlier ``photoelastic/detect/detector.py`` (it imports the
+installed package's other detect modules, so it measures a change to detector.py) on the same
+speed cases in the same run (column ``x_baseline`` = this version's time / the baseline's), so a
+change's cost is a ratio measured under the same load. Writes overlays (PNG) of every real
+frame to --out, prints a table of figures and writes them to --out/bench_detect.json. Speed
+is measured on one core (cv2.setNumThreads(1)).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import json
 import logging
+import os
 import platform
-import sys
 import time
 from pathlib import Path
 
@@ -27,12 +30,13 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from photoelastic import detect
-from photoelastic import schema  # noqa: E402
-from synthetic_images.truth import match_disks  # noqa: E402
+from photoelastic import detect, schema
+from synthetic_images.ideal import render as render_disks
+from synthetic_images.ideal import touching_packing
+from synthetic_images.truth import match_disks
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
+ROOT = Path(__file__).resolve().parents[1]
+REAL = ROOT.parent / "shared" / "data" / "real"
 log = logging.getLogger("bench_detect")
 
 
@@ -231,13 +235,13 @@ def fringe_misses(det, truth, seed):
 # speed: one core, growth with image size and disk count
 # ---------------------------------------------------------------------------------------
 
+# the speed cases are ideal disk images (synthetic_images.ideal, as the detect tests use)
+
+
 def _local_scene(shape, n, radii, rng):
     """Touching bidisperse disks (attach each to an earlier one), rendered with blur 1 px."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from test_detect import render as render_local  # the tests' exact renderer
-    from test_detect import touching_packing
     xs, ys, rs = touching_packing(n, radii, shape, rng=rng)
-    img = render_local(xs, ys, rs, shape, noise=0.05, rng=rng)
+    img = render_disks(xs, ys, rs, shape, noise=0.05, rng=rng)
     return img, pd.DataFrame({schema.X: xs, schema.Y: ys, schema.R: rs})
 
 
@@ -251,8 +255,8 @@ def _time(fn, repeat):
 
 
 def load_baseline(path):
-    """An earlier detect.py loaded as photoelastic.detect_baseline (its relative imports work)."""
-    spec = importlib.util.spec_from_file_location("photoelastic.detect_baseline", path)
+    """An earlier detect/detector.py loaded as photoelastic.detect.detector_baseline."""
+    spec = importlib.util.spec_from_file_location("photoelastic.detect.detector_baseline", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -277,13 +281,14 @@ def bench_speed(quick=False, baseline=None):
                 # this scene (5 % noise) is below the pixel fit's "auto" level: forced on
                 kw = ({"polarity": "auto", "pixel_fit": True} if pol == "auto+pixel fit"
                       else {"polarity": pol})
-                tmin, tmed, det = _time(lambda: mod.disks(img, radius_range=rr, **kw), rep)
+                tmin, tmed, det = _time(functools.partial(mod.disks, img, radius_range=rr,
+                                                          **kw), rep)
                 m = match(det, truth)
                 rows.append({"H": shape[0], "W": shape[1], "MP": shape[0] * shape[1] / 1e6,
                              "disks": len(truth), "r": f"{radii[0]:.0f}/{radii[1]:.0f}",
                              "polarity": tag + pol, "t_min_s": tmin, "t_median_s": tmed,
                              "recall": m["recall"], "centre_rms": m.get("centre_rms")})
-        tmin, tmed, hb = _time(lambda: hough_baseline(img, rr), rep)
+        tmin, tmed, hb = _time(functools.partial(hough_baseline, img, rr), rep)
         m = match(hb, truth)
         rows.append({"H": shape[0], "W": shape[1], "MP": shape[0] * shape[1] / 1e6,
                      "disks": len(truth), "r": f"{radii[0]:.0f}/{radii[1]:.0f}",
@@ -300,7 +305,7 @@ def bench_speed(quick=False, baseline=None):
         df["x_baseline"] = [row.t_min_s / base.get((row.H, row.W, row.disks, row.polarity), np.nan)
                             for row in df.itertuples()]
     print("\nspeed, one core (cv2.setNumThreads(1)), load average "
-          f"{' '.join(f'{v:.1f}' for v in __import__('os').getloadavg())}:")
+          f"{' '.join(f'{v:.1f}' for v in os.getloadavg())}:")
     print(df.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     return df.to_dict(orient="records")
 

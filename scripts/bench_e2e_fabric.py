@@ -20,20 +20,19 @@ import os
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from scipy.spatial import cKDTree  # noqa: E402
-
-from photoelastic import schema  # noqa: E402
-from photoelastic.theory.eigenform import directions  # noqa: E402
-from photoelastic.contacts.find import find_contacts, valid_only  # noqa: E402
-from photoelastic.detect.detector import disks as detect_disks  # noqa: E402
-from photoelastic.theory.fabric import fabric_tensors  # noqa: E402
-from synthetic_images import scenes  # noqa: E402
+from photoelastic import (
+    detect_disks,
+    directions,
+    fabric_tensors,
+    find_contacts,
+    schema,
+    valid_only,
+)
+from synthetic_images import scenes
 
 render_mod = importlib.import_module("synthetic_images.render")
 

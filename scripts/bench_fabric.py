@@ -14,21 +14,17 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from scipy.spatial import Delaunay
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from photoelastic import schema as S  # noqa: E402
-from photoelastic.theory.loads import resolve_loads
-from photoelastic.theory.tracer import trace  # noqa: E402
-from photoelastic.theory.fabric import fabric_tensors, phase_map  # noqa: E402
-from photoelastic.theory.network import build_network, contact_points  # noqa: E402
+from photoelastic import build_network, fabric_tensors, phase_map, resolve_loads, trace
+from photoelastic import schema as S
+from photoelastic.contacts import contact_points
 
 
 def packing(n: int, seed: int = 0, r: float = 20.0):
@@ -42,10 +38,10 @@ def packing(n: int, seed: int = 0, r: float = 20.0):
                                      tri.simplices[:, [0, 2]]]), axis=1), axis=0)
     e = e[g.random(len(e)) >= 0.35]
     rad = np.full(len(xy), r)
-    c = contact_points(xy[e[:, 0]], rad[e[:, 0]], xy[e[:, 1]], rad[e[:, 1]])
+    i, j = e[:, 0], e[:, 1]
+    cx, cy = contact_points(xy[i, 0], xy[i, 1], rad[i], xy[j, 0], xy[j, 1], rad[j])
     disks = pd.DataFrame({S.ID: np.arange(len(xy)), S.X: xy[:, 0], S.Y: xy[:, 1], S.R: rad})
-    con = pd.DataFrame({S.I: e[:, 0], S.J: e[:, 1], S.X: c[:, 0], S.Y: c[:, 1],
-                        S.KIND: S.KIND_DISK})
+    con = pd.DataFrame({S.I: i, S.J: j, S.X: cx, S.Y: cy, S.KIND: S.KIND_DISK})
     return disks, con
 
 
@@ -85,14 +81,14 @@ def main(argv=None) -> int:
     ref = None
     for n in args.sizes:
         disks, con = packing(n)
-        t_net, net = best(lambda: build_network(disks, con), args.repeat)
-        t_fab, fab = best(lambda: fabric_tensors(disks, con, network=net), args.repeat)
-        t_ph, _ = best(lambda: phase_map(fab, disks, con), args.repeat)
+        t_net, net = best(partial(build_network, disks, con), args.repeat)
+        t_fab, fab = best(partial(fabric_tensors, disks, con, network=net), args.repeat)
+        t_ph, _ = best(partial(phase_map, fab, disks, con), args.repeat)
         xs = np.linspace(disks[S.X].min(), disks[S.X].max(), args.loads + 2)[1:-1]
         cfg = [{"x": float(x), "y": float(disks[S.Y].min() - 20.0), "along": "inward"} for x in xs]
         loads = resolve_loads(cfg, disks, con)
         # The pipeline builds the network once and hands it to both stages.
-        t_tr, cur = best(lambda: trace(disks, con, fab, loads, network=net), args.repeat)
+        t_tr, cur = best(partial(trace, disks, con, fab, loads, network=net), args.repeat)
         total = t_net + t_fab + t_ph + t_tr
         norm = total / (n * np.log(n))
         ref = ref or norm

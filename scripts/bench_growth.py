@@ -13,18 +13,21 @@ Two sweeps, one scene per size (generated once, not timed):
 - pixels: 400-disk jammed packings whose radii grow with the image, about 1 .. 24 MP.
 
 Each scene runs with its own run config (``synthetic_images`` config.toml: radius range,
-walls, load, f_sigma; every other option at its default) through the pipeline's own stage
-functions (``pipeline_stages._RUNNERS``, in plan order, on an in-memory frame of the rendered float
-signals: no file I/O). ``--lattice`` uses touching triangular lattices instead (cheap to
-make at any size, but force-free: contact validation off, gap tolerance 0.1 d, and every
-grain degenerate, so the tracer stops at once). The calibration is warmed by one untimed
-run. Time: ``time.perf_counter`` per stage, best of ``--repeat``; memory: ``tracemalloc``
-peak above the stage's starting level, in a separate pass (tracemalloc sees numpy and Python
-allocations, and cv2 output arrays, which are numpy; not cv2's internal scratch buffers).
-The fitted growth exponent is the least-squares slope of log(time) against log(N) or log(MP)
-over the sweep (sizes where a stage takes < 2 ms are left out: timer noise). Stages whose
-work depends on the physics (trace, chains, score run only as far as the load's curves and
-chains go) do not follow a clean power law: read their rows, not only the exponent.
+walls, load, f_sigma; every other option at its default) through
+``photoelastic.analyse_frame`` (every stage, in plan order, on an in-memory frame of the
+rendered float signals: no file I/O). ``--lattice`` uses touching triangular lattices
+instead (cheap to make at any size, but force-free: contact validation off, gap tolerance
+0.1 d, and every grain degenerate, so the tracer stops at once). The calibration is warmed
+by one untimed run. Time: the stage's ``FrameData.timings`` (``time.perf_counter``), best of
+``--repeat``; memory: ``tracemalloc`` peak above the stage's starting level, in a separate
+pass (traced from before the call; the ``on_stage`` callback reads and resets the peak after
+each stage). tracemalloc sees numpy and Python allocations, and cv2 output arrays, which are
+numpy; not cv2's internal scratch buffers. A stage the frame does not allow (skipped) has no
+figures. The fitted growth exponent is the least-squares slope of log(time) against log(N)
+or log(MP) over the sweep (sizes where a stage takes < 2 ms are left out: timer noise).
+Stages whose work depends on the physics (trace, chains, score run only as far as the load's
+curves and chains go) do not follow a clean power law: read their rows, not only the
+exponent.
 
 Writes ``--out``/growth.csv, growth.md and growth.json (machine, versions, seeds).
 """
@@ -44,17 +47,13 @@ import cv2
 import numpy as np
 import pandas as pd
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from photoelastic import pipeline
-from photoelastic import schema  # noqa: E402
-from photoelastic.pipeline.config import config_from_dict  # noqa: E402
-from photoelastic.io.frames import Frame, FrameRef  # noqa: E402
-from photoelastic.pipeline.runner import machine, versions  # noqa: E402
-from synthetic_images import RenderOptions, make_scene  # noqa: E402
-from synthetic_images.render import image_shape  # noqa: E402
-from synthetic_images.scenes import config_toml, make_packing  # noqa: E402
-from photoelastic.pipeline import stages as pipeline_stages
+import photoelastic as pe
+from photoelastic import pipeline, schema
+from photoelastic.io import Frame, FrameRef
+from photoelastic.pipeline import config_from_dict, machine, versions
+from synthetic_images import RenderOptions, make_scene
+from synthetic_images.render import image_shape
+from synthetic_images.scenes import config_toml, make_packing
 
 log = logging.getLogger("bench_growth")
 # lattice disorder, in radii: 0, a perfect touching lattice (a jittered touching lattice
@@ -120,28 +119,34 @@ def config_for(sc) -> object:
 
 
 def run_stages(frame: Frame, cfg, *, memory: bool) -> dict:
-    st = pipeline_stages.FrameState(frame=frame, cfg=cfg)
-    out = {}
-    for stage in STAGES:
+    """Seconds (or, with ``memory``, the tracemalloc peak above the stage's start, MiB) of
+    each stage of ``analyse_frame`` on ``frame``; NaN for a stage that was skipped."""
+    peaks: dict[str, float] = {}
+    base = 0
+
+    def on_stage(stage: str, data) -> None:
+        nonlocal base
+        if not memory or stage in data.skipped:  # the not-scored record of a skipped score
+            return
+        current, peak = tracemalloc.get_traced_memory()
+        peaks[stage] = (peak - base) / 2**20
+        tracemalloc.reset_peak()
+        base = current
+
+    if memory:
+        tracemalloc.start()
+        base = tracemalloc.get_traced_memory()[0]
+    try:
+        data = pe.analyse_frame(frame, cfg, on_stage=on_stage)
+    finally:
         if memory:
-            tracemalloc.start()
-            base = tracemalloc.get_traced_memory()[0]
-            tracemalloc.reset_peak()
-        t0 = time.perf_counter()
-        skipped = False
-        try:
-            pipeline_stages._RUNNERS[stage](st)
-        except pipeline_stages.Skip as why:
-            log.warning("%s skipped: %s", stage, why)
-            skipped = True
-        dt = time.perf_counter() - t0
-        if memory:
-            peak = (tracemalloc.get_traced_memory()[1] - base) / 2**20
             tracemalloc.stop()
-            out[stage] = float("nan") if skipped else peak
-        else:
-            out[stage] = float("nan") if skipped else dt  # a skipped stage did no work
-    out["n_disks_found"] = len(st.disks) if st.disks is not None else 0
+    for stage in STAGES:
+        if stage in data.skipped:
+            log.warning("%s skipped: %s", stage, data.skipped[stage])
+    figures = peaks if memory else data.timings
+    out = {s: float("nan") if s in data.skipped else figures[s] for s in STAGES}
+    out["n_disks_found"] = len(data.disks) if data.disks is not None else 0
     return out
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
 import time
 from pathlib import Path
 
@@ -20,12 +19,8 @@ import cv2
 import numpy as np
 import pandas as pd
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from photoelastic import chains
-from photoelastic import photo
-from photoelastic import schema  # noqa: E402
-from photoelastic.photo.calibration import _disk_values, calibrate  # noqa: E402
+from photoelastic import calibrate, chains, photo, schema
+from photoelastic.photo import render_diametric
 
 log = logging.getLogger("bench_photo")
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
@@ -58,6 +53,16 @@ def bench_timing(repeats: int = 5) -> None:
 # calibration
 # --------------------------------------------------------------------------------
 
+def diametric_g2(load: float, *, radius_px: float, stencil: str, rim: float,
+                 blur_sigma: float, polarity: str, supersample: int) -> float:
+    """Disk G^2 of one rendered diametric disk (the calibration's own measurement)."""
+    img = render_diametric(load, radius_px=radius_px, blur_sigma=blur_sigma,
+                           polarity=polarity, supersample=supersample)
+    c = (img.shape[0] - 1) / 2.0
+    g2 = photo.g2_map(img, stencil=stencil)
+    return float(photo.disk_g2(g2, np.array([[c, c, radius_px]]), rim=rim)[0])
+
+
 def bench_calibration() -> None:
     print("R px | blur | linear range (centre fringe orders) | plateau order | c R "
           "| max |err| curve / linear inside the range")
@@ -71,9 +76,9 @@ def bench_calibration() -> None:
             errs_c, errs_l = [], []
             for order in np.geomspace(lo, hi, 9) * 1.03:
                 a = order * np.pi / 4
-                v, _, _ = _disk_values(a, radius_px=r, stencil=cal.stencil, rim=cal.rim,
-                                    blur_sigma=blur, polarity="dark",
-                                    supersample=cal.supersample)
+                v = diametric_g2(a, radius_px=r, stencil=cal.stencil, rim=cal.rim,
+                                 blur_sigma=blur, polarity="dark",
+                                 supersample=cal.supersample)
                 want = a / cal.load_slope
                 errs_c.append(abs(cal.force(v) / want - 1))
                 errs_l.append(abs(cal.force(v, method="linear") / want - 1))
@@ -101,7 +106,7 @@ def geometric_contacts(disks: pd.DataFrame, tol: float) -> pd.DataFrame:
 
 def find_contacts(disks, fringe, g2):
     try:
-        from photoelastic.contacts.find import find_contacts as fc
+        from photoelastic import find_contacts as fc
         c = fc(disks, fringe, g2=g2, gap_tol=0.05)
         return c[c[schema.J] >= 0].reset_index(drop=True)
     except Exception as exc:  # the contacts module is another helper's, may be in flux
@@ -244,9 +249,10 @@ def bench_real(out: Path) -> None:
 
 def bench_planted(seeds=range(1, 13), n: int = 150) -> None:
     """Grain Jaccard of extracted chains with the planted ones (synthetic_images)."""
+    import importlib
+
     from scipy import sparse
     from scipy.sparse.csgraph import connected_components
-    import importlib
 
     # the package re-exports a function named render: take the modules themselves
     render = importlib.import_module("synthetic_images.render")

@@ -42,16 +42,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from photoelastic import chains
-from photoelastic import schema  # noqa: E402
-from photoelastic.theory.loads import resolve_loads  # noqa: E402
-from photoelastic.pipeline.config import load_config  # noqa: E402
-from photoelastic.io.listing import list_frames  # noqa: E402
-from photoelastic.pipeline.frame import process_frame  # noqa: E402
-from photoelastic.score.frame import score_frame  # noqa: E402
-from synthetic_images.truth import planted_chains, planted_jaccards  # noqa: E402
+from photoelastic import (
+    chains,
+    list_frames,
+    load_config,
+    process_frame,
+    read_frame_outputs,
+    resolve_loads,
+    schema,
+    score_frame,
+    valid_only,
+)
+from photoelastic.score import buffer_scores
+from synthetic_images.truth import planted_chains, planted_jaccards
 
 scenes = importlib.import_module("synthetic_images.scenes")
 render = importlib.import_module("synthetic_images.render")
@@ -63,8 +66,6 @@ PETERS = {"strength": "g2", "min_ratio": 0.0, "branch_ratio": 0.0}
 def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
     """F1 at w = 1 d of each pipeline ray (detected geometry) with the truth-geometry ray
     it was planted from (without rotation), best match; diagnostic of the trace's input."""
-    from photoelastic.score.buffers import buffer_scores
-
     if rotate or not (od / schema.CURVES_FILE).exists():
         return []
     cur = pd.read_csv(od / schema.CURVES_FILE)
@@ -79,16 +80,14 @@ def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:
 
 
 def stage_inputs(od: Path, cfg) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame,
-                                          pd.DataFrame]:
-    """(disks, valid contacts, resolved loads, curves with their load splits) of a frame's
-    pipeline outputs ``od``: what the chain and score stages take."""
-    det = pd.read_csv(od / schema.DISKS_FILE)
-    con = pd.read_csv(od / schema.CONTACTS_FILE)
-    vc = con[con[schema.VALID].astype(bool)].reset_index(drop=True)
+                                          pd.DataFrame, list]:
+    """(disks, valid contacts, resolved loads, curves, the tracer's per-load splits) of a
+    frame's pipeline outputs ``od``: what the chain and score stages take."""
+    data = read_frame_outputs(od)
+    det = data.disks
+    vc = valid_only(data.contacts)
     loads = resolve_loads([dataclasses.asdict(ld) for ld in cfg.loads], det, vc)
-    curves = pd.read_csv(od / schema.CURVES_FILE)
-    curves.attrs["loads"] = json.loads((od / schema.FRAME_FILE).read_text()).get("loads", [])
-    return det, vc, loads, curves
+    return det, vc, loads, data.curves, data.load_traces or []
 
 
 def planted_scene(seed: int, *, n: int = 100, rotate: float = 0.0,
@@ -130,7 +129,7 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
         row["error"] = res.row.get("error")
         return row
     score = json.loads((od / schema.SCORE_FILE).read_text())
-    det, vc, loads, curves = stage_inputs(od, cfg)
+    det, vc, loads, curves, traces = stage_inputs(od, cfg)
     ch = pd.read_csv(od / schema.CHAINS_FILE) if (od / schema.CHAINS_FILE).exists() else \
         pd.DataFrame(columns=[schema.CHAIN, schema.DISK])
     row["pred_vs_truth_f1"] = prediction_agreement(sc.params["curves"], od, rotate)
@@ -145,10 +144,11 @@ def run_scene(seed: int, *, n: int = 100, rotate: float = 0.0, work: Path,
     # that recovers them exactly scores against the prediction, its ceiling along it and
     # on a control how far "elsewhere" the planted chains are
     own = score_frame(curves, planted_chains(sc.packing, det), det, vc, loads, n_walks=1,
-                      seed=cfg.score.seed)
+                      rng=cfg.score.rng, load_traces=traces)
     row["oracle_f1"] = (own.get("f1") or {}).get("1")
     rch = chains.observed_chains(det, vc, loads, **PETERS)
-    rs = score_frame(curves, rch, det, vc, loads, n_walks=cfg.score.null_walks, seed=cfg.score.seed)
+    rs = score_frame(curves, rch, det, vc, loads, n_walks=cfg.score.n_walks, rng=cfg.score.rng,
+                     load_traces=traces)
     row.update({"jaccard_peters": planted_jaccards(sc.packing, det, rch),
                 "f1_peters": rs.get("f1") or {},
                 "skill_best_peters": rs.get("skill_vs_best_null") or {}})

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Benchmark of photoelastic.radius.estimate_radius_range: does the estimated range hold
+"""Benchmark of photoelastic.estimate_radius_range: does the estimated range hold
 the disks, and what does detection with it find?
 
 Synthetic jammed scenes (synthetic_images; particle image dark and bright field at 5 and
@@ -23,13 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from photoelastic import detect
-from photoelastic import schema
-from photoelastic.pipeline.config import load_config
-from photoelastic.io.listing import list_frames
-from photoelastic.io.frames import load_frame
-from photoelastic.pipeline.radius import detection_image, radius_range
-from photoelastic.detect.radius import estimate_radius_range
+from photoelastic import (
+    detect,
+    estimate_radius_range,
+    list_frames,
+    load_config,
+    load_frame,
+    schema,
+)
+from photoelastic.pipeline import detection_image, radius_range
 from synthetic_images import RenderOptions, make_scene
 from synthetic_images.truth import match_disks
 

@@ -8,19 +8,16 @@ built once (not timed). Usage: ``python scripts/bench_render.py [--runs 5] [--n 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import platform
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from synthetic_images import packings  # noqa: E402
-from synthetic_images.render import RenderOptions, render  # noqa: E402
+from synthetic_images import packings
+from synthetic_images.render import RenderOptions, render
 
 
 def timed(fn, runs):
@@ -58,7 +55,7 @@ def main(argv=None) -> int:
         inside = int(np.count_nonzero(
             (pk.disks["x"] + pk.disks["r"] > 0) & (pk.disks["x"] - pk.disks["r"] < w)
             & (pk.disks["y"] + pk.disks["r"] > 0) & (pk.disks["y"] - pk.disks["r"] < h)))
-        times = timed(lambda: render(pk, opts, rng=0), args.runs)
+        times = timed(functools.partial(render, pk, opts, rng=0), args.runs)
         med = statistics.median(times)
         print(f"{name}: {h}x{w} = {h * w / 1e6:.2f} MP, {inside} disks in view: median "
               f"{med:.3f} s of {args.runs} (min {min(times):.3f}, max {max(times):.3f}); "

@@ -6,8 +6,9 @@ Usage: python scripts/bench_runner.py [--frames 8] [--n 440] [--work DIR]
 Writes a folder of ~4-megapixel synthetic frames (one jammed packing of --n bidisperse disks,
 r = 40/55 px, drifting between frames, with a point load), then on this machine:
   1. runs the whole pipeline with --jobs 1 and --jobs 2 in the order 1, 2, 2, 1 after
-     reading every frame once and one untimed warm-up frame, and averages each (fresh output folders; one thread per
-     process for OpenCV and BLAS in both) and reports the throughput ratio;
+     reading every frame once and one untimed warm-up frame, and averages each (fresh output
+     folders; one thread per process for OpenCV and BLAS in both) and reports the throughput
+     ratio;
   2. orchestration overhead of the --jobs 1 runs: wall time minus the sum of every frame's stage
      timings (frame.json, decoding included), as a fraction of the wall time, with and without
      building the report;
@@ -21,25 +22,23 @@ import os
 
 # one thread for BLAS/OpenMP in this process too (set before numpy loads), so that --jobs 1 and
 # --jobs 2 compare one core against two; the pool's workers are single-threaded as well
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import shutil  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import json
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from photoelastic import schema  # noqa: E402
-from photoelastic.pipeline.config import load_config  # noqa: E402
-from photoelastic.pipeline.runner import run  # noqa: E402
-from synthetic_images import scenes  # noqa: E402
-from synthetic_images.render import RenderOptions  # noqa: E402
+import photoelastic as pe
+from photoelastic import load_config, run, schema
+from synthetic_images import scenes
+from synthetic_images.render import RenderOptions
 
 
 def stage_seconds(out: Path) -> tuple[float, float]:
@@ -107,8 +106,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{over / w1 * 100:.2f} % of wall time ({over / a.frames * 1000:.1f} ms per frame)")
     out = work / "out_j1_0"
     t = time.perf_counter()
-    from photoelastic.output.report import build_report
-    build_report(out)
+    pe.build_report(out)   # loaded on first use: the import is part of the report's cost
     rep = time.perf_counter() - t
     print(f"report build: {rep:.2f} s ({rep / (w1 + rep) * 100:.2f} % of a run with report)")
     cfg.run.jobs = 1

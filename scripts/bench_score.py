@@ -19,9 +19,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+import inspect
 import json
 import logging
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -31,26 +33,28 @@ import time
 from io import BytesIO
 from pathlib import Path
 
+import bench_planted  # a sibling script: scripts/ is on sys.path when run as a script
 import numpy as np
 import pandas as pd
 
+from photoelastic import load_config, schema, score_frame
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
-
-from photoelastic import schema  # noqa: E402
-from photoelastic.pipeline.config import load_config  # noqa: E402
-from photoelastic.score.frame import score_frame  # noqa: E402
-
-import bench_planted  # noqa: E402
+#: an absolute import of the package, at the start of a line (the package's own style)
+_OWN_IMPORT = re.compile(r"^(\s*)(from|import) photoelastic\b", re.MULTILINE)
 
 
 def package_at(rev: str, into: Path):
-    """The photoelastic package of git revision ``rev``, imported as ``photoelastic_ref``."""
+    """The photoelastic package of git revision ``rev``, imported as ``photoelastic_ref``
+    (its absolute imports of ``photoelastic`` renamed, so that it imports itself, not the
+    working tree's package)."""
     tar = subprocess.run(["git", "archive", rev, "photoelastic"], cwd=ROOT, check=True,
                          capture_output=True).stdout
     with tarfile.open(fileobj=BytesIO(tar)) as t:
         t.extractall(into, filter="data")
+    for src in (into / "photoelastic").rglob("*.py"):
+        text = src.read_text(encoding="utf-8")
+        src.write_text(_OWN_IMPORT.sub(r"\1\2 photoelastic_ref", text), encoding="utf-8")
     spec = importlib.util.spec_from_file_location(
         "photoelastic_ref", into / "photoelastic" / "__init__.py",
         submodule_search_locations=[str(into / "photoelastic")])
@@ -60,15 +64,30 @@ def package_at(rev: str, into: Path):
     return importlib.import_module("photoelastic_ref.score")
 
 
+def older_call(score_frame_ref):
+    """``score_frame_ref`` called with this tree's arguments: a revision from before the
+    ``rng`` and ``load_traces`` parameters took ``seed`` and the splits in
+    ``curves.attrs["loads"]``."""
+    params = inspect.signature(score_frame_ref).parameters
+    if "load_traces" in params:
+        return score_frame_ref
+
+    def call(curves, *args, rng=0, load_traces=None, **kw):
+        curves.attrs["loads"] = list(load_traces or [])   # this tree's score_frame ignores it
+        return score_frame_ref(curves, *args, seed=rng, **kw)
+
+    return call
+
+
 def inputs(work: Path, seed: int, rotate: float):
     """score_frame's inputs from a frame's pipeline outputs, and its frame.json timings."""
     od = next((work / f"out_{seed}_{rotate:g}").iterdir())
     if not (od / schema.CURVES_FILE).exists() or not (od / schema.CHAINS_FILE).exists():
         return None
     cfg = load_config(work / f"scene_{seed}_{rotate:g}" / "config.toml")
-    det, vc, loads, curves = bench_planted.stage_inputs(od, cfg)
+    det, vc, loads, curves, traces = bench_planted.stage_inputs(od, cfg)
     args = (curves, pd.read_csv(od / schema.CHAINS_FILE), det, vc, loads)
-    kw = dict(n_walks=cfg.score.null_walks, seed=cfg.score.seed)
+    kw = dict(n_walks=cfg.score.n_walks, rng=cfg.score.rng, load_traces=traces)
     return args, kw, json.loads((od / schema.FRAME_FILE).read_text()).get("timings", {})
 
 
@@ -89,7 +108,8 @@ def main(argv=None) -> int:
           f"numpy {np.__version__}")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        ref = package_at(a.against, Path(tmp) / "ref").score_frame if a.against else None
+        ref = (older_call(package_at(a.against, Path(tmp) / "ref").score_frame)
+               if a.against else None)
         for seed in range(1, a.seeds + 1):
             for rotate in (0.0, 40.0):
                 work = Path(tmp) / f"w{seed}_{rotate:g}"

@@ -49,18 +49,18 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from photoelastic import pipeline
-from photoelastic import schema  # noqa: E402
-from photoelastic.theory.eigenform import directions  # noqa: E402
-from photoelastic.pipeline.config import config_from_dict, config_to_dict, load_config  # noqa: E402
-from photoelastic.theory.fabric import fabric_tensors  # noqa: E402
-from photoelastic.io.listing import list_frames  # noqa: E402
-from photoelastic.pipeline.runner import machine, versions  # noqa: E402
-from photoelastic.score.aggregate import flatten  # noqa: E402
-from synthetic_images import RenderOptions, make_scene, write_scene  # noqa: E402
-from photoelastic.pipeline import graph as pipeline_graph
+from photoelastic import (
+    directions,
+    fabric_tensors,
+    list_frames,
+    load_config,
+    pipeline,
+    process_frame,
+    schema,
+)
+from photoelastic.pipeline import config_from_dict, config_to_dict, machine, versions
+from photoelastic.score import flatten
+from synthetic_images import RenderOptions, make_scene, write_scene
 
 log = logging.getLogger("bench_time_error")
 
@@ -80,7 +80,7 @@ SETTINGS: dict[str, dict] = {
 }
 ERRORS = ("centre_rms_px", "radius_rms_px", "contact_1mF1", "P_rel_err", "angle_err_deg",
           "chain_1mF1")
-STAGES = ("load",) + tuple(pipeline_graph.STAGES)
+STAGES = ("load", *pipeline.plan(["all"]))
 NEAR = 0.10             # relative time within which a setting counts as near the front
 
 
@@ -166,8 +166,8 @@ def errors(out: Path, truth_disks: pd.DataFrame, truth_contacts: pd.DataFrame, w
             swap = np.maximum(_line_angle(a_t[both], b_d[both]), _line_angle(b_t[both], a_d[both]))
             res["angle_err_deg"] = float(np.median(np.minimum(same, swap)))
 
-    truth_chain = set(truth_disks.loc[truth_disks.get("chain", pd.Series(-1, index=truth_disks.index))
-                                      >= 0, schema.ID].astype(int))
+    chain = truth_disks.get("chain", pd.Series(-1, index=truth_disks.index))
+    truth_chain = set(truth_disks.loc[chain >= 0, schema.ID].astype(int))
     ch_file = out / schema.CHAINS_FILE
     obs = set()
     if ch_file.exists():
@@ -208,7 +208,7 @@ def config_for(base_cfg, overrides: dict):
 
 def run_setting(ref, cfg, out_dir: Path) -> tuple[dict, Path]:
     t0 = time.perf_counter()
-    res = pipeline.process_frame(ref, cfg, out_dir)
+    res = process_frame(ref, cfg, out_dir)
     total = time.perf_counter() - t0
     folder = out_dir / ref.name
     info = json.loads((folder / schema.FRAME_FILE).read_text())
@@ -254,7 +254,7 @@ def plot(table: pd.DataFrame, path: Path) -> None:
             continue
         elo, ehi = 0.0, float(np.nanmax(e)) * 1.1 or 1.0
 
-        def xy(tt, ee):
+        def xy(tt, ee, x0=x0, y0=y0, x1=x1, y1=y1, elo=elo, ehi=ehi):
             return (int(x0 + (tt - tlo) / (thi - tlo) * (x1 - x0)),
                     int(y0 - (ee - elo) / (ehi - elo) * (y0 - y1)))
 
@@ -320,7 +320,8 @@ def main(argv: list[str] | None = None) -> int:
         seed += 1
         folder = a.out / f"scene_{seed}"
         pk, truth_fab = build_scene(folder, seed, a.n, a.noise, a.kind)
-        if not len(pk.contacts) or (a.kind == "planted" and not (pk.disks.get("chain", -1) >= 0).any()):
+        planted = (pk.disks.get("chain", -1) >= 0).any()
+        if not len(pk.contacts) or (a.kind == "planted" and not planted):
             # a scene the generator could not plant chains in has nothing to score
             log.warning("seed %d: generator made no contacts/chains, skipped", seed)
             continue
@@ -363,8 +364,8 @@ def main(argv: list[str] | None = None) -> int:
     md = markdown(med[show])
     (a.out / "time_error.md").write_text(md + "\n", encoding="utf-8")
     plot(med, a.out / "time_error.png")
-    meta = {"machine": machine(), "versions": versions(), "seeds": seeds, "kind": a.kind, "repeat": a.repeat,
-            "n": a.n, "noise": a.noise, "cv2_threads": a.threads, "settings":
+    meta = {"machine": machine(), "versions": versions(), "seeds": seeds, "kind": a.kind,
+            "repeat": a.repeat, "n": a.n, "noise": a.noise, "cv2_threads": a.threads, "settings":
             {k: {"overrides": v} for k, v in SETTINGS.items()
              if k in names},
             "scene": f"{a.kind}, radii (20, 28) px, channels layout, blur 1 px",

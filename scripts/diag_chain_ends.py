@@ -36,23 +36,13 @@ import platform
 import sys
 from pathlib import Path
 
+import bench_planted  # a sibling script: scripts/ is on sys.path when run as a script
 import numpy as np
 import pandas as pd
 from scipy.optimize import lsq_linear
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
-
-from photoelastic import chains
-from photoelastic import photo
-from photoelastic import schema  # noqa: E402
-from photoelastic.pipeline.config import load_config  # noqa: E402
-from photoelastic.io.listing import list_frames
-from photoelastic.io.frames import load_frame  # noqa: E402
-from synthetic_images.truth import planted_chains  # noqa: E402
-
-import bench_planted  # noqa: E402
+from photoelastic import chains, list_frames, load_config, load_frame, photo, schema
+from synthetic_images.truth import planted_chains
 
 CONE = np.cos(np.radians(45.0))
 BALANCE_WEIGHT = 3.0
@@ -95,7 +85,7 @@ def frame_rows(work: Path, seed: int, rotate: float) -> list[dict]:
         return []
     scene = work / f"scene_{seed}_{rotate:g}"
     cfg = load_config(scene / "config.toml")
-    det, vc, loads, _ = bench_planted.stage_inputs(od, cfg)
+    det, vc, loads, _, _ = bench_planted.stage_inputs(od, cfg)
     if loads is None or not len(loads):
         return []
     ext = chains.observed_chains(det, vc, loads)
@@ -125,6 +115,9 @@ def frame_rows(work: Path, seed: int, rotate: float) -> list[dict]:
                                     np.array([g.at[d, schema.Y]]), np.array([x]),
                                     np.array([y]), np.array([rad]))[0])
 
+    def xy(d):
+        return g.loc[d, [schema.X, schema.Y]].to_numpy(float)
+
     rows = []
     for _, e in ext.groupby(schema.CHAIN):
         path = [int(v) for v in e.sort_values(schema.ORDER)[schema.DISK]]
@@ -136,7 +129,6 @@ def frame_rows(work: Path, seed: int, rotate: float) -> list[dict]:
         med_contact = float(np.median([probe[lk] for lk in links]))
         med_inv = float(np.median([inv[lk] for lk in links[1:]]))
         cur, back = path[-1], path[-2]
-        xy = lambda d: g.loc[d, [schema.X, schema.Y]].to_numpy(float)  # noqa: E731
         dirn = xy(cur) - xy(back)
         dirn /= np.hypot(*dirn)
         nxt = best[best.index(cur) + 1] if cur in best[:-1] else None
@@ -176,7 +168,7 @@ def main(argv=None) -> int:
                 work.mkdir(parents=True, exist_ok=True)
                 bench_planted.run_scene(seed, rotate=rotate, work=work, straight="load")
             rows += frame_rows(work, seed, rotate)
-    df = pd.DataFrame(rows)
+    df = pd.DataFrame(rows, columns=["seed", "rotate", "group", *SIGNALS])
     q = [0.1, 0.25, 0.5, 0.75, 0.9]
     for name, grp in df.groupby("group"):
         print(f"{name}: {len(grp)} candidates")

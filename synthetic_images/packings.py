@@ -75,7 +75,7 @@ class Packing:
         disk pairs, j = wall id (< 0) for walls; (fx, fy) = force on i by j, N; (x, y) the
         contact point (line of centres, gap split in proportion to the radii; the foot on
         the wall for wall contacts); gap in px (negative = overlap).
-    walls : list of :class:`photoelastic.walls.Wall`.
+    walls : list of :class:`photoelastic.detect.Wall`.
     box : (x0, y0, x1, y1) inner faces of the box, px, or None.
     loads : DataFrame ``load, x, y, fx, fy, disk``: external point loads (N) at rim points.
     info : dict of generator facts (e.g. ``pressure_used``, N).

@@ -84,8 +84,8 @@ def characteristic_curves(packing: pk.Packing, *, field: str = "grain",
                           smooth_width: float = 2.0) -> list[np.ndarray]:
     """The characteristics predicted from the packing's TRUE geometry, one per ray.
 
-    ``photoelastic.fabric.fabric_tensors`` on the truth disks and contacts, then
-    ``photoelastic.characteristics.trace`` from every load of ``packing.loads`` (its point
+    ``photoelastic.theory.fabric_tensors`` on the truth disks and contacts, then
+    ``photoelastic.theory.trace`` from every load of ``packing.loads`` (its point
     and force). Returns the rays as (M, 2) arrays of (x, y) px from the load point, in the
     tracer's order (per load, branch "+" then "-"); rays of a single point are left out.
     """

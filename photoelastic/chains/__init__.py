@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from photoelastic.chains.extract import observed_chains, network_chains, strong_network
+from photoelastic.chains.extract import network_chains, observed_chains, strong_network
 from photoelastic.chains.ridges import ridge_chains, ridge_mask
 
-__all__ = ["observed_chains", "network_chains", "strong_network", "ridge_chains", "ridge_mask"]
+__all__ = [
+    "observed_chains", "network_chains", "strong_network", "ridge_chains", "ridge_mask",
+]

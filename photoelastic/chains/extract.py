@@ -63,19 +63,16 @@ before "-".
 from __future__ import annotations
 
 import logging
+
 import numpy as np
 import pandas as pd
+
 from photoelastic import schema
 
 log = logging.getLogger(__name__)
 
 
-OUTPUT_COLUMNS = (*schema.CHAIN_COLUMNS, schema.LOAD, schema.BRANCH)
-
-
-def _empty() -> pd.DataFrame:
-    return pd.DataFrame({c: pd.Series(dtype=t) for c, t in zip(
-        OUTPUT_COLUMNS, ("int64", "int64", "int64", "float64", "float64", "int64", "object"))})
+OUTPUT_COLUMNS = tuple(schema.TABLES["chains"].columns)
 
 
 def _disk_contacts(contacts: pd.DataFrame | None) -> np.ndarray:
@@ -329,7 +326,7 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
     if schema.G2 not in disks.columns:
         raise ValueError("observed_chains: disks has no 'g2' column (run photo.disk_g2 first)")
     if len(disks) == 0 or loads is None or len(loads) == 0:
-        return _empty()
+        return schema.empty("chains")
     ids = np.asarray(disks[schema.ID], dtype=np.int64)
     xy = np.column_stack([np.asarray(disks[schema.X], float), np.asarray(disks[schema.Y], float)])
     g = np.asarray(disks[schema.G2], dtype=np.float64)
@@ -399,7 +396,7 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
                              int(ld[schema.LOAD]), name))
             chain_id += 1
     if not rows:
-        return _empty()
+        return schema.empty("chains")
     out = pd.DataFrame(rows, columns=list(OUTPUT_COLUMNS))
     log.debug("observed_chains: %d chains, %d rows", chain_id, len(out))
     return out
@@ -424,7 +421,7 @@ def network_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, *, k: flo
     if schema.G2 not in disks.columns:
         raise ValueError("network_chains: disks has no 'g2' column (run photo.disk_g2 first)")
     if len(disks) == 0:
-        return _empty()
+        return schema.empty("chains")
     ids = np.asarray(disks[schema.ID], dtype=np.int64)
     xy = np.column_stack([np.asarray(disks[schema.X], float), np.asarray(disks[schema.Y], float)])
     g = np.asarray(disks[schema.G2], dtype=np.float64)
@@ -475,5 +472,5 @@ def network_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, *, k: flo
             rows.append((chain_id, order, int(ids[p]), float(xy[p, 0]), float(xy[p, 1]), -1, ""))
         chain_id += 1
     if not rows:
-        return _empty()
+        return schema.empty("chains")
     return pd.DataFrame(rows, columns=list(OUTPUT_COLUMNS))

@@ -3,18 +3,16 @@
 from __future__ import annotations
 
 import logging
+
 import numpy as np
 import pandas as pd
+
 from photoelastic import schema
+from photoelastic.chains.extract import OUTPUT_COLUMNS, _load_disk, _unit
 from photoelastic.photo.disks import interior_mask
-from photoelastic.chains.extract import OUTPUT_COLUMNS, _empty, _load_disk, _unit
 
 log = logging.getLogger(__name__)
 
-
-# --------------------------------------------------------------------------------
-# image-level ridges
-# --------------------------------------------------------------------------------
 
 def ridge_mask(g2map: np.ndarray, *, disk_scale: float, smooth: float = 0.25,
                k: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -52,17 +50,19 @@ def _skeleton_graph(skel: np.ndarray):
     index = -np.ones(skel.shape, dtype=np.int64)
     index[rr, cc] = np.arange(n)
     h, w = skel.shape
-    src, dst, wt = [], [], []
+    srcs: list[np.ndarray] = []
+    dsts: list[np.ndarray] = []
+    wts: list[np.ndarray] = []
     for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
         r2, c2 = rr + dr, cc + dc
         ok = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
         j = np.full(n, -1)
         j[ok] = index[r2[ok], c2[ok]]
         ok = j >= 0
-        src.append(np.flatnonzero(ok))
-        dst.append(j[ok])
-        wt.append(np.full(ok.sum(), np.hypot(dr, dc)))
-    src, dst, wt = (np.concatenate(a) for a in (src, dst, wt))
+        srcs.append(np.flatnonzero(ok))
+        dsts.append(j[ok])
+        wts.append(np.full(ok.sum(), np.hypot(dr, dc)))
+    src, dst, wt = (np.concatenate(a) for a in (srcs, dsts, wts))
     g = sparse.coo_matrix((wt, (src, dst)), shape=(n, n)).tocsr()
     return rr, cc, g + g.T
 
@@ -137,14 +137,14 @@ def ridge_chains(g2map: np.ndarray, loads: pd.DataFrame, *, disk_scale: float,
     if disk_scale <= 0:
         raise ValueError(f"ridge_chains: disk_scale must be positive, got {disk_scale}")
     if loads is None or len(loads) == 0:
-        return _empty()
+        return schema.empty("chains")
     if disks is not None and len(disks):
         # disk rims (edge glints, refraction rings) carry strong G^2 in every grain:
         # keep only the interiors used for disk G^2
         g2map = np.where(interior_mask(np.shape(g2map), disks, rim=rim), g2map, 0.0)
     _, skel = ridge_mask(g2map, disk_scale=disk_scale, smooth=smooth, k=k)
     if not skel.any():
-        return _empty()
+        return schema.empty("chains")
     rr, cc, graph = _skeleton_graph(skel)
     pts_all = np.column_stack([cc, rr]).astype(np.float64)
     degree = np.diff(graph.indptr)
@@ -172,7 +172,7 @@ def ridge_chains(g2map: np.ndarray, loads: pd.DataFrame, *, disk_scale: float,
         ends = np.flatnonzero(np.isfinite(geo) & (degree <= 1) & (geo >= disk_scale))
         if ends.size == 0:  # a loop-only component: any far pixel will do
             ends = np.flatnonzero(np.isfinite(geo) & (geo >= disk_scale))
-        best = {}
+        best: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}
         for e in ends[np.argsort(-geo[ends])]:
             path = [e]
             while path[-1] != s0:
@@ -210,5 +210,5 @@ def ridge_chains(g2map: np.ndarray, loads: pd.DataFrame, *, disk_scale: float,
                 rows.append((chain_id, order, d, float(x), float(y), int(ld[schema.LOAD]), name))
             chain_id += 1
     if not rows:
-        return _empty()
+        return schema.empty("chains")
     return pd.DataFrame(rows, columns=list(OUTPUT_COLUMNS))

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+
 import numpy as np
 from scipy.spatial import cKDTree
+
 from photoelastic.detect.walls import Wall
 
 log = logging.getLogger(__name__)
@@ -43,16 +45,6 @@ def disk_candidates(x, y, r, *, tol_px: float):
     return a, b, gap
 
 
-def contact_points(xi, yi, ri, xj, yj, rj):
-    """Contact points on the line of centres, splitting gap/overlap in proportion to the radii.
-
-    The point lies at distance ``d * ri / (ri + rj)`` from centre i (``= ri`` for touching
-    disks). Arrays of equal shape in px; returns (xc, yc).
-    """
-    f = np.asarray(ri, dtype=np.float64) / (np.asarray(ri) + np.asarray(rj))
-    return xi + f * (np.asarray(xj) - xi), yi + f * (np.asarray(yj) - yi)
-
-
 def wall_candidates(x, y, r, walls: Sequence[Wall], *, tol_px: float):
     """Disk-wall pairs within ``tol_px`` of a wall.
 
@@ -62,7 +54,7 @@ def wall_candidates(x, y, r, walls: Sequence[Wall], *, tol_px: float):
     disk surface from the wall's inner face, negative = overlap); xf, yf : (M,) foot of
     the perpendicular from the centre on the wall, px.
     """
-    out = [[], [], [], [], []]
+    out: list[list[np.ndarray]] = [[], [], [], [], []]
     for w in walls:
         gap = np.asarray(w.distance(x, y), dtype=np.float64) - r
         # a disk whose centre is behind the wall is not touching it from the inside

@@ -56,13 +56,25 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+
 import numpy as np
 import pandas as pd
+
 from photoelastic import schema
+from photoelastic._shared.geometry import contact_points
+from photoelastic.contacts.candidates import (
+    _warn_if_few_candidates,
+    disk_candidates,
+    wall_candidates,
+)
 from photoelastic.contacts.forcefit import FIT_MAX_FORCE, FIT_RADIUS, FIT_THRESHOLD
+from photoelastic.contacts.validation import (
+    _faint_touches,
+    _fit_evidence,
+    _probe_g2,
+    _spot_contrast,
+)
 from photoelastic.detect.walls import Wall
-from photoelastic.contacts.candidates import _warn_if_few_candidates, contact_points, disk_candidates, wall_candidates
-from photoelastic.contacts.validation import _faint_touches, _fit_evidence, _probe_g2, _spot_contrast
 
 log = logging.getLogger(__name__)
 
@@ -84,8 +96,7 @@ FIT_FORCE = schema.FIT_FORCE
 
 #: columns of :func:`find_contacts` output, in order (plus FIT_EVIDENCE and FIT_FORCE
 #: with force_fit).
-OUTPUT_COLUMNS = (schema.I, schema.J, schema.X, schema.Y, schema.KIND, schema.GAP,
-                  schema.VALID, schema.G2, CONTRAST)
+OUTPUT_COLUMNS = tuple(schema.TABLES["contacts"].columns)
 
 
 def _fit_columns(out: pd.DataFrame, force_fit: bool) -> pd.DataFrame:
@@ -97,16 +108,6 @@ def _fit_columns(out: pd.DataFrame, force_fit: bool) -> pd.DataFrame:
             if col not in out.columns:
                 out[col] = np.full(len(out), np.nan)
     return out
-
-
-def _empty() -> pd.DataFrame:
-    return pd.DataFrame({
-        schema.I: pd.Series(dtype="int64"), schema.J: pd.Series(dtype="int64"),
-        schema.X: pd.Series(dtype="float64"), schema.Y: pd.Series(dtype="float64"),
-        schema.KIND: pd.Series(dtype="object"), schema.GAP: pd.Series(dtype="float64"),
-        schema.VALID: pd.Series(dtype="bool"), schema.G2: pd.Series(dtype="float64"),
-        CONTRAST: pd.Series(dtype="float64"),
-    })
 
 
 def _disk_arrays(disks: pd.DataFrame):
@@ -173,7 +174,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         of ``SPOT_UNIT`` (a fifth) of the frame's unloaded-to-brightest-fringe range,
         the smaller over the disks of the contact (module docstring). Scale-free: the
         same for any gain and offset of the image and for either polarity.
-    walls : walls (:class:`photoelastic.walls.Wall`) to find disk-wall contacts with.
+    walls : walls (:class:`photoelastic.detect.Wall`) to find disk-wall contacts with.
     probe : radius of the G^2 probe disc (column g2) as a fraction of the smaller radius
         of the pair (of the disk for a wall contact); the probe sits just inside each
         disk at the contact point, as in :func:`photoelastic.photo.contact_g2`.
@@ -269,7 +270,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     if len(set(wid)) < len(wid):
         raise ValueError(f"walls: ids must be unique, got {wid}")
     if len(ids) == 0:
-        return _fit_columns(_empty(), force_fit)
+        return _fit_columns(schema.empty("contacts"), force_fit)
     tol_px = float(gap_tol) * 2.0 * float(r.mean())
 
     a, b, gap = disk_candidates(x, y, r, tol_px=tol_px)
@@ -278,7 +279,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     wa, wid, wgap, wxf, wyf = wall_candidates(x, y, r, walls, tol_px=tol_px)
     nd, nw = len(a), len(wa)
     if nd + nw == 0:
-        return _fit_columns(_empty(), force_fit)
+        return _fit_columns(schema.empty("contacts"), force_fit)
 
     g2c = np.full(nd + nw, np.nan)
     contrast = np.full(nd + nw, np.nan)

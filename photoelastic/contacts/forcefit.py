@@ -8,7 +8,8 @@ faint contact's stress adds to it linearly (Flamant superposition): the image ch
 *first* order, ``dI = pi sin(2 pi N_0) dN``, over the whole region where its 1/rho field
 reaches. A fit of every candidate's force to the whole disk collects that signal.
 
-Model (the project's THEORY.md, section 3: ``../shared/THEORY.md``). Inside a disk of radius R, loaded at candidate contact k (polar
+Model (the project's THEORY.md, section 3: ``../shared/THEORY.md``). Inside a disk of radius R,
+loaded at candidate contact k (polar
 angle ``a_k``) by a normal force ``n_k >= 0`` (pressing in) and a tangential force ``t_k``
 with ``|t_k| <= mu n_k`` (Coulomb), the principal-stress difference ``sd(x)`` is the
 Flamant superposition (the isotropic rim correction changes no difference of principal
@@ -102,7 +103,7 @@ class DiskFits:
 
 
 def _basis(lx, ly, ang, r, cap):
-    """sxx - syy and 2 sxy per unit normal and tangential force of each contact.
+    """Sxx - syy and 2 sxy per unit normal and tangential force of each contact.
 
     lx, ly: (D, P) pixel offsets from the centres, px; ang: (D, K) contact angles, rad
     (NaN: padding); r: (D,) radii. Returns (D, P, 2K) float32 arrays A, B (columns
@@ -331,6 +332,7 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
     # large disks are fitted on a block-averaged image (FIT_RADIUS px per radius at most):
     # the fringes a fit needs are resolved there, and the cost falls with the pixel count
     factor = np.maximum(1, np.ceil(r / float(radius))).astype(int)
+    im: np.ndarray  # the image itself, or its block average from cv2.resize
     for f in np.unique(factor):
         on = np.flatnonzero(factor == f)
         if f == 1:

@@ -6,7 +6,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
-
 def _disc_offsets(rad: float, step: int = 1):
     k = int(np.ceil(rad))
     g = np.arange(-(k // step) * step, k + 1, step)
@@ -88,22 +87,6 @@ def probe_means(g2: np.ndarray, px, py, rad, *, from_image: bool = False) -> np.
         with np.errstate(invalid="ignore", divide="ignore"):
             out[sel] = np.where(cnt > 0, vals.sum(axis=1, dtype=np.float64) / cnt, np.nan)
     return out
-
-
-def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``img`` at (x, y) px; points outside the image give NaN."""
-    h, w = img.shape
-    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
-    xs = np.where(inside, x, 0.0)
-    ys = np.where(inside, y, 0.0)
-    x0 = np.minimum(np.floor(xs).astype(np.int64), max(w - 2, 0))
-    y0 = np.minimum(np.floor(ys).astype(np.int64), max(h - 2, 0))
-    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
-    fx, fy = xs - x0, ys - y0
-    flat = img.ravel()
-    v = ((1 - fx) * (1 - fy) * flat[y0 * w + x0] + fx * (1 - fy) * flat[y0 * w + x1]
-         + (1 - fx) * fy * flat[y1 * w + x0] + fx * fy * flat[y1 * w + x1])
-    return np.where(inside, v, np.nan)
 
 
 def _disk_levels(img: np.ndarray, x, y, r, *, rad: float, margin: float = 2.0,

@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 import logging
+
 import numpy as np
+
 from photoelastic.contacts.forcefit import fit_disks
-from photoelastic.contacts.levels import _disk_levels, _probe_offsets, _unloaded_is_dark, probe_means
+from photoelastic.contacts.levels import (
+    _disk_levels,
+    _probe_offsets,
+    _unloaded_is_dark,
+    probe_means,
+)
+from photoelastic.photo.g2 import probe_g2
 
 log = logging.getLogger(__name__)
 
@@ -158,6 +166,5 @@ def _probe_g2(field, from_image, x, y, r, a, b, xc, yc, wa, wxf, wyf, *, probe):
     else:
         # on a map: the probes of photo.contact_columns, so the column is the same number
         # whichever stage writes it last (the sparse probes differed from them by up to 38 %)
-        from photoelastic.photo.g2 import probe_g2
         g = probe_g2(field, x[side_k], y[side_k], cx, cy, rad)
     return np.concatenate([np.fmin(g[:nd], g[nd:2 * nd]), g[2 * nd:]])

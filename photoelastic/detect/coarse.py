@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
+
 import cv2
 import numpy as np
-from photoelastic.detect.rays import _remap
 
+from photoelastic.detect.rays import _remap
 
 
 def _shrink(b, f, blur=0.0):
@@ -24,15 +25,6 @@ def _shrink(b, f, blur=0.0):
     gx = cv2.Scharr(s, cv2.CV_32F, 1, 0) / 32.0
     gy = cv2.Scharr(s, cv2.CV_32F, 0, 1) / 32.0
     return s, gx, gy, fx, fy
-
-
-def _coarse(shrunk, sign, shape, rmin, rmax, limit=None):
-    """Candidate (x, y, r, score) rows, px, from signed gradient voting on a shrunk copy.
-
-    shrunk is :func:`_shrink` of the bright-disk image; sign -1 flips it (dark disks);
-    limit keeps only the strongest peaks (by votes).
-    """
-    return _coarse_radii(_coarse_peaks(shrunk, sign, shape, rmin, rmax), limit)
 
 
 def _coarse_peaks(shrunk, sign, shape, rmin, rmax):

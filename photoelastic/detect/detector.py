@@ -49,17 +49,27 @@ from __future__ import annotations
 
 import logging
 import math
+
 import cv2
 import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
-from photoelastic.detect import pixelfit as diskfit
+
 from photoelastic import schema
 from photoelastic._shared.geometry import roi_bounds
+from photoelastic.detect import pixelfit as diskfit
 from photoelastic.detect.coarse import _coarse_peaks, _coarse_radii, _shrink
 from photoelastic.detect.constants import _SMOOTH
 from photoelastic.detect.holes import _holes
-from photoelastic.detect.rays import _EDGE_SIGMA, _contact_masks, _edge_width, _n_rays, _neighbour_entry, _refine, _template_width
+from photoelastic.detect.rays import (
+    _EDGE_SIGMA,
+    _contact_masks,
+    _edge_width,
+    _n_rays,
+    _neighbour_entry,
+    _refine,
+    _template_width,
+)
 
 log = logging.getLogger(__name__)
 
@@ -194,10 +204,7 @@ def chroma(rgb) -> np.ndarray:
 
 def empty_disks() -> pd.DataFrame:
     """An empty disks table with the contract's columns and dtypes."""
-    return pd.DataFrame({
-        schema.ID: pd.Series(dtype=np.int64), schema.X: pd.Series(dtype=np.float64),
-        schema.Y: pd.Series(dtype=np.float64), schema.R: pd.Series(dtype=np.float64),
-        schema.QUALITY: pd.Series(dtype=np.float64), schema.BORDER: pd.Series(dtype=bool)})
+    return schema.empty("disks")
 
 
 # ------------------------------------------------------------------------------------------
@@ -254,7 +261,7 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
     pixel_fit : {"auto", True, False}
         Last refinement: a least-squares fit of a blurred-disk intensity model to every
         pixel of a band around each rim (touching disks' rims added, sensor clipping
-        modelled; :mod:`photoelastic.diskfit`), whose contrast also keeps disks the ray
+        modelled; :mod:`photoelastic.detect.pixelfit`), whose contrast also keeps disks the ray
         fit found weak (>= half the frame's median disk contrast, on a rim the model
         explains). On jammed scenes (r 20/28 px) at 20 % noise it cuts
         the centre RMS from 0.22 to 0.15 px (half-contrast bright field: 0.47 to 0.29 px,
@@ -455,7 +462,7 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0,
 def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur=1.0,
                   raw=None, pixel_fit="auto", downscaled=False):
     """Wide first fit, suppression, narrow contact-masked fits, then (``pixel_fit``) the
-    pixel-level fit of :mod:`photoelastic.diskfit` on ``raw`` = (the unsmoothed image, its
+    pixel-level fit of :mod:`photoelastic.detect.pixelfit` on ``raw`` = (the unsmoothed image, its
     disks are bright), flipped like b; rows (x, y, r, quality)."""
     if len(cand) == 0:
         return np.zeros((0, 4))

@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import logging
 import math
-import cv2
+
 import numpy as np
+
+from photoelastic._shared.masks import fill_disks
 from photoelastic.detect.rays import _remap
 
 log = logging.getLogger(__name__)
 
-
-# ------------------------------------------------------------------------------------------
-# dark-field frames: "disks" that are holes in the background
-# ------------------------------------------------------------------------------------------
 
 # A pixel is "void" (the black background between disks) below this fraction of the median
 # interior level of the disks found (normalised units): on incline-flow the void pixels sit
@@ -93,10 +91,8 @@ def _holes(b, fit):
     if hole.mean() > _MAX_HOLES:
         return no
     inside = np.zeros(box.shape, np.uint8)
-    sc = 16.0 / st  # cv2.circle with 4 fractional bits, on the subsample's grid
-    for px, py, pr in zip(cx[~hole] - x0, cy[~hole] - y0, r[~hole]):
-        cv2.circle(inside, (int(round(px * sc)), int(round(py * sc))), int(round(pr * sc)),
-                   1, -1, cv2.LINE_8, 4)
+    # on the subsample's grid, with 4 fractional bits
+    fill_disks(inside, cx[~hole] - x0, cy[~hole] - y0, r[~hole], scale=16.0 / st)
     frac_out = int((box & (inside == 0)).sum()) / nvoid
     log.debug("void < %.3f: %.3f of the box, %.3f of it outside the disks; %d holes", t_void,
               nvoid / box.size, frac_out, int(hole.sum()))

@@ -24,9 +24,10 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import cv2
 import numpy as np
 from scipy.special import ndtr
+
+from photoelastic._shared.masks import fill_disks
 
 # Half width of the band fitted around each rim, in edge widths (+ 0.5 px): beyond 3 w the model is
 # flat and the pixels only measure a and C.
@@ -149,12 +150,9 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, clip=True):
     circ = circ[perm]
     # pixels inside another disk's interior say nothing about this disk's rim
     inner = np.zeros((H, W), np.int32)
-    for k in range(n):
-        x, y, r = circ[k]
-        rad = r - half - 0.5
-        if rad > 0:
-            cv2.circle(inner, (int(round(x * 16)), int(round(y * 16))), int(round(rad * 16)),
-                       int(k) + 1, -1, cv2.LINE_8, 4)
+    rad = circ[:, 2] - half - 0.5
+    k = np.flatnonzero(rad > 0)
+    fill_disks(inner, circ[k, 0], circ[k, 1], rad[k], values=k + 1)
     d, px, py, flat, val = _band_pixels(img, circ, half, inner)
     M = len(d)
     if M == 0:
@@ -188,7 +186,7 @@ def fit_circles(image, circ, *, width, sigma_n, iters=2, clip=True):
     # stays in cache and is not page-faulted in afresh, unlike a (20, M) one
     chunks = _chunks(seg_all, 1 << 16)
     buf = np.empty((20, max(p1 - p0 for _, _, p0, p1 in chunks)), np.float32)
-    for it in range(iters):
+    for _ in range(iters):
         ex = pxf - np.repeat(cx, counts)
         ey = pyf - np.repeat(cy, counts)
         rho = np.sqrt(ex * ex + ey * ey)

@@ -30,12 +30,13 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import Any
 
 import cv2
 import numpy as np
 
-from photoelastic import detect
 from photoelastic import schema
+from photoelastic.detect import detector
 
 log = logging.getLogger(__name__)
 
@@ -134,8 +135,8 @@ def estimate_radius_range(image, *, polarity: str = "auto",
     if img.ndim != 2:
         raise ValueError(f"image: expected a (H, W) array, got shape {np.shape(image)}")
     h, w = img.shape
-    out = {"radius_min": None, "radius_max": None, "median": None, "n": 0, "band": None,
-           "bands": []}
+    out: dict[str, Any] = {"radius_min": None, "radius_max": None, "median": None, "n": 0,
+                           "band": None, "bands": []}
     if bounds is None:
         lo_b, hi_b = R_FLOOR, min(h, w) / 6.0
         if hi_b < 2.0 * lo_b:
@@ -150,7 +151,7 @@ def estimate_radius_range(image, *, polarity: str = "auto",
         scale = min(1.0, SHRUNK_RMIN / lo)
         part = _textured_crop(img, scale)
         t0 = time.perf_counter()
-        d = detect.disks(part, radius_range=(lo, hi), polarity=polarity, downscale=scale)
+        d = detector.disks(part, radius_range=(lo, hi), polarity=polarity, downscale=scale)
         r = d[schema.R].to_numpy()
         q = d[schema.QUALITY].to_numpy()
         whole = ~d[schema.BORDER].to_numpy(bool)

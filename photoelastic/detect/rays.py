@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
+
 import cv2
 import numpy as np
 from scipy.spatial import cKDTree
+
 from photoelastic.detect.constants import _SMOOTH
-
-
 
 # A ray whose edge point lies closer than this to a neighbour's rim (px) sees a blurred,
 # biased gap rather than an edge: it is left out of the narrow fit and of the quality.

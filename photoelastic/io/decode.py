@@ -38,12 +38,15 @@ import logging
 import os
 import re
 import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import cast
+
 import cv2
 import numpy as np
 import tifffile
+
 from photoelastic import schema
 
 log = logging.getLogger(__name__)
@@ -274,6 +277,7 @@ def _check_png(path: Path, buf: bytes) -> dict:
 
 def _check_jpeg(path: Path, buf: bytes) -> dict:
     """Walk the JPEG segments and scans up to the EOI marker; return frame-header facts."""
+    info: dict[str, int]
     n, pos, info = len(buf), 2, {}
     truncated = "truncated JPEG (no end-of-image marker)"
     while True:
@@ -393,7 +397,8 @@ def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int,
         raise _fail(path, f"page {page} out of range (the TIFF has {n} page"
                           f"{'s' if n != 1 else ''})")
     try:
-        p = tif.pages[page]
+        # TiffPage for plain files; virtual TiffFrames (ScanImage/LSM/NDPI) fail below as before
+        p = cast(tifffile.TiffPage, tif.pages[page])
         size = tif.filehandle.size
         ends = [int(o) + int(c) for o, c in zip(p.dataoffsets, p.databytecounts) if c]
     except Exception as exc:
@@ -449,17 +454,23 @@ def _tiff_page_cv2(path: Path, page: int, photometric: int) -> np.ndarray:
     return _bgr_to_rgb(img)
 
 
-def _read(path: Path, page: int | None) -> tuple[np.ndarray, dict]:
-    """Decode one image: (native array, HxW or HxWx3 RGB; facts)."""
-    path = Path(path)
+def _file_head(path: Path) -> bytes:
+    """The first 8 bytes of an image file; FrameError naming a folder, a missing or an
+    unreadable file."""
     if _is_dir(path):
         raise _fail(path, "is a folder, not an image file")
     try:
-        head = _head(path, 8)
+        return _head(path, 8)
     except FileNotFoundError:
         raise _fail(path, "no such file") from None
     except OSError as exc:
         raise _fail(path, f"cannot read ({exc.strerror or exc})") from None
+
+
+def _read(path: Path, page: int | None) -> tuple[np.ndarray, dict]:
+    """Decode one image: (native array, HxW or HxWx3 RGB; facts)."""
+    path = Path(path)
+    head = _file_head(path)
     fmt = _format_of(path, head)
     if fmt == "tiff":
         with _tifffile_log(path) as caught, _open_tiff(path) as tif:
@@ -510,14 +521,7 @@ def count_pages(path: os.PathLike | str) -> int:
         silently return only the pages before the break).
     """
     path = Path(path)
-    if _is_dir(path):
-        raise _fail(path, "is a folder, not an image file")
-    try:
-        head = _head(path, 8)
-    except FileNotFoundError:
-        raise _fail(path, "no such file") from None
-    except OSError as exc:
-        raise _fail(path, f"cannot read ({exc.strerror or exc})") from None
+    head = _file_head(path)
     if _format_of(path, head) != "tiff":
         return 1
     with _tifffile_log(path) as caught, _open_tiff(path) as tif:

@@ -5,15 +5,12 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+
 import numpy as np
+
 from photoelastic.io.decode import CHANNELS, LAYOUTS, POLARITIES, _fail, _missing_partner, _read
 from photoelastic.io.signals import _channel, _grey
 
-
-
-# --------------------------------------------------------------------------------
-# records
-# --------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class FrameRef:

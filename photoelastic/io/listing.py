@@ -1,4 +1,5 @@
-"""Listing frames: folders, globs and stacks to ordered, uniquely named frame references; paired files."""
+"""Listing frames: folders, globs and stacks to ordered, uniquely named frame references; paired
+files."""
 
 from __future__ import annotations
 
@@ -7,17 +8,25 @@ import logging
 import os
 import re
 from collections import Counter
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Iterable, Iterator
-from photoelastic.io.decode import FrameError, IMAGE_SUFFIXES, LAYOUTS, _RUN_LEVEL_NAMES, _WINDOWS_RESERVED, _fail, _head, _sniff, count_pages, natural_key
+
+from photoelastic.io.decode import (
+    _RUN_LEVEL_NAMES,
+    _WINDOWS_RESERVED,
+    IMAGE_SUFFIXES,
+    LAYOUTS,
+    FrameError,
+    _fail,
+    _head,
+    _sniff,
+    count_pages,
+    natural_key,
+)
 from photoelastic.io.frames import Frame, FrameRef, load_frame
 
 log = logging.getLogger(__name__)
 
-
-# --------------------------------------------------------------------------------
-# listing
-# --------------------------------------------------------------------------------
 
 def _looks_like_image(path: Path) -> bool:
     """Folder/glob member test: image content, or an image extension (so a broken

@@ -1,17 +1,14 @@
-"""Intensities and signals: float conversion, luma, colour channels and the colour deviation from the unstressed colours."""
+"""Intensities and signals: float conversion, luma, colour channels and the colour deviation from
+the unstressed colours."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
 from scipy import ndimage as ndi
-from photoelastic.io.decode import CHANNELS, POLARITIES, _LUMA
 
+from photoelastic.io.decode import _LUMA, CHANNELS, POLARITIES
 
-
-# --------------------------------------------------------------------------------
-# intensities and signals
-# --------------------------------------------------------------------------------
 
 def _scale(dt: np.dtype) -> float:
     """Divisor taking native samples to nominal [0, 1] (1 for floats and booleans)."""
@@ -131,13 +128,13 @@ def unstressed_colours(rgb: np.ndarray, *, polarity: str = "bright", bins: int =
     share = mass[tuple(peaks.T)] / len(px)
     keep = peaks[share >= min_share]
     order = np.argsort(-mass[tuple(keep.T)], kind="stable")
-    colours = []
+    modes = []
     for b in keep[order]:
         near = np.all(np.abs(idx - b) <= 2, axis=1)
-        colours.append(px[near].mean(axis=0, dtype=np.float64))
-    if not colours:
+        modes.append(px[near].mean(axis=0, dtype=np.float64))
+    if not modes:
         return np.median(px, axis=0).astype(np.float64)[None, :]
-    colours = np.array(colours)
+    colours = np.array(modes)
     lum = colours @ np.array(_LUMA)
     if polarity == "dark":
         return colours[[int(np.argmin(lum))]]

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from photoelastic.output.sinks import Sink, FolderSink
 from photoelastic.output.overlay import draw_overlay
 from photoelastic.output.report import build_report
+from photoelastic.output.sinks import FolderSink, Sink
 
-__all__ = ["Sink", "FolderSink", "draw_overlay", "build_report"]
+__all__ = [
+    "Sink", "FolderSink", "draw_overlay", "build_report",
+]

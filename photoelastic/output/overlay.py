@@ -7,14 +7,18 @@ blended in when the layout has one), downscaled so the longest side is at most
 
 from __future__ import annotations
 
-import numpy as np
-import pandas as pd
+from typing import Any
+
 import cv2
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
 
 from photoelastic import schema
 
-# RGB colours
-REGIME_COLOURS = {
+# RGB colours; looked up with regime labels read from the fabric table (or None when a
+# disk has none), hence the loose key type
+REGIME_COLOURS: dict[Any, tuple[int, int, int]] = {
     schema.HYPERBOLIC: (60, 140, 255),
     schema.ELLIPTIC: (255, 150, 30),
     schema.DEGENERATE: (170, 170, 170),
@@ -59,7 +63,7 @@ def _base_image(frame, scale: float, background: str = "mix") -> np.ndarray:
     return np.dstack([g8, g8, g8])
 
 
-def _pts(xy: np.ndarray, s: float) -> np.ndarray:
+def _pts(xy: npt.ArrayLike, s: float) -> np.ndarray:
     # pixel centres are at integer coordinates; cv2 draws with `shift` for sub-pixel accuracy.
     # A shrunk base image maps source x to (x + 0.5) s - 0.5 (cv2.resize's pixel areas)
     return np.round(((np.asarray(xy, float) + 0.5) * s - 0.5) * 16).astype(np.int32)
@@ -85,6 +89,7 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
         regimes = dict(zip(fabric[schema.ID].to_numpy(), fabric[schema.REGIME].to_numpy()))
     have_disks = disks is not None and len(disks)
     if have_disks:
+        assert disks is not None  # have_disks implies it
         xy = _pts(disks[[schema.X, schema.Y]].to_numpy(), s)
         rr = np.round(disks[schema.R].to_numpy(float) * s * 16).astype(np.int32)
         for k, did in enumerate(disks[schema.ID].to_numpy()):

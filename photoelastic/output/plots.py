@@ -49,7 +49,8 @@ def line_chart(title: str, x, series: dict[str, np.ndarray], *, xlabel: str = "f
     """Lines (with dots) of several series against x; NaNs leave gaps. ``ylim``: the y axis
     is at most this range; values beyond it are drawn at its edge."""
     x = np.asarray(x, float)
-    vals = np.concatenate([np.asarray(v, float) for v in series.values()]) if series else np.array([])
+    vals = (np.concatenate([np.asarray(v, float) for v in series.values()]) if series
+            else np.array([]))
     fin = vals[np.isfinite(vals)]
     if ylim is not None:
         fin = np.clip(fin, *ylim)

@@ -21,8 +21,8 @@ import numpy as np
 import pandas as pd
 
 from photoelastic import schema
-from photoelastic.output.sinks import FolderSink, listed_output, read_table
 from photoelastic.output.plots import histogram, line_chart
+from photoelastic.output.sinks import FolderSink, listed_output, read_table
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +79,8 @@ def _cell(v) -> str:
         return f'<td class="num">{v:.4g}</td>'
     if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
         return f'<td class="num">{v}</td>'
-    return f"<td>{escape('' if v is None or (isinstance(v, float) and np.isnan(v)) else str(v))}</td>"
+    blank = v is None or (isinstance(v, float) and np.isnan(v))
+    return f"<td>{escape('' if blank else str(v))}</td>"
 
 
 def _table(df: pd.DataFrame, *, max_rows: int = 500, row_class=None) -> str:
@@ -87,7 +88,7 @@ def _table(df: pd.DataFrame, *, max_rows: int = 500, row_class=None) -> str:
         return '<p class="muted">none</p>'
     head = "".join(f"<th>{escape(str(c))}</th>" for c in df.columns)
     rows = []
-    for k, (_, r) in enumerate(df.head(max_rows).iterrows()):
+    for _, r in df.head(max_rows).iterrows():
         cls = row_class(r) if row_class else ""
         rows.append(f'<tr class="{cls}">' + "".join(_cell(v) for v in r.to_numpy()) + "</tr>")
     more = (f'<p class="muted">{len(df) - max_rows} more rows in the CSV</p>'
@@ -125,7 +126,8 @@ def build_report(out_dir: str | Path) -> Path:
         and "status" in summary else 0
     parts.append(
         f"<p>{len(frames)} frame(s), {n_failed} failed; version "
-        f"{escape(str(run.get('photoelastic', '?')))}; started {escape(str(run.get('started', '?')))}"
+        f"{escape(str(run.get('photoelastic', '?')))}; "
+        f"started {escape(str(run.get('started', '?')))}"
         f"; {escape(str(run.get('seconds', '?')))} s. Inputs: "
         + ", ".join(f"<code>{escape(str(i))}</code>" for i in run.get("inputs", [])) + "</p>")
 
@@ -163,7 +165,8 @@ def build_report(out_dir: str | Path) -> Path:
         name = str(name)
         ov = out / name / schema.OVERLAY_FILE
         # each thumbnail is read, shrunk and embedded: 3000 of them made a 104 MB report
-        uri = _thumb_uri(ov) if (k < MAX_THUMBS and listed_output(infos.get(name), schema.OVERLAY_FILE)
+        uri = _thumb_uri(ov) if (k < MAX_THUMBS
+                                 and listed_output(infos.get(name), schema.OVERLAY_FILE)
                                  and ov.is_file()) else None
         status = infos.get(name, {}).get("status", "?")
         label = escape(name)
@@ -228,7 +231,7 @@ def _scores_section(summary: pd.DataFrame | None, agg: dict | None = None) -> st
 
 
 def _timing_section(infos: dict) -> str:
-    rows = {}
+    rows: dict[str, list[float]] = {}
     for info in infos.values():
         for stage, t in (info.get("timings") or {}).items():
             rows.setdefault(stage, []).append(float(t))

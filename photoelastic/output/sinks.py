@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 import os
 import tempfile
 from pathlib import Path
@@ -20,53 +19,32 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from photoelastic._shared.jsonsafe import jsonable
+
 
 class Sink(Protocol):
     """The tiny interface a frame's outputs are written through."""
 
-    def table(self, name: str, df: pd.DataFrame) -> str: ...
-    def json(self, name: str, obj: Any) -> str: ...
-    def image(self, name: str, img: np.ndarray) -> str: ...
+    def table(self, name: str, df: pd.DataFrame) -> str:
+        """Write a table as ``name``; return the name written."""
+        ...
+
+    def json(self, name: str, obj: Any) -> str:
+        """Write a JSON-able object as ``name``; return the name written."""
+        ...
+
+    def image(self, name: str, img: np.ndarray) -> str:
+        """Write an (H, W) or (H, W, 3) RGB uint8 image as ``name``; return the name written."""
+        ...
 
 
 def _json_default(o: Any) -> Any:
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return _clean_float(float(o))
-    if isinstance(o, np.bool_):
-        return bool(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
     raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
-
-
-def _clean_float(v: float) -> float | None:
-    return v if math.isfinite(v) else None
-
-
-def _clean(obj: Any) -> Any:
-    """Replace NaN/inf by None so the JSON is standard (no NaN tokens)."""
-    if isinstance(obj, float):
-        return _clean_float(obj)
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.floating):
-        return _clean_float(float(obj))
-    if isinstance(obj, np.ndarray):     # its NaNs too (tolist in the default escaped _clean)
-        return _clean(obj.tolist())
-    if obj is pd.NA:
-        return None
-    return obj
 
 
 def dumps_json(obj: Any) -> str:
     """Standard JSON (NaN and inf become null), indented, UTF-8 safe."""
-    return json.dumps(_clean(obj), indent=2, default=_json_default, allow_nan=False)
+    return json.dumps(jsonable(obj), indent=2, default=_json_default, allow_nan=False)
 
 
 @functools.lru_cache(maxsize=1)
@@ -128,6 +106,7 @@ def read_table(folder: str | Path, name: str, *, text: tuple[str, ...] = ()
 
 
 def table_bytes(df: pd.DataFrame, fmt: str = "csv") -> bytes:
+    """A table's bytes as written to disk: CSV, or Parquet (``fmt = "parquet"``)."""
     if fmt == "csv":
         # 9 significant digits: 6 left steps of 0.005 px at x ~ 4000 and rounded det P by
         # up to 4 (relative 1e-6); float32-exact, far below any measured error
@@ -169,19 +148,23 @@ class FolderSink:
         return self.folder / name
 
     def table(self, name: str, df: pd.DataFrame) -> str:
+        """Write ``df`` atomically (Parquet instead of CSV with table_format parquet)."""
         if self.table_format == "parquet" and name.endswith(".csv"):
             name = name[:-4] + ".parquet"
         write_atomic(self._path(name), table_bytes(df, self.table_format))
         return name
 
     def json(self, name: str, obj: Any) -> str:
+        """Write ``obj`` atomically as JSON (non-finite floats as null)."""
         write_atomic(self._path(name), dumps_json(obj).encode())
         return name
 
     def image(self, name: str, img: np.ndarray) -> str:
+        """Write an RGB image atomically as PNG."""
         write_atomic(self._path(name), png_bytes(img))
         return name
 
     def text(self, name: str, text: str) -> str:
+        """Write ``text`` atomically as UTF-8."""
         write_atomic(self._path(name), text.encode())
         return name

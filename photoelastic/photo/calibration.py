@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import asdict, dataclass, field
+from typing import cast
 
 import cv2
 import numpy as np
@@ -141,7 +142,9 @@ class Calibration:
         a = np.asarray(load, dtype=np.float64)
         if self.units != "N":
             return np.full_like(a, np.nan)
-        return a * (self.radius_px / self.px_per_m) * self.f_sigma
+        assert self.px_per_m is not None  # units == "N" (a float / None would raise anyway)
+        # units == "N" means f_sigma is set (no assert: an empty `a` times None does not raise)
+        return a * (self.radius_px / self.px_per_m) * cast(float, self.f_sigma)
 
     # ----------------------------------------------------------------- provenance
     def to_dict(self) -> dict:
@@ -150,7 +153,7 @@ class Calibration:
         return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in d.items()}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Calibration":
+    def from_dict(cls, data: dict) -> Calibration:
         """Inverse of :meth:`to_dict`; unknown keys are a ValueError."""
         known = {f for f in cls.__dataclass_fields__}
         bad = sorted(set(data) - known)
@@ -323,10 +326,11 @@ def calibrate(*, f_sigma: float | None, radius_px: float, px_per_m: float | None
     scaled = f_sigma is not None and px_per_m is not None
     if (f_sigma is not None and f_sigma <= 0) or (px_per_m is not None and px_per_m <= 0):
         raise ValueError("calibrate: f_sigma and px_per_m must be positive")
-    r_m = radius_px / px_per_m if scaled else None
+    r_m = radius_px / cast(float, px_per_m) if scaled else None  # scaled: not None
     if forces is not None:
         if not scaled:
             raise ValueError("calibrate: forces in newtons need f_sigma and px_per_m")
+        assert r_m is not None and f_sigma is not None  # scaled
         loads = np.sort(np.asarray(forces, dtype=np.float64)) / (r_m * f_sigma)
     else:
         loads = np.asarray(DEFAULT_ORDERS) * np.pi / 4.0

@@ -3,15 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+
 from photoelastic import schema
 from photoelastic.photo.disks import _wavenumber, disk_g2, noise_sigma
 from photoelastic.photo.g2 import NOISE_G2, probe_g2
 
-
-
-# --------------------------------------------------------------------------------
-# table columns
-# --------------------------------------------------------------------------------
 
 def _pick_calibration(calibration, r: np.ndarray):
     """Index into a list of calibrations: the one whose radius is nearest each disk's."""
@@ -68,6 +64,7 @@ def disk_columns(disks, g2: np.ndarray, *, rim: float = 0.1, calibration=None,
         wave = _wavenumber(img, disks, rim=rim, g2_mean=v, stencil=stencil, noise=s_img)
         if noise is None:
             noise = s_img
+    assert noise is not None  # noise=None without a fringe image was rejected above
     floor = NOISE_G2[stencil] * float(noise) ** 2
     v = np.maximum(v - floor, 0.0) / (i0 * i0)
     cals, which = _pick_calibration(calibration, r)

@@ -1,17 +1,14 @@
-"""Per-disk photoelastic values: G^2 inside each disk, the fringe wavenumber, the image noise and the fringe amplitude."""
+"""Per-disk photoelastic values: G^2 inside each disk, the fringe wavenumber, the image noise and
+the fringe amplitude."""
 
 from __future__ import annotations
 
-import numpy as np
 import cv2
+import numpy as np
+
 from photoelastic import schema
+from photoelastic._shared.masks import fill_disks
 from photoelastic.photo.g2 import NOISE_G2, g2_map
-
-
-
-# --------------------------------------------------------------------------------
-# per-disk G^2
-# --------------------------------------------------------------------------------
 
 #: Smallest inset (px) of the disk-G^2 region from the fitted rim, whatever ``rim`` says:
 #: the edge pixels carry the disk/background step and the refraction ring.
@@ -27,12 +24,10 @@ def inner_radius(r, *, rim: float = 0.1) -> np.ndarray:
 def interior_mask(shape, disks, *, rim: float) -> np.ndarray:
     """Boolean mask of shape ``shape``: the pixels within :func:`inner_radius` of a disk centre."""
     m = np.zeros(shape, dtype=np.uint8)
+    x, y = np.asarray(disks[schema.X], float), np.asarray(disks[schema.Y], float)
     ri = inner_radius(np.asarray(disks[schema.R], float), rim=rim)
-    for x, y, r in zip(np.asarray(disks[schema.X], float), np.asarray(disks[schema.Y], float), ri):
-        if np.isfinite(x) and np.isfinite(y) and np.isfinite(r):
-            cv2.circle(m, (int(round(x * 16)), int(round(y * 16))), int(round(r * 16)), 1, -1,
-                       shift=4)
-    return m.astype(bool)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(ri)
+    return fill_disks(m, x[ok], y[ok], ri[ok]).astype(bool)
 
 
 def disk_g2(g2: np.ndarray, disks, *, rim: float = 0.1) -> np.ndarray:

@@ -16,10 +16,8 @@ Conventions and measured figures: docs/photo_and_chains.md.
 
 from __future__ import annotations
 
-import numpy as np
 import cv2
-
-
+import numpy as np
 
 _DIAG = 1.0 / (2.0 * np.sqrt(2.0))
 

@@ -2,6 +2,7 @@
 
 The CLI owns the console (logging set-up, progress bars); the library only logs.
 Exit codes: 0 success, 1 at least one frame failed, 2 usage or configuration error.
+Each subcommand imports its machinery when it runs, so ``photoelastic --help`` starts at once.
 """
 
 from __future__ import annotations
@@ -116,8 +117,8 @@ def _term_as_interrupt():
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
-    from photoelastic.pipeline.config import ConfigError, load_config
     from photoelastic.io.decode import FrameError
+    from photoelastic.pipeline.config import ConfigError, load_config
     from photoelastic.pipeline.runner import run
 
     try:
@@ -207,9 +208,9 @@ def _cmd_config(a: argparse.Namespace) -> int:
 
 
 def _cmd_radius(a: argparse.Namespace) -> int:
-    from photoelastic.pipeline.config import ConfigError, load_config
     from photoelastic.io.decode import FrameError
     from photoelastic.io.listing import list_frames
+    from photoelastic.pipeline.config import ConfigError, load_config
     from photoelastic.pipeline.radius import estimate_radius
     try:
         cfg = load_config(a.config)
@@ -238,6 +239,7 @@ def _cmd_radius(a: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``photoelastic`` command; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser()
     if argv and argv[0] == "synth":  # forward everything, --help included, to the generator

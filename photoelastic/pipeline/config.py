@@ -17,7 +17,9 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import Any, Literal, Union, cast, get_args, get_origin, get_type_hints
+
+from photoelastic.score.matching import width_key
 
 
 class ConfigError(ValueError):
@@ -53,7 +55,8 @@ class InputOptions:
     crosstalk: float = opt(0.0, "fraction of the particle channel subtracted from the fringe "
                            "channel (layout = channels)", lo=0.0, hi=1.0)
     particle_token: str = opt("_unpol", "paired layout: token in a particle-image file name")
-    fringe_token: str = opt("_pol", "paired layout: the token replacing it in the fringe image name")
+    fringe_token: str = opt("_pol",
+                            "paired layout: the token replacing it in the fringe image name")
     polarity: Literal["dark", "bright"] = opt(
         "dark", "polariscope: dark field (fringes bright on black) or bright field")
     px_per_mm: float | None = opt(None, "image scale, pixels per millimetre (enables mm radii "
@@ -64,7 +67,8 @@ class InputOptions:
 class DetectOptions:
     radius_min: float | None = opt(None, "smallest disk radius, px (or set radius_mm)", lo=2.0)
     radius_max: float | None = opt(None, "largest disk radius, px (or set radius_mm)", lo=2.0)
-    radius_mm: list[float] | None = opt(None, "[min, max] disk radius in mm (needs input.px_per_mm)")
+    radius_mm: list[float] | None = opt(None,
+                                        "[min, max] disk radius in mm (needs input.px_per_mm)")
     radius_auto: bool = opt(False, "with no radius given: estimate the range from the run's first "
                             "frame, once, and use it for every frame (`photoelastic radius "
                             "FRAME` shows the estimate; docs/detection.md)")
@@ -74,7 +78,8 @@ class DetectOptions:
         "auto", "disks brighter or darker than the background in the detection image; auto "
         "decides per frame (giving it saves ~20 % of detection time)")
     refine: bool = opt(True, "sub-pixel edge refinement of centres and radii")
-    min_quality: float = opt(0.3, "drop candidates whose edge quality is below this", lo=0.0, hi=1.0)
+    min_quality: float = opt(0.3, "drop candidates whose edge quality is below this",
+                             lo=0.0, hi=1.0)
     blur: float = opt(1.0, "optical blur of the disk rims (Gaussian sigma, px) the edge template "
                       "assumes; a wrong value biases touching disks (docs/detection.md)",
                       lo=0.0, hi=20.0)
@@ -225,8 +230,8 @@ class ChainOptions:
 @dataclass
 class ScoreOptions:
     widths: list[float] = opt(factory=lambda: [0.5, 1.0], doc="buffer widths, disk diameters")
-    null_walks: int = opt(50, "random walks averaged for the random-walk null", lo=1)
-    seed: int = opt(0, "seed of the random-walk null", lo=0)
+    n_walks: int = opt(50, "random walks averaged for the random-walk null", lo=1)
+    rng: int = opt(0, "seed of the null predictors", lo=0)
 
 
 @dataclass
@@ -310,7 +315,7 @@ def _coerce(value: Any, tp: Any, key: str, meta: dict) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
-        return _build(tp, value, key)
+        return _build(cast(type, tp), value, key)
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{key}: expected true or false, got {value!r}")
@@ -343,6 +348,10 @@ def _check_range(value: float, key: str, meta: dict) -> None:
         raise ConfigError(f"{key}: {value!r} is above the maximum {hi!r}")
 
 
+#: keys renamed to the stage parameter they set: an old file gets the new name in one line
+RENAMED = {"score.null_walks": "score.n_walks", "score.seed": "score.rng"}
+
+
 def _build(cls: type, data: dict, prefix: str) -> Any:
     # every bad key and value of the file is named at once, one line each (a file with
     # three mistakes took three runs to fix); cross-field rules only on well-typed fields
@@ -352,6 +361,9 @@ def _build(cls: type, data: dict, prefix: str) -> Any:
     for k in data:
         if k not in fields:
             where = f"{prefix}.{k}" if prefix else k
+            if where in RENAMED:
+                errors.append(f"{where}: renamed to {RENAMED[where]} (the parameter it sets)")
+                continue
             known = ", ".join(sorted(fields))
             errors.append(f"{where}: unknown key (known: {known})")
     kwargs = {}
@@ -377,7 +389,8 @@ def _check_object(obj: Any, prefix: str) -> None:
     if isinstance(obj, DetectOptions):
         if (obj.radius_min is not None and obj.radius_max is not None
                 and obj.radius_min > obj.radius_max):
-            raise ConfigError(f"{p}radius_min: {obj.radius_min} exceeds radius_max {obj.radius_max}")
+            raise ConfigError(f"{p}radius_min: {obj.radius_min} exceeds radius_max "
+                              f"{obj.radius_max}")
         if obj.radius_mm is not None and (len(obj.radius_mm) != 2 or not
                                           0 < obj.radius_mm[0] <= obj.radius_mm[1]):
             raise ConfigError(f"{p}radius_mm: expected [min, max] with 0 < min <= max")
@@ -407,7 +420,6 @@ def _check_object(obj: Any, prefix: str) -> None:
                           f"tokens, got particle_token={obj.particle_token!r}, "
                           f"fringe_token={obj.fringe_token!r}")
     if isinstance(obj, ScoreOptions):
-        from photoelastic.score.matching import width_key
         keys = [width_key(w) for w in obj.widths]
         if len(set(keys)) < len(keys):
             raise ConfigError(f"{p}widths: {list(obj.widths)} give the same score key twice "
@@ -469,7 +481,7 @@ def reference() -> str:
             tp = hints[f.name]
             key = f"{prefix}{f.name}"
             if dataclasses.is_dataclass(tp):
-                walk(tp, key + ".")
+                walk(cast(type, tp), key + ".")
                 continue
             if get_origin(tp) is list and dataclasses.is_dataclass(get_args(tp)[0]):
                 walk(get_args(tp)[0], f"[[{key}]].")

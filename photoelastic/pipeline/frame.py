@@ -43,6 +43,7 @@ class FrameNameFilter(logging.Filter):
     The CLI (and the runner's worker processes) put it on their handlers."""
 
     def filter(self, record: logging.LogRecord) -> bool:
+        """Prefix the record with the current frame's name (once)."""
         name = _FRAME.get()
         if name is not None and not getattr(record, "_pe_frame", False):
             record.msg = f"[{name}] {record.msg}"
@@ -73,7 +74,8 @@ _WRITES = {
     "score": [("score", schema.SCORE_FILE, "score")],
     "overlay": [("overlay", schema.OVERLAY_FILE, "overlay")],
     # photo adds columns to disks.csv and contacts.csv: rewritten after it
-    "photo": [("disks", schema.DISKS_FILE, "disks"), ("contacts", schema.CONTACTS_FILE, "contacts")],
+    "photo": [("disks", schema.DISKS_FILE, "disks"),
+              ("contacts", schema.CONTACTS_FILE, "contacts")],
 }
 
 
@@ -87,6 +89,7 @@ def _write(sink: FolderSink, name: str, value: Any) -> str:
 
 def summary_row(ref, st: FrameData | None, status: str, error: str | None,
                 seconds: float) -> dict:
+    """The frame's row of summary.csv: status, error, time, counts and flattened scores."""
     row: dict[str, Any] = {"frame": ref.name, "path": str(ref.path), "page": ref.page,
                            "status": status, "error": error or "", "seconds": round(seconds, 4)}
     if st is None:
@@ -95,8 +98,9 @@ def summary_row(ref, st: FrameData | None, status: str, error: str | None,
         row["n_disks"] = int(len(st.disks))
     if st.contacts is not None:
         vc = valid_contacts(st.contacts)
+        assert vc is not None
         row["n_contacts"] = int(len(vc))
-        if vc is not None and schema.KIND in vc:
+        if schema.KIND in vc:
             row["n_wall_contacts"] = int((vc[schema.KIND] == schema.KIND_WALL).sum())
     if st.phase:
         for k, v in st.phase.items():
@@ -111,6 +115,8 @@ def summary_row(ref, st: FrameData | None, status: str, error: str | None,
 
 @dataclasses.dataclass
 class FrameResult:
+    """What process_frame returns: the summary row, and in a series what seeds the next frame."""
+
     row: dict
     data: FrameData | None = None   # kept only for time series (seeds the next frame)
 
@@ -142,7 +148,7 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
     collect = _Collect()
     pe_log = logging.getLogger("photoelastic")
     pe_log.addHandler(collect)
-    token: contextvars.Token | None = _FRAME.set(ref.name)
+    token: contextvars.Token[str | None] | None = _FRAME.set(ref.name)
 
     def save(stage: str, d: FrameData) -> None:
         nonlocal t_write, data
@@ -169,7 +175,8 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
             timings.update(data.timings if data is not None else {})
         else:
             error = " ".join(str(exc).split()) or type(exc).__name__
-        _FRAME.reset(token)
+        if token is not None:    # the failure is logged outside the frame's name prefix
+            _FRAME.reset(token)
         token = None
         log.warning("frame %s failed: %s", ref.name, error)
         log.debug("%s", traceback.format_exc())
@@ -206,6 +213,17 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
     return FrameResult(row=row, data=keep)
 
 
+def _read_table(folder: Path, fname: str, table: schema.Table) -> pd.DataFrame | None:
+    """A written table with its text columns as written ("" stays "", as in memory)."""
+    path = folder / fname
+    if not path.is_file():
+        return read_table(folder, fname)    # parquet, or absent
+    header = pd.read_csv(path, nrows=0).columns
+    text = [c for c in header if table.kind(c) == "text"]
+    na = {c: ["", "nan", "NaN"] for c in header if c not in text}
+    return pd.read_csv(path, dtype={c: str for c in text}, keep_default_na=False, na_values=na)
+
+
 _TABLES = (("disks", schema.DISKS_FILE), ("contacts", schema.CONTACTS_FILE),
            ("fabric", schema.FABRIC_FILE), ("curves", schema.CURVES_FILE),
            ("chains", schema.CHAINS_FILE))
@@ -230,7 +248,7 @@ def read_frame_outputs(folder: str | Path) -> FrameData:
     info = json.loads(info_path.read_text())
     data = FrameData(name=str(info.get("frame", folder.name)))
     for field, fname in _TABLES:
-        setattr(data, field, read_table(folder, fname))
+        setattr(data, field, _read_table(folder, fname, schema.TABLES[field]))
     score_path = folder / schema.SCORE_FILE
     if score_path.is_file():
         data.score = json.loads(score_path.read_text())

@@ -12,9 +12,6 @@ The science lives in the stage modules; this module only wires them.
 
 from __future__ import annotations
 
-
-
-
 # stage -> stages it needs (order of this dict is the execution order)
 STAGES: dict[str, tuple[str, ...]] = {
     "detect": (),

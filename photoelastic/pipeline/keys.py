@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import hashlib
+
 from photoelastic import __version__
+from photoelastic.output.sinks import dumps_json
 from photoelastic.pipeline.config import Config, config_to_dict
 
-
-
-# ---------------------------------------------------------------------------------
-# resume keys
-# ---------------------------------------------------------------------------------
 
 def _config_for_key(cfg: Config) -> dict:
     d = config_to_dict(cfg)
@@ -46,7 +43,6 @@ def frame_key(ref, cfg: Config) -> str:
     """Content hash of the frame's input file(s), the config and the package version."""
     h = hashlib.blake2b(digest_size=16)
     _hash_inputs(h, ref)
-    from photoelastic.output.sinks import dumps_json
     h.update(dumps_json(_config_for_key(cfg)).encode())
     h.update(__version__.encode())
     return h.hexdigest()

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import typing
+
 import numpy as np
+
+from photoelastic._shared.geometry import roi_bounds
+from photoelastic.detect.radius import estimate_radius_range
+from photoelastic.io.decode import FrameError
+from photoelastic.io.frames import load_frame
 from photoelastic.pipeline.config import Config
 from photoelastic.pipeline.keys import input_hash
 
@@ -12,14 +19,16 @@ log = logging.getLogger(__name__)
 
 
 def radius_range(cfg: Config) -> tuple[float, float] | None:
+    """The configured disk radius range in px (from mm with input.px_per_mm), or None."""
     d = cfg.detect
     if d.radius_mm is not None:
         if cfg.input.px_per_mm is None:
             raise ValueError("detect.radius_mm needs input.px_per_mm")
         return (d.radius_mm[0] * cfg.input.px_per_mm, d.radius_mm[1] * cfg.input.px_per_mm)
     if d.radius_min is not None or d.radius_max is not None:
-        lo = d.radius_min if d.radius_min is not None else 0.5 * d.radius_max
-        hi = d.radius_max if d.radius_max is not None else 2.0 * d.radius_min
+        # one of the two is set: the other defaults to half or twice it
+        lo = d.radius_min if d.radius_min is not None else 0.5 * typing.cast(float, d.radius_max)
+        hi = d.radius_max if d.radius_max is not None else 2.0 * typing.cast(float, d.radius_min)
         return (float(lo), float(hi))
     return None
 
@@ -29,11 +38,8 @@ RADIUS_TRIES = 3
 
 
 def estimate_radius(ref, cfg: Config) -> dict:
-    """:func:`photoelastic.radius.estimate_radius_range` on the detection image of the frame
+    """:func:`photoelastic.detect.estimate_radius_range` on the detection image of the frame
     ``ref`` (inside ``run.roi`` when set), with the configured input and detection polarity."""
-    from photoelastic._shared.geometry import roi_bounds
-    from photoelastic.io.frames import load_frame
-    from photoelastic.detect.radius import estimate_radius_range
     frame = load_frame(ref, **dataclasses.asdict(cfg.input))
     img = detection_image(frame, cfg)
     if cfg.run.roi is not None:
@@ -73,7 +79,6 @@ def resolve_radius(cfg: Config, refs, previous: dict | None = None
         log.info("detect.radius_auto: radius range %.1f-%.1f px of the earlier run reused",
                  rmin, rmax)
     else:
-        from photoelastic.io.decode import FrameError
         est, ref, tried = None, None, refs[:RADIUS_TRIES]
         for ref in tried:  # a bad file is also named by its own frame later
             try:
@@ -85,6 +90,7 @@ def resolve_radius(cfg: Config, refs, previous: dict | None = None
             names = ", ".join(r.name for r in tried)
             raise ValueError(f"detect.radius_auto: no frame could be read to estimate the "
                              f"radius from ({names}); set detect.radius_min and radius_max")
+        assert ref is not None     # est was found on one of the tried frames
         if est["radius_min"] is None:
             raise ValueError(f"detect.radius_auto: no disks found in {ref.name} to estimate "
                              f"the radius from; set detect.radius_min and radius_max")

@@ -17,22 +17,25 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Callable, Iterator
 
 import pandas as pd
 
-from photoelastic import __version__
-from photoelastic import schema
-from photoelastic.pipeline.config import Config, config_to_dict
+from photoelastic import __version__, schema
 from photoelastic.data import FrameData
-from photoelastic.pipeline.frame import FrameResult, process_frame, summary_row
+from photoelastic.io.listing import list_frames
+from photoelastic.output.report import build_report
+from photoelastic.output.sinks import FolderSink, listed_output, read_table
+from photoelastic.pipeline.config import Config, ConfigError, config_to_dict
+from photoelastic.pipeline.frame import FrameNameFilter, FrameResult, process_frame, summary_row
 from photoelastic.pipeline.graph import expand_outputs
 from photoelastic.pipeline.keys import frame_key
-from photoelastic.pipeline.radius import resolve_radius
-from photoelastic.output.sinks import FolderSink, listed_output, read_table
+from photoelastic.pipeline.radius import radius_range, resolve_radius
+from photoelastic.pipeline.stages import next_track_id
+from photoelastic.score.aggregate import aggregate_rows
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +47,8 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
 
 @dataclasses.dataclass
 class RunResult:
+    """A run's outcome: its summary rows, counts and output folder."""
+
     rows: list[dict]
     n_failed: int
     n_skipped: int
@@ -52,6 +57,7 @@ class RunResult:
 
     @property
     def exit_code(self) -> int:
+        """0 when every frame is ok, 1 when some failed."""
         return 1 if self.n_failed else 0
 
     def __repr__(self) -> str:
@@ -61,16 +67,19 @@ class RunResult:
 
 
 def versions() -> dict:
+    """Versions of Python, the package and its dependencies, for run.json."""
     import cv2
     import numpy
     import scipy
     import skimage
     return {"photoelastic": __version__, "python": sys.version.split()[0],
-            "numpy": numpy.__version__, "scipy": scipy.__version__, "opencv": cv2.__version__,
-            "scikit-image": skimage.__version__, "pandas": pd.__version__}
+            "numpy": numpy.__version__, "scipy": scipy.__version__,
+            "opencv": getattr(cv2, "__version__", "?"),
+            "scikit-image": getattr(skimage, "__version__", "?"), "pandas": pd.__version__}
 
 
 def machine() -> dict:
+    """The machine a run ran on (platform, processor, cores), for run.json."""
     return {"platform": platform.platform(), "machine": platform.machine(),
             "processor": platform.processor(), "cpus": os.cpu_count(),
             "python_implementation": platform.python_implementation()}
@@ -100,9 +109,10 @@ def _worker_init(log_setup: tuple[int, str | None] | None = None,
         os.environ[var] = "1"
     if log_setup is not None and not logging.getLogger().handlers:
         level, fmt = log_setup
-        logging.basicConfig(level=level, stream=sys.stderr,
-                            **({"format": fmt} if fmt else {}))
-        from photoelastic.pipeline.frame import FrameNameFilter
+        if fmt:
+            logging.basicConfig(level=level, stream=sys.stderr, format=fmt)
+        else:
+            logging.basicConfig(level=level, stream=sys.stderr)
         for h in logging.getLogger().handlers:
             h.addFilter(FrameNameFilter())
     if ppid is not None and ppid != os.getpid():
@@ -150,8 +160,6 @@ def _current(out_dir: Path, ref, key: str, requested: tuple[str, ...]) -> dict |
 
 def check_runnable(cfg: Config) -> None:
     """Options a run needs that the defaults cannot supply (raises ConfigError naming them)."""
-    from photoelastic.pipeline.config import ConfigError
-    from photoelastic.pipeline.radius import radius_range
     try:
         rr = radius_range(cfg)
     except ValueError as exc:
@@ -244,7 +252,6 @@ def _executor(jobs: int, scheduler: str | None):
 def _score_summary(rows: list[dict]) -> dict | None:
     """The run's score aggregate (``score.aggregate_rows``) over the frames that have a
     score (summary.csv's ``score_*`` columns), or None when no frame has one."""
-    from photoelastic.score.aggregate import aggregate_rows
     flat = [{k[len("score_"):]: v for k, v in r.items() if k.startswith("score_")}
             for r in rows]
     flat = [f for f in flat if f]
@@ -259,11 +266,9 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     Raises ``FrameError``/``ValueError`` before any work when an input matches nothing
     or an option is unusable; a frame that fails later is recorded, not raised.
     """
-    from photoelastic.io.listing import list_frames
-
     check_runnable(cfg)
     t_start = time.perf_counter()
-    started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     out = Path(out_dir)
     refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
                        fringe_token=cfg.input.fringe_token)
@@ -314,8 +319,7 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
                     if cfg.run.series:
                         stored = _stored_disks(out, ref)
                         if stored is not None:
-                            if schema.TRACK in stored and len(stored):
-                                next_track = max(next_track, int(stored[schema.TRACK].max()) + 1)
+                            next_track = next_track_id(stored, None, next_track)
                             prior = FrameData(name=ref.name, disks=stored, next_track=next_track)
                     continue
                 if cfg.run.series and prior is None and ref is not refs[0]:
@@ -378,7 +382,6 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     }
     sink.json(schema.RUN_FILE, record)
     if write_report:
-        from photoelastic.output.report import build_report
         try:
             build_report(out)
         except Exception as exc:  # the tables are the results; a report failure must not lose them

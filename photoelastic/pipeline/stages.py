@@ -47,6 +47,7 @@ class StageError(Exception):
 class _Ctx:
     """What a stage adapter reads (the frame, the config, the series' previous frame) and
     the FrameData it fills."""
+
     frame: Frame
     cfg: Config
     prior: FrameData | None
@@ -78,7 +79,7 @@ def _frame_radius_range(cfg: Config, shape) -> tuple[float, float] | None:
 def next_track_id(disks: pd.DataFrame, prior: pd.DataFrame | None, nxt: int | None) -> int:
     """The first track id not yet used after this frame: one above every id the frame and
     the series so far (``prior`` and its ``nxt``) used."""
-    used = [int(disks[schema.TRACK].max()) + 1] if len(disks) else [0]
+    used = [int(disks[schema.TRACK].max()) + 1] if len(disks) and schema.TRACK in disks else [0]
     if nxt is not None:
         used.append(int(nxt))
     if prior is not None and schema.TRACK in prior and len(prior):
@@ -114,8 +115,9 @@ def _stage_detect(st: _Ctx) -> None:
 
 def _stage_walls(st: _Ctx) -> None:
     w = st.cfg.walls
-    st.data.walls = detect.walls_from_options(mode=w.mode, left=w.left, right=w.right, top=w.top,
-                                  bottom=w.bottom, image=detection_image(st.frame, st.cfg), disks=st.data.disks)
+    st.data.walls = detect.walls_from_options(
+        mode=w.mode, left=w.left, right=w.right, top=w.top, bottom=w.bottom,
+        image=detection_image(st.frame, st.cfg), disks=st.data.disks)
 
 
 def _g2_box(st: _Ctx, shape) -> tuple[int, int, int, int] | None:
@@ -147,6 +149,7 @@ def _g2(st: _Ctx) -> np.ndarray:
         x0, y0, x1, y1 = box if box else (0, 0, fringe.shape[1], fringe.shape[0])
         part = fringe[y0:y1, x0:x1]
         if ref:  # the difference's G^2 isolates the response to the load
+            assert refimg is not None
             g2 = photo.reference_difference(part, refimg[y0:y1, x0:x1],
                                             stencil=st.cfg.photo.stencil)
         else:
@@ -170,22 +173,22 @@ def _reference_fringe(path: str, cfg: Config) -> np.ndarray:
 
 def _stage_contacts(st: _Ctx) -> None:
     c = st.cfg.contacts
-    st.data.contacts = contacts.find_contacts(st.data.disks, st.frame.fringe, gap_tol=c.gap_tol, validate=c.validate,
-                                threshold=c.threshold,
-                                touch_threshold=c.touch_threshold if c.faint_touches else None,
-                                touch_gap=c.touch_gap, inset=c.inset, walls=st.data.walls,
-                                press_gap=c.press_gap, force_fit=c.force_fit,
-                                fit_threshold=c.fit_threshold, fit_blur=c.fit_blur,
-                                fit_cap=c.fit_cap, fit_radius=c.fit_radius,
-                                # the frame's one G^2 map (the photo stage reuses it), so the
-                                # g2 column is photo.contact_columns' whatever is validated
-                                g2=_g2(st))
+    st.data.contacts = contacts.find_contacts(
+        st.data.disks, st.frame.fringe, gap_tol=c.gap_tol, validate=c.validate,
+        threshold=c.threshold, touch_threshold=c.touch_threshold if c.faint_touches else None,
+        touch_gap=c.touch_gap, inset=c.inset, walls=st.data.walls, press_gap=c.press_gap,
+        force_fit=c.force_fit, fit_threshold=c.fit_threshold, fit_blur=c.fit_blur,
+        fit_cap=c.fit_cap, fit_radius=c.fit_radius,
+        # the frame's one G^2 map (the photo stage reuses it), so the g2 column is
+        # photo.contact_columns' whatever is validated
+        g2=_g2(st))
 
 
-def valid_contacts(contacts: pd.DataFrame) -> pd.DataFrame:
-    if contacts is None or schema.VALID not in contacts:
-        return contacts
-    return contacts[contacts[schema.VALID].astype(bool)].reset_index(drop=True)
+def valid_contacts(table: pd.DataFrame | None) -> pd.DataFrame | None:
+    """The rows of a contacts table marked valid (all rows when it has no ``valid`` column)."""
+    if table is None or schema.VALID not in table:
+        return table
+    return contacts.valid_only(table)
 
 
 def radius_classes(r: np.ndarray, *, spread: float = 0.1) -> list[float]:
@@ -215,6 +218,7 @@ def _stage_photo(st: _Ctx) -> None:
     p = st.cfg.photo
     g2 = _g2(st)
     cals = None
+    assert st.data.disks is not None    # the detect stage runs first
     if p.f_sigma is not None and st.cfg.input.px_per_mm is not None and len(st.data.disks):
         # radii rounded to 0.5 px so frames of one rig share cached calibrations
         cals = [_calibration(p.f_sigma, round(2 * rc) / 2, st.cfg.input.px_per_mm * 1000.0,
@@ -222,7 +226,8 @@ def _stage_photo(st: _Ctx) -> None:
                 for rc in radius_classes(st.data.disks[schema.R].to_numpy())]
     i0 = p.i0 if p.i0 is not None else photo.fringe_amplitude(st.frame.fringe, st.data.disks)
     st.data.disks = photo.disk_columns(st.data.disks, g2, rim=p.rim, calibration=cals,
-                                  fringe=st.frame.fringe, i0=i0, noise=None, stencil=p.stencil)
+                                       fringe=st.frame.fringe, i0=i0, noise=None,
+                                       stencil=p.stencil)
     if st.data.contacts is not None and len(st.data.contacts):
         st.data.contacts = photo.contact_columns(st.data.contacts, st.data.disks, g2)
     st.data.calibration = cals
@@ -233,32 +238,37 @@ def _stage_fabric(st: _Ctx) -> None:
     vc = valid_contacts(st.data.contacts) if f.contacts == "valid" else st.data.contacts
     st.data.fabric_contacts = vc
     st.data.network = theory.build_network(st.data.disks, vc, walls=st.data.walls)
-    st.data.fabric = theory.fabric_tensors(st.data.disks, vc, walls=st.data.walls, loop_centre=f.loop_centre,
-                                      degenerate_tol=f.degenerate_tol, network=st.data.network)
+    st.data.fabric = theory.fabric_tensors(st.data.disks, vc, walls=st.data.walls,
+                                           loop_centre=f.loop_centre,
+                                           degenerate_tol=f.degenerate_tol,
+                                           network=st.data.network)
     st.data.phase = theory.phase_map(st.data.fabric, st.data.disks, vc)
 
 
 def _network_contacts(st: _Ctx) -> pd.DataFrame:
     """The contacts the fabric was built from (valid ones unless fabric.contacts = 'all')."""
-    return st.data.fabric_contacts if st.data.fabric_contacts is not None else valid_contacts(st.data.contacts)
+    if st.data.fabric_contacts is not None:
+        return st.data.fabric_contacts
+    return valid_contacts(st.data.contacts)
 
 
 def _stage_loads(st: _Ctx) -> None:
     if not st.cfg.loads:
         raise Skip("no load point in the config ([[loads]])")
-    st.data.loads = theory.resolve_loads([dataclasses.asdict(ld) for ld in st.cfg.loads], st.data.disks,
-                             _network_contacts(st), walls=st.data.walls)
+    st.data.loads = theory.resolve_loads([dataclasses.asdict(ld) for ld in st.cfg.loads],
+                                         st.data.disks, _network_contacts(st),
+                                         walls=st.data.walls)
     if st.data.loads is None or not len(st.data.loads):
         raise Skip("no load point lies on a detected grain")
 
 
 def _stage_trace(st: _Ctx) -> None:
     t = st.cfg.trace
-    st.data.curves = theory.trace(st.data.disks, _network_contacts(st), st.data.fabric, st.data.loads, walls=st.data.walls,
-                      field=t.field, elliptic=t.elliptic, max_steps=t.max_steps, step=t.step,
-                      smooth_width=st.cfg.fabric.smooth, network=st.data.network,
-                      degenerate_tol=st.cfg.fabric.degenerate_tol)
-    st.data.load_traces = st.data.curves.attrs.get("loads")
+    st.data.curves, st.data.load_traces = theory.trace(
+        st.data.disks, _network_contacts(st), st.data.fabric, st.data.loads, walls=st.data.walls,
+        field=t.field, elliptic=t.elliptic, max_steps=t.max_steps, step=t.step,
+        smooth_width=st.cfg.fabric.smooth, network=st.data.network,
+        degenerate_tol=st.cfg.fabric.degenerate_tol, return_loads=True)
 
 
 def _stage_chains(st: _Ctx) -> None:
@@ -269,34 +279,40 @@ def _stage_chains(st: _Ctx) -> None:
             raise Skip("no load point, and chains.without_load = 'none'")
         if st.data.disks is None or not len(st.data.disks):
             raise Skip("no disk detected (and loads was skipped)")
-        st.data.chains = chains.network_chains(st.data.disks, valid_contacts(st.data.contacts), k=c.k,
-                                          cone_deg=c.cone_deg, min_grains=c.min_grains)
+        st.data.chains = chains.network_chains(st.data.disks, valid_contacts(st.data.contacts),
+                                               k=c.k, cone_deg=c.cone_deg,
+                                               min_grains=c.min_grains)
         return
     if c.method == "ridge":
-        st.data.chains = chains.ridge_chains(_g2(st), st.data.loads, disks=st.data.disks, k=c.k,
-                                        disk_scale=2.0 * float(np.median(st.data.disks[schema.R])),
-                                        cone_deg=c.cone_deg, min_grains=c.min_grains)
+        assert st.data.disks is not None    # loads resolved on detected disks
+        st.data.chains = chains.ridge_chains(
+            _g2(st), st.data.loads, disks=st.data.disks, k=c.k,
+            disk_scale=2.0 * float(np.median(st.data.disks[schema.R])),
+            cone_deg=c.cone_deg, min_grains=c.min_grains)
     else:
-        st.data.chains = chains.observed_chains(st.data.disks, valid_contacts(st.data.contacts), st.data.loads,
-                                           k=c.k, cone_deg=c.cone_deg, min_grains=c.min_grains,
-                                           memory=c.memory, strength=c.strength, select=c.select,
-                                           min_ratio=c.min_ratio, stop_at_walls=c.stop_at_walls,
-                                           straddle_deg=c.straddle_deg,
-                                           branch_ratio=c.branch_ratio)
+        st.data.chains = chains.observed_chains(
+            st.data.disks, valid_contacts(st.data.contacts), st.data.loads, k=c.k,
+            cone_deg=c.cone_deg, min_grains=c.min_grains, memory=c.memory,
+            strength=c.strength, select=c.select, min_ratio=c.min_ratio,
+            stop_at_walls=c.stop_at_walls, straddle_deg=c.straddle_deg,
+            branch_ratio=c.branch_ratio)
 
 
 def _stage_score(st: _Ctx) -> None:
     s = st.cfg.score
-    st.data.score = score.score_frame(st.data.curves, st.data.chains, st.data.disks, valid_contacts(st.data.contacts), st.data.loads,
-                           widths=tuple(s.widths), n_walks=s.null_walks, seed=s.seed,
-                           fabric=st.data.fabric)
+    st.data.score = score.score_frame(st.data.curves, st.data.chains, st.data.disks,
+                                      valid_contacts(st.data.contacts), st.data.loads,
+                                      widths=tuple(s.widths), n_walks=s.n_walks,
+                                      rng=s.rng, fabric=st.data.fabric,
+                                      load_traces=st.data.load_traces)
 
 
 def _stage_overlay(st: _Ctx) -> None:
-    st.data.overlay = output.draw_overlay(st.frame, disks=st.data.disks, contacts=st.data.contacts, fabric=st.data.fabric,
-                              loads=st.data.loads, curves=st.data.curves, chains=st.data.chains, walls=st.data.walls,
-                              px_per_mm=st.cfg.input.px_per_mm,
-                              background=st.cfg.output.overlay_background)
+    d = st.data
+    d.overlay = output.draw_overlay(st.frame, disks=d.disks, contacts=d.contacts, fabric=d.fabric,
+                                    loads=d.loads, curves=d.curves, chains=d.chains,
+                                    walls=d.walls, px_per_mm=st.cfg.input.px_per_mm,
+                                    background=st.cfg.output.overlay_background)
 
 
 _RUNNERS = {

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
+
 import numpy as np
-from photoelastic.score.nulls import NULL_KINDS
-from photoelastic.score.matching import skill, width_key
+
 from photoelastic.score.frame import _METRICS, _PER_WIDTH
-
-
+from photoelastic.score.matching import skill, width_key
+from photoelastic.score.nulls import NULL_KINDS
 
 # --------------------------------------------------------------------------------
 # per-run aggregation
@@ -64,8 +65,8 @@ def aggregate_rows(rows: Sequence[Mapping]) -> dict:
     skip = {"scored", "reason", "tension"}
     cols = [c for c in dict.fromkeys(k for r in scored for k in r) if c not in skip]
     for c in cols:
-        vals = [r.get(c) for r in scored]
-        vals = [float(v) for v in vals if v is not None and not isinstance(v, str)
+        raw = [r.get(c) for r in scored]
+        vals = [float(v) for v in raw if v is not None and not isinstance(v, str)
                 and np.isfinite(float(v))]
         out[f"{c}_mean"] = float(np.mean(vals)) if vals else None
         out[f"{c}_median"] = float(np.median(vals)) if vals else None

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from typing import Any
+
 import numpy as np
 from scipy.spatial import cKDTree
+
 from photoelastic.score.polylines import _GAP_TOL, _arclength, _polyline
-
-
 
 # --------------------------------------------------------------------------------
 # exact buffer coverage
@@ -27,7 +27,7 @@ def _linear_in(g0: np.ndarray, g1: np.ndarray, lo: float | np.ndarray, hi: float
     return a, b
 
 
-def _disk_in(f: np.ndarray, d: np.ndarray, dd: np.ndarray, width: float):
+def _disk_in(f: np.ndarray, d: np.ndarray, dd: np.ndarray, width: float | np.ndarray):
     """Interval of t with |f + t d| <= width; f, d (..., 2), dd = d.d > 0."""
     b = 2.0 * np.sum(f * d, axis=-1)
     c = np.sum(f * f, axis=-1) - width * width

@@ -2,15 +2,26 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
+
 import numpy as np
 import pandas as pd
+
 from photoelastic import schema as S
+from photoelastic._shared.jsonsafe import jsonable
+from photoelastic.score.matching import (
+    _chains,
+    _checked_widths,
+    _compare,
+    _dedup,
+    _nanmean,
+    _rays,
+    skill,
+    width_key,
+)
 from photoelastic.score.nulls import NULL_KINDS, null_rays
-from photoelastic.score.matching import _chains, _checked_widths, _clean, _compare, _dedup, _nanmean, _rays, skill, width_key
 from photoelastic.score.polylines import _arclength
-
-
 
 # --------------------------------------------------------------------------------
 # a frame's score.json
@@ -29,7 +40,7 @@ def _frame_metrics(res: Mapping) -> dict:
                             "n_unmatched_chains")}
 
 
-def _average(results: list[Mapping], keys: list[str]) -> dict:
+def _average(results: Sequence[Mapping], keys: list[str]) -> dict:
     """Mean of frame metrics over null samples (None entries skipped), with the F1 spread."""
     out: dict[str, Any] = {}
     for m in _METRICS:
@@ -61,12 +72,11 @@ def _regime_fraction(curves: pd.DataFrame, fabric: pd.DataFrame | None, notes: l
     return float(np.mean(regime == S.HYPERBOLIC)), int(len(grains))
 
 
-def _load_split(curves: pd.DataFrame, notes: list[str]):
-    split = curves.attrs.get("loads") if hasattr(curves, "attrs") else None
+def _load_split(split: Sequence[S.LoadTrace] | None, notes: list[str]):
     if not split:
-        notes.append("tension: curves carry no load split (attrs['loads'])")
+        notes.append("tension: no load split given (load_traces)")
         return None, []
-    rows = [_clean(dict(s)) for s in split]
+    rows = [jsonable(dict(s)) for s in split]
     flags = [bool(s.get("tension")) for s in rows if s.get("tension") is not None]
     if not flags:
         notes.append("tension: the load split has no tension flag")
@@ -85,24 +95,25 @@ def _drop_tensile(curves: pd.DataFrame, split: list[dict]) -> tuple[pd.DataFrame
     if not dropped:
         return curves, []
     bad = set(map(tuple, dropped))
-    keep = [(int(l), str(b)) not in bad for l, b in zip(curves[S.LOAD], curves[S.BRANCH])]
+    keep = [(int(ld), str(b)) not in bad for ld, b in zip(curves[S.LOAD], curves[S.BRANCH])]
     return curves[np.array(keep, dtype=bool)], dropped
 
 
 def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
                 disks: pd.DataFrame | None, contacts: pd.DataFrame | None,
                 loads: pd.DataFrame | None, *, widths: Sequence[float] = (0.5, 1.0),
-                n_walks: int = 50, seed: int = 0, fabric: pd.DataFrame | None = None,
+                n_walks: int = 50, rng: int | np.random.Generator = 0,
+                fabric: pd.DataFrame | None = None,
+                load_traces: Sequence[S.LoadTrace] | None = None,
                 reach: float | None = 0.5, frechet_step: float = 0.1,
                 direction_length: float = 4.0,
-                drop_tensile: bool = False) -> dict:
+                drop_tensile: bool = False) -> S.Score:
     """Score one frame's predicted curves against its observed chains: score.json content.
 
     Parameters
     ----------
     curves : DataFrame
-        Tracer output: load, branch, step, x, y (px), disk (+ regime);
-        ``attrs["loads"]`` a list of dicts with "A+", "A-", "tension" (+ "load").
+        Tracer output: load, branch, step, x, y (px), disk (+ regime).
     chains : DataFrame
         Observed chains: chain, order, disk, x, y (px) (+ load, branch).
     disks : DataFrame
@@ -113,10 +124,15 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
         load, x, y, fx, fy (+ disk): load points and directions.
     widths : sequence of float
         Buffer widths, disk diameters.
-    n_walks, seed : int
-        Random-walk null samples and their seed.
+    n_walks : int
+        Random-walk null samples.
+    rng : int or numpy.random.Generator
+        Seed of the null predictors (each null kind draws from a generator seeded alike).
     fabric : DataFrame, optional
         id, regime: used for the hyperbolic fraction when curves have no regime.
+    load_traces : sequence of dict, optional
+        The tracer's per-load record (``trace(..., return_loads=True)``): "A+", "A-",
+        "tension" (+ "load"); without it the tension flag and load split are None.
     reach, frechet_step, direction_length
         As in :func:`compare`.
     drop_tensile : bool
@@ -136,13 +152,15 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
     value).
     """
     widths = _checked_widths(widths, "score_frame")
+    # every null kind draws from a generator seeded alike, so adding a kind changes no other
+    seed = rng if not isinstance(rng, np.random.Generator) else int(rng.integers(2**63))
     keys = [width_key(w) for w in widths]
     notes: list[str] = []
     out: dict[str, Any] = {"scored": False, "reason": None, "diameter": None, "widths": widths}
 
     if curves is not None and len(curves) > 0:
         out["frac_hyperbolic"], out["n_traced_grains"] = _regime_fraction(curves, fabric, notes)
-        out["tension"], out["load_split"] = _load_split(curves, notes)
+        out["tension"], out["load_split"] = _load_split(load_traces, notes)
     else:
         out.update(frac_hyperbolic=None, n_traced_grains=0, tension=None, load_split=[])
     out["dropped_rays"] = []
@@ -173,9 +191,10 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
     if reason is not None:
         out["reason"] = reason
         out["notes"] = notes
-        return _clean(out)
+        return jsonable(out)
 
     d = out["diameter"]
+    assert loads is not None and chains is not None    # reason is None only with both
     load_points = {int(r[S.LOAD]) if S.LOAD in loads.columns else n: (r[S.X], r[S.Y])
                    for n, (_, r) in enumerate(loads.iterrows())}
     opts = dict(d=d, widths=widths, reach=reach, frechet_step=frechet_step,
@@ -192,13 +211,13 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
 
     # nulls get the prediction's budget: its length per load, its grain count per ray
     longest = max(float(_arclength(xy)[-1]) for xy, _ in rays.values())
-    lengths = {ld: max([float(_arclength(xy)[-1]) for (l, _), (xy, _) in rays.items() if l == ld],
+    lengths = {ld: max([float(_arclength(xy)[-1]) for (k, _), (xy, _) in rays.items() if k == ld],
                        default=longest) for ld in load_points}
     # a ray without grain labels (no disk column, or all -1) gets its length in grains
     n_grains = {k: len({g for g in disk if g >= 0}) or int(round(float(_arclength(xy)[-1]) / d)) + 1
                 for k, (xy, disk) in rays.items()}
     for ld in load_points:
-        known = [n for (l, _), n in n_grains.items() if l == ld]
+        known = [n for (k, _), n in n_grains.items() if k == ld]
         for br in (S.BRANCH_PLUS, S.BRANCH_MINUS):
             n_grains.setdefault((ld, br), max(known) if known else int(round(lengths[ld] / d)) + 1)
 
@@ -227,16 +246,16 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
     if out["frechet_d"] is None:
         notes.append("frechet_d, direction_error_deg, coherence_depth_d: no ray was paired")
     out["notes"] = notes
-    return _clean(out)
+    return jsonable(out)
 
 
-def not_scored(reason: str, *, widths: Sequence[float] = (0.5, 1.0)) -> dict:
+def not_scored(reason: str, *, widths: Sequence[float] = (0.5, 1.0)) -> S.Score:
     """The score dict of a frame that was not scored for ``reason`` before
     :func:`score_frame` could run (a pipeline stage it needs was skipped): ``scored``
     False, the reason, the widths, and None or empty for everything a frame without
     curves or chains has."""
     widths = _checked_widths(widths, "not_scored")
-    return _clean({"scored": False, "reason": str(reason), "diameter": None,
+    return jsonable({"scored": False, "reason": str(reason), "diameter": None,
                    "widths": widths, "frac_hyperbolic": None, "n_traced_grains": 0,
                    "tension": None, "load_split": [], "dropped_rays": [], "empty_rays": [],
                    "notes": []})

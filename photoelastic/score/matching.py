@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
+
 import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
+
 from photoelastic import schema as S
+from photoelastic._shared.jsonsafe import jsonable
 from photoelastic.score.buffers import _buffers, _coherence
-from photoelastic.score.polylines import _arclength, _cut, _direction, _distinct, _frechet, _resample, jaccard
-
-
+from photoelastic.score.polylines import (
+    _arclength,
+    _cut,
+    _direction,
+    _distinct,
+    _frechet,
+    _resample,
+    jaccard,
+)
 
 # --------------------------------------------------------------------------------
 # frame comparison
@@ -111,6 +121,7 @@ def _chains(chains: pd.DataFrame | None):
     for g in _groups([cid], chains[S.ORDER].to_numpy(float)):
         load = None
         if has_load:
+            assert loads is not None  # has_load
             v = loads[g[0]]
             load = int(v) if np.isfinite(v) and v >= 0 else None
         out[int(cid[g[0]])] = (load, *_dedup(xy[g], disk[g]))
@@ -230,7 +241,7 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
     # would credit a point at the load with the start of every chain
     empty_rays = [list(k) for k, (xy, _) in rays.items() if len(xy) < 2]
     rays = {k: v for k, v in rays.items() if len(v[0]) >= 2}
-    starts = {}
+    starts: dict[int, np.ndarray] = {}
     for (load, _), (xy, _) in rays.items():
         starts.setdefault(load, xy[0])
     if load_points is not None:
@@ -314,19 +325,4 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
         "empty_rays": empty_rays,
         "empty_chains": empty_chains,
     }
-    return _clean(out)
-
-
-def _clean(obj: Any) -> Any:
-    """JSON-ready copy: numpy scalars to Python, NaN and inf to None."""
-    if isinstance(obj, Mapping):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if np.isfinite(obj) else None
-    return obj
+    return jsonable(out)

@@ -21,7 +21,8 @@
 from __future__ import annotations
 
 import logging
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -40,7 +41,7 @@ def _load_rows(loads: pd.DataFrame) -> list[dict]:
     for c in (S.X, S.Y, S.FX, S.FY):
         if c not in loads.columns:
             raise ValueError(f"loads: missing column {c!r}")
-    rows = []
+    rows: list[dict] = []
     for n, row in enumerate(loads.itertuples(index=False)):
         r = row._asdict()
         load = int(r.get(S.LOAD, n))

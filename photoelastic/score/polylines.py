@@ -3,18 +3,14 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
+
 import numpy as np
-
-
 
 # Gaps in coverage shorter than this fraction of the width are round-off, not separation.
 _GAP_TOL = 1e-9
 
-
-# --------------------------------------------------------------------------------
-# polylines
-# --------------------------------------------------------------------------------
 
 def _polyline(p: Any, name: str = "polyline") -> np.ndarray:
     """(M, 2) float64 copy with consecutive duplicate points removed; M >= 1."""

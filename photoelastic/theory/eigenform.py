@@ -49,11 +49,11 @@ where the field turns elliptic (located by bisection) or the ray leaves the pack
 from __future__ import annotations
 
 import math
+
 import numpy as np
+
 from photoelastic import schema as S
 from photoelastic.theory.fabric import scaled_det
-
-
 
 INWARD_X, INWARD_Y = S.INWARD_X, S.INWARD_Y
 

@@ -259,7 +259,9 @@ def phase_map(fabric: pd.DataFrame, disks: pd.DataFrame, contacts: pd.DataFrame)
     live = reg != S.RATTLER
     counts = {k: int((reg == k).sum()) for k in S.REGIMES}
     ncls = counts[S.HYPERBOLIC] + counts[S.ELLIPTIC] + counts[S.DEGENERATE]
-    frac = (lambda k: counts[k] / ncls if ncls else float("nan"))
+
+    def frac(k: str) -> float:
+        return counts[k] / ncls if ncls else float("nan")
 
     # Coordination of non-rattlers: contacts between live grains, and live grains' walls.
     order = np.argsort(ids, kind="stable")

@@ -51,7 +51,7 @@ def smoothed_field(disks: pd.DataFrame, fabric: pd.DataFrame, *, width: float,
     Parameters
     ----------
     disks : DataFrame with ``id, x, y, r`` (px).
-    fabric : DataFrame from :func:`photoelastic.fabric.fabric_tensors`, same order.
+    fabric : DataFrame from :func:`photoelastic.theory.fabric_tensors`, same order.
     width : float
         Kernel standard deviation in mean disk diameters.
     grid_step : float, optional

@@ -42,7 +42,8 @@ def _check(pxx: float, pxy: float, pyy: float) -> float:
     if not det < 0:
         raise ValueError(f"fabric tensor is not hyperbolic (det P = {det:g} >= 0)")
     if pxx == 0:
-        raise ValueError("p_xx = 0: the line x = 0 is characteristic; Cauchy data there is ill-posed")
+        raise ValueError("p_xx = 0: the line x = 0 is characteristic; Cauchy data there is "
+                         "ill-posed")
     return float(np.sqrt(-det))
 
 

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import logging
 import math
+
 import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
+
 from photoelastic import schema as S
-from photoelastic.theory.network import infer_walls
 from photoelastic.theory.eigenform import INWARD_X, INWARD_Y
+from photoelastic.theory.network import infer_walls
 
 log = logging.getLogger(__name__)
 

@@ -35,11 +35,12 @@ from scipy import sparse
 from scipy.sparse.csgraph import connected_components
 
 from photoelastic import schema as S
+from photoelastic._shared.geometry import contact_points
 from photoelastic.detect.walls import Wall
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Network", "build_network", "infer_walls", "contact_points"]
+__all__ = ["Network", "build_network", "infer_walls"]
 
 
 @dataclass
@@ -186,8 +187,8 @@ class Network:
                 cyc.append(int(h))
                 seen[h] = True
                 h = self.he_next[h]
-            cyc = np.array(cyc)
-            out.append({"face": f, "nodes": node_ids[self.he_dst[cyc]],
+            ring = np.array(cyc)
+            out.append({"face": f, "nodes": node_ids[self.he_dst[ring]],
                         "points": self.he_point[cyc].copy(), "area": float(self.face_area[f]),
                         "bounded": bool(self.face_bounded[f])})
         return out
@@ -227,21 +228,6 @@ def _index(ids: np.ndarray, values: np.ndarray, what: str) -> np.ndarray:
         raise ValueError(f"contacts refer to unknown disk id(s) in {what}: "
                          f"{np.unique(values[bad])[:5].tolist()}")
     return idx
-
-
-def contact_points(xy_i, r_i, xy_j, r_j) -> np.ndarray:
-    """Disk-disk contact points on the line of centres, gap or overlap split by radius.
-
-    Parameters
-    ----------
-    xy_i, xy_j : (K, 2) arrays, centres (px); r_i, r_j : (K,) radii (px).
-
-    Returns
-    -------
-    (K, 2) array of points at ``r_i / (r_i + r_j)`` of the way from i to j.
-    """
-    w = (np.asarray(r_i, float) / (np.asarray(r_i, float) + np.asarray(r_j, float)))[:, None]
-    return np.asarray(xy_i, float) + w * (np.asarray(xy_j, float) - np.asarray(xy_i, float))
 
 
 def infer_walls(disks: pd.DataFrame, contacts: pd.DataFrame) -> list[Wall]:
@@ -382,7 +368,9 @@ def build_network(disks: pd.DataFrame, contacts: pd.DataFrame, *,
     di, dj, dpts, swap = lo[sel], hi[sel], dpts[sel], swap[sel]
     bad = ~np.isfinite(dpts).all(axis=1)
     if bad.any():
-        dpts[bad] = contact_points(xy[di[bad]], r[di[bad]], xy[dj[bad]], r[dj[bad]])
+        ii, jj = di[bad], dj[bad]
+        dpts[bad] = np.column_stack(contact_points(xy[ii, 0], xy[ii, 1], r[ii],
+                                                   xy[jj, 0], xy[jj, 1], r[jj]))
 
     # Wall edges (only walls with known geometry).
     wrow = ~dd

@@ -11,7 +11,8 @@ from scipy.spatial import Delaunay
 from photoelastic import schema as S
 from photoelastic.theory.eigenform import directions, split_load
 from photoelastic.theory.fabric import corner_geometry, fabric_tensors, grain_tensors
-from photoelastic.theory.network import build_network, contact_points
+from photoelastic.theory.network import build_network
+from tests.helpers.planar import contact_points
 
 SETTINGS = settings(deadline=None, derandomize=True, max_examples=30)
 
@@ -105,7 +106,8 @@ def test_det_pair_sum_and_quadron_identities(args):
     for q in np.unique(g)[:25]:
         k = g == q
         rr, RR = r[k], R[k]
-        cr = lambda u, w: u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
+        def cr(u, w):
+            return u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
         pair = sum(cr(rr[i], rr[j]) * cr(RR[i], RR[j])
                    for i in range(len(rr)) for j in range(i + 1, len(rr)))
         want = a[k].sum() ** 2 - pair

@@ -6,13 +6,20 @@ import math
 
 import numpy as np
 import pandas as pd
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from photoelastic import schema as S
 from photoelastic.score.buffers import buffer_scores, coherence_depth
 from photoelastic.score.matching import compare, skill
-from photoelastic.score.polylines import direction_error, frechet, jaccard, polyline_length, resample
+from photoelastic.score.polylines import (
+    direction_error,
+    frechet,
+    jaccard,
+    polyline_length,
+    resample,
+)
 
 coord = st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False)
 point = st.tuples(coord, coord)
@@ -179,6 +186,7 @@ def test_skill_identities(f_null, f):
     assert (s > 0) == (f > f_null)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(st.lists(polyline, min_size=1, max_size=3), st.floats(2.0, 40.0),
        st.permutations(range(3)))

@@ -13,13 +13,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from photoelastic import schema as S
-from photoelastic.theory.tracer import FLAG, trace
+from photoelastic.detect.walls import box_walls
 from photoelastic.theory.eigenform import directions, split_load
-from photoelastic.theory.loads import resolve_loads
 from photoelastic.theory.fabric import classify, fabric_tensors, phase_map
 from photoelastic.theory.field import smoothed_field
-from photoelastic.theory.network import build_network, contact_points
-from photoelastic.detect.walls import box_walls
+from photoelastic.theory.loads import resolve_loads
+from photoelastic.theory.network import build_network
+from photoelastic.theory.tracer import FLAG, trace
+from tests.helpers.planar import contact_points
 
 SETTINGS = settings(deadline=None, derandomize=True, max_examples=40)
 
@@ -118,9 +119,10 @@ def test_no_stage_raises_or_warns_on_messy_packings(pk, field):
     loads = resolve_loads([{"x": x0, "y": y0, "along": "inward"},
                            {"x": x0 + 3 * scale, "y": y0, "fx": 1.0, "fy": 2.0}],
                           disks, con, walls=walls)
-    cur = trace(disks, con, fab, loads, walls=walls, network=net, field=field)
+    cur, per_load = trace(disks, con, fab, loads, walls=walls, network=net, field=field,
+                          return_loads=True)
     assert np.isfinite(cur[[S.X, S.Y]].to_numpy(float)).all()
-    for info in cur.attrs["loads"]:
+    for info in per_load:
         assert math.isfinite(info["A+"]) == (info["split"] == "ok")
 
 

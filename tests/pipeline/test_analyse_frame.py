@@ -1,0 +1,100 @@
+"""The in-memory frame API: analyse_frame, and process_frame / read_frame_outputs around it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import photoelastic as pe
+from photoelastic import schema
+from photoelastic.pipeline.config import load_config
+from synthetic_images import scenes
+from synthetic_images.render import RenderOptions
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """One small loaded jammed packing, its config and its first frame loaded."""
+    folder = tmp_path_factory.mktemp("scene")
+    scenes.write_series(folder, frames=2, drift=0.3, rng=5, kind="jammed", n=40,
+                        radii=(14.0, 19.0), loads=[{"disk": "top-centre", "fx": 0.0, "fy": 0.3}],
+                        render=RenderOptions(layout="channels", noise=0.03))
+    cfg = load_config(folder / "config.toml")
+    refs = pe.list_frames([folder], layout=cfg.input.layout)
+    return folder, cfg, refs
+
+
+def _load(ref, cfg):
+    return pe.load_frame(ref, **dataclasses.asdict(cfg.input))
+
+
+def test_analyse_frame_fills_every_stage_without_attrs(scene):
+    _, cfg, refs = scene
+    data = pe.analyse_frame(_load(refs[0], cfg), cfg)
+    assert isinstance(data, pe.FrameData)
+    for name in ("disks", "contacts", "fabric", "loads", "curves", "chains"):
+        table = getattr(data, name)
+        schema.check(name, table)          # the contract's columns and dtypes
+        assert not table.attrs, name       # nothing travels in DataFrame.attrs
+    assert {"scored", "reason", "widths"} <= set(data.score)
+    assert data.overlay.dtype == np.uint8
+    assert data.load_traces and {"A+", "A-", "tension"} <= set(data.load_traces[0])
+    assert data.next_track == int(data.disks[schema.TRACK].max()) + 1
+    assert data.skipped == {} and set(data.timings) >= {"detect", "score", "overlay"}
+
+
+def test_outputs_run_only_the_stages_they_need(scene):
+    _, cfg, refs = scene
+    data = pe.analyse_frame(_load(refs[0], cfg), cfg, outputs=("disks",))
+    assert data.disks is not None and data.contacts is None and data.score is None
+    assert data.skipped["contacts"] == "not needed for the requested outputs"
+    assert list(data.timings) == ["detect"]
+
+
+def test_process_frame_writes_what_analyse_frame_returns(scene, tmp_path):
+    # the on-disk frame is the in-memory one: tables to CSV round-off, score and loads exactly
+    _, cfg, refs = scene
+    mem = pe.analyse_frame(_load(refs[0], cfg), cfg)
+    res = pe.process_frame(refs[0], cfg, tmp_path)
+    assert res.row["status"] == schema.STATUS_OK
+    back = pe.read_frame_outputs(tmp_path / refs[0].name)
+    for name in ("disks", "contacts", "fabric", "curves", "chains"):
+        a, b = getattr(mem, name), getattr(back, name)
+        schema.check(name, b)
+        # CSV holds 17 significant digits: the values come back to the last bit
+        pd.testing.assert_frame_equal(a.reset_index(drop=True), b, check_dtype=False)
+    assert back.score == json.loads(json.dumps(mem.score))
+    assert back.load_traces == json.loads(json.dumps(mem.load_traces))
+    assert np.array_equal(back.overlay, mem.overlay)
+    assert back.skipped == mem.skipped
+
+
+def test_a_series_continues_track_ids_from_the_prior(scene):
+    _, cfg, refs = scene
+    first = pe.analyse_frame(_load(refs[0], cfg), cfg, outputs=("disks",))
+    second = pe.analyse_frame(_load(refs[1], cfg), cfg, outputs=("disks",), prior=first)
+    # the disks drift by 0.3 px: every disk keeps its track
+    assert sorted(second.disks[schema.TRACK]) == sorted(first.disks[schema.TRACK])
+    assert second.next_track == first.next_track
+
+
+def test_a_failing_stage_is_named(scene, monkeypatch):
+    _, cfg, refs = scene
+    from photoelastic import theory
+
+    def boom(*a, **k):
+        raise RuntimeError("no fabric today")
+
+    monkeypatch.setattr(theory, "fabric_tensors", boom)
+    with pytest.raises(pe.StageError, match="^fabric: no fabric today$") as err:
+        pe.analyse_frame(_load(refs[0], cfg), cfg)
+    assert err.value.stage == "fabric" and err.value.data.contacts is not None
+
+
+def test_read_frame_outputs_needs_a_finished_frame(tmp_path):
+    with pytest.raises(FileNotFoundError, match="frame.json"):
+        pe.read_frame_outputs(tmp_path)
