@@ -28,8 +28,9 @@ import cv2
 import numpy as np
 
 from photoelastic import schema
+from photoelastic.theory import fabric_tensors, resolve_loads, trace
 from synthetic_images import packings as pk
-from synthetic_images.render import Rendered, RenderOptions, quantise
+from synthetic_images.render import Rendered, RenderOptions, image_shape, quantise
 from synthetic_images.render import render as render_packing
 
 log = logging.getLogger(__name__)
@@ -89,10 +90,6 @@ def characteristic_curves(packing: pk.Packing, *, field: str = "grain",
     and force). Returns the rays as (M, 2) arrays of (x, y) px from the load point, in the
     tracer's order (per load, branch "+" then "-"); rays of a single point are left out.
     """
-    from photoelastic.theory.fabric import fabric_tensors
-    from photoelastic.theory.loads import resolve_loads
-    from photoelastic.theory.tracer import trace
-
     ld = packing.loads
     if not len(ld):
         raise ValueError("characteristic_curves: the packing has no load to trace from")
@@ -592,7 +589,6 @@ def write_series(folder, *, frames: int = 5, drift: float = 0.3, rng=0, **scene_
     g = np.random.default_rng(np.random.SeedSequence(scene.seed).spawn(3)[2])
     base = scene.packing
     if scene.options.shape is None:
-        from synthetic_images.render import image_shape
         shape = image_shape(base, scene.options.margin + 3 * drift * np.sqrt(frames))
     else:
         shape = scene.options.shape

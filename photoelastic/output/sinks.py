@@ -114,7 +114,7 @@ def table_bytes(df: pd.DataFrame, fmt: str = "csv") -> bytes:
     if fmt == "parquet":
         import io
         try:
-            import pyarrow  # noqa: F401
+            import pyarrow  # noqa: F401  (imported only to fail here, named, not per frame)
         except ImportError as exc:  # pragma: no cover - depends on the install
             raise ValueError("output.table_format = 'parquet' needs pyarrow "
                              "(pip install 'photoelastic[parquet]')") from exc

@@ -29,7 +29,7 @@ from typing import cast
 import cv2
 import numpy as np
 
-from photoelastic.photo.disks import MIN_RIM_PX, disk_g2
+from photoelastic.photo.disks import MIN_RIM_PX, disk_g2, disk_wavenumber
 from photoelastic.photo.g2 import g2_map
 
 log = logging.getLogger(__name__)
@@ -239,8 +239,6 @@ def render_diametric(load: float, *, radius_px: float, blur_sigma: float = 1.0,
 
 def _disk_values(load, *, radius_px, stencil, rim, blur_sigma, polarity, supersample):
     """(disk G^2, dark-field mean interior intensity, fringe wavenumber) of one disk."""
-    from photoelastic.photo.disks import disk_wavenumber
-
     img = render_diametric(load, radius_px=radius_px, blur_sigma=blur_sigma,
                            polarity=polarity, supersample=supersample)
     c = (img.shape[0] - 1) / 2.0

@@ -258,7 +258,10 @@ def test_min_ratio_stops_where_the_force_drops():
     g = disks[schema.G2].to_numpy().copy()
     g[left[5:]] = 0.3            # still strong (above the mean) but a third of the chain
     disks[schema.G2] = g
-    plus = lambda out: _path(out.loc[out[schema.BRANCH] == "+"])  # noqa: E731
+
+    def plus(out):
+        return _path(out.loc[out[schema.BRANCH] == "+"])
+
     assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.0)) == [ld, *left]
     assert plus(chains.observed_chains(disks, contacts, loads)) == [ld, *left[:5]]  # 0.6
     assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.4)) == [ld, *left[:5]]

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 
+import photoelastic as pe
+from photoelastic import schema
 from photoelastic.data import FrameData
 from photoelastic.pipeline import stages as pipeline_stages
 from photoelastic.pipeline.graph import ALL_OUTPUTS, STAGES, plan
@@ -43,7 +46,6 @@ def test_dependencies_come_first(out):
 
 @pytest.mark.parametrize("blur_auto, expected", [(False, 1.7), (True, "auto")])
 def test_detect_stage_passes_the_config_options(monkeypatch, blur_auto, expected):
-    import numpy as np
 
     from photoelastic import detect
     from photoelastic.pipeline.config import Config
@@ -61,14 +63,12 @@ def test_detect_stage_passes_the_config_options(monkeypatch, blur_auto, expected
     cfg.detect.downscale = 0.5
     img = np.zeros((20, 20), np.float32)
     frame = type("F", (), {"particle": img, "fringe": img})()
-    st = _ctx(cfg=cfg, frame=frame, prior=None)
-    pipeline_stages._stage_detect(st)
+    pe.analyse_frame(frame, cfg, outputs=("disks",))
     assert seen["blur"] == expected and seen["min_quality"] == 0.4 and seen["downscale"] == 0.5
     assert seen["radius_range"] == (5.0, 8.0)
 
 
 def test_g2_map_is_computed_only_where_the_roi_needs_it():
-    import numpy as np
 
     from photoelastic.pipeline.config import Config
 
@@ -89,7 +89,6 @@ def test_g2_map_is_computed_only_where_the_roi_needs_it():
 
 def test_a_reference_frame_of_another_size_is_named(tmp_path):
     import cv2
-    import numpy as np
 
     from photoelastic.pipeline.config import Config
 
@@ -109,26 +108,26 @@ def test_a_reference_frame_of_another_size_is_named(tmp_path):
 
 
 def test_contacts_stage_passes_the_force_fit_options(monkeypatch):
-    import numpy as np
 
     from photoelastic import contacts
     from photoelastic.pipeline.config import Config
 
     seen = {}
 
+    table = schema.empty("contacts")
+
     def fake(disks, image=None, **kw):
         seen.update(kw)
-        return "contacts"
+        return table
 
     monkeypatch.setattr(contacts, "find_contacts", fake)
     cfg = Config()
+    cfg.detect.radius_min, cfg.detect.radius_max = 5.0, 8.0
     cfg.contacts.force_fit, cfg.contacts.fit_radius, cfg.contacts.fit_cap = True, 14.0, 1.2
     img = np.zeros((20, 20), np.float32)
     frame = type("F", (), {"particle": img, "fringe": img})()
-    st = _ctx(cfg=cfg, frame=frame, disks=None, walls=None,
-                        g2map=img)
-    pipeline_stages._stage_contacts(st)
-    assert st.data.contacts == "contacts"
+    data = pe.analyse_frame(frame, cfg, outputs=("contacts",))
+    assert data.contacts is table and np.array_equal(seen["g2"], data.g2map)
     assert seen["force_fit"] is True and seen["fit_radius"] == 14.0 and seen["fit_cap"] == 1.2
 
 
@@ -187,21 +186,19 @@ def test_overlay_stage_passes_the_pixel_scale(monkeypatch):
     monkeypatch.setattr(output, "draw_overlay", lambda frame, **kw: seen.update(kw) or "img")
     cfg = Config()
     cfg.input.px_per_mm = 10.0
-    st = _ctx(**{k: None for k in ("frame", "disks", "contacts", "fabric", "loads",
-                                          "curves", "chains", "walls")})
-    st.cfg = cfg
-    pipeline_stages._stage_overlay(st)
-    assert st.data.overlay == "img" and seen["px_per_mm"] == 10.0
+    img = np.zeros((20, 20), np.float32)
+    frame = type("F", (), {"particle": img, "fringe": img})()
+    data = pe.analyse_frame(frame, cfg, outputs=("overlay",))
+    assert data.overlay == "img" and seen["px_per_mm"] == 10.0
     assert seen["background"] == "mix"
     cfg.output.overlay_background = "fringe"
-    pipeline_stages._stage_overlay(st)
+    pe.analyse_frame(frame, cfg, outputs=("overlay",))
     assert seen["background"] == "fringe"
 
 
 def test_overlay_background_is_the_chosen_signal():
     # weak fringes were hidden under the particle image in the mixed picture; "fringe"
     # shows the fringe signal alone (a ramp here) and "particle" the particle one (flat)
-    import numpy as np
 
     from photoelastic.io.frames import Frame
     from photoelastic.output.overlay import draw_overlay
@@ -227,7 +224,6 @@ def test_resume_key_follows_the_options_that_change_a_frame(tmp_path):
 
     img = tmp_path / "f.png"
     import cv2
-    import numpy as np
     cv2.imwrite(str(img), np.zeros((8, 8), np.uint8))
     ref = list_frames([str(img)])[0]
     base = Config()

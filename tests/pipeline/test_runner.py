@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from photoelastic import contacts as contacts_pkg
 from photoelastic import schema
-from photoelastic.pipeline import stages as pipeline_stages
 from photoelastic.pipeline.config import load_config
 from photoelastic.pipeline.runner import run
 from synthetic_images import scenes
@@ -348,11 +348,11 @@ def test_frame_interrupted_under_another_config_is_redone(scene_dir, tmp_path, m
     clean = {p.stem: pd.read_csv(out / p.stem / schema.DISKS_FILE) for p in _frames(scene_dir)}
     cfg_b = _cfg(scene_dir, detect={"refine": False})
 
-    def killed(st):
+    def killed(*a, **k):
         raise KeyboardInterrupt
 
     with monkeypatch.context() as m:
-        m.setitem(pipeline_stages._RUNNERS, "contacts", killed)
+        m.setattr(contacts_pkg, "find_contacts", killed)
         with pytest.raises(KeyboardInterrupt):
             run([str(scene_dir)], cfg_b, out, write_report=False)
     first = _frames(scene_dir)[0].stem

@@ -42,7 +42,10 @@ def test_lattices_touch_exactly(kind):
 def test_disordered_lattice_keeps_its_contacts(kind):
     exact = getattr(pk, kind)(6, 6, r=R)
     noisy = getattr(pk, kind)(6, 6, r=R, disorder=0.01, rng=3)
-    key = lambda c: set(zip(c[schema.I], c[schema.J]))  # noqa: E731
+
+    def key(c):
+        return set(zip(c[schema.I], c[schema.J]))
+
     assert key(exact.contacts) <= key(noisy.contacts)
     # gaps stay within the tolerance, 4 sqrt(2) x 0.01 r
     assert np.abs(noisy.contacts[schema.GAP]).max() <= 4 * np.sqrt(2) * 0.01 * R + 1e-12
@@ -145,7 +148,10 @@ def test_load_response_keeps_the_geometry(friction, load):
     else:
         assert loaded.info["pressure_used"] >= 0.1
     # the unloaded contacts either stay or open: the load creates no new contacts
-    key = lambda c: set(zip(c[schema.I], c[schema.J]))  # noqa: E731
+
+    def key(c):
+        return set(zip(c[schema.I], c[schema.J]))
+
     assert key(loaded.contacts) <= key(free.contacts)
 
 
