@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from photoelastic._shared.images import diff_sigma
+
 
 def _disc_offsets(rad: float, step: int = 1):
     k = int(np.ceil(rad))
@@ -119,7 +121,7 @@ def _disk_levels(img: np.ndarray, x, y, r, *, rad: float, margin: float = 2.0,
     cx = np.clip(np.rint(gx).astype(np.int64), 0, w - 2)
     cy = np.clip(np.rint(gy).astype(np.int64), 0, h - 1)
     diff = img[cy, cx + 1].astype(np.float64) - img[cy, cx]
-    sigma = 1.4826 * np.median(np.abs(diff - np.median(diff))) / np.sqrt(2.0)
+    sigma = diff_sigma(diff)
     # the percentiles sit ~2 noise sigmas of a spot mean outside the levels themselves
     # pixels a spot mean averages (wide spots are sampled on a sub-grid: counting the full
     # disc understated its noise 1.9x at radius 8-9 px)

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from photoelastic._shared.images import diff_sigma
+
 
 @dataclass(frozen=True)
 class Wall:
@@ -221,7 +223,7 @@ def detect_walls(image: np.ndarray, disks, *, sides=("left", "right", "top", "bo
         return []
     # pixel noise from horizontal differences (MAD), for the support test
     d = np.diff(img[::4], axis=1).ravel()
-    sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(2.0)
+    sigma = diff_sigma(d)
     out = []
     for side in _SIDES:
         if side in sides:
