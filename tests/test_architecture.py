@@ -58,8 +58,23 @@ def _imports(path: Path, name: str, is_pkg: bool) -> list[tuple[str, list[str], 
     return out
 
 
+def _expanded(edges: list[tuple[str, list[str], int]]) -> list[tuple[str, list[str], int]]:
+    """``from photoelastic import detect`` imports the subpackage photoelastic.detect: one
+    edge per imported subpackage, so the rules see which stage it is."""
+    out = []
+    for mod, names, line in edges:
+        subs = [n for n in names if f"{mod}.{n}" in MODULES]
+        if mod == "photoelastic" and subs:
+            out += [(f"{mod}.{n}", [], line) for n in subs]
+            names = [n for n in names if n not in subs]
+            if not names:
+                continue
+        out.append((mod, names, line))
+    return out
+
+
 MODULES = _modules()
-EDGES = {m: _imports(p, m, p.name == "__init__.py") for m, p in MODULES.items()}
+EDGES = {m: _expanded(_imports(p, m, p.name == "__init__.py")) for m, p in MODULES.items()}
 
 
 def _stage(module: str) -> str | None:

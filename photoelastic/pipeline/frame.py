@@ -27,7 +27,7 @@ from photoelastic.io.frames import load_frame
 from photoelastic.output.sinks import FolderSink, read_table
 from photoelastic.pipeline.config import Config
 from photoelastic.pipeline.graph import expand_outputs
-from photoelastic.pipeline.stages import StageError, analyse_frame, valid_contacts
+from photoelastic.pipeline.stages import StageError, _Collect, analyse_frame, valid_contacts
 from photoelastic.score.aggregate import flatten
 
 log = logging.getLogger(__name__)
@@ -49,19 +49,6 @@ class FrameNameFilter(logging.Filter):
             record.msg = f"[{name}] {record.msg}"
             record._pe_frame = True
         return True
-
-
-class _Collect(logging.Handler):
-    """The warnings of one frame, for its frame.json."""
-
-    def __init__(self) -> None:
-        super().__init__(logging.WARNING)
-        self.messages: list[str] = []
-
-    def emit(self, record: logging.LogRecord) -> None:
-        # on the "photoelastic" logger, so it sees records before the console's
-        # FrameNameFilter (on the root's handlers) prefixes them
-        self.messages.append(f"{record.name}: {' '.join(record.getMessage().split())}")
 
 
 # what each stage writes: (output name, file, FrameData field)
@@ -172,9 +159,9 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         if isinstance(exc, StageError):
             error = str(exc)
             data = exc.data
-            timings.update(data.timings if data is not None else {})
         else:
             error = " ".join(str(exc).split()) or type(exc).__name__
+        timings.update(data.timings if data is not None else {})
         if token is not None:    # the failure is logged outside the frame's name prefix
             _FRAME.reset(token)
         token = None

@@ -23,7 +23,7 @@ from photoelastic.data import FrameData
 from photoelastic.io.frames import Frame, load_frame
 from photoelastic.io.listing import list_frames
 from photoelastic.pipeline.config import Config
-from photoelastic.pipeline.graph import SOFT_DEPS, STAGES, expand_outputs, plan
+from photoelastic.pipeline.graph import ALL_OUTPUTS, SOFT_DEPS, STAGES, expand_outputs, plan
 from photoelastic.pipeline.radius import detection_image, radius_range
 
 log = logging.getLogger(__name__)
@@ -41,6 +41,19 @@ class StageError(Exception):
         self.stage = stage
         self.cause = cause
         self.data = data    # what the stages before it gave
+
+
+class _Collect(logging.Handler):
+    """The warnings of one frame (FrameData.warnings, frame.json)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        # on the "photoelastic" logger, so it sees records before the console's
+        # FrameNameFilter (on the root's handlers) prefixes them
+        self.messages.append(f"{record.name}: {' '.join(record.getMessage().split())}")
 
 
 @dataclasses.dataclass
@@ -329,7 +342,7 @@ def _as_prior(prior: FrameData | pd.DataFrame | None) -> FrameData | None:
 
 
 def analyse_frame(frame: Frame, cfg: Config | None = None, *,
-                  outputs: Sequence[str] = ("all",),
+                  outputs: Sequence[str] | str | None = None,
                   prior: FrameData | pd.DataFrame | None = None,
                   on_stage: Callable[[str, FrameData], None] | None = None) -> FrameData:
     """Analyse one loaded frame in memory: the stages its requested outputs need.
@@ -341,8 +354,9 @@ def analyse_frame(frame: Frame, cfg: Config | None = None, *,
     cfg : Config, optional
         The configuration; None for the defaults (the disk radius range must then be given
         some other way: ``detect.radius_min``/``radius_max`` have no default).
-    outputs : sequence of str, keyword-only
-        The outputs wanted (``schema`` output names, or "all"); only the stages they need run.
+    outputs : str or sequence of str, keyword-only
+        The outputs wanted ("all", or disks, contacts, fabric, curves, chains, score,
+        overlay); only the stages they need run. None: ``cfg.output.outputs``.
     prior : FrameData or DataFrame, optional, keyword-only
         In a time series, the previous frame's result (or its disks table): disks are seeded
         from it and track ids continue it.
@@ -359,12 +373,34 @@ def analyse_frame(frame: Frame, cfg: Config | None = None, *,
     ------
     StageError
         When a stage fails; its message names the stage.
+    ValueError
+        An unknown output name.
     """
     cfg = cfg if cfg is not None else Config()
-    wanted = expand_outputs(list(outputs))
+    requested = [outputs] if isinstance(outputs, str) else list(
+        cfg.output.outputs if outputs is None else outputs)
+    unknown = [o for o in requested if o not in ("all", *ALL_OUTPUTS)]
+    if unknown:
+        raise ValueError(f"outputs: unknown output {unknown[0]!r} (known: all, "
+                         f"{', '.join(ALL_OUTPUTS)})")
+    wanted = expand_outputs(requested)
     stages = plan(wanted)
     data = FrameData(name=getattr(frame, "name", "") or "", frame=frame)
     st = _Ctx(frame=frame, cfg=cfg, prior=_as_prior(prior), data=data)
+    collect = _Collect()
+    pe_log = logging.getLogger("photoelastic")
+    pe_log.addHandler(collect)
+    try:
+        _run_stages(st, stages, wanted, on_stage)
+    finally:
+        pe_log.removeHandler(collect)
+        data.warnings = collect.messages
+    return data
+
+
+def _run_stages(st: _Ctx, stages: list[str], wanted: tuple[str, ...],
+                on_stage: Callable[[str, FrameData], None] | None) -> None:
+    data, cfg = st.data, st.cfg
     blocked: set[str] = set()
     root: dict[str, str] = {}     # a skipped stage's first cause, "stage: why"
     for stage in stages:
@@ -396,4 +432,3 @@ def analyse_frame(frame: Frame, cfg: Config | None = None, *,
     for stage in STAGES:
         if stage not in stages and stage not in data.skipped:
             data.skipped[stage] = "not needed for the requested outputs"
-    return data

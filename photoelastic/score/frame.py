@@ -152,6 +152,9 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
     value).
     """
     widths = _checked_widths(widths, "score_frame")
+    if drop_tensile and load_traces is None:
+        raise ValueError("score_frame: drop_tensile needs load_traces (the A+ and A- of each "
+                         "load: trace(..., return_loads=True))")
     # every null kind draws from a generator seeded alike, so adding a kind changes no other
     seed = rng if not isinstance(rng, np.random.Generator) else int(rng.integers(2**63))
     keys = [width_key(w) for w in widths]

@@ -132,7 +132,6 @@ def trace(disks: pd.DataFrame, contacts: pd.DataFrame, fabric: pd.DataFrame,
                            for c in cols})
         meta = [_no_trace_info(int(k)) for k in loads[S.LOAD]]
         return (df, meta) if return_loads else df
-        return df
     tr = _Tracer(disks, fabric, walls, net, field=field, elliptic=elliptic, max_steps=max_steps,
                  step=step, smooth_width=smooth_width, degenerate_tol=degenerate_tol)
     out, meta = [], []

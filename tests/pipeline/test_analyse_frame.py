@@ -98,3 +98,47 @@ def test_a_failing_stage_is_named(scene, monkeypatch):
 def test_read_frame_outputs_needs_a_finished_frame(tmp_path):
     with pytest.raises(FileNotFoundError, match="frame.json"):
         pe.read_frame_outputs(tmp_path)
+
+
+def test_the_score_carries_the_tracers_load_split(scene):
+    # the load split travels from trace to score_frame as load_traces (it rode in attrs)
+    _, cfg, refs = scene
+    data = pe.analyse_frame(_load(refs[0], cfg), cfg)
+    assert data.score["load_split"] == json.loads(json.dumps(data.load_traces))
+    assert data.score["tension"] is any(t["tension"] for t in data.load_traces)
+
+
+def test_outputs_default_to_the_config_and_are_checked(scene):
+    _, cfg, refs = scene
+    frame = _load(refs[0], cfg)
+    only = dataclasses.replace(cfg, output=dataclasses.replace(cfg.output, outputs=["disks"]))
+    assert list(pe.analyse_frame(frame, only).timings) == ["detect"]
+    assert list(pe.analyse_frame(frame, cfg, outputs="disks").timings) == ["detect"]
+    with pytest.raises(ValueError, match="outputs: unknown output 'disk'"):
+        pe.analyse_frame(frame, cfg, outputs=["disk"])
+
+
+def test_warnings_are_collected_in_memory(scene):
+    _, cfg, refs = scene
+    tight = dataclasses.replace(cfg, detect=dataclasses.replace(cfg.detect, radius_max=10_000.0))
+    data = pe.analyse_frame(_load(refs[0], cfg), tight, outputs=("disks",))
+    assert any("radius_max" in w and "capped" in w for w in data.warnings), data.warnings
+
+
+def test_a_failed_stage_keeps_what_ran_before_it(scene, tmp_path, monkeypatch):
+    _, cfg, refs = scene
+    from photoelastic import theory
+
+    def boom(*a, **k):
+        raise RuntimeError("no fabric today")
+
+    monkeypatch.setattr(theory, "fabric_tensors", boom)
+    res = pe.process_frame(refs[0], cfg, tmp_path)
+    row = res.row
+    assert row["status"] == schema.STATUS_FAILED and row["error"] == "fabric: no fabric today"
+    assert row["n_disks"] > 0 and row["n_contacts"] > 0      # counted from the stages that ran
+    info = json.loads((tmp_path / refs[0].name / schema.FRAME_FILE).read_text())
+    assert {"load", "detect", "contacts", "photo", "fabric"} <= set(info["timings"])
+    assert schema.DISKS_FILE in info["outputs"] and schema.FABRIC_FILE not in info["outputs"]
+    assert (tmp_path / refs[0].name / schema.CONTACTS_FILE).is_file()
+    assert not (tmp_path / refs[0].name / schema.FABRIC_FILE).exists()

@@ -824,3 +824,8 @@ def test_pairing_of_equal_f1_is_decided_by_direction():
     assert res["f1"] == {"0.5": 0.0, "1": 0.0}
     assert {p["branch"]: p["chain"] for p in res["pairs"]} == {"+": 1, "-": 0}
     assert res["direction_error_deg"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_dropping_tensile_rays_needs_the_load_split():
+    with pytest.raises(ValueError, match="drop_tensile needs load_traces"):
+        score_frame(*planted_scene(50.0), n_walks=2, drop_tensile=True)
