@@ -215,7 +215,7 @@ def test_default_chain_force_is_in_the_linear_g2_range(r):
 # where a side disk is as bright as the chain's next (a planted chain that bends needs side
 # support at its bends). Seed 4 (0.80 with both rules) was a planted chain ending at a
 # grain whose wall contact lay 78 deg off the chain, so the force went on to the next
-# grain; chains now end at a wall only through a contact ahead (packings._walk_chain)
+# grain; chains now end at a wall only through a contact ahead (packings.planted._walk_chain)
 JACCARD_XFAIL = {(3, "default"): "Jaccard 1.00, 0.80",
                  (5, "default"): "Jaccard 1.00, 0.89", (11, "default"): "Jaccard 0.80, 0.60",
                  (3, "peters"): "Jaccard 0.38, 1.00",

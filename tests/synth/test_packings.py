@@ -10,6 +10,8 @@ from scipy.spatial import cKDTree
 
 from photoelastic import schema
 from synthetic_images import packings as pk
+from synthetic_images.packings import base as pk_base
+from synthetic_images.packings import planted as pk_planted
 
 R = 20.0
 COORD = {"triangular": 6, "square": 4, "honeycomb": 3}
@@ -251,7 +253,7 @@ def test_planted_chains_mark_the_right_disks(base):
     for ic, curve in enumerate(curves):
         members = np.flatnonzero(d[pk.CHAIN].to_numpy() == ic)
         assert len(members) >= 3, f"chain {ic} too short"
-        dist, s, tan = pk._project(xy[members], curve)
+        dist, s, tan = pk_planted._project(xy[members], curve)
         # every chain disk is within r + width (default width = mean r) of its curve
         assert (dist < r[members] + rm).all()
         rank = d[pk.CHAIN_ORDER].to_numpy()[members]
@@ -381,17 +383,18 @@ def test_plant_warns_on_a_real_imbalance_only(caplog):
     # seed 1 the check measured per disk warned "balance residual 1.49". Measured against
     # the chain force it is silent.
     from synthetic_images import scenes
-    with caplog.at_level("WARNING", logger=pk.log.name):
+    with caplog.at_level("WARNING", logger="synthetic_images.packings"):
         quiet, _ = scenes.make_packing("planted", n=60, rng=1, min_force=0.0, background=0.0)
     assert quiet.force_balance()["force"].max() < 1e-12
     assert not [r for r in caplog.records if "balance residual" in r.getMessage()]
     # a chain start that cannot be balanced: two disks side by side, a load pushing down
     # on the left one and no other support, so no contact force can carry it
     xs, ys, rs = np.array([100.0, 140.0]), np.array([100.0, 100.0]), np.array([20.0, 20.0])
-    pair = pk.Packing(pk._disk_frame(xs, ys, rs), pk.geometric_contacts(xs, ys, rs, gap_tol=0.0),
+    pair = pk.Packing(pk_base._disk_frame(xs, ys, rs),
+                      pk.geometric_contacts(xs, ys, rs, gap_tol=0.0),
                       [], None)
     caplog.clear()
-    with caplog.at_level("WARNING", logger=pk.log.name):
+    with caplog.at_level("WARNING", logger="synthetic_images.packings"):
         pk.plant_chains(pair, [np.array([[100.0, 80.0], [100.0, 300.0]])], rng=0)
     assert [r for r in caplog.records if "balance residual" in r.getMessage()]
 
@@ -407,18 +410,18 @@ def test_force_floor_fallback_is_the_bounded_optimum(monkeypatch, n, seed):
     # at the floor.
     from synthetic_images import scenes
     seen = []
-    floored = pk._floored
+    floored = pk_planted._floored
 
     def spy(bmat, f0, winv, rhs, nc, floor):
         f = floored(bmat, f0, winv, rhs, nc, floor)
         seen.append((bmat, f0, winv, rhs, nc, floor, f))
         return f
 
-    monkeypatch.setattr(pk, "_floored", spy)
+    monkeypatch.setattr(pk_planted, "_floored", spy)
     out, _ = scenes.make_packing("planted", n=n, rng=seed, min_force=0.1, background=0.2)
     assert out.info["min_fn"] >= 0.1 * (1 - 1e-6)
     bmat, f0, winv, rhs, nc, floor, f = seen[-1]
-    assert not pk._pinned_balance(bmat, f0, winv, rhs, nc, floor, np.zeros(nc, bool))[1]
+    assert not pk_planted._pinned_balance(bmat, f0, winv, rhs, nc, floor, np.zeros(nc, bool))[1]
     b = bmat.toarray()
     scale = float(np.abs(f0).max())
     assert np.abs(b @ f + rhs).max() < 1e-9 * scale
@@ -438,7 +441,7 @@ def test_force_floor_gives_way_to_the_balance():
     # contact to zero, so no floor can hold there; the balance wins and min_fn says so
     xs, ys, rs = np.array([100.0, 140.0, 140.0]), np.array([100.0, 100.0, 140.0]), \
         np.full(3, 20.0)
-    p = pk.Packing(pk._disk_frame(xs, ys, rs), pk.geometric_contacts(xs, ys, rs, gap_tol=0.0),
+    p = pk.Packing(pk_base._disk_frame(xs, ys, rs), pk.geometric_contacts(xs, ys, rs, gap_tol=0.0),
                    [], None)
     out = pk.plant_chains(p, [np.array([[80.0, 100.0], [200.0, 100.0]])], rng=0,
                           min_force=0.5, background=0.2)
@@ -465,15 +468,15 @@ def test_walked_chain_ends_at_a_wall_only_through_a_contact_ahead(wall_ahead):
     nbrs = [[1], [0, 2], [1, 3], [2, 4], [3]]
     deg = np.array([1, 2, 3, 3, 1])
     curve = np.array([[0.0, 0.0], [6.5, 0.0]])
-    dist, s, tan = pk._project(p, curve)
+    dist, s, tan = pk_planted._project(p, curve)
     walls = {2: [np.array([0.0, 1.0])]}
     if wall_ahead:
         walls[3] = [np.array([1.0, 0.0])]
-    got = pk._walk_chain(curve, p, r, dist, s, tan, nbrs, deg, width=1.0, walls=walls)
+    got = pk_planted._walk_chain(curve, p, r, dist, s, tan, nbrs, deg, width=1.0, walls=walls)
     # the cheapest end, the third disk (the old rule's), is no end: the chain hands its
     # force to the wall ahead from the fourth, or without one goes as far as it can
     assert got.tolist() == ([0, 1, 2, 3] if wall_ahead else [0, 1, 2, 3, 4])
     # a wall within max_turn (45 deg) of the last link is ahead
     walls = {2: [np.array([np.cos(np.radians(40.0)), np.sin(np.radians(40.0))])]}
-    got = pk._walk_chain(curve, p, r, dist, s, tan, nbrs, deg, width=1.0, walls=walls)
+    got = pk_planted._walk_chain(curve, p, r, dist, s, tan, nbrs, deg, width=1.0, walls=walls)
     assert got.tolist() == [0, 1, 2]

@@ -14,6 +14,7 @@ from photoelastic import schema
 from photoelastic.pipeline.config import load_config
 from synthetic_images import packings as pk
 from synthetic_images.__main__ import main
+from synthetic_images.packings import base as pk_base
 from synthetic_images.render import RenderOptions, render
 from synthetic_images.scenes import demo, make_scene, write_scene, write_series
 
@@ -304,7 +305,7 @@ def test_s_diff_at_a_shared_edge_is_a_mean_not_a_sum():
     from synthetic_images.render import RenderOptions, disk_loads, render
     from synthetic_images.stress import disk_stress, principal_difference
     f, r = 0.1, 20.0
-    d = pk._disk_frame([30.0, 70.0], [40.0, 40.0], [r, r])
+    d = pk_base._disk_frame([30.0, 70.0], [40.0, 40.0], [r, r])
     c = pd.DataFrame({"i": [0, 0, 1], "j": [1, -1, -2], "x": [50.0, 10.0, 90.0],
                       "y": [40.0, 40.0, 40.0], "kind": ["disk", "wall", "wall"],
                       "gap": [0.0, 0.0, 0.0], "fx": [-f, f, -f], "fy": [0.0, 0.0, 0.0]})
