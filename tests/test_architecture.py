@@ -151,3 +151,11 @@ def test_data_flows_one_way():
 def test_no_module_over_600_lines(module):
     n = len(MODULES[module].read_text().splitlines())
     assert n <= MAX_LINES, f"{module}: {n} lines; split it along its jobs"
+
+
+@pytest.mark.parametrize("path", sorted(p.name if p.parent.name == "synthetic_images"
+                                        else f"{p.parent.name}/{p.name}"
+                                        for p in (PKG.parent / "synthetic_images").rglob("*.py")))
+def test_no_generator_module_over_600_lines(path):
+    n = len((PKG.parent / "synthetic_images" / path).read_text().splitlines())
+    assert n <= MAX_LINES, f"synthetic_images/{path}: {n} lines; split it along its jobs"

@@ -53,6 +53,7 @@ from photoelastic.theory.loads import resolve_loads
 from synthetic_images.truth import planted_chains, planted_jaccards
 
 scenes = importlib.import_module("synthetic_images.scenes")
+planting = importlib.import_module("synthetic_images.planting")
 render = importlib.import_module("synthetic_images.render")
 pk = importlib.import_module("synthetic_images.packings")
 
@@ -126,7 +127,7 @@ def test_planted_scene_load_is_the_load_of_its_prediction(seed):
     # seed 12 oscillated (21.4 deg) while the tracer started in the grain of the nearest
     # centre rather than the loaded grain
     p = _scene(seed).packing
-    assert p.info["load_turn_deg"] < scenes.LOAD_TURN_TOL
+    assert p.info["load_turn_deg"] < planting.LOAD_TURN_TOL
 
 
 @pytest.mark.parametrize("seed", CONTROL_SEEDS)
@@ -232,7 +233,7 @@ def test_planted_chains_recovered_with_jaccard_09(seed, extractor, tmp_path_fact
 
 
 # Since the planted scenes hold every contact at >= 0.1 of the chain force
-# (scenes.PLANTED_MIN_FORCE, 2026-12-14) the pipeline's rays agree with the truth-geometry
+# (planting.PLANTED_MIN_FORCE, 2026-12-14) the pipeline's rays agree with the truth-geometry
 # rays on all six seeds (F1 1.00 on both branches but seed 12's 0.87): the network it
 # validates is the prediction's. Before, seed 11's rays agreed at 0.99 / 0.27 (it missed
 # contacts of < 0.007 N the least-squares balance left). What misses now is the observed

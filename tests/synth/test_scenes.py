@@ -228,7 +228,7 @@ def test_cli_main_and_demo(tmp_path):
 
 @pytest.mark.parametrize("load_deg", [0.0, 30.0, -20.0])
 def test_away_rays_are_farthest_from_symmetric_branches(load_deg):
-    from synthetic_images.scenes import CONTROL_SPREAD, _away_rays, rotated
+    from synthetic_images.planting import CONTROL_SPREAD, _away_rays, rotated
     a = np.radians(load_deg)
     u = np.array([-np.sin(a), np.cos(a)])      # load direction, "down" turned by load_deg
     start = np.array([250.0, 10.0])           # below the top face: rays must point down
@@ -249,7 +249,7 @@ def test_away_rays_are_farthest_from_symmetric_branches(load_deg):
 
 @pytest.mark.parametrize("load_deg", [0.0, 30.0, -20.0])
 def test_branch_angles_are_signed_from_the_load(load_deg):
-    from synthetic_images.scenes import _branch_angles, rotated
+    from synthetic_images.planting import _branch_angles, rotated
     a = np.radians(load_deg)
     u = np.array([-np.sin(a), np.cos(a)])
     start = np.array([250.0, 10.0])
