@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 if TYPE_CHECKING:
+    from photoelastic.contacts.tolerance import GapCalibration
     from photoelastic.detect.walls import Wall
     from photoelastic.io.frames import Frame
     from photoelastic.photo.calibration import Calibration
@@ -36,6 +37,8 @@ class FrameData:
         The stage tables (columns in :mod:`photoelastic.schema`).
     walls : list of Wall or None
         The walls used for contacts (given or detected).
+    contact_gap : GapCalibration or None
+        The touching gap and candidate tolerance the contact stage used (px).
     g2map : (H, W) float32 array or None
         The frame's G^2 map, 1/px^2 in intensity units.
     calibration : list of Calibration or None
@@ -67,6 +70,7 @@ class FrameData:
     disks: pd.DataFrame | None = None
     walls: list[Wall] | None = None
     contacts: pd.DataFrame | None = None
+    contact_gap: GapCalibration | None = None
     g2map: np.ndarray | None = None
     calibration: list[Calibration] | None = None
     network: Network | None = None

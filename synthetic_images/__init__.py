@@ -2,7 +2,10 @@
 
 Modules: :mod:`.packings` (lattices, jammed packings with balanced contact forces, planted
 chains), :mod:`.stress` (Flamant disk stress), :mod:`.render` (images from a packing),
-:mod:`.scenes` (packing + render, scene folders with truth and a matching run config).
+:mod:`.scenes` (packing + render, scene folders with truth and a matching run config),
+:mod:`.realism` (the realism ladder: rungs of rims, white light, noise, JPEG, defocus, framing;
+helpers in :mod:`.optics`, :mod:`.whitelight`, :mod:`.camera`, :mod:`.framing`,
+:mod:`.visibility`).
 Command line: ``python -m synthetic_images -o OUT [--kind jammed --n 200 ...]``.
 """
 

@@ -1,4 +1,5 @@
-"""Command line: ``python -m synthetic_images -o OUT [--kind jammed --n 200 ...]``."""
+"""Command line: ``python -m synthetic_images -o OUT [--kind jammed --n 200 ...]``;
+``--realism NAME`` writes a rung of the realism ladder (:mod:`synthetic_images.realism`)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import sys
 from pathlib import Path
 
 from synthetic_images.packings import CHAIN_FORCE
+from synthetic_images.realism import RUNGS, rung_scene
 from synthetic_images.render import LAYOUTS, POLARITIES, RenderOptions
 from synthetic_images.scenes import KINDS, demo, make_scene, write_scene, write_series
 
@@ -44,6 +46,9 @@ def build_parser(prog: str = "python -m synthetic_images") -> argparse.ArgumentP
     ap.add_argument("--drift", type=float, default=0.3, help="series step, px")
     ap.add_argument("--demo", action="store_true",
                     help="write the bundled demo scene (a short loaded time series) and exit")
+    ap.add_argument("--realism", choices=list(RUNGS), default=None,
+                    help="a jammed scene on this rung of the realism ladder (--n, --radii, "
+                         "--seed, --load, --noise apply; the rung sets the rest)")
     ap.add_argument("-v", "--verbose", action="store_true")
     return ap
 
@@ -57,6 +62,18 @@ def main(argv: list[str] | None = None, *, prog: str = "python -m synthetic_imag
     if args.demo:
         out = demo(args.out)
         print(f"demo scene: {out}")
+        return 0
+    if args.realism is not None:
+        loads = None if args.load is None else [{"disk": "top-centre", "fx": 0.0,
+                                                 "fy": float(args.load)}]
+        try:
+            out = write_scene(rung_scene(args.realism, n=args.n, seed=args.seed, loads=loads,
+                                         radii=tuple(args.radii),
+                                         base={"noise": args.noise}), args.out)
+        except ValueError as exc:
+            print(f"synthetic_images: {exc}", file=sys.stderr)
+            return 2
+        log.info("wrote %s", out)
         return 0
     opts = RenderOptions(layout=args.layout, polarity=args.polarity, noise=args.noise,
                          blur_sigma=args.blur, f_sigma=args.f_sigma, bit_depth=args.bit_depth)

@@ -4,14 +4,22 @@ Folder layout written by :func:`write_scene`::
 
     folder/frame_0000.png                 (single/channels; RGB PNG for channels)
     folder/frame_0000_unpol.png, frame_0000_pol.png   (paired: particle, fringe)
-    folder/truth/disks.csv               id,x,y,r[,chain,chain_order]   (px)
+    (.jpg instead of .png with RenderOptions.jpeg_quality)
+    folder/truth/disks.csv               id,x,y,r[,chain,chain_order][,border,visible] (px)
     folder/truth/contacts.csv            i,j,x,y,kind,gap,fx,fy   (px, N; force on i by j)
     folder/truth/loads.csv               load,x,y,fx,fy,disk   (px, N)
     folder/scene.json                    every parameter, seed, generator version, units
     folder/config.toml                   a photoelastic run config matching the scene
 
 PNG files are 8-bit or 16-bit (``bit_depth``); bit_depth 0 writes 16-bit PNGs as well
-(float images cannot be PNG) and says so in scene.json.
+(float images cannot be PNG) and says so in scene.json. With ``jpeg_quality`` the frames are
+the JPEG files the render encoded (they decode to ``Rendered.images``).
+
+``border`` (cut by the frame border) and ``visible`` (visible area fraction, inside the
+frame and outside the occluders) are written when some disk is cut or hidden; without them
+every disk is whole and fully visible (``border`` False, ``visible`` 1:
+:func:`synthetic_images.truth.truth_disks` reads either). Counting rule:
+:mod:`synthetic_images.visibility`.
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ from synthetic_images.planting import (
     _planted_on_characteristics,
     default_curves,
 )
-from synthetic_images.render import Rendered, RenderOptions, image_shape, quantise
+from synthetic_images.render import Rendered, RenderOptions, image_shape, options_dict, quantise
 from synthetic_images.render import render as render_packing
 
 GENERATOR_VERSION = "0.1.0"
@@ -44,6 +52,10 @@ KINDS = ("jammed", "triangular", "square", "honeycomb", "planted")
 
 
 FRAME_STEM = "frame_{:04d}"
+
+
+#: truth disks column: visible area fraction (synthetic_images.visibility)
+VISIBLE = "visible"
 
 
 UNITS = {"x": "px", "y": "px", "r": "px", "gap": "px", "fx": "N", "fy": "N",
@@ -183,23 +195,34 @@ def _png(path: Path, img: np.ndarray) -> None:
         raise OSError(f"{path}: cv2 could not write the image")
 
 
+def _write_image(rendered: Rendered, key: str, path: Path) -> Path:
+    if rendered.encoded.get(key) is not None:
+        path = path.with_suffix(".jpg")
+        path.write_bytes(rendered.encoded[key])
+    else:
+        _png(path, rendered.images[key])
+    return path
+
+
 def write_images(rendered: Rendered, options: RenderOptions, folder: Path, stem: str) -> list[Path]:
-    """Write the rendered images as PNG: stem.png, or stem_unpol.png + stem_pol.png."""
+    """Write the rendered images as PNG: stem.png, or stem_unpol.png + stem_pol.png (.jpg
+    with ``jpeg_quality``: the encoded bytes of the render)."""
     out = []
     if options.layout == "paired":
         for key, token in (("particle", "_unpol"), ("fringe", "_pol")):
-            p = folder / f"{stem}{token}.png"
-            _png(p, rendered.images[key])
-            out.append(p)
+            out.append(_write_image(rendered, key, folder / f"{stem}{token}.png"))
     else:
-        p = folder / f"{stem}.png"
-        _png(p, rendered.images["frame"])
-        out.append(p)
+        out.append(_write_image(rendered, "frame", folder / f"{stem}.png"))
     return out
 
 
-def write_truth(packing: pk.Packing, folder: Path, *, f_sigma=None) -> None:
-    """Truth CSVs (disks, contacts, loads) in the photoelastic schema."""
+def write_truth(packing: pk.Packing, folder: Path, *, f_sigma=None, border=None,
+                visible=None) -> None:
+    """Truth CSVs (disks, contacts, loads) in the photoelastic schema.
+
+    ``border`` (N,) bool and ``visible`` (N,) fractions (``Rendered.border``/``visible``) are
+    written as columns when some disk is cut by the frame border or not fully visible.
+    """
     folder.mkdir(parents=True, exist_ok=True)
     cols = [schema.ID, schema.X, schema.Y, schema.R]
     for extra in (pk.CHAIN, pk.CHAIN_ORDER, schema.TRACK):
@@ -208,6 +231,9 @@ def write_truth(packing: pk.Packing, folder: Path, *, f_sigma=None) -> None:
     disks = packing.disks[cols].copy()
     if f_sigma is not None and np.ptp(f_sigma) > 0:
         disks["f_sigma"] = f_sigma
+    if border is not None and visible is not None and (np.any(border) or np.any(visible < 1)):
+        disks[schema.BORDER] = np.asarray(border, bool)
+        disks[VISIBLE] = np.round(np.asarray(visible, float), 6)
     disks.to_csv(folder / schema.DISKS_FILE, index=False, float_format="%.6f")
     packing.contacts[pk.CONTACT_COLS].to_csv(folder / schema.CONTACTS_FILE, index=False,
                                              float_format="%.9g")
@@ -231,12 +257,16 @@ def config_toml(packing: pk.Packing, options: RenderOptions) -> str:
     """A photoelastic run config (TOML) matching the scene: input, detect, walls, loads."""
     lay = options.layout
     pc, fc = {"channels": ("red", "green")}.get(lay, ("grey", "grey"))
+    if options.whitelight:
+        # dyed disks by their colour saturation, white-light fringes by the colour distance
+        # from the frame's unstressed colours (docs/examples/brightfield-box.toml)
+        pc, fc = "chroma", "colourdev"
     r = packing.disks[schema.R]
     sections: dict[str, dict[str, Any]] = {
         "input": {"layout": lay, "polarity": options.polarity, "particle_channel": pc,
                   "fringe_channel": fc,
-                  "crosstalk": float(min(max(options.crosstalk, 0), 1)) if lay == "channels"
-                  else 0.0,
+                  "crosstalk": float(min(max(options.crosstalk, 0), 1))
+                  if lay == "channels" and not options.whitelight else 0.0,
                   "px_per_mm": options.px_per_m / 1000.0},
         "detect": {"radius_min": max(2.0, float(np.floor(r.min() * 0.9))),
                    "radius_max": max(2.0, float(np.ceil(r.max() * 1.1)))},
@@ -244,8 +274,16 @@ def config_toml(packing: pk.Packing, options: RenderOptions) -> str:
         "photo": {"f_sigma": float(options.f_sigma), "blur_sigma": float(options.blur_sigma)},
     }
     if packing.box is not None:
+        # the box's walls a user would set: those the packing has (a free surface has no top
+        # wall) and, in a frame that crops the packing, those inside the frame
         x0, y0, x1, y1 = packing.box
-        sections["walls"] = {"mode": "config", "left": x0, "right": x1, "top": y0, "bottom": y1}
+        have = {w.id for w in packing.walls}
+        h, w = options.shape if options.shape is not None else (np.inf, np.inf)
+        sides = {k: v for k, v, wid, lim in (("left", x0, -1, w), ("right", x1, -2, w),
+                                             ("top", y0, -3, h), ("bottom", y1, -4, h))
+                 if wid in have and -0.5 <= v <= lim - 0.5}
+        if sides:
+            sections["walls"] = {"mode": "config", **sides}
     lines = ["# photoelastic run config written by synthetic_images (matches scene.json)"]
     for name, body in sections.items():
         lines.append(f"\n[{name}]")
@@ -262,10 +300,12 @@ def scene_metadata(scene: Scene, *, frames: list[str], extra: dict | None = None
     names, image shape, box, walls and conventions; ``extra`` entries are merged in."""
     d = {
         "generator": "synthetic_images", "version": GENERATOR_VERSION, "seed": scene.seed,
-        "params": scene.params, "render": dataclasses.asdict(scene.options),
+        "params": scene.params, "render": options_dict(scene.options),
         "units": UNITS, "frames": frames,
         "image": {"shape": list(scene.rendered.particle.shape),
-                  "png_bits": 8 if scene.options.bit_depth == 8 else 16},
+                  "png_bits": 8 if scene.options.bit_depth == 8 else 16,
+                  **({"jpeg_quality": scene.options.jpeg_quality}
+                     if scene.options.jpeg_quality else {})},
         "box": list(scene.packing.box) if scene.packing.box else None,
         "walls": [dataclasses.asdict(w) for w in scene.packing.walls],
         "n_disks": scene.packing.n, "n_contacts": int(len(scene.packing.contacts)),
@@ -298,7 +338,8 @@ def write_scene(scene: Scene, folder) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     stem = FRAME_STEM.format(0)
     files = write_images(scene.rendered, scene.options, folder, stem)
-    write_truth(scene.packing, folder / schema.TRUTH_DIR, f_sigma=scene.rendered.f_sigma)
+    write_truth(scene.packing, folder / schema.TRUTH_DIR, f_sigma=scene.rendered.f_sigma,
+                border=scene.rendered.border, visible=scene.rendered.visible)
     meta = scene_metadata(scene, frames=[f.name for f in files])
     (folder / schema.SCENE_FILE).write_text(json.dumps(meta, indent=1, default=_json_default),
                                             encoding="utf-8")
@@ -377,7 +418,8 @@ def write_series(folder, *, frames: int = 5, drift: float = 0.3, rng=0, **scene_
         rend = render_packing(p, opts, rng=g)
         stem = FRAME_STEM.format(f)
         names += [q.name for q in write_images(rend, opts, folder, stem)]
-        write_truth(p, folder / schema.TRUTH_DIR / stem, f_sigma=rend.f_sigma)
+        write_truth(p, folder / schema.TRUTH_DIR / stem, f_sigma=rend.f_sigma,
+                    border=rend.border, visible=rend.visible)
     scene = dataclasses.replace(scene, options=opts)
     meta = scene_metadata(scene, frames=names, extra={"series": {"frames": frames,
                                                                   "drift_px": drift}})

@@ -7,13 +7,41 @@ first).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
 from photoelastic import schema
 
-__all__ = ["match_disks", "planted_chains", "planted_jaccards"]
+__all__ = ["match_disks", "planted_chains", "planted_jaccards", "truth_disks"]
+
+
+def truth_disks(folder) -> pd.DataFrame:
+    """A scene's truth disks (``truth/disks.csv``) with ``border`` and ``visible`` always there.
+
+    Parameters
+    ----------
+    folder : the scene folder (or its ``truth`` folder).
+
+    Returns
+    -------
+    DataFrame ``id, x, y, r`` (+ the optional columns written), ``border`` bool (cut by the
+    frame border) and ``visible`` float (visible area fraction): a file without them had
+    every disk whole and visible (False, 1.0). Findable disks:
+    ``synthetic_images.visibility.findable(df.visible)``.
+    """
+    folder = Path(folder)
+    if (folder / schema.TRUTH_DIR).is_dir():
+        folder = folder / schema.TRUTH_DIR
+    d = pd.read_csv(folder / schema.DISKS_FILE)
+    if schema.BORDER not in d:
+        d[schema.BORDER] = False
+    if "visible" not in d:
+        d["visible"] = 1.0
+    d[schema.BORDER] = d[schema.BORDER].astype(bool)
+    return d
 
 
 def match_disks(det: pd.DataFrame, xs, ys, rs) -> tuple[np.ndarray, np.ndarray]:

@@ -68,6 +68,7 @@ from photoelastic.contacts.candidates import (
     wall_candidates,
 )
 from photoelastic.contacts.forcefit import FIT_MAX_FORCE, FIT_RADIUS, FIT_THRESHOLD
+from photoelastic.contacts.tolerance import GapCalibration, calibrate_gap, fixed_gap
 from photoelastic.contacts.validation import (
     _faint_touches,
     _fit_evidence,
@@ -148,7 +149,8 @@ PRESS_GAP = 0.02
 
 
 def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
-                  gap_tol: float = 0.03, validate: bool = True, threshold: float = 1.0,
+                  gap_tol: float | GapCalibration = 0.03, calibrate: bool = True,
+                  validate: bool = True, threshold: float = 1.0,
                   walls: Sequence[Wall] | None = None, probe: float = 0.2,
                   g2: np.ndarray | None = None, spot: float = 0.05,
                   polarity: str = "auto", touch_threshold: float | None = TOUCH_THRESHOLD,
@@ -164,8 +166,15 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     disks : DataFrame with columns id, x, y, r (px).
     fringe : (H, W) float image of the fringe signal (intensities nominally in [0, 1]);
         needed when ``validate``. Non-finite pixels are replaced by the image median.
-    gap_tol : largest surface gap of a candidate, in mean disk diameters (overlaps of any
-        size are candidates).
+    gap_tol : reach of the candidates beyond the touching gap, in mean disk diameters
+        (overlaps beyond it are candidates too); or a :class:`GapCalibration` to use as is.
+    calibrate : measure the touching gap of the frame from its neighbour-gap distribution
+        (:func:`photoelastic.contacts.calibrate_gap`): candidates are then the pairs within
+        ``offset + max(4 widths, gap_tol diameters)``, and the touch and pressed-pair rules
+        read gaps relative to the offset (disk-wall gaps to half of it), so a radius bias
+        common to the frame's disks (optical rims) does not cost contacts. False: the
+        candidates are the pairs within ``gap_tol`` diameters of 0 (the rules read gaps as
+        they are).
     validate : mark candidates valid by the photoelastic statistic; when False every
         candidate is marked valid (the signal columns are still filled when a fringe
         image is given, else NaN).
@@ -237,7 +246,8 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     ``validate``); with ``force_fit``, also fit_evidence: the smaller evidence over the
     contact's disks (NaN where not tested: candidates valid by the other levels).
     """
-    if not np.isfinite(gap_tol) or gap_tol <= -1.0:
+    if not isinstance(gap_tol, GapCalibration) and (not np.isfinite(gap_tol)
+                                                     or gap_tol <= -1.0):
         raise ValueError(f"gap_tol must be a finite number of diameters > -1, got {gap_tol}")
     if not 0 < probe < 0.5:
         raise ValueError(f"probe must be a fraction of the radius in (0, 0.5), got {probe}")
@@ -271,12 +281,22 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         raise ValueError(f"walls: ids must be unique, got {wid}")
     if len(ids) == 0:
         return _fit_columns(schema.empty("contacts"), force_fit)
-    tol_px = float(gap_tol) * 2.0 * float(r.mean())
-
+    if isinstance(gap_tol, GapCalibration):
+        cal = gap_tol
+    elif calibrate:
+        cal = calibrate_gap(x, y, r, margin=float(gap_tol))
+    else:
+        cal = fixed_gap(r, float(gap_tol))
+    tol_px = cal.tol
     a, b, gap = disk_candidates(x, y, r, tol_px=tol_px)
-    _warn_if_few_candidates(x, y, r, len(a), gap_tol, tol_px)
+    if cal.mode == "fixed":
+        _warn_if_few_candidates(x, y, r, len(a), tol_px / (2.0 * float(r.mean())), tol_px)
     xc, yc = contact_points(x[a], y[a], r[a], x[b], y[b], r[b])
-    wa, wid, wgap, wxf, wyf = wall_candidates(x, y, r, walls, tol_px=tol_px)
+    # a wall contact has one disk's radius bias: half the pair's offset
+    wa, wid, wgap, wxf, wyf = wall_candidates(x, y, r, walls,
+                                              tol_px=tol_px - 0.5 * cal.offset)
+    # gaps as the touch and pressed-pair rules read them: relative to touching
+    rel = np.concatenate([gap - cal.offset, wgap - 0.5 * cal.offset])
     nd, nw = len(a), len(wa)
     if nd + nw == 0:
         return _fit_columns(schema.empty("contacts"), force_fit)
@@ -301,8 +321,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     if validate:
         valid = np.nan_to_num(contrast, nan=-np.inf) > threshold
         if touch_threshold is not None:
-            valid |= _faint_touches(valid, contrast, c_sigma, a, b, wa,
-                                    np.concatenate([gap, wgap]), len(x),
+            valid |= _faint_touches(valid, contrast, c_sigma, a, b, wa, rel, len(x),
                                     touch_threshold=touch_threshold,
                                     touch_px=float(touch_gap) * 2.0 * float(r.mean()))
             if press_gap:
@@ -310,7 +329,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                 # whatever its neighbours carry, so the signal must only stand above the
                 # noise (no TOUCH_FLOOR: the overlap, not the spot, is the evidence).
                 # Disk pairs only: a wall's position is not known to a detector's accuracy
-                pressed = np.concatenate([gap <= -float(press_gap) * 2.0 * float(r.mean()),
+                pressed = np.concatenate([rel[:nd] <= -float(press_gap) * 2.0 * float(r.mean()),
                                           np.zeros(nw, bool)])
                 c = np.nan_to_num(contrast, nan=-np.inf)
                 level = touch_threshold * c_sigma if np.isfinite(c_sigma) else np.inf

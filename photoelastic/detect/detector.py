@@ -70,6 +70,7 @@ from photoelastic.detect.rays import (
     _refine,
     _template_width,
 )
+from photoelastic.detect.rim import rim_offset
 
 log = logging.getLogger(__name__)
 
@@ -213,7 +214,7 @@ def empty_disks() -> pd.DataFrame:
 
 def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
           max_disks=None, roi=None, prior=None, blur=1.0, downscale=1.0, pixel_fit="auto",
-          rng=None) -> pd.DataFrame:
+          rim=True, rng=None) -> pd.DataFrame:
     """Find disks in one image, with sub-pixel centres and radii.
 
     Parameters
@@ -270,6 +271,13 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         the pixel noise is >= 0.12 of the median rim contrast, except on a downscaled
         frame (True runs it there, without the clipping model; docs/detection.md).
         Needs ``refine``.
+    rim : bool
+        Correct the radii for an optical rim common to the frame's disks (a dark band
+        inside the edge, a bright halo outside it): the mean profile of the free rims is
+        fitted with and without exponential bands either side of the step, and where the
+        bands describe it clearly better every radius moves to their boundary, the
+        physical edge (:mod:`photoelastic.detect.rim`; docs/detection.md). Needs ``refine``;
+        not on a downscaled frame (area-averaged rims are not the optics' profile).
     rng : None, int or numpy.random.Generator
         Accepted for API uniformity; detection is deterministic and does not use it.
 
@@ -339,6 +347,9 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
     if res is None or len(res) == 0:
         return empty_disks()
     x, y, r, q = res.T
+    if rim and refine and downscale >= 1.0 and len(r):
+        # the rim is the frame's optics: one offset for all its disks, to the physical edge
+        r = r + rim_offset(a, x, y, r).offset
     H, W = a.shape
     # Cut by the border when the circle leaves the box of pixel centres by > a quarter pixel
     # (its rim within a quarter pixel of the image's edge, where the blurred rim is cut).

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,6 +11,8 @@ import numpy as np
 
 from photoelastic.io.decode import CHANNELS, LAYOUTS, POLARITIES, _fail, _missing_partner, _read
 from photoelastic.io.signals import _channel, _grey
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,7 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
     pair_img = None
     if layout == "single":
         particle = fringe = _grey(img)
+        _hint_channels(img, ref.path)
     elif layout == "channels":
         if img.ndim != 3:
             raise _fail(ref.path, "grey image, but layout 'channels' needs a colour image "
@@ -169,3 +173,27 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
     arrays = (particle,) if fringe is particle else (particle, fringe)
     meta["has_nonfinite"] = bool(float_src and not all(np.isfinite(a).all() for a in arrays))
     return Frame(ref=ref, particle=particle, fringe=fringe, polarity=polarity, meta=meta)
+
+
+#: channels whose mean absolute difference exceeds this fraction of the frame's range are
+#: distinct signals (a two-colour rig: particles in red, fringes in green), not one grey scene
+DISTINCT_CHANNELS = 0.1
+
+
+def _hint_channels(img: np.ndarray, path) -> None:
+    """Say so when a colour frame read as grey holds distinct channels."""
+    if img.ndim != 3 or img.shape[2] < 3:
+        return
+    step = max(1, int(np.sqrt(img.shape[0] * img.shape[1] / 250_000)))
+    sub = img[::step, ::step, :3].astype(np.float32)
+    span = float(sub.max() - sub.min())
+    if span <= 0:
+        return
+    diff = max(float(np.abs(sub[..., a] - sub[..., b]).mean())
+               for a, b in ((0, 1), (0, 2), (1, 2))) / span
+    if diff > DISTINCT_CHANNELS:
+        log.warning("%s: a colour frame with distinct channels read as grey (input.layout = "
+                    "'single'): if one channel holds the particles and another the fringes, "
+                    "set input.layout = 'channels' with particle_channel and fringe_channel "
+                    "(docs/examples)", getattr(path, "name", path))
+

@@ -69,7 +69,7 @@ class DetectOptions:
     radius_max: float | None = opt(None, "largest disk radius, px (or set radius_mm)", lo=2.0)
     radius_mm: list[float] | None = opt(None,
                                         "[min, max] disk radius in mm (needs input.px_per_mm)")
-    radius_auto: bool = opt(False, "with no radius given: estimate the range from the run's first "
+    radius_auto: bool = opt(True, "with no radius given: estimate the range from the run's first "
                             "frame, once, and use it for every frame (`photoelastic radius "
                             "FRAME` shows the estimate; docs/detection.md)")
     signal: Literal["auto", "particle", "fringe"] = opt(
@@ -94,6 +94,9 @@ class DetectOptions:
         "rims added, clipping modelled); auto = when the noise is >= 0.12 of the rim "
         "contrast (20 % noise: centre error 0.22 -> 0.15 px, ~2x the detection time; "
         "docs/detection.md)")
+    rim: bool = opt(True, "move the radii to the physical edge behind an optical rim common to "
+                    "the frame (a dark band inside the edge or a bright halo outside it), "
+                    "measured on the mean profile of the free rims (docs/detection.md)")
 
 
 @dataclass
@@ -108,8 +111,12 @@ class WallOptions:
 
 @dataclass
 class ContactOptions:
-    gap_tol: float = opt(0.03, "largest surface gap still a contact candidate, in mean disk "
-                         "diameters", lo=0.0, hi=0.5)
+    gap_tol: float = opt(0.03, "least reach of the contact candidates beyond the touching gap, "
+                         "in mean disk diameters (from a zero gap with calibrate_gap = false)",
+                         lo=0.0, hi=0.5)
+    calibrate_gap: bool = opt(True, "measure the touching gap from the frame's neighbour-gap "
+                              "distribution, so a radius bias common to the frame (optical rims) "
+                              "does not cost contacts; recorded in frame.json (docs/contacts.md)")
     validate: bool = opt(True, "keep only contacts confirmed by the photoelastic signal")
     threshold: float = opt(1.0, "validation threshold: fringe brightness of a small spot just "
                            "inside both disks at the contact above the frame's unloaded level, in "

@@ -94,9 +94,10 @@ def resolve_radius(cfg: Config, refs, previous: dict | None = None
         if est["radius_min"] is None:
             raise ValueError(f"detect.radius_auto: no disks found in {ref.name} to estimate "
                              f"the radius from; set detect.radius_min and radius_max")
-        log.info("detect.radius_auto: radius range %.1f-%.1f px estimated on %s (%d disks, "
-                 "median %.1f px)", est["radius_min"], est["radius_max"], ref.name, est["n"],
-                 est["median"])
+        # on the console: a range the user did not give decides every detection of the run
+        log.warning("no radius range given (detect.radius_min/max): %.1f-%.1f px estimated on "
+                    "%s (%d disks, median %.1f px) and used for every frame",
+                    est["radius_min"], est["radius_max"], ref.name, est["n"], est["median"])
         rmin, rmax = round(est["radius_min"], 2), round(est["radius_max"], 2)
         source = {"radius_min": rmin, "radius_max": rmax, "frame": str(ref.path),
                   "page": ref.page, "hash": input_hash(ref)}

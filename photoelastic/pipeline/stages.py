@@ -114,7 +114,8 @@ def _stage_detect(st: _Ctx) -> None:
             min_quality=st.cfg.detect.min_quality, roi=st.cfg.run.roi, prior=prior,
             blur="auto" if st.cfg.detect.blur_auto else st.cfg.detect.blur,
             downscale=st.cfg.detect.downscale,
-            pixel_fit={"auto": "auto", "on": True, "off": False}[st.cfg.detect.pixel_fit])
+            pixel_fit={"auto": "auto", "on": True, "off": False}[st.cfg.detect.pixel_fit],
+            rim=st.cfg.detect.rim)
     if prior is not None and (schema.TRACK in prior or not len(prior)):
         # new tracks start above every id the series used (next_track rides from frame to
         # frame), so a disk that appears never takes a departed disk's id
@@ -186,8 +187,13 @@ def _reference_fringe(path: str, cfg: Config) -> np.ndarray:
 
 def _stage_contacts(st: _Ctx) -> None:
     c = st.cfg.contacts
+    d = st.data.disks
+    assert d is not None    # the detect stage runs first
+    xyr = (d[k].to_numpy(dtype=float) for k in (schema.X, schema.Y, schema.R))
+    st.data.contact_gap = (contacts.calibrate_gap(*xyr, margin=c.gap_tol) if c.calibrate_gap
+                           else contacts.fixed_gap(d[schema.R].to_numpy(dtype=float), c.gap_tol))
     st.data.contacts = contacts.find_contacts(
-        st.data.disks, st.frame.fringe, gap_tol=c.gap_tol, validate=c.validate,
+        st.data.disks, st.frame.fringe, gap_tol=st.data.contact_gap, validate=c.validate,
         threshold=c.threshold, touch_threshold=c.touch_threshold if c.faint_touches else None,
         touch_gap=c.touch_gap, inset=c.inset, walls=st.data.walls, press_gap=c.press_gap,
         force_fit=c.force_fit, fit_threshold=c.fit_threshold, fit_blur=c.fit_blur,
@@ -243,6 +249,9 @@ def _stage_photo(st: _Ctx) -> None:
                                        stencil=p.stencil)
     if st.data.contacts is not None and len(st.data.contacts):
         st.data.contacts = photo.contact_columns(st.data.contacts, st.data.disks, g2)
+    if st.data.contacts is not None:
+        # a lit disk carries force and needs two contacts: fewer is a miss worth a warning
+        contacts.warn_loaded_without_contacts(st.data.disks, st.data.contacts)
     st.data.calibration = cals
 
 

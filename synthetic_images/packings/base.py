@@ -42,6 +42,24 @@ def empty_contacts() -> pd.DataFrame:
                          for c in CONTACT_COLS})
 
 
+def contact_table(p: np.ndarray, r: np.ndarray, ci: np.ndarray, cj: np.ndarray,
+                  cpt: np.ndarray, force: np.ndarray, walls: Sequence[Wall]) -> pd.DataFrame:
+    """Contacts table (schema columns, sorted by i, j) of pairs ``ci``-``cj`` (cj < 0: the
+    wall of that id) with contact points ``cpt`` (K, 2) and forces on ``ci`` (K, 2), N;
+    gaps from the centres ``p`` (N, 2) and radii ``r``, px."""
+    d = cj >= 0
+    gap = np.empty(len(ci))
+    gap[d] = np.hypot(*(p[cj[d]] - p[ci[d]]).T) - r[ci[d]] - r[cj[d]]
+    wmap = {w_.id: w_ for w_ in walls}
+    for iw in np.flatnonzero(~d):
+        gap[iw] = wmap[int(cj[iw])].distance(p[ci[iw], 0], p[ci[iw], 1]) - r[ci[iw]]
+    contacts = pd.DataFrame({
+        schema.I: ci.astype(np.int64), schema.J: cj.astype(np.int64), schema.X: cpt[:, 0],
+        schema.Y: cpt[:, 1], schema.KIND: np.where(d, schema.KIND_DISK, schema.KIND_WALL),
+        schema.GAP: gap, schema.FX: force[:, 0], schema.FY: force[:, 1]})
+    return contacts.sort_values([schema.I, schema.J], kind="stable").reset_index(drop=True)
+
+
 def empty_loads() -> pd.DataFrame:
     """An empty loads table: ``LOAD_COLS`` with their dtypes (load, disk int64)."""
     return pd.DataFrame({c: pd.Series(dtype="int64" if c in (schema.LOAD, schema.DISK)

@@ -11,7 +11,14 @@ from scipy.spatial import cKDTree
 
 from photoelastic import schema
 from photoelastic.detect.walls import box_walls
-from synthetic_images.packings.base import LOAD_COLS, Packing, _disk_frame, _rng, empty_loads
+from synthetic_images.packings.base import (
+    LOAD_COLS,
+    Packing,
+    _disk_frame,
+    _rng,
+    contact_table,
+    empty_loads,
+)
 from synthetic_images.packings.mechanics import (
     _add_friction,
     _arms,
@@ -345,17 +352,7 @@ def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float 
     ci, cj, cpt, force = ci[keep], cj[keep], cpt[keep], force[keep]
 
     # gaps from geometry (negative = overlap)
-    gap = np.empty(len(ci))
-    d = cj >= 0
-    gap[d] = np.hypot(*(p[cj[d]] - p[ci[d]]).T) - r[ci[d]] - r[cj[d]]
-    wmap = {w_.id: w_ for w_ in walls}
-    for iw in np.flatnonzero(~d):
-        gap[iw] = wmap[int(cj[iw])].distance(p[ci[iw], 0], p[ci[iw], 1]) - r[ci[iw]]
-    contacts = pd.DataFrame({
-        schema.I: ci.astype(np.int64), schema.J: cj.astype(np.int64), schema.X: cpt[:, 0],
-        schema.Y: cpt[:, 1], schema.KIND: np.where(d, schema.KIND_DISK, schema.KIND_WALL),
-        schema.GAP: gap, schema.FX: force[:, 0], schema.FY: force[:, 1]})
-    contacts = contacts.sort_values([schema.I, schema.J], kind="stable").reset_index(drop=True)
+    contacts = contact_table(p, r, ci, cj, cpt, force, walls)
     load_rows = []
     for k, (disk, f) in enumerate(specs):
         u = f / np.hypot(*f)

@@ -617,21 +617,36 @@ def test_force_fit_never_adds_a_dark_spot_that_fits_a_large_force(seed):
     assert bool(_row(out, 18, 19)[schema.VALID]) and bool(_row(out, 20, 21)[schema.VALID])
 
 
+def _gapped_lattice(r: float = 50.0, gap: float = 5.0) -> pd.DataFrame:
+    """5 x 4 square lattice of radius-r disks whose neighbours are ``gap`` px apart."""
+    xs, ys = np.meshgrid(np.arange(5) * (2 * r + gap), np.arange(4) * (2 * r + gap))
+    return pd.DataFrame({schema.ID: np.arange(20), schema.X: xs.ravel() + 60.0,
+                         schema.Y: ys.ravel() + 60.0, schema.R: r})
+
+
 def test_a_packing_without_candidates_warns_with_the_gap_to_raise(caplog):
     # PeGS-style frames: rims fitted ~2-3 px inside the contact line leave no pair within
-    # the default gap_tol (pegs-step09: 0 of ~40 contacts, with only a rattler warning
+    # a fixed gap_tol (pegs-step09: 0 of ~40 contacts, with only a rattler warning
     # downstream); the warning gives the median nearest gap to set gap_tol above
     import logging
-    r = 50.0
-    xs, ys = np.meshgrid(np.arange(5) * (2 * r + 5.0), np.arange(4) * (2 * r + 5.0))
-    disks = pd.DataFrame({schema.ID: np.arange(20), schema.X: xs.ravel() + 60.0,
-                          schema.Y: ys.ravel() + 60.0, schema.R: r})
+    disks = _gapped_lattice()
     with caplog.at_level(logging.WARNING, logger="photoelastic.contacts"):
-        out = find_contacts(disks, None, validate=False)
+        out = find_contacts(disks, None, validate=False, calibrate=False)
     assert len(out) == 0
     msg = [rec.getMessage() for rec in caplog.records if "candidates" in rec.getMessage()]
     assert len(msg) == 1 and "5.0 px (0.050 diameters)" in msg[0]
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="photoelastic.contacts"):
-        out = find_contacts(disks, None, validate=False, gap_tol=0.06)
+        out = find_contacts(disks, None, validate=False, gap_tol=0.06, calibrate=False)
+    assert len(out) == 31 and not caplog.records   # 4 x 4 + 5 x 3 lattice neighbours
+
+
+def test_the_touching_gap_is_measured_from_the_frame(caplog):
+    # the same lattice with the default calibration: every neighbour gap is 5 px, a
+    # touching peak (a radius bias of -2.5 px common to the frame), so the 31 lattice
+    # neighbours are candidates and nothing warns
+    import logging
+    disks = _gapped_lattice()
+    with caplog.at_level(logging.WARNING, logger="photoelastic.contacts"):
+        out = find_contacts(disks, None, validate=False)
     assert len(out) == 31 and not caplog.records   # 4 x 4 + 5 x 3 lattice neighbours

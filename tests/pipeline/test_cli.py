@@ -44,9 +44,13 @@ def test_config_reference_and_check(tmp_path, capsys):
     good.write_text("[run]\njobs = 2\n[detect]\nradius_min = 10\nradius_max = 14\n")
     assert main(["config", "--check", str(good)]) == 0
     assert '"jobs": 2' in capsys.readouterr().out
-    # what `run` refuses before any work, --check refuses too (it passed: no radius range)
+    # without a radius range the run estimates one (detect.radius_auto, the default); with
+    # the estimate turned off, what `run` refuses before any work --check refuses too
     bare = tmp_path / "b.toml"
     bare.write_text("[run]\njobs = 2\n")
+    assert main(["config", "--check", str(bare)]) == 0
+    capsys.readouterr()
+    bare.write_text("[run]\njobs = 2\n[detect]\nradius_auto = false\n")
     assert main(["config", "--check", str(bare)]) == 2
     assert "detect.radius_min" in capsys.readouterr().err
 

@@ -41,6 +41,8 @@ ADAPTED = {
     "detect.signal": "which image detection runs on (pipeline.radius.detection_image)",
     "detect.blur_auto": "detect.disks(blur='auto') instead of blur",
     "contacts.faint_touches": "False: find_contacts(touch_threshold=None)",
+    "contacts.calibrate_gap": "True: find_contacts(gap_tol=contacts.calibrate_gap(..., "
+                              "margin=gap_tol)), else contacts.fixed_gap; kept for frame.json",
     "fabric.contacts": "which contacts the network uses: 'valid' ones or 'all'",
     "fabric.smooth": "theory.trace(smooth_width=...) in field mode",
     "photo.f_sigma": "None: no force calibration; else photo.calibrate(f_sigma=...)",

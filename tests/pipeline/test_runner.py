@@ -248,7 +248,8 @@ def test_frame_warnings_are_in_frame_json_and_name_the_frame_on_the_console(scen
     import logging
 
     from photoelastic.pipeline.frame import FrameNameFilter
-    cfg = _cfg(scene_dir, contacts={"gap_tol": -0.5}, output={"outputs": ["contacts"]})
+    cfg = _cfg(scene_dir, contacts={"gap_tol": -0.5, "calibrate_gap": False},
+               output={"outputs": ["contacts"]})
     from photoelastic.output.report import build_report
     buf = io.StringIO()
     h = logging.StreamHandler(buf)
