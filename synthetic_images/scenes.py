@@ -258,9 +258,10 @@ def config_toml(packing: pk.Packing, options: RenderOptions) -> str:
     lay = options.layout
     pc, fc = {"channels": ("red", "green")}.get(lay, ("grey", "grey"))
     if options.whitelight:
-        # dyed disks by their colour saturation, white-light fringes by the colour distance
-        # from the frame's unstressed colours (docs/examples/brightfield-box.toml)
-        pc, fc = "chroma", "colourdev"
+        # disks by their colour distance from the back-light (plain or fringed alike),
+        # white-light fringes by the colour distance from the frame's unstressed colours
+        # (docs/examples/brightfield-box.toml)
+        pc, fc = "backlight", "colourdev"
     r = packing.disks[schema.R]
     sections: dict[str, dict[str, Any]] = {
         "input": {"layout": lay, "polarity": options.polarity, "particle_channel": pc,

@@ -40,7 +40,7 @@ MIN_BAND = 0.1
 #: coverage through a narrow blur is not a Gaussian step), not a rim (real ones: 1-4 px)
 _MIN_W = 0.7
 #: a band's amplitude must stay below this fraction of the step's
-MAX_BAND = 0.8
+MAX_BAND = 1.0
 #: corrections smaller than this (px) are below the fits' own accuracy and not applied
 MIN_OFFSET = 0.1
 #: largest correction, px and fraction of the mean radius (a larger "rim" is not a rim)

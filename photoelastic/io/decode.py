@@ -21,8 +21,10 @@ Signal layouts (configured, never guessed from names):
   same array object.
 * ``"channels"``: ``particle = particle_channel``, ``fringe = fringe_channel -
   crosstalk * particle`` (clipped at 0 when ``crosstalk > 0``) of a colour image. Besides
-  the colour planes and luma: ``"chroma"`` (colour saturation) and ``"colourdev"`` (colour
-  distance from the frame's unstressed colours, for white-light colour fringes).
+  the colour planes and luma: ``"chroma"`` (colour saturation), ``"backlight"`` (colour
+  distance from the back-light, for bright-field disks plain or covered in fringes) and
+  ``"colourdev"`` (colour distance from the frame's unstressed colours, for white-light
+  colour fringes).
 * ``"paired"``: a particle file (name contains ``particle_token``) and its fringe
   partner (the token replaced by ``fringe_token``), each converted to luma. A particle
   file without its partner is listed and fails alone when loaded.
@@ -55,7 +57,7 @@ log = logging.getLogger(__name__)
 LAYOUTS = ("single", "channels", "paired")
 
 
-CHANNELS = ("grey", "red", "green", "blue", "chroma", "colourdev")
+CHANNELS = ("grey", "red", "green", "blue", "chroma", "colourdev", "backlight")
 
 
 POLARITIES = ("dark", "bright")

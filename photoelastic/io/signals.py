@@ -179,12 +179,39 @@ def colour_deviation(rgb: np.ndarray, colours: np.ndarray | None = None, *,
     return out / np.float32(np.sqrt(3.0))
 
 
+def backlight_distance(rgb: np.ndarray) -> np.ndarray:
+    """Per pixel, the RGB distance to the back-light's colour (bright-field particle signal).
+
+    In a bright-field polariscope the back-light seen between the disks is the frame's
+    brightest unstressed colour; everything a disk does to the light (its dye, its rim,
+    dark fringes, the isochromatic colours) moves a pixel away from it. The distance is
+    therefore high over whole disks, plain or covered in fringes, and ~0 between them,
+    where colour saturation (``chroma``) drops to the background's level on dark fringes.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) float RGB, intensities nominally in [0, 1].
+
+    Returns
+    -------
+    (H, W) float32 in [0, 1] (Euclidean distance / sqrt(3)); NaN where a pixel is not
+    finite.
+    """
+    modes = unstressed_colours(rgb, polarity="bright")
+    if len(modes) == 0:
+        return np.full(np.shape(rgb)[:2], np.nan, dtype=np.float32)
+    lamp = modes[[int(np.argmax(modes @ np.array(_LUMA)))]]
+    return colour_deviation(rgb, lamp)
+
+
 def _channel(img: np.ndarray, name: str, polarity: str = "dark") -> np.ndarray:
     """One named channel of a native (H, W, 3) RGB image as (H, W) float32."""
     if name == "grey":
         return _grey(img)
     if name == "colourdev":
         return colour_deviation(to_float(img[:, :, :3]), polarity=polarity)
+    if name == "backlight":
+        return backlight_distance(to_float(img[:, :, :3]))
     if name == "chroma":  # colour saturation: coloured disks on a neutral back-light
         f = to_float(img[:, :, :3])
         return (f.max(axis=2) - f.min(axis=2)).astype(np.float32)

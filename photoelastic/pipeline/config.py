@@ -39,7 +39,7 @@ def opt(default: Any = dataclasses.MISSING, doc: str = "", *, lo: float | None =
 # sections
 # --------------------------------------------------------------------------------
 
-Channel = Literal["grey", "red", "green", "blue", "chroma", "colourdev"]
+Channel = Literal["grey", "red", "green", "blue", "chroma", "colourdev", "backlight"]
 
 
 @dataclass

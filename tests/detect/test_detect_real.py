@@ -28,7 +28,10 @@ def pegs(real_dir):
     red = _rgb(real_dir / "pegs-step09" / "pegs2-Step09-0001.tif")[..., 0]  # particles
     ref = np.loadtxt(real_dir / "pegs-step09" / "pegs2-Step09-0001_centers.txt", delimiter=",")
     ref[:, :2] -= 1.0  # MATLAB 1-based -> pixel-centre 0-based
-    return detect.disks(red, radius_range=(45, 80)), ref
+    # rim=False: the steepest point of the rim's ramp, which PeGS2's imfindcircles aims at
+    # too; the default moves radii to the physical edge (~1.9 px out here), which
+    # tests/e2e/test_real_truth.py checks against our truth table
+    return detect.disks(red, radius_range=(45, 80), rim=False), ref
 
 
 def test_pegs_all_29_found(pegs):
