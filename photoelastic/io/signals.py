@@ -78,6 +78,14 @@ COLOUR_MIN_SHARE = 0.03
 DARK_MODE_FRACTION = 0.2
 
 
+#: bright field: a mode of (nearly) a brighter mode's hue (chromaticity within SHADE_HUE)
+#: at less than SHADE_FRACTION of its luma is that material's dark fringe. brightfield-box's
+#: modes (white paint, teal disks, beige back-light) differ in hue by >= 0.06; a dyed disk's
+#: first extinction band keeps the dye's hue within ~0.02
+SHADE_HUE = 0.03
+SHADE_FRACTION = 0.7
+
+
 def unstressed_colours(rgb: np.ndarray, *, polarity: str = "bright", bins: int = COLOUR_BINS,
                        min_share: float = COLOUR_MIN_SHARE) -> np.ndarray:
     """The dominant colours of a frame: the modes of its colour histogram.
@@ -138,7 +146,16 @@ def unstressed_colours(rgb: np.ndarray, *, polarity: str = "bright", bins: int =
     lum = colours @ np.array(_LUMA)
     if polarity == "dark":
         return colours[[int(np.argmin(lum))]]
-    return colours[lum >= DARK_MODE_FRACTION * lum.max()]
+    keep = lum >= DARK_MODE_FRACTION * lum.max()
+    # a darker copy of a brighter mode's hue is that material's extinction band (the first
+    # dark fringe through a dyed disk), not another unstressed colour
+    chroma = colours / np.maximum(colours.sum(axis=1, keepdims=True), 1e-9)
+    for k in range(len(colours)):
+        brighter = (lum > lum[k] / SHADE_FRACTION) & keep
+        same_hue = np.abs(chroma - chroma[k]).max(axis=1) <= SHADE_HUE
+        if (brighter & same_hue).any():
+            keep[k] = False
+    return colours[keep]
 
 
 def colour_deviation(rgb: np.ndarray, colours: np.ndarray | None = None, *,

@@ -804,6 +804,21 @@ def test_unstressed_colours_are_the_backlight_and_the_unloaded_disk(noise):
     np.testing.assert_allclose(found[1], DISK, atol=0.01)
 
 
+def test_a_darker_shade_of_a_disk_colour_is_a_dark_fringe_not_unstressed():
+    # a dyed disk's first extinction band is a darker copy of the dye's hue over a large
+    # area (the whitelight rung: 0.55 x the disk colour); as an "unstressed" mode it made
+    # colourdev dark at every loaded contact (contact F1 0.25 -> 0.98 without it)
+    from photoelastic.io.signals import unstressed_colours
+
+    rgb, unloaded, _ = colour_scene(0.01)
+    yy, xx = np.mgrid[0:rgb.shape[0], 0:rgb.shape[1]]
+    band = (xx - 15) ** 2 + (yy - 44) ** 2 <= 12 ** 2
+    rgb[band] = 0.55 * np.asarray(DISK, np.float32)
+    found = unstressed_colours(rgb)
+    assert len(found) == 2, found
+    np.testing.assert_allclose(found[1], DISK, atol=0.01)
+
+
 def test_colour_deviation_is_the_distance_to_the_nearest_reference():
     from photoelastic.io.signals import colour_deviation
 
