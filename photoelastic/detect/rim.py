@@ -62,7 +62,7 @@ class RimFit(NamedTuple):
 
 
 def mean_profile(img: np.ndarray, x, y, r, *,
-                 n_rays: int = 64) -> tuple[np.ndarray, np.ndarray, int]:
+                 n_rays: int = 32) -> tuple[np.ndarray, np.ndarray, int]:
     """Mean radial profile of the free rims, sign-aligned so the disk side is the higher.
 
     Returns
@@ -145,9 +145,11 @@ def _fit(e, prof, bands: bool):
     best = None
     lo = [-_E_IN + 1, 0.3] + ([_MIN_W, _MIN_W] if bands else [])
     hi = [_E_OUT - 1, 4.0] + ([5.0, 5.0] if bands else [])
-    for e0 in (-1.0, 0.0, 1.0):
+    # the plain step starts at the detector's fit; the band model's step may sit a band
+    # width away from it, either side
+    for e0 in ((-1.0, 0.0, 1.0) if bands else (0.0,)):
         p0 = np.array([e0, 1.0] + ([1.5, 1.5] if bands else []), float)
-        res = least_squares(resid, p0, bounds=(lo, hi), max_nfev=100)
+        res = least_squares(resid, p0, bounds=(lo, hi), max_nfev=60)
         if best is None or res.cost < best.cost:
             best = res
     assert best is not None
