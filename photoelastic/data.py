@@ -16,6 +16,7 @@ import pandas as pd
 
 if TYPE_CHECKING:
     from photoelastic.contacts.tolerance import GapCalibration
+    from photoelastic.detect.rim import RimFit
     from photoelastic.detect.walls import Wall
     from photoelastic.io.frames import Frame
     from photoelastic.photo.calibration import Calibration
@@ -35,6 +36,8 @@ class FrameData:
         The loaded frame (particle and fringe signals), when analysed in memory.
     disks, contacts, fabric, loads, curves, chains : DataFrame or None
         The stage tables (columns in :mod:`photoelastic.schema`).
+    rim : RimFit or None
+        The optical-rim correction the detect stage applied to the radii (px).
     walls : list of Wall or None
         The walls used for contacts (given or detected).
     contact_gap : GapCalibration or None
@@ -68,6 +71,7 @@ class FrameData:
     name: str = ""
     frame: Frame | None = None
     disks: pd.DataFrame | None = None
+    rim: RimFit | None = None
     walls: list[Wall] | None = None
     contacts: pd.DataFrame | None = None
     contact_gap: GapCalibration | None = None

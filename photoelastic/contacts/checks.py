@@ -14,6 +14,9 @@ log = logging.getLogger(__name__)
 #: a disk in the top (1 - LOADED_QUANTILE) of the frame's disk G^2 carries force: it has at
 #: least two valid contacts (one force cannot balance)
 LOADED_QUANTILE = 0.75
+#: ... when its G^2 is also at least this many times the frame's median disk G^2: on an
+#: unloaded frame (a reference, frame 0 of a loading series) the top quartile is noise
+LOADED_OVER_MEDIAN = 3.0
 
 
 def loaded_without_contacts(disks: pd.DataFrame, contacts: pd.DataFrame | None) -> np.ndarray:
@@ -27,9 +30,11 @@ def loaded_without_contacts(disks: pd.DataFrame, contacts: pd.DataFrame | None) 
     Returns
     -------
     (K,) int array of disk ids: disks in the frame's top G^2 quartile, not cut by the
-    image border, with fewer than two valid contacts. A disk lit by its fringes carries
-    force, and a force needs at least two contacts to balance: such a disk is a contact
-    the frame missed (or a radius the detector got wrong), not a rattler.
+    image border, at least ``LOADED_OVER_MEDIAN`` times the median disk G^2 (an unloaded
+    frame has no loaded disks), with fewer than two valid contacts. A disk lit by its
+    fringes carries force, and a force needs at least two contacts to balance: such a
+    disk is a contact the frame missed (or a radius the detector got wrong), not a
+    rattler.
     """
     if schema.G2 not in disks.columns or len(disks) < 4:
         return np.zeros(0, np.int64)
@@ -38,6 +43,7 @@ def loaded_without_contacts(disks: pd.DataFrame, contacts: pd.DataFrame | None) 
     if fin.sum() < 4:
         return np.zeros(0, np.int64)
     top = fin & (g >= np.quantile(g[fin], LOADED_QUANTILE)) & (g > 0)
+    top &= g >= LOADED_OVER_MEDIAN * float(np.median(g[fin]))
     if schema.BORDER in disks.columns:
         top &= ~disks[schema.BORDER].to_numpy(dtype=bool)
     ids = disks[schema.ID].to_numpy(dtype=np.int64)

@@ -1,9 +1,10 @@
 """Contacts: candidate pairs from geometry, confirmed by the photoelastic signal.
 
-Candidates are disk pairs (from a KD-tree) and disk-wall pairs whose surface gap is at
-most ``gap_tol`` mean diameters (overlaps always qualify). The contact point lies on the
-line of centres, splitting the gap or overlap in proportion to the radii; for a wall it
-is the foot of the perpendicular from the centre on the wall.
+Candidates are disk pairs (from a KD-tree) and disk-wall pairs whose surface gap is within
+the frame's touching gap plus a margin (:mod:`photoelastic.contacts.tolerance`; with
+``calibrate=False`` at most ``gap_tol`` mean diameters; overlaps always qualify). The
+contact point lies on the line of centres, splitting the gap or overlap in proportion to
+the radii; for a wall it is the foot of the perpendicular from the centre on the wall.
 
 Validation. A loaded contact is a stress singularity: the fringe order grows like 1/rho
 towards the contact point (capped only by the contact width), so the fringe image is
@@ -202,11 +203,13 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         (it is loaded), and ``contrast > touch_threshold x`` the noise sigma of
         ``contrast`` (both spots above the unloaded level by that many noise sigmas).
     touch_gap : largest surface gap of a touch for ``touch_threshold``, in mean disk
-        diameters (0: overlapping or exactly touching). The default :data:`TOUCH_GAP`
+        diameters (0: overlapping or exactly touching), beyond the touching gap (the
+        calibration's offset; disk-wall gaps beyond half of it). The default :data:`TOUCH_GAP`
         (0.005, 0.25 px on 20-28 px disks) absorbs part of the detector's errors on
         touching disks (radius bias ~-0.1 px, centre errors 0.05-0.3 px).
     press_gap : mean disk diameters (None or 0: off; only with ``touch_threshold``). A
-        disk pair overlapping by at least this (gap <= -press_gap) is valid when its
+        disk pair overlapping by at least this beyond the touching gap (gap - offset <=
+        -press_gap) is valid when its
         contrast exceeds ``touch_threshold`` noise sigmas, whatever its disks' other
         contacts (module docstring). Wall candidates are left to the other rules.
     inset : px (0: off). Real disks often show an optical rim (a refraction ring a few
@@ -282,7 +285,9 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     if len(ids) == 0:
         return _fit_columns(schema.empty("contacts"), force_fit)
     if isinstance(gap_tol, GapCalibration):
-        cal = gap_tol
+        cal = gap_tol   # used as is (``calibrate`` does not apply)
+        if not (np.isfinite(cal.tol) and np.isfinite(cal.offset)):
+            raise ValueError(f"gap_tol: a GapCalibration with a finite tol and offset, got {cal}")
     elif calibrate:
         cal = calibrate_gap(x, y, r, margin=float(gap_tol))
     else:

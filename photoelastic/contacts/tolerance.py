@@ -36,7 +36,8 @@ MIN_WIDTH = 0.1
 #: candidates reach this many peak widths beyond the touching gap (4 sigma of a normal peak
 #: keeps 99.99 % of the touching pairs; validation rejects the near misses it lets in)
 WIDTHS = 4.0
-#: a peak holds at least this fraction of the disks, and this many times the pairs that a
+#: a peak holds at least this many pairs per disk (0.1: a tenth of the disks' worth of
+#: pairs), and this many times the pairs that a
 #: flat continuum at the density just beyond it would put in the same window
 MIN_PEAK_FRACTION = 0.1
 MIN_CONTRAST = 3.0
@@ -47,6 +48,8 @@ MAX_WIDTH = 0.05
 #: diameters either side (a window of a few smoothing lengths locks onto one spike of a
 #: small frame's histogram: pegs-step09's 29 disks)
 MIN_WINDOW = 0.02
+#: a touching gap beyond this many mean diameters is worth a warning (1.2 px on 20 px disks)
+LARGE_OFFSET = 0.03
 
 
 @dataclass(frozen=True)
@@ -81,13 +84,23 @@ class GapCalibration:
     @classmethod
     def from_dict(cls, d: dict) -> GapCalibration:
         """The inverse of :meth:`to_dict`."""
-        return cls(float(d["offset"]), float("nan") if d.get("width") is None else
-                   float(d["width"]), float(d["tol"]), bool(d["peak"]), int(d["n_peak"]),
+        def num(k):
+            return float("nan") if d.get(k) is None else float(d[k])
+        return cls(num("offset"), num("width"), num("tol"), bool(d["peak"]), int(d["n_peak"]),
                    str(d["mode"]))
+
+
+def _usable(x, y, r):
+    """The disks with a finite centre and a positive radius (as find_contacts uses them)."""
+    x, y, r = (np.asarray(v, float) for v in (x, y, r))
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(r) & (r > 0)
+    return x[ok], y[ok], r[ok]
 
 
 def fixed_gap(r: np.ndarray, gap_tol: float) -> GapCalibration:
     """The fixed tolerance: ``gap_tol`` mean diameters from a zero gap."""
+    r = np.asarray(r, float)
+    r = r[np.isfinite(r) & (r > 0)]
     d = 2.0 * float(np.mean(r)) if len(r) else 0.0
     return GapCalibration(0.0, float("nan"), float(gap_tol) * d, False, 0, "fixed")
 
@@ -107,7 +120,7 @@ def calibrate_gap(x, y, r, *, margin: float = 0.03) -> GapCalibration:
     ``margin * d`` (d the mean diameter). A frame of at least ``MIN_DISKS`` disks without a
     peak logs a warning.
     """
-    x, y, r = (np.asarray(v, float) for v in (x, y, r))
+    x, y, r = _usable(x, y, r)
     n = len(x)
     d = 2.0 * float(np.mean(r)) if n else 0.0
     fallback = GapCalibration(0.0, float("nan"), margin * d, False, 0, "auto")
@@ -135,6 +148,12 @@ def calibrate_gap(x, y, r, *, margin: float = 0.03) -> GapCalibration:
     tol = offset + max(WIDTHS * width, margin * d)
     log.info("touching gap %.2f px (width %.2f px, %d pairs): contact candidates within "
              "%.2f px", offset, width, n_peak, tol)
+    if abs(offset) > LARGE_OFFSET * d:
+        # a gap this large is a radius bias of the detection or disks that do not touch
+        log.warning("touching disks show a surface gap of %.1f px (%.3f diameters): the "
+                    "fitted radii run %.1f px %s of the contact line (or the disks do not "
+                    "touch); contacts are sought relative to it (docs/contacts.md)", offset,
+                    offset / d, abs(offset) / 2, "short" if offset > 0 else "long")
     return GapCalibration(float(offset), float(width), float(tol), True, int(n_peak), "auto")
 
 

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from photoelastic.detect.detector import chroma, disks, empty_disks, radius_range_px
 from photoelastic.detect.radius import estimate_radius_range
+from photoelastic.detect.rim import RimFit, correct_rim
 from photoelastic.detect.tracking import link
 from photoelastic.detect.walls import Wall, box_walls, detect_walls, walls_from_options
 
 __all__ = [
     "disks", "empty_disks", "radius_range_px", "chroma", "estimate_radius_range", "Wall",
-    "box_walls", "detect_walls", "walls_from_options", "link",
+    "box_walls", "detect_walls", "walls_from_options", "link", "RimFit", "correct_rim",
 ]

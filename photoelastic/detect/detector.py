@@ -70,7 +70,7 @@ from photoelastic.detect.rays import (
     _refine,
     _template_width,
 )
-from photoelastic.detect.rim import rim_offset
+from photoelastic.detect.rim import apply_rim, border_flags
 
 log = logging.getLogger(__name__)
 
@@ -303,6 +303,8 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         raise ValueError(f"downscale: expected a factor in (0, 1], got {downscale!r}")
     if not (pixel_fit == "auto" or isinstance(pixel_fit, (bool, np.bool_))):
         raise ValueError(f"pixel_fit: expected 'auto', True or False, got {pixel_fit!r}")
+    if not isinstance(rim, (bool, np.bool_)):
+        raise ValueError(f"rim: expected True or False, got {rim!r}")
 
     img = np.asarray(image)
     if img.ndim == 3:
@@ -349,11 +351,8 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
     x, y, r, q = res.T
     if rim and refine and downscale >= 1.0 and len(r):
         # the rim is the frame's optics: one offset for all its disks, to the physical edge
-        r = r + rim_offset(a, x, y, r).offset
-    H, W = a.shape
-    # Cut by the border when the circle leaves the box of pixel centres by > a quarter pixel
-    # (its rim within a quarter pixel of the image's edge, where the blurred rim is cut).
-    border = (x - r < -0.25) | (y - r < -0.25) | (x + r > W - 0.75) | (y + r > H - 0.75)
+        r, _ = apply_rim(a, x, y, r, rmin=srmin)
+    border = border_flags(x, y, r, a.shape)
     if downscale < 1.0:
         x, y, r = (x + 0.5) / sx - 0.5, (y + 0.5) / sy - 0.5, r / np.sqrt(sx * sy)
     df = pd.DataFrame({schema.X: x + x_off, schema.Y: y + y_off, schema.R: r,

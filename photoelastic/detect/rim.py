@@ -22,9 +22,12 @@ from typing import NamedTuple
 
 import cv2
 import numpy as np
+import pandas as pd
 from scipy.optimize import least_squares
 from scipy.special import log_ndtr, ndtr
 
+from photoelastic import schema
+from photoelastic._shared.geometry import roi_bounds
 from photoelastic._shared.masks import fill_disks
 
 log = logging.getLogger(__name__)
@@ -59,6 +62,61 @@ class RimFit(NamedTuple):
     w_out: float
     gain: float
     n_disks: int
+
+    def to_dict(self) -> dict:
+        """JSON-ready fields (frame.json), NaN as None."""
+        return {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                for k, v in self._asdict().items()}
+
+
+def border_flags(x, y, r, shape) -> np.ndarray:
+    """Disks cut by the image border: the circle leaves the box of pixel centres by more
+    than a quarter pixel (its rim within a quarter pixel of the edge, where it is cut)."""
+    h, w = shape[:2]
+    return (x - r < -0.25) | (y - r < -0.25) | (x + r > w - 0.75) | (y + r > h - 0.75)
+
+
+def apply_rim(img: np.ndarray, x, y, r, *, rmin: float) -> tuple[np.ndarray, RimFit]:
+    """Radii moved to the physical edge by :func:`rim_offset` (never below rmin / 2)."""
+    fit = rim_offset(img, x, y, r)
+    if fit.offset:
+        log.info("optical rim: radii moved %+.2f px to the physical edge (%d disks)",
+                 fit.offset, fit.n_disks)
+    return np.maximum(np.asarray(r, float) + fit.offset, 0.5 * float(rmin)), fit
+
+
+def correct_rim(image: np.ndarray, disks: pd.DataFrame, *, rmin: float,
+                roi=None) -> tuple[pd.DataFrame, RimFit]:
+    """:func:`apply_rim` on a disks table (x, y, r, border) found on ``image`` (H, W):
+    what ``photoelastic.detect.disks(rim=True)`` does, with the fit returned. ``roi``
+    (x0, y0, x1, y1), px: the box the disks were found in (rays leave it as they leave the
+    image: beyond it are disks nobody detected, whose light is not this disk's profile)."""
+    ok = np.isfinite(disks[[schema.X, schema.Y, schema.R]].to_numpy(float)).all(axis=1)
+    ok &= disks[schema.R].to_numpy(float) > 0
+    img = np.asarray(image, np.float32)
+    x0 = y0 = 0
+    if roi is not None and img.ndim == 2:
+        box = roi_bounds(roi, img.shape)
+        if box is None:
+            return disks, rim_offset(np.zeros((1, 1), np.float32), [], [], [])
+        x0, y0, x1, y1 = box
+        img = img[y0:y1, x0:x1]
+    if not len(disks) or not ok.any() or img.ndim != 2:
+        return disks, rim_offset(np.zeros((1, 1), np.float32), [], [], [])
+    if not np.isfinite(img).all():
+        img = np.where(np.isfinite(img), img, np.float32(np.nanmedian(img)))
+    x, y, r = (disks[c].to_numpy(float)[ok] for c in (schema.X, schema.Y, schema.R))
+    x, y = x - x0, y - y0
+    r2, fit = apply_rim(img, x, y, r, rmin=rmin)
+    out = disks.copy()
+    rr = out[schema.R].to_numpy(float).copy()
+    rr[ok] = r2
+    out[schema.R] = rr
+    if schema.BORDER in out.columns:
+        bb = out[schema.BORDER].to_numpy(bool).copy()
+        bb[ok] = border_flags(x, y, r2, img.shape)
+        out[schema.BORDER] = bb
+    return out, fit
 
 
 def mean_profile(img: np.ndarray, x, y, r, *,
@@ -174,8 +232,10 @@ def rim_offset(img: np.ndarray, x, y, r, *, min_disks: int = 5) -> RimFit:
     RimFit; ``offset`` is 0 unless the band model leaves at most ``MIN_GAIN`` of the step's
     residual and the step moves by ``MIN_OFFSET`` .. min(``MAX_OFFSET``, ``MAX_OFFSET_R`` r) px.
     """
-    r = np.asarray(r, float)
+    x, y, r = (np.asarray(v, float) for v in (x, y, r))
     nan = RimFit(0.0, float("nan"), float("nan"), float("nan"), float("nan"), 0)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(r) & (r > 0)
+    x, y, r = x[ok], y[ok], r[ok]
     if len(r) < min_disks:
         return nan
     e, prof, n = mean_profile(np.asarray(img, np.float32), x, y, r)

@@ -178,6 +178,8 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
 #: channels whose mean absolute difference exceeds this fraction of the frame's range are
 #: distinct signals (a two-colour rig: particles in red, fringes in green), not one grey scene
 DISTINCT_CHANNELS = 0.1
+#: ... and when some pair of channels correlates less than this (|Pearson r|)
+INDEPENDENT_CHANNELS = 0.9
 
 
 def _hint_channels(img: np.ndarray, path) -> None:
@@ -189,9 +191,16 @@ def _hint_channels(img: np.ndarray, path) -> None:
     span = float(sub.max() - sub.min())
     if span <= 0:
         return
-    diff = max(float(np.abs(sub[..., a] - sub[..., b]).mean())
-               for a, b in ((0, 1), (0, 2), (1, 2))) / span
-    if diff > DISTINCT_CHANNELS:
+    pairs = ((0, 1), (0, 2), (1, 2))
+    diff = max(float(np.abs(sub[..., a] - sub[..., b]).mean()) for a, b in pairs) / span
+    # monochromatic light seen by a colour camera scales one picture into every channel:
+    # distinct signals are channels that do not predict each other
+    flat = sub.reshape(-1, 3)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = np.abs(np.corrcoef(flat.T)[np.triu_indices(3, 1)])
+    # a flat channel (NaN correlation) predicts nothing: treated as independent
+    least = float(np.min(np.where(np.isfinite(corr), corr, 0.0)))
+    if diff > DISTINCT_CHANNELS and least < INDEPENDENT_CHANNELS:
         log.warning("%s: a colour frame with distinct channels read as grey (input.layout = "
                     "'single'): if one channel holds the particles and another the fringes, "
                     "set input.layout = 'channels' with particle_channel and fringe_channel "

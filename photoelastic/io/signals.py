@@ -3,11 +3,15 @@ the unstressed colours."""
 
 from __future__ import annotations
 
+import logging
+
 import cv2
 import numpy as np
 from scipy import ndimage as ndi
 
 from photoelastic.io.decode import _LUMA, CHANNELS, POLARITIES
+
+log = logging.getLogger(__name__)
 
 
 def _scale(dt: np.dtype) -> float:
@@ -78,10 +82,10 @@ COLOUR_MIN_SHARE = 0.03
 DARK_MODE_FRACTION = 0.2
 
 
-#: bright field: a mode of (nearly) a brighter mode's hue (chromaticity within SHADE_HUE)
-#: at less than SHADE_FRACTION of its luma is that material's dark fringe. brightfield-box's
-#: modes (white paint, teal disks, beige back-light) differ in hue by >= 0.06; a dyed disk's
-#: first extinction band keeps the dye's hue within ~0.02
+#: bright field: a mode of (nearly) a brighter disk mode's hue (chromaticity within
+#: SHADE_HUE) at less than SHADE_FRACTION of its luma is that material's dark fringe.
+#: brightfield-box's modes (white paint, teal disks, beige back-light) differ in hue by
+#: >= 0.06; a dyed disk's first extinction band keeps the dye's hue within ~0.02
 SHADE_HUE = 0.03
 SHADE_FRACTION = 0.7
 
@@ -147,15 +151,19 @@ def unstressed_colours(rgb: np.ndarray, *, polarity: str = "bright", bins: int =
     if polarity == "dark":
         return colours[[int(np.argmin(lum))]]
     keep = lum >= DARK_MODE_FRACTION * lum.max()
-    # a darker copy of a brighter mode's hue is that material's extinction band (the first
-    # dark fringe through a dyed disk), not another unstressed colour
+    # a darker copy of a dyed material's hue is its extinction band (the first dark fringe
+    # through a dyed disk), not another unstressed colour. Not of the back-light's (the
+    # brightest mode): grey disks on a white lamp, brown ones on a beige lamp are materials
     chroma = colours / np.maximum(colours.sum(axis=1, keepdims=True), 1e-9)
+    lamp = int(np.argmax(lum))
+    parent = keep.copy()
+    parent[lamp] = False
+    shade = np.zeros(len(colours), bool)
     for k in range(len(colours)):
-        brighter = (lum > lum[k] / SHADE_FRACTION) & keep
+        brighter = (lum > lum[k] / SHADE_FRACTION) & parent
         same_hue = np.abs(chroma - chroma[k]).max(axis=1) <= SHADE_HUE
-        if (brighter & same_hue).any():
-            keep[k] = False
-    return colours[keep]
+        shade[k] = bool((brighter & same_hue).any())
+    return colours[keep & ~shade]
 
 
 def colour_deviation(rgb: np.ndarray, colours: np.ndarray | None = None, *,
@@ -228,6 +236,9 @@ def _channel(img: np.ndarray, name: str, polarity: str = "dark") -> np.ndarray:
     if name == "colourdev":
         return colour_deviation(to_float(img[:, :, :3]), polarity=polarity)
     if name == "backlight":
+        if polarity == "dark":
+            log.warning("particle/fringe channel 'backlight' is for bright-field frames (the "
+                        "back-light is the brightest unstressed colour); polarity is 'dark'")
         return backlight_distance(to_float(img[:, :, :3]))
     if name == "chroma":  # colour saturation: coloured disks on a neutral back-light
         f = to_float(img[:, :, :3])

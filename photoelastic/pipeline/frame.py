@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from photoelastic import __version__, contacts, schema
+from photoelastic import __version__, contacts, detect, schema
 from photoelastic.data import FrameData
 from photoelastic.io.frames import load_frame
 from photoelastic.output.sinks import FolderSink, read_table
@@ -187,6 +187,8 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
     }
     if data is not None and data.calibration:
         info["calibration"] = [c.to_dict() for c in data.calibration]
+    if data is not None and data.rim is not None:
+        info["rim"] = data.rim.to_dict()
     if data is not None and data.contact_gap is not None:
         info["contact_gap"] = data.contact_gap.to_dict()
     if data is not None and data.load_traces is not None:
@@ -247,6 +249,9 @@ def read_frame_outputs(folder: str | Path) -> FrameData:
         img = cv2.imread(str(ov), cv2.IMREAD_COLOR)
         data.overlay = None if img is None else img[..., ::-1].copy()
     data.load_traces = info.get("loads")
+    if isinstance(info.get("rim"), dict):
+        data.rim = detect.RimFit(**{k: float("nan") if v is None else v
+                                    for k, v in info["rim"].items()})
     if isinstance(info.get("contact_gap"), dict):
         data.contact_gap = contacts.GapCalibration.from_dict(info["contact_gap"])
     data.timings = dict(info.get("timings", {}))

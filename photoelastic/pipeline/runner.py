@@ -158,6 +158,10 @@ def _current(out_dir: Path, ref, key: str, requested: tuple[str, ...]) -> dict |
     return info.get("summary")
 
 
+#: a gap_tol above this (mean diameters) was likely set for the fixed tolerance of old
+GAP_TOL_NOTE = 0.05
+
+
 def check_runnable(cfg: Config) -> None:
     """Options a run needs that the defaults cannot supply (raises ConfigError naming them)."""
     try:
@@ -169,6 +173,12 @@ def check_runnable(cfg: Config) -> None:
                           "radius_max in px, or radius_mm with input.px_per_mm), or set "
                           "detect.radius_auto = true to estimate it from the first frame "
                           "(`photoelastic radius FRAME` shows the estimate)")
+    if cfg.contacts.calibrate_gap and cfg.contacts.gap_tol > GAP_TOL_NOTE:
+        # the old advice (raise gap_tol above the nearest-neighbour gap) now counts twice
+        log.warning("contacts.gap_tol = %g: with contacts.calibrate_gap (the default) it is "
+                    "the reach beyond the frame's measured touching gap, not from 0; a "
+                    "gap_tol raised to make up for short radii is no longer needed (the "
+                    "default 0.03 suffices; docs/contacts.md)", cfg.contacts.gap_tol)
     if cfg.photo.reference and not Path(cfg.photo.reference).exists():
         raise ConfigError(f"photo.reference: {cfg.photo.reference}: no such file or folder")
     if cfg.walls.mode == "config" and all(v is None for v in (

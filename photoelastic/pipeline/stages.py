@@ -115,7 +115,11 @@ def _stage_detect(st: _Ctx) -> None:
             blur="auto" if st.cfg.detect.blur_auto else st.cfg.detect.blur,
             downscale=st.cfg.detect.downscale,
             pixel_fit={"auto": "auto", "on": True, "off": False}[st.cfg.detect.pixel_fit],
-            rim=st.cfg.detect.rim)
+            rim=False)
+        if st.cfg.detect.rim and st.cfg.detect.refine and st.cfg.detect.downscale >= 1.0:
+            # detect.disks(rim=True), with the fit kept for frame.json
+            st.data.disks, st.data.rim = detect.correct_rim(image, st.data.disks, rmin=rr[0],
+                                                            roi=st.cfg.run.roi)
     if prior is not None and (schema.TRACK in prior or not len(prior)):
         # new tracks start above every id the series used (next_track rides from frame to
         # frame), so a disk that appears never takes a departed disk's id

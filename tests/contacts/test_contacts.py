@@ -644,9 +644,12 @@ def test_a_packing_without_candidates_warns_with_the_gap_to_raise(caplog):
 def test_the_touching_gap_is_measured_from_the_frame(caplog):
     # the same lattice with the default calibration: every neighbour gap is 5 px, a
     # touching peak (a radius bias of -2.5 px common to the frame), so the 31 lattice
-    # neighbours are candidates and nothing warns
+    # neighbours are candidates; the one warning says the radii run 2.5 px short (a gap of
+    # 0.05 diameters is beyond tolerance.LARGE_OFFSET)
     import logging
     disks = _gapped_lattice()
     with caplog.at_level(logging.WARNING, logger="photoelastic.contacts"):
         out = find_contacts(disks, None, validate=False)
-    assert len(out) == 31 and not caplog.records   # 4 x 4 + 5 x 3 lattice neighbours
+    assert len(out) == 31   # 4 x 4 + 5 x 3 lattice neighbours
+    msg = [rec.getMessage() for rec in caplog.records]
+    assert len(msg) == 1 and "run 2.5 px short" in msg[0], msg

@@ -80,6 +80,30 @@ def test_the_calibration_round_trips_through_json():
     assert d["width"] is None and GapCalibration.from_dict(d).tol == nan.tol
 
 
+def test_bad_disks_do_not_spoil_the_calibration():
+    # a NaN or zero radius is left out, as find_contacts leaves it out
+    x, y, r = _lattice(1.5, jitter=0.05)
+    r = r.copy()
+    r[3], r[7] = np.nan, 0.0
+    cal = calibrate_gap(x, y, r)
+    assert cal.peak and np.isfinite(cal.tol) and abs(cal.offset - 1.5) < 0.05
+    bad = GapCalibration(0.0, float("nan"), float("nan"), False, 0, "auto")
+    disks = pd.DataFrame({schema.ID: np.arange(len(x)), schema.X: x, schema.Y: y,
+                          schema.R: 20.0})
+    with pytest.raises(ValueError, match="gap_tol"):
+        find_contacts(disks, validate=False, gap_tol=bad)
+    assert GapCalibration.from_dict(json.loads(json.dumps(bad.to_dict()))).mode == "auto"
+
+
+def test_an_unloaded_frame_has_no_loaded_disks():
+    # G^2 of pure noise: the top quartile is not "loaded" (below 3 x the median)
+    rng = np.random.default_rng(0)
+    disks = pd.DataFrame({schema.ID: np.arange(200), schema.G2: 1e-4 * (1 + 0.1 *
+                                                                        rng.standard_normal(200)),
+                          schema.BORDER: False})
+    assert contacts.loaded_without_contacts(disks, None).tolist() == []
+
+
 def test_loaded_disks_without_two_contacts_are_flagged():
     disks = pd.DataFrame({schema.ID: np.arange(8), schema.G2: [9.0, 8, 7, 1, 1, 1, 1, 1],
                           schema.BORDER: [False, False, True] + [False] * 5})

@@ -48,3 +48,19 @@ def test_too_few_disks_give_no_correction():
     img = np.zeros((50, 50), np.float32)
     fit = rim_offset(img, [25.0], [25.0], [10.0])
     assert fit.offset == 0.0 and fit.n_disks == 0
+
+
+def test_correct_rim_is_what_disks_does():
+    # the pipeline detects with rim=False and applies detect.correct_rim to keep the fit for
+    # frame.json: the same radii as detect.disks(rim=True) (the fit runs on the normalised
+    # image there; an affine change of intensities moves it by round-off of the solver)
+    sc = make_scene("jammed", n=80, render=RenderOptions(layout="channels", noise=0.05,
+                                                         edge_dark=0.5, edge_width=1.5), rng=4)
+    img = sc.rendered.images["frame"][..., 0].astype(np.float32) / 255.0
+    on = detect.disks(img, radius_range=(18, 31))
+    off = detect.disks(img, radius_range=(18, 31), rim=False)
+    fixed, fit = detect.correct_rim(img, off, rmin=18)
+    assert fit.offset > 0.3
+    np.testing.assert_allclose(fixed[schema.R], on[schema.R], atol=0.01)
+    assert (fixed[schema.BORDER] == on[schema.BORDER]).all()
+

@@ -25,6 +25,15 @@ def test_two_colour_frame_read_as_grey_suggests_the_channels_layout(tmp_path, ca
     assert len(msg) == 1 and "input.layout = 'channels'" in msg[0]
 
 
+def test_monochromatic_light_in_a_colour_file_is_quiet(tmp_path, caplog):
+    # green light seen by a colour camera: every channel is a scaled copy of one picture
+    g = np.zeros((64, 64), np.float32)
+    g[16:48, 16:48] = 200
+    g[24:40, 24:40] = 120
+    img = np.dstack([0.1 * g, g, 0.05 * g]).astype(np.uint8)    # BGR on disk
+    assert _load(tmp_path, img, caplog) == []
+
+
 def test_grey_content_in_a_colour_file_is_quiet(tmp_path, caplog):
     g = (np.arange(64 * 64).reshape(64, 64) % 256).astype(np.uint8)
     assert _load(tmp_path, np.dstack([g, g, g]), caplog) == []

@@ -819,6 +819,39 @@ def test_a_darker_shade_of_a_disk_colour_is_a_dark_fringe_not_unstressed():
     np.testing.assert_allclose(found[1], DISK, atol=0.01)
 
 
+@pytest.mark.parametrize("lamp, disk", [
+    ((0.9, 0.9, 0.9), (0.55, 0.55, 0.55)),       # grey disks on a white lamp
+    ((0.95, 0.85, 0.70), (0.60, 0.52, 0.45)),    # brown disks on a beige lamp
+])
+def test_a_material_of_the_lamps_hue_stays_unstressed(lamp, disk):
+    # the shade rule reads darker copies of a *disk* colour as its dark fringe; a disk of
+    # the back-light's hue is a material, and dropping it lit every unloaded disk
+    from photoelastic.io.signals import colour_deviation, unstressed_colours
+
+    rgb = np.broadcast_to(np.array(lamp, np.float32), (60, 80, 3)).copy()
+    yy, xx = np.mgrid[0:60, 0:80]
+    disk_px = (xx - 40) ** 2 + (yy - 30) ** 2 <= 20 ** 2
+    rgb[disk_px] = disk
+    rgb += 0.01 * np.random.default_rng(0).standard_normal(rgb.shape).astype(np.float32)
+    assert len(unstressed_colours(rgb)) == 2
+    assert float(np.median(colour_deviation(rgb)[disk_px])) < 0.02
+
+
+def test_backlight_distance_sees_plain_and_fringed_disks_alike():
+    # bright field, beige lamp: an unloaded green disk and one covered in dark fringes both
+    # stand well above the lamp (chroma drops to the lamp's level on the dark fringes)
+    from photoelastic.io.signals import backlight_distance
+
+    rgb, unloaded, stressed = colour_scene(0.01)
+    bd = backlight_distance(rgb)
+    lamp = ~(unloaded | stressed)
+    assert float(np.median(bd[lamp])) < 0.02
+    assert float(np.percentile(bd[unloaded], 5)) > 0.2
+    assert float(np.percentile(bd[stressed], 5)) > 0.2
+    chroma = rgb.max(axis=2) - rgb.min(axis=2)
+    assert float(np.percentile(chroma[stressed], 5)) < float(np.median(chroma[lamp])) + 0.03
+
+
 def test_colour_deviation_is_the_distance_to_the_nearest_reference():
     from photoelastic.io.signals import colour_deviation
 

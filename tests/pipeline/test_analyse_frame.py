@@ -71,6 +71,10 @@ def test_process_frame_writes_what_analyse_frame_returns(scene, tmp_path):
     assert back.load_traces == json.loads(json.dumps(mem.load_traces))
     assert np.array_equal(back.overlay, mem.overlay)
     assert back.skipped == mem.skipped
+    # the touching gap and the rim correction the run used come back from frame.json
+    assert mem.contact_gap is not None and back.contact_gap == mem.contact_gap
+    assert mem.rim is not None
+    assert json.dumps(back.rim.to_dict()) == json.dumps(mem.rim.to_dict())
 
 
 def test_a_series_continues_track_ids_from_the_prior(scene):

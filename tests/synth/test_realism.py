@@ -72,7 +72,7 @@ def test_ideal_rung_is_make_scene_and_defaults_leave_scene_json_as_it_was():
 def test_whitelight_config_is_what_a_user_sets_for_such_a_frame(tmp_path):
     cfg = load_config(write_scene(_scene("whitelight"), tmp_path / "w") / "config.toml")
     assert (cfg.input.layout, cfg.input.particle_channel, cfg.input.fringe_channel,
-            cfg.input.polarity) == ("channels", "chroma", "colourdev", "bright")
+            cfg.input.polarity) == ("channels", "backlight", "colourdev", "bright")
     cfg = load_config(write_scene(_scene("darkfield_rim"), tmp_path / "d") / "config.toml")
     assert (cfg.input.layout, cfg.input.polarity) == ("single", "dark")
 

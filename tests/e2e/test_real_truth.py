@@ -1,0 +1,82 @@
+"""The pipeline on the real frames against the truth tables of tests/data/real (docs/real_truth.md).
+
+Targets: disk recall and precision >= 0.99 (match within half a radius, disks >= 50 % visible),
+centre error <= 1 px (95th percentile of the matched disks), and loaded-contact recall and
+precision >= 0.95 where contacts are tabled. The scoring is scripts/real_truth/score.py.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts" / "real_truth"))
+import score  # noqa: E402
+
+pytestmark = pytest.mark.real
+
+DATE = "2026-12-22"
+CASES = {c[0]: c for c in score.CASES}
+_CACHE: dict = {}
+
+# measured on DATE (scripts/bench_real.py); a target not met today is xfail(strict) with its figure
+XFAIL = {
+    ("incline-flow", "disks"): "recall 0.980, precision 0.982 (395 truth disks)",
+    ("incline-flow", "centre"): "centre error p95 2.68 px (median 0.53)",
+    ("incline-flow", "contacts"): "loaded-contact recall 0.633 (19 of 30), precision 0.950",
+    ("brightfield-box", "disks"): "recall 0.929, precision 1.000 (39 of 42 detected)",
+    ("brightfield-box", "centre"): "centre error p95 3.59 px (median 0.48)",
+    ("brightfield-box", "contacts"): "loaded-contact recall 0.725, precision 0.935",
+    ("bar-150", "centre"): "centre error p95 2.24 px (median 0.34)",
+    ("bar-162", "centre"): "centre error p95 2.67 px (median 0.43)",
+    ("bar-174", "centre"): "centre error p95 3.15 px (median 1.72)",
+    ("bar-174", "disks"): "recall 0.985 (64 of 65), precision 1.000",
+}
+
+
+def _scores(real_dir, key, tmp_path_factory):
+    if key not in _CACHE:
+        _CACHE[key] = score.score_case(real_dir, CASES[key], tmp_path_factory.mktemp(key))
+    return _CACHE[key]
+
+
+def _param(key, what):
+    marks = []
+    if (key, what) in XFAIL:
+        marks = [pytest.mark.xfail(strict=True, reason=f"target not met; measured "
+                                                      f"{XFAIL[(key, what)]} on {DATE}")]
+    return pytest.param(key, marks=marks, id=key)
+
+
+@pytest.mark.parametrize("key", [_param(k, "disks") for k in CASES])
+def test_disk_recall_and_precision(real_dir, tmp_path_factory, key):
+    r = _scores(real_dir, key, tmp_path_factory)
+    assert r["recall"] >= 0.99 and r["precision"] >= 0.99, r
+
+
+@pytest.mark.parametrize("key", [_param(k, "centre") for k in CASES])
+def test_centre_error(real_dir, tmp_path_factory, key):
+    r = _scores(real_dir, key, tmp_path_factory)
+    assert r["matched"] > 0 and r["centre_err_p95"] <= 1.0, r
+
+
+CONTACT_CASES = [k for k, c in CASES.items()
+                 if (score.TRUTH / c[1] / "contacts.csv").is_file() and c[3] is None]
+
+
+@pytest.mark.parametrize("key", [_param(k, "contacts") for k in CONTACT_CASES])
+def test_loaded_contacts(real_dir, tmp_path_factory, key):
+    r = _scores(real_dir, key, tmp_path_factory)
+    if "contact_recall" not in r:
+        pytest.skip("no by-eye contact calls tabled for this set yet")
+    assert r["contact_recall"] >= 0.95 and r["contact_precision"] >= 0.95, r
+
+
+def test_truth_tables_are_consistent():
+    for key, (_, set_name, _, frame, table) in CASES.items():
+        d = score.truth_disks(set_name, table, frame)
+        assert len(d) > 0, key
+        assert {"x", "y", "r", "cut", "visible"} <= set(d.columns)
+        assert ((d.visible >= 0) & (d.visible <= 1)).all()
