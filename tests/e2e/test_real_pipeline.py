@@ -44,6 +44,14 @@ def test_real_frame_runs_every_stage(real_dir, tmp_path, example, frame, count):
     fabric = pd.read_csv(tmp_path / name / schema.FABRIC_FILE)
     assert set(fabric[schema.REGIME]) <= set(schema.REGIMES)
     assert (tmp_path / name / schema.OVERLAY_FILE).is_file()
+    # a chain passes only through valid contacts: each link of chains.csv is one
+    chains = pd.read_csv(tmp_path / name / schema.CHAINS_FILE)
+    links = {frozenset(p) for p in zip(valid[schema.I], valid[schema.J])}
+    for _, g in chains.groupby(schema.CHAIN):
+        path = g.sort_values(schema.ORDER)[schema.DISK].tolist()
+        assert all(frozenset(p) in links for p in zip(path, path[1:])), path
+    # the touching gap the contacts used is on record
+    assert info["contact_gap"]["mode"] == "auto" and info["contact_gap"]["tol"] > 0
 
 
 @pytest.mark.real
