@@ -122,6 +122,8 @@ def jpeg_roundtrip(img: np.ndarray, quality: int) -> tuple[np.ndarray, bytes]:
     data = buf.tobytes()
     flag = cv2.IMREAD_COLOR if img.ndim == 3 else cv2.IMREAD_GRAYSCALE
     dec = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+    if dec is None:
+        raise OSError("cv2 could not decode the JPEG it encoded")
     if img.ndim == 3:
         dec = np.ascontiguousarray(dec[..., ::-1])
     return dec, data

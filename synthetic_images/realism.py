@@ -169,6 +169,7 @@ def rung_scene(name: str, *, n: int = 200, seed=0, loads=None, radii=(20.0, 28.0
         params["loads"] = loads or []
     if sc.get("border_cut") is not None:
         inset = float(sc["border_cut"]) * float(packing.disks["r"].mean())
+        assert packing.box is not None    # jammed packings are made in a box
         x0, y0, x1, y1 = packing.box
         top = 0.0
         packing = crop(packing, origin=(x0 + inset, top))

@@ -403,8 +403,9 @@ def render(packing: Packing, options: RenderOptions | None = None, *, rng=None) 
     options = RenderOptions() if options is None else options
     options.validate()
     g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    shape = tuple(int(v) for v in options.shape) if options.shape is not None else \
+    hw = tuple(int(v) for v in options.shape) if options.shape is not None else \
         image_shape(packing, options.margin)
+    shape: tuple[int, int] = (hw[0], hw[1])
     n = packing.n
     fsig = np.full(n, float(options.f_sigma))
     if options.fsigma_scatter > 0:

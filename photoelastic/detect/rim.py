@@ -197,7 +197,8 @@ def _basis(e: np.ndarray, e0: float, sigma: float, w_in: float, w_out: float,
 def _fit(e, prof, bands: bool):
     """(params, rms) of the step (bands=False: e0, sigma) or the band model."""
     def resid(p):
-        X = _basis(e, p[0], p[1], *(p[2:] if bands else (1.0, 1.0)), bands=bands)
+        w_in, w_out = (p[2], p[3]) if bands else (1.0, 1.0)
+        X = _basis(e, p[0], p[1], w_in, w_out, bands=bands)
         beta, *_ = np.linalg.lstsq(X, prof, rcond=None)
         return X @ beta - prof
     best = None
@@ -212,7 +213,8 @@ def _fit(e, prof, bands: bool):
             best = res
     assert best is not None
     p = best.x
-    X = _basis(e, p[0], p[1], *(p[2:] if bands else (1.0, 1.0)), bands=bands)
+    w_in, w_out = (float(p[2]), float(p[3])) if bands else (1.0, 1.0)
+    X = _basis(e, float(p[0]), float(p[1]), w_in, w_out, bands=bands)
     beta, *_ = np.linalg.lstsq(X, prof, rcond=None)
     return p, float(np.sqrt(np.mean(best.fun ** 2))), beta
 

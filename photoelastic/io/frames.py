@@ -197,7 +197,7 @@ def _hint_channels(img: np.ndarray, path) -> None:
     # distinct signals are channels that do not predict each other
     flat = sub.reshape(-1, 3)
     with np.errstate(invalid="ignore", divide="ignore"):
-        corr = np.abs(np.corrcoef(flat.T)[np.triu_indices(3, 1)])
+        corr = np.abs(np.asarray(np.corrcoef(flat.T))[np.triu_indices(3, 1)])
     # a flat channel (NaN correlation) predicts nothing: treated as independent
     least = float(np.min(np.where(np.isfinite(corr), corr, 0.0)))
     if diff > DISTINCT_CHANNELS and least < INDEPENDENT_CHANNELS:

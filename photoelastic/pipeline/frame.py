@@ -250,8 +250,9 @@ def read_frame_outputs(folder: str | Path) -> FrameData:
         data.overlay = None if img is None else img[..., ::-1].copy()
     data.load_traces = info.get("loads")
     if isinstance(info.get("rim"), dict):
-        data.rim = detect.RimFit(**{k: float("nan") if v is None else v
-                                    for k, v in info["rim"].items()})
+        rim = {k: float("nan") if v is None else float(v) for k, v in info["rim"].items()}
+        data.rim = detect.RimFit(rim["offset"], rim["sigma"], rim["w_in"], rim["w_out"],
+                                 rim["gain"], int(rim["n_disks"]))
     if isinstance(info.get("contact_gap"), dict):
         data.contact_gap = contacts.GapCalibration.from_dict(info["contact_gap"])
     data.timings = dict(info.get("timings", {}))
