@@ -172,8 +172,10 @@ def _draw_glyphs(img, disks, fabric, s, lw) -> None:
 def _legend(img, lw, with_regimes: bool) -> None:
     items = []
     if with_regimes:
-        # a "rattler" here is a disk without a valid contact (not only a caged grain)
-        items += [("rattler (no valid contact)" if name == schema.RATTLER else name, col)
+        # the fabric's "rattler": pruned from the network with fewer than two contacts left
+        # (a disk with one valid contact, or one hanging on such a disk), not only a caged one
+        rattler = "rattler (< 2 contacts in the network)"
+        items += [(rattler if name == schema.RATTLER else name, col)
                   for name, col in REGIME_COLOURS.items()]
     else:
         items.append(("disk", DISK_COLOUR))
@@ -185,7 +187,10 @@ def _legend(img, lw, with_regimes: bool) -> None:
               ("P axis, eigenvalue < 0", GLYPH_NEG_COLOUR)]
     fs = 0.4 * lw
     lh = int(16 * lw)
-    wbox, hbox = int(190 * lw), lh * len(items) + 8
+    # the box fits its longest label (a fixed width let long labels run out of it)
+    text_w = max(cv2.getTextSize(name, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)[0][0]
+                 for name, _ in items)
+    wbox, hbox = max(int(190 * lw), 16 + 12 * lw + text_w + 6), lh * len(items) + 8
     H, W = img.shape[:2]
     if W < wbox + 10 or H < hbox + 10:
         return
