@@ -109,6 +109,7 @@ CHAIN_COLUMNS = (CHAIN, ORDER, DISK, X, Y)
 # LOAD, X, Y, FX, FY, DISK: a point load at (x, y) px on grain DISK.
 INWARD_X = "inx"     # inward unit normal of the packing boundary at the load point
 INWARD_Y = "iny"
+SOURCE = "source"    # int: the [[loads]] entry of a row (a line load: a row per pressed disk)
 
 # --- frame.json status ---------------------------------------------------------
 STATUS_OK = "ok"
@@ -152,7 +153,8 @@ TABLES: dict[str, Table] = {t.name: t for t in (
     Table("fabric", {ID: "int", PXX: "float", PXY: "float", PYY: "float", AREA: "float",
                      REGIME: "text"}, FABRIC_COLUMNS, {DET: "float", NLOOPS: "int"}),
     Table("loads", {LOAD: "int", X: "float", Y: "float", FX: "float", FY: "float",
-                    DISK: "int"}, (LOAD, X, Y), {INWARD_X: "float", INWARD_Y: "float"}),
+                    DISK: "int"}, (LOAD, X, Y), {INWARD_X: "float", INWARD_Y: "float",
+                                                 SOURCE: "int"}),
     Table("curves", {LOAD: "int", BRANCH: "text", STEP: "int", X: "float", Y: "float",
                      DISK: "int"}, CURVE_COLUMNS, {REGIME: "text", FLAG: "text"}),
     Table("chains", {CHAIN: "int", ORDER: "int", DISK: "int", X: "float", Y: "float",
@@ -247,4 +249,5 @@ class Score(TypedDict, total=False):
     nulls: dict[str, dict[str, Any]]
     skill: dict[str, dict[str, float | None]]
     skill_vs_best_null: dict[str, float | None]
+    departures: list[dict[str, Any]]
     notes: list[str]

@@ -60,7 +60,7 @@ scenes = importlib.import_module("synthetic_images.scenes")
 render = importlib.import_module("synthetic_images.render")
 NULLS = ("straight", "fixed30", "random_walk")
 #: observed_chains options of Peters et al.'s rule (the brightest neighbour, no strength floor)
-PETERS = {"strength": "g2", "min_ratio": 0.0, "branch_ratio": 0.0}
+PETERS = dict(chains.PETERS_RULE)
 
 
 def prediction_agreement(truth_curves, od: Path, rotate: float) -> list[float]:

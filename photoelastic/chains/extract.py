@@ -37,7 +37,8 @@ Chains from a load (``observed_chains``)
       without one), since in a bidisperse packing a large disk shows about half the G^2 of
       a small one under the same load.
 
-    Peters et al.'s rule itself is ``strength="g2", min_ratio=0, branch_ratio=0`` (the
+    Peters et al.'s rule itself is ``PETERS_RULE``: ``strength="g2", min_ratio=0,
+    branch_ratio=0, cone_deg=45, memory=1`` (the
     brightest candidate, no floor, every branch kept). The defaults recover chains planted
     along the characteristics better (docs/photo_and_chains.md: grain Jaccard >= 0.9 on 55
     of 66 planted chains of seeds 1-70 against 34 with Peters' rule). ``select="aligned"``
@@ -73,6 +74,11 @@ log = logging.getLogger(__name__)
 
 
 OUTPUT_COLUMNS = tuple(schema.TABLES["chains"].columns)
+
+#: Peters et al. (2005)'s rule as ``observed_chains`` keywords: the brightest strong
+#: neighbour within 45 deg of the last link, no strength floor, every branch kept
+PETERS_RULE = {"strength": "g2", "min_ratio": 0.0, "branch_ratio": 0.0, "cone_deg": 45.0,
+               "memory": 1}
 
 
 def _disk_contacts(contacts: pd.DataFrame | None) -> np.ndarray:
@@ -249,9 +255,9 @@ def _strength(disks: pd.DataFrame, g: np.ndarray, strength: str) -> np.ndarray:
 
 
 def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: pd.DataFrame,
-                    *, k: float = 0.0, cone_deg: float = 45.0, min_grains: int = 3,
-                    memory: int = 1, strength: str = "force", select: str = "strongest",
-                    min_ratio: float = 0.6, stop_at_walls: bool = True,
+                    *, k: float = 0.0, cone_deg: float = 60.0, min_grains: int = 3,
+                    memory: int = 3, strength: str = "force", select: str = "strongest",
+                    min_ratio: float = 0.4, stop_at_walls: bool = True,
                     straddle_deg: float = 10.0, branch_ratio: float = 0.5) -> pd.DataFrame:
     """Force chains grown through the strong network from each load disk.
 
@@ -403,13 +409,17 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
 
 
 def network_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, *, k: float = 0.0,
-                   cone_deg: float = 45.0, min_grains: int = 3) -> pd.DataFrame:
+                   cone_deg: float = 45.0, min_grains: int = 3, memory: int = 1) -> pd.DataFrame:
     """All quasi-linear chains of the strong network, without a load (for overview pictures).
 
     Seeds are strong disks in decreasing G^2; from a seed s not yet in a chain, the link
     to its strongest free strong neighbour n fixes a direction, and the chain is grown
     forwards from n and backwards from s with the cone rule of :func:`observed_chains`
-    (highest G^2 within ``cone_deg`` of the current direction). A disk belongs to at
+    (highest G^2 within ``cone_deg`` of the current direction, the direction from the
+    grain ``memory`` links back). The defaults are Peters' geometry (45 deg from the last
+    link), not the load chains' (60 deg over 3 links): without a load to start from, a
+    wider cone joins neighbouring chains (pegs-step09: the central column is lost). A disk
+    belongs to at
     most one chain; chains with fewer than ``min_grains`` grains are dropped (their
     disks stay free for later seeds).
 
@@ -439,7 +449,7 @@ def network_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, *, k: flo
 
     def grow(path: list[int], busy: set[int]) -> list[int]:
         while True:
-            cur, prev = path[-1], path[-2]
+            cur, prev = path[-1], path[max(len(path) - 1 - memory, 0)]
             dirn = _unit(xy[cur] - xy[prev])
             best = None
             for n in nbrs[cur]:

@@ -106,7 +106,7 @@ def _valid_length(pts: np.ndarray, d0: np.ndarray, side_sign: float, seg: float,
 
 def ridge_chains(g2map: np.ndarray, loads: pd.DataFrame, *, disk_scale: float,
                  disks: pd.DataFrame | None = None, smooth: float = 0.25, k: float = 0.0,
-                 cone_deg: float = 45.0, min_grains: int = 3, search: float = 1.5,
+                 cone_deg: float = 60.0, min_grains: int = 3, search: float = 1.5,
                  rim: float = 0.1) -> pd.DataFrame:
     """Chains traced on the skeleton of the thresholded, smoothed G^2 map.
 

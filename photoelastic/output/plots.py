@@ -100,3 +100,38 @@ def histogram(title: str, values, *, bins: int = 30, xlabel: str = "") -> str:
                    f'height="{hgt:.1f}" fill="{_PALETTE[0]}"/>')
     out.append("</svg>")
     return "\n".join(out)
+
+
+def scatter(title: str, x, y, *, xlabel: str = "", ylabel: str = "",
+            lim: tuple[float, float] | None = None, diagonal: bool = False) -> str:
+    """Points (x, y) of finite pairs, with the y = x line when ``diagonal``; ``lim`` sets
+    both axes (else their data ranges). ``ylabel`` goes in the title's line."""
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    if x.size == 0:
+        return f'<p class="muted">{escape(title)}: no data</p>'
+    if lim is not None:
+        x0, x1 = y0, y1 = lim
+    else:
+        x0, x1 = _axis(float(x.min()), float(x.max()))
+        y0, y1 = _axis(float(y.min()), float(y.max()))
+    head = f"{title} ({ylabel} against {xlabel})" if ylabel else title
+    out = _frame(head, x0, x1, y0, y1, xlabel)
+
+    def px(v):
+        return _M + float(np.clip((v - x0) / (x1 - x0), -0.05, 1.05)) * (_W - 10 - _M)
+
+    def py(v):
+        return _H - _M - float(np.clip((v - y0) / (y1 - y0), -0.05, 1.05)) * (_H - _M - 22)
+
+    if diagonal:
+        a, b = max(x0, y0), min(x1, y1)
+        if b > a:
+            out.append(f'<line x1="{px(a):.1f}" y1="{py(a):.1f}" x2="{px(b):.1f}" '
+                       f'y2="{py(b):.1f}" stroke="#999" stroke-dasharray="4 3"/>')
+    out += [f'<circle cx="{px(a):.1f}" cy="{py(b):.1f}" r="2.5" fill="{_PALETTE[0]}" '
+            f'fill-opacity="0.7"/>' for a, b in zip(x, y)]
+    out.append("</svg>")
+    return "\n".join(out)

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from photoelastic import schema
-from photoelastic.output.plots import histogram, line_chart
+from photoelastic.output.plots import histogram, line_chart, scatter
 from photoelastic.output.sinks import FolderSink, listed_output, read_table
 
 log = logging.getLogger(__name__)
@@ -298,6 +298,36 @@ def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list,
     if aniso:
         plots.append(histogram("P anisotropy: characteristic half-angle (hyperbolic grains)",
                                np.concatenate(aniso), xlabel="theta, degrees"))
+    dep = _departure_plot(out, frames, infos)
+    if dep:
+        plots.append(dep)
     if not plots:
         return ""
     return "<h2>Plots</h2><div class=\"plots\">" + "".join(plots) + "</div>"
+
+
+def _departure_plot(out: Path, frames: list, infos: dict) -> str:
+    """Scatter of the angle at which observed chains leave each load against the predicted
+    characteristic's (score.json "departures"), with their correlation."""
+    pred, obs = [], []
+    for name in frames[:2000]:
+        info = infos.get(str(name))
+        if not listed_output(info, schema.SCORE_FILE):
+            continue
+        sc = _read_json(out / str(name) / schema.SCORE_FILE) or {}
+        for rec in sc.get("departures") or []:
+            if not isinstance(rec, dict):
+                continue
+            p, o = rec.get("predicted_deg"), rec.get("observed_deg")
+            if isinstance(p, (int, float)) and isinstance(o, (int, float)):
+                pred.append(float(p))
+                obs.append(float(o))
+    if not pred:
+        return ""
+    n = len(pred)
+    r = float(np.corrcoef(pred, obs)[0, 1]) if n >= 3 and np.std(pred) > 0 and np.std(obs) > 0 \
+        else float("nan")
+    title = (f"chains leaving the loads: observed vs predicted angle, deg (n = {n}"
+             + (f", r = {r:.2f})" if np.isfinite(r) else ")"))
+    return scatter(title, pred, obs, xlabel="predicted characteristic angle, deg",
+                   lim=(-90.0, 90.0), diagonal=True)

@@ -6,7 +6,7 @@ import numpy as np
 
 from photoelastic import schema
 from photoelastic.photo.disks import _wavenumber, disk_g2, noise_sigma
-from photoelastic.photo.g2 import NOISE_G2, probe_g2
+from photoelastic.photo.g2 import noise_g2, probe_g2
 
 
 def _pick_calibration(calibration, r: np.ndarray):
@@ -19,7 +19,7 @@ def _pick_calibration(calibration, r: np.ndarray):
 
 def disk_columns(disks, g2: np.ndarray, *, rim: float = 0.1, calibration=None,
                  fringe: np.ndarray | None = None, method: str = "curve", i0: float = 1.0,
-                 noise: float | None = 0.0, stencil: str = "central4"):
+                 noise: float | None = 0.0, stencil: str = "central4", smooth: float = 0.0):
     """Copy of ``disks`` with the columns g2, and force and saturated when calibrated.
 
     Parameters
@@ -39,7 +39,8 @@ def disk_columns(disks, g2: np.ndarray, *, rim: float = 0.1, calibration=None,
     noise : white-noise std of the fringe image; its G^2 (``NOISE_G2``: 3 s^2 / 8 for
         "central4", 3 s^2 / 16 for "sobel") is removed before the calibration (it biases light loads
         up). None: estimated from ``fringe`` with :func:`noise_sigma`.
-    stencil : the stencil ``g2`` was made with (for the noise term).
+    stencil, smooth : the stencil and pre-smoothing (px) ``g2`` was made with (for the
+        noise term and the wavenumber; :func:`photoelastic.photo.g2.g2_map`).
 
     Returns
     -------
@@ -61,11 +62,12 @@ def disk_columns(disks, g2: np.ndarray, *, rim: float = 0.1, calibration=None,
         img = np.asarray(fringe, dtype=np.float32)
         # one noise estimate serves the wavenumber and (noise=None) the G^2 floor
         s_img = noise_sigma(img)
-        wave = _wavenumber(img, disks, rim=rim, g2_mean=v, stencil=stencil, noise=s_img)
+        wave = _wavenumber(img, disks, rim=rim, g2_mean=v, stencil=stencil, noise=s_img,
+                           smooth=smooth)
         if noise is None:
             noise = s_img
     assert noise is not None  # noise=None without a fringe image was rejected above
-    floor = NOISE_G2[stencil] * float(noise) ** 2
+    floor = noise_g2(stencil, smooth) * float(noise) ** 2
     v = np.maximum(v - floor, 0.0) / (i0 * i0)
     cals, which = _pick_calibration(calibration, r)
     force = np.full(len(out), np.nan)

@@ -8,7 +8,7 @@ import numpy as np
 
 from photoelastic import schema
 from photoelastic._shared.masks import fill_disks
-from photoelastic.photo.g2 import NOISE_G2, g2_map
+from photoelastic.photo.g2 import g2_map, noise_g2, smoothed_noise
 
 #: Smallest inset (px) of the disk-G^2 region from the fitted rim, whatever ``rim`` says:
 #: the edge pixels carry the disk/background step and the refraction ring.
@@ -221,11 +221,16 @@ def disk_wavenumber(fringe: np.ndarray, disks, *, rim: float = 0.1, g2: np.ndarr
 
 
 def _wavenumber(img: np.ndarray, disks, *, rim: float, g2_mean: np.ndarray, stencil: str,
-                noise: float) -> np.ndarray:
-    """disk_wavenumber from the disks' mean G^2 (shared with disk_columns)."""
+                noise: float, smooth: float = 0.0) -> np.ndarray:
+    """disk_wavenumber from the disks' mean G^2 (shared with disk_columns); ``smooth``:
+    the Gaussian sigma (px) g2_mean was made with: the variance is the smoothed image's."""
     if img.ndim != 2:
         raise ValueError(f"disk_wavenumber expects a 2-D fringe image, got shape {img.shape}")
     s = noise
+    if smooth > 0:
+        img = cv2.GaussianBlur(np.where(np.isfinite(img), img, 0.0).astype(np.float32), (0, 0),
+                               float(smooth), borderType=cv2.BORDER_REPLICATE)
+        s = noise * smoothed_noise(smooth)    # white noise through the blur
     xyr = _xyr(disks)
     chords = _disk_chords(xyr, img.shape, rim=rim)
     if chords is None:
@@ -240,7 +245,7 @@ def _wavenumber(img: np.ndarray, disks, *, rim: float, g2_mean: np.ndarray, sten
         m1 = disk_g2(img, disks, rim=rim)
         m2 = disk_g2(img.astype(np.float64) ** 2, disks, rim=rim)
     var = m2 - m1 * m1 - s * s
-    gg = g2_mean - NOISE_G2[stencil] * s * s
+    gg = g2_mean - noise_g2(stencil, smooth) * noise * noise
     with np.errstate(invalid="ignore", divide="ignore"):
         k = np.sqrt(np.maximum(gg, 0.0) / var)
         return np.where(var > max(4.0 * s * s, 1e-12), k, np.nan)

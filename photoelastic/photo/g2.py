@@ -45,7 +45,36 @@ _CENTRAL4 = (
 NOISE_G2 = {"central4": 0.375, "sobel": 0.1875}
 
 
-def g2_map(image: np.ndarray, *, stencil: str = "central4") -> np.ndarray:
+def noise_g2(stencil: str = "central4", smooth: float = 0.0) -> float:
+    """Mean G^2 of unit white noise for ``g2_map(..., stencil=stencil, smooth=smooth)``.
+
+    ``NOISE_G2[stencil]`` without smoothing; with it, the sum of the squared taps of the
+    smoothing-then-stencil filter (the variance it passes), computed on an impulse.
+    """
+    if stencil not in NOISE_G2:
+        raise ValueError(f"unknown G^2 stencil {stencil!r} (use 'central4' or 'sobel')")
+    if not smooth > 0:
+        return NOISE_G2[stencil]
+    n = 2 * int(np.ceil(4.0 * smooth)) + 7
+    delta = np.zeros((n, n), np.float32)
+    delta[n // 2, n // 2] = 1.0
+    # G^2 of one impulse sums, over the pixels, the squared filter taps of every derivative
+    return float(g2_map(delta, stencil=stencil, smooth=smooth).sum())
+
+
+def smoothed_noise(smooth: float) -> float:
+    """Std of unit white noise after the Gaussian blur of :func:`g2_map` (sigma ``smooth`` px):
+    the root sum of the squared taps (1 without smoothing; ~1 / (2 sqrt(pi) sigma))."""
+    if not smooth > 0:
+        return 1.0
+    n = 2 * int(np.ceil(4.0 * smooth)) + 7
+    delta = np.zeros((n, n), np.float32)
+    delta[n // 2, n // 2] = 1.0
+    h = cv2.GaussianBlur(delta, (0, 0), float(smooth), borderType=cv2.BORDER_REPLICATE)
+    return float(np.sqrt(np.sum(h.astype(np.float64) ** 2)))
+
+
+def g2_map(image: np.ndarray, *, stencil: str = "central4", smooth: float = 0.0) -> np.ndarray:
     """Per-pixel gradient squared of a grey image.
 
     Parameters
@@ -58,6 +87,10 @@ def g2_map(image: np.ndarray, *, stencil: str = "central4") -> np.ndarray:
         y sin a) this gives exactly s^2 / 2 for every direction a (rotation
         invariant for ramps). "sobel": (Gx^2 + Gy^2) / 2 of the normalised 3x3
         Sobel derivatives, which gives the same s^2 / 2 on ramps.
+    smooth : float
+        Gaussian sigma (px) the image is smoothed with first (0: none). Ramps keep their
+        G^2; fringes finer than ~3 sigma lose theirs, and so do pixel-scale texture and
+        JPEG noise (a 4K frame's fringes span tens of px: ``photo.smooth``).
 
     Returns
     -------
@@ -67,6 +100,9 @@ def g2_map(image: np.ndarray, *, stencil: str = "central4") -> np.ndarray:
     if img.ndim != 2:
         raise ValueError(f"g2_map expects a 2-D image, got shape {img.shape}")
     img = np.where(np.isfinite(img), img, 0.0).astype(np.float32)
+    if smooth > 0:
+        img = np.asarray(cv2.GaussianBlur(img, (0, 0), float(smooth),
+                                          borderType=cv2.BORDER_REPLICATE), np.float32)
     if stencil == "central4":
         # four 3x3 correlations with replicated borders (= np.pad(..., "edge")), squared
         # and summed in place: ~4x faster than slicing a padded copy on a 4 MP frame
@@ -219,7 +255,8 @@ def contact_g2(g2: np.ndarray, xi, yi, xc, yc, *, probe: float,
 # --------------------------------------------------------------------------------
 
 def reference_difference(image: np.ndarray, reference: np.ndarray, *,
-                         mode: str = "g2_of_difference", stencil: str = "central4") -> np.ndarray:
+                         mode: str = "g2_of_difference", stencil: str = "central4",
+                         smooth: float = 0.0) -> np.ndarray:
     """G^2 signal of the response to the load: loaded frame against an unloaded reference.
 
     Parameters
@@ -235,7 +272,7 @@ def reference_difference(image: np.ndarray, reference: np.ndarray, *,
         clipped at 0; it keeps the cross term ``2 grad(signal) . grad(static)`` and is
         given for comparison with tools that use it. Neither undoes residual
         birefringence exactly (fringe intensity is not additive in stress).
-    stencil : G^2 stencil, see :func:`g2_map`.
+    stencil, smooth : G^2 stencil and pre-smoothing, see :func:`g2_map`.
 
     Returns
     -------
@@ -249,8 +286,9 @@ def reference_difference(image: np.ndarray, reference: np.ndarray, *,
     if a.ndim != 2:
         raise ValueError(f"reference_difference expects 2-D images, got shape {a.shape}")
     if mode == "g2_of_difference":
-        return g2_map(a - b, stencil=stencil)
+        return g2_map(a - b, stencil=stencil, smooth=smooth)
     if mode == "difference_of_g2":
-        return np.maximum(g2_map(a, stencil=stencil) - g2_map(b, stencil=stencil), 0.0)
+        return np.maximum(g2_map(a, stencil=stencil, smooth=smooth)
+                          - g2_map(b, stencil=stencil, smooth=smooth), 0.0)
     raise ValueError(f"unknown reference mode {mode!r} (use 'g2_of_difference' or "
                      "'difference_of_g2')")

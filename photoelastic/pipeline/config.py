@@ -170,12 +170,23 @@ class FabricOptions:
 
 @dataclass
 class LoadSpec:
-    x: float = opt(dataclasses.MISSING, "load point x, px")
-    y: float = opt(dataclasses.MISSING, "load point y, px")
-    fx: float | None = opt(None, "force x component (N or arbitrary units)")
+    x: float | None = opt(None, "load point x, px (a point load; x0..y1 instead for a line load)")
+    y: float | None = opt(None, "load point y, px")
+    x0: float | None = opt(None, "line load (a bar, an intruder's face): the pressing edge's "
+                           "first end x, px; it acts on every disk the edge touches")
+    y0: float | None = opt(None, "line load: first end y, px")
+    x1: float | None = opt(None, "line load: second end x, px")
+    y1: float | None = opt(None, "line load: second end y, px")
+    fx: float | None = opt(None, "force x component (N or arbitrary units); a line load: its "
+                           "direction (default: the edge's normal into the pressed disks)")
     fy: float | None = opt(None, "force y component")
+    f: float | None = opt(None, "force magnitude with along = 'inward'; a line load's total "
+                          "(default the length of (fx, fy), else 1)", lo=1e-12)
     along: Literal["vector", "inward"] | None = opt(
         None, "'inward': force of unit size along the normal into the packing at the point")
+    split: Literal["photo", "equal"] = opt(
+        "photo", "a line load's total among the pressed disks: by their photoelastic force "
+        "(calibrated force, else r sqrt(G^2)), or equally")
 
 
 @dataclass
@@ -202,6 +213,11 @@ class PhotoOptions:
                            "default: estimated per frame from the disks' intensity spread",
                            lo=1e-6, hi=10.0)
     reference: str | None = opt(None, "unloaded reference frame for loaded-minus-unloaded G^2")
+    smooth: float = opt(0.0, "Gaussian smoothing (sigma, px) of the fringe image before "
+                          "G^2: on high-resolution frames, where pixel-scale texture and JPEG "
+                          "noise outweigh the fringes' gradients (docs/photo_and_chains.md); "
+                          "the force calibration and the noise floor include it", lo=0.0,
+                          hi=50.0)
 
 
 @dataclass
@@ -209,17 +225,19 @@ class ChainOptions:
     method: Literal["network", "ridge"] = opt("network", "strong network + Peters rules, or "
                                               "image ridges")
     k: float = opt(0.0, "strong-network threshold: G^2 > mean + k std", lo=-3.0, hi=10.0)
-    cone_deg: float = opt(45.0, "largest turn between successive links, degrees (Peters: 45)",
-                          lo=0.0, hi=180.0)
-    memory: int = opt(1, "links averaged for the chain's current direction", lo=1, hi=20)
+    cone_deg: float = opt(60.0, "largest turn of a new link from the chain's direction, "
+                          "degrees (Peters: 45 with memory 1)", lo=0.0, hi=180.0)
+    memory: int = opt(3, "links that set the chain's current direction (a jammed packing's "
+                      "chains zigzag at the grain scale; Peters: 1)", lo=1, hi=20)
     strength: Literal["g2", "force"] = opt(
         "force", "rank candidate neighbours by calibrated force (G^2 r^2 without a "
         "calibration) or by disk G^2 (Peters)")
     select: Literal["strongest", "aligned"] = opt(
         "strongest", "among admissible neighbours take the strongest, or the best aligned")
-    min_ratio: float = opt(0.6, "once a chain has min_grains grains, admit a neighbour only if "
+    min_ratio: float = opt(0.4, "once a chain has min_grains grains, admit a neighbour only if "
                            "it carries at least this fraction of the chain's median strength "
-                           "(0, with strength g2 and branch_ratio 0: Peters)", lo=0.0, hi=1.0)
+                           "(a chain's force decays as it spreads: docs/photo_and_chains.md; "
+                           "0: none)", lo=0.0, hi=1.0)
     stop_at_walls: bool = opt(True, "end a chain at a grain whose wall contact lies ahead")
     min_grains: int = opt(3, "shortest chain kept, grains", lo=2)
     straddle_deg: float = opt(10.0, "a first link within this angle of the load direction may "
@@ -403,6 +421,26 @@ def _check_object(obj: Any, prefix: str) -> None:
             raise ConfigError(f"{p}radius_mm: expected [min, max] with 0 < min <= max")
     if isinstance(obj, LoadSpec):
         has_vec = obj.fx is not None or obj.fy is not None
+        seg = [k for k in ("x0", "y0", "x1", "y1") if getattr(obj, k) is not None]
+        point = [k for k in ("x", "y") if getattr(obj, k) is not None]
+        if seg and point:
+            raise ConfigError(f"{p}x: give x, y (a point load) or x0, y0, x1, y1 (a line "
+                              "load), not both")
+        if seg:
+            if len(seg) < 4:
+                missing = [k for k in ("x0", "y0", "x1", "y1") if k not in seg]
+                raise ConfigError(f"{p}{missing[0]}: a line load needs x0, y0, x1 and y1")
+            if (obj.x0, obj.y0) == (obj.x1, obj.y1):
+                raise ConfigError(f"{p}x1: the line load's ends coincide")
+            if obj.along == "inward" and has_vec:
+                raise ConfigError(f"{p}along: 'inward' excludes fx/fy")
+            if has_vec and (obj.fx or 0.0) == 0 and (obj.fy or 0.0) == 0:
+                raise ConfigError(f"{p}fx: (fx, fy) = (0, 0) is not a direction")
+            return
+        if len(point) < 2:
+            missing = [k for k in ("x", "y") if k not in point]
+            raise ConfigError(f"{p}{missing[0]}: a load needs x and y (a point) or x0, y0, "
+                              "x1, y1 (a line load)")
         if obj.along == "inward" and has_vec:
             raise ConfigError(f"{p}along: 'inward' excludes fx/fy")
         if obj.along in (None, "vector") and (obj.fx is None or obj.fy is None):

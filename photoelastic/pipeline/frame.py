@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from photoelastic import __version__, contacts, detect, schema
+from photoelastic._shared.jsonsafe import jsonable
 from photoelastic.data import FrameData
 from photoelastic.io.frames import load_frame
 from photoelastic.output.sinks import FolderSink, read_table
@@ -193,6 +194,9 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         info["contact_gap"] = data.contact_gap.to_dict()
     if data is not None and data.load_traces is not None:
         info["loads"] = data.load_traces
+    if data is not None and data.loads is not None and len(data.loads):
+        # the loads as resolved on the grains (a line load: one row per pressed disk)
+        info["resolved_loads"] = jsonable(data.loads.to_dict(orient="records"))
     try:
         sink.json(schema.FRAME_FILE, info)
     except OSError as exc:  # pragma: no cover - disk full etc.
@@ -249,6 +253,11 @@ def read_frame_outputs(folder: str | Path) -> FrameData:
         img = cv2.imread(str(ov), cv2.IMREAD_COLOR)
         data.overlay = None if img is None else img[..., ::-1].copy()
     data.load_traces = info.get("loads")
+    if isinstance(info.get("resolved_loads"), list) and info["resolved_loads"]:
+        lt = pd.DataFrame(info["resolved_loads"])
+        kind = schema.TABLES["loads"].kind
+        data.loads = lt.astype({c: np.int64 if kind(c) == "int" else np.float64
+                                for c in lt.columns if kind(c) in ("int", "float")})
     if isinstance(info.get("rim"), dict):
         rim = {k: float("nan") if v is None else float(v) for k, v in info["rim"].items()}
         data.rim = detect.RimFit(rim["offset"], rim["sigma"], rim["w_in"], rim["w_out"],

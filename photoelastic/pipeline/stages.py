@@ -169,9 +169,10 @@ def _g2(st: _Ctx) -> np.ndarray:
         if ref:  # the difference's G^2 isolates the response to the load
             assert refimg is not None
             g2 = photo.reference_difference(part, refimg[y0:y1, x0:x1],
-                                            stencil=st.cfg.photo.stencil)
+                                            stencil=st.cfg.photo.stencil,
+                                            smooth=st.cfg.photo.smooth)
         else:
-            g2 = photo.g2_map(part, stencil=st.cfg.photo.stencil)
+            g2 = photo.g2_map(part, stencil=st.cfg.photo.stencil, smooth=st.cfg.photo.smooth)
         if box:
             # only the ROI (and the disks reaching out of it) is analysed: outside it the
             # map is 0 and costs no computation
@@ -244,13 +245,15 @@ def _stage_photo(st: _Ctx) -> None:
     assert st.data.disks is not None    # the detect stage runs first
     if p.f_sigma is not None and st.cfg.input.px_per_mm is not None and len(st.data.disks):
         # radii rounded to 0.5 px so frames of one rig share cached calibrations
+        # the G^2 smoothing acts on the calibration's disk as a second blur
+        blur = float(np.hypot(p.blur_sigma, p.smooth))
         cals = [_calibration(p.f_sigma, round(2 * rc) / 2, st.cfg.input.px_per_mm * 1000.0,
-                             p.stencil, p.rim, p.blur_sigma, st.cfg.input.polarity)
+                             p.stencil, p.rim, blur, st.cfg.input.polarity)
                 for rc in radius_classes(st.data.disks[schema.R].to_numpy())]
     i0 = p.i0 if p.i0 is not None else photo.fringe_amplitude(st.frame.fringe, st.data.disks)
     st.data.disks = photo.disk_columns(st.data.disks, g2, rim=p.rim, calibration=cals,
                                        fringe=st.frame.fringe, i0=i0, noise=None,
-                                       stencil=p.stencil)
+                                       stencil=p.stencil, smooth=p.smooth)
     if st.data.contacts is not None and len(st.data.contacts):
         st.data.contacts = photo.contact_columns(st.data.contacts, st.data.disks, g2)
     if st.data.contacts is not None:
@@ -305,9 +308,9 @@ def _stage_chains(st: _Ctx) -> None:
             raise Skip("no load point, and chains.without_load = 'none'")
         if st.data.disks is None or not len(st.data.disks):
             raise Skip("no disk detected (and loads was skipped)")
+        # the overview keeps Peters' 45 deg from the last link (network_chains' defaults)
         st.data.chains = chains.network_chains(st.data.disks, valid_contacts(st.data.contacts),
-                                               k=c.k, cone_deg=c.cone_deg,
-                                               min_grains=c.min_grains)
+                                               k=c.k, min_grains=c.min_grains)
         return
     if c.method == "ridge":
         assert st.data.disks is not None    # loads resolved on detected disks

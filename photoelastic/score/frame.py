@@ -99,6 +99,80 @@ def _drop_tensile(curves: pd.DataFrame, split: list[dict]) -> tuple[pd.DataFrame
     return curves[np.array(keep, dtype=bool)], dropped
 
 
+#: arclength over which a ray's or chain's departure from its load is measured, diameters
+DEPARTURE_D = 2.0
+
+
+def _point_at(xy: np.ndarray, length: float) -> np.ndarray | None:
+    """The point at arclength ``length`` along the polyline xy (its end when shorter)."""
+    if len(xy) < 2:
+        return None
+    s = _arclength(xy)
+    if not s[-1] > 0:
+        return None
+    t = min(length, float(s[-1]))
+    return np.array([np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])])
+
+
+def departures(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
+               loads: pd.DataFrame | None, *, d: float,
+               length: float = DEPARTURE_D) -> list[dict[str, Any]]:
+    """The angle at which each observed chain leaves its load, beside the predicted one.
+
+    Angles are degrees from the load's direction (fx, fy), positive towards the side
+    ``cross(f, u) > 0``, of the chord from the load point to the point ``length``
+    diameters along the predicted ray (curves of the load) or along the chain (from the
+    load point through its grains). An observed chain is paired with the predicted ray
+    on its side of the load direction (the characteristic branches' names and the
+    chains' side names are different conventions); a chain with no ray on its side, or a
+    ray with no chain, is listed with None for the other.
+
+    Returns
+    -------
+    list of dict ``load, side ("+"/"-"), predicted_deg, observed_deg``.
+    """
+    out: list[dict[str, Any]] = []
+    if loads is None or not len(loads) or not d > 0:
+        return out
+    for n, (_, ld) in enumerate(loads.iterrows()):
+        lid = int(ld[S.LOAD]) if S.LOAD in loads.columns else n
+        f = np.array([ld[S.FX], ld[S.FY]], float)
+        if not np.hypot(*f) > 0:
+            continue
+        f /= np.hypot(*f)
+        p0 = np.array([ld[S.X], ld[S.Y]], float)
+
+        def angle(q, p0=p0, f=f):
+            u = q - p0
+            if not np.hypot(*u) > 0:
+                return None
+            return float(np.degrees(np.arctan2(f[0] * u[1] - f[1] * u[0], f @ u)))
+
+        pred: dict[str, float] = {}
+        if curves is not None and len(curves):
+            cu = curves[curves[S.LOAD] == lid]
+            for _, ray in cu.groupby(S.BRANCH):
+                xy = ray.sort_values(S.STEP)[[S.X, S.Y]].to_numpy(float)
+                q = _point_at(xy, length * d)
+                a = angle(q) if q is not None else None
+                if a is not None:
+                    pred.setdefault("+" if a >= 0 else "-", a)
+        obs: dict[str, float] = {}
+        if chains is not None and len(chains) and S.LOAD in chains.columns:
+            ch = chains[chains[S.LOAD] == lid]
+            for _, c in ch.groupby(S.CHAIN):
+                xy = np.vstack([p0, c.sort_values(S.ORDER)[[S.X, S.Y]].to_numpy(float)])
+                q = _point_at(xy, length * d)
+                a = angle(q) if q is not None else None
+                if a is not None:
+                    obs.setdefault("+" if a >= 0 else "-", a)
+        for side in ("+", "-"):
+            if side in pred or side in obs:
+                out.append({"load": lid, "side": side, "predicted_deg": pred.get(side),
+                            "observed_deg": obs.get(side)})
+    return out
+
+
 def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
                 disks: pd.DataFrame | None, contacts: pd.DataFrame | None,
                 loads: pd.DataFrame | None, *, widths: Sequence[float] = (0.5, 1.0),
@@ -198,6 +272,7 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
 
     d = out["diameter"]
     assert loads is not None and chains is not None    # reason is None only with both
+    out["departures"] = departures(curves, chains, loads, d=d)
     load_points = {int(r[S.LOAD]) if S.LOAD in loads.columns else n: (r[S.X], r[S.Y])
                    for n, (_, r) in enumerate(loads.iterrows())}
     opts = dict(d=d, widths=widths, reach=reach, frechet_step=frechet_step,

@@ -16,7 +16,7 @@ from photoelastic.chains import extract as chains_extract
 
 R = 10.0  # disk radius of the lattice fixtures, px
 #: Peters et al.'s rule: the brightest admissible neighbour, no strength floor
-PETERS = {"strength": "g2", "min_ratio": 0.0, "branch_ratio": 0.0}
+PETERS = dict(chains.PETERS_RULE)
 
 
 def lattice(nx=21, ny=14, r=R, x0=30.0, y0=30.0):
@@ -263,7 +263,9 @@ def test_min_ratio_stops_where_the_force_drops():
         return _path(out.loc[out[schema.BRANCH] == "+"])
 
     assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.0)) == [ld, *left]
-    assert plus(chains.observed_chains(disks, contacts, loads)) == [ld, *left[:5]]  # 0.6
+    # a drop to a third of the chain is its end for the default (0.4) too
+    assert plus(chains.observed_chains(disks, contacts, loads)) == [ld, *left[:5]]
+    assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.6)) == [ld, *left[:5]]
     assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.4)) == [ld, *left[:5]]
     assert plus(chains.observed_chains(disks, contacts, loads, min_ratio=0.2)) == [ld, *left]
 
@@ -402,9 +404,9 @@ def test_ridge_chains_nothing_near_load():
 
 def test_network_chains_cover_planted_lines():
     disks, contacts, loads, ld, left, right = planted()
-    out = chains.network_chains(disks, contacts)
+    out = chains.network_chains(disks, contacts, cone_deg=45.0)
     assert (out[schema.LOAD] == -1).all() and (out[schema.BRANCH] == "").all()
-    # the V's apex turns by 60 deg (> the 45 deg cone): two straight chains, one with
+    # the V's apex turns by 60 deg (> a 45 deg cone): two straight chains, one with
     # the apex disk
     got = sorted(sorted(g[schema.DISK].tolist()) for _, g in out.groupby(schema.CHAIN))
     want = sorted([sorted([ld, *left]), sorted(right)])
@@ -464,9 +466,15 @@ def test_planted_chain_disks_are_strong(seed):
 # straight +-30 deg rays (default_curves) through jammed packings: the chain follows the
 # ray only as far as a contact path turning <= 45 deg can, and the load that leaves its end
 # lights its neighbours, which Peters' rule then follows (best Jaccard 0.86, 0.83 / 1.00,
-# 0.83 / 0.86 on seeds 1, 2, 7); the default's strength floor stops there
-@pytest.mark.parametrize("seed", [1, 2, pytest.param(7, marks=pytest.mark.xfail(
-    strict=True, reason="target not met, measured: best Jaccard 0.83, 1.00"))])
+# 0.83 / 0.86 on seeds 1, 2, 7); the strength floor stops there. The defaults are chosen on
+# mechanical scenes, where a chain's force decays (docs/photo_and_chains.md, "Physical
+# chains"): their floor (0.4 of the chain's median, cone 60 deg over 3 links) lets a
+# planted chain run one grain on at seed 2 (the old 0.6 floor, 45 deg cone: 1.00, 0.83)
+@pytest.mark.parametrize("seed", [1, pytest.param(2, marks=pytest.mark.xfail(
+    strict=True, reason="target not met with the mechanics-chosen defaults, measured: best "
+                        "Jaccard 0.83, 0.75")), pytest.param(7, marks=pytest.mark.xfail(
+    strict=True, reason="target not met, measured: best Jaccard 0.83, 0.86 (0.6 floor, 45 deg: "
+                        "0.83, 1.00)"))])
 def test_planted_chains_recovered_with_jaccard_09(seed):
     packing, disks = _planted_scene(seed)
     out = chains.observed_chains(disks, packing.contacts, packing.loads)
@@ -587,11 +595,11 @@ def test_min_ratio_judges_a_chain_once_it_has_min_grains():
     g[left[2:]] = 0.25           # strong still: the mean G^2 of the frame is ~0.1
     disks[schema.G2] = g
     assert chains.strong_network(g)[left].all()
-    out = chains.observed_chains(disks, contacts, loads)
+    out = chains.observed_chains(disks, contacts, loads, min_ratio=0.6)
     assert _path(out.loc[out[schema.BRANCH] == "+"]) == [ld, left[0], left[1]]
     # with min_grains 4 the fourth grain is admitted unjudged; the fifth meets the floor
     # 0.6 x median(1, 0.5, 0.25) = 0.3 and is refused
-    out = chains.observed_chains(disks, contacts, loads, min_grains=4)
+    out = chains.observed_chains(disks, contacts, loads, min_grains=4, min_ratio=0.6)
     assert _path(out.loc[out[schema.BRANCH] == "+"]) == [ld, *left[:3]]
 
 

@@ -63,7 +63,7 @@ LOAD = [{"disk": "top-centre", "fx": 0.0, "fy": 0.3}]
 ROTATE = 40.0
 SEEDS = (3, 4, 5, 11, 12, 13)
 CONTROL_SEEDS = (3, 4, 7, 8, 10, 13)
-PETERS = {"strength": "g2", "min_ratio": 0.0, "branch_ratio": 0.0}
+PETERS = dict(chains.PETERS_RULE)
 NULLS = ("straight", "fixed30", "random_walk")
 _CACHE: dict = {}
 
@@ -217,8 +217,14 @@ def test_default_chain_force_is_in_the_linear_g2_range(r):
 # support at its bends). Seed 4 (0.80 with both rules) was a planted chain ending at a
 # grain whose wall contact lay 78 deg off the chain, so the force went on to the next
 # grain; chains now end at a wall only through a contact ahead (packings.planted._walk_chain)
+# Since 2026-12-22 the defaults are chosen on mechanical scenes, whose chains' force decays
+# (cone 60 deg over 3 links, floor 0.4 of the chain's median; docs/photo_and_chains.md,
+# "Physical chains"): on these planted ones they run a grain on at seeds 4 and 13 (the old
+# 45 deg / 0.6 rule: 1.00 on both) and stay as before elsewhere
 JACCARD_XFAIL = {(3, "default"): "Jaccard 1.00, 0.80",
+                 (4, "default"): "Jaccard 1.00, 0.83",
                  (5, "default"): "Jaccard 1.00, 0.89", (11, "default"): "Jaccard 0.80, 0.60",
+                 (13, "default"): "Jaccard 1.00, 0.80",
                  (3, "peters"): "Jaccard 0.38, 1.00",
                  (11, "peters"): "Jaccard 0.57, 0.50",
                  (13, "peters"): "Jaccard 1.00, 0.80"}
@@ -241,7 +247,10 @@ def test_planted_chains_recovered_with_jaccard_09(seed, extractor, tmp_path_fact
 # (Jaccard 0.38 and 0.57 / 0.50), where a background disk beside the chain is as bright as
 # the chain's next; the default's strength floor stops them (F1 0.98 and 0.94).
 F1_XFAIL = {(3, "peters"): "F1 0.74 at w = 1 d",
-            (11, "peters"): "F1 0.76 at w = 1 d"}
+            (11, "peters"): "F1 0.76 at w = 1 d",
+            # the mechanics-chosen defaults (above): 0.98 and 0.94 with the old rule
+            (4, "default"): "F1 0.90 at w = 1 d (0.898)",
+            (11, "default"): "F1 0.76 at w = 1 d"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(F1_XFAIL))
@@ -252,7 +261,9 @@ def test_planted_along_prediction_f1_09_at_1d(seed, extractor, tmp_path_factory)
 
 SKILL_XFAIL = {(3, "peters"): "skill at w = 1 d 0.68 / 0.11 / 0.25 (straight / fixed30 / "
                               "random walk)",
-               (11, "peters"): "skill at w = 1 d 0.60 / 0.09 / 0.36"}
+               (11, "peters"): "skill at w = 1 d 0.60 / 0.09 / 0.36",
+               (11, "default"): "skill at w = 1 d 0.60 / 0.09 / 0.36 (the mechanics-chosen "
+                                "defaults)"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(SKILL_XFAIL))
@@ -295,6 +306,9 @@ def test_control_chains_themselves_are_elsewhere(seed, tmp_path_factory):
 # load's spill at a third of the planted chain's strength, which the default drops
 # (branch_ratio); seed 13: as its planted chains' own F1 (above)
 CONTROL_F1_XFAIL = {(13, "default"): "F1 0.50 at w = 1 d",
+                    # the 60 deg cone follows the planted control chain's side grains
+                    # into the prediction's path (0.6 floor, 45 deg: <= 0.3)
+                    (4, "default"): "F1 0.44 at w = 1 d",
                     (10, "peters"): "F1 0.60 at w = 1 d",
                     (13, "peters"): "F1 0.50 at w = 1 d"}
 

@@ -153,3 +153,21 @@ def test_skill_axis_is_clipped_so_one_outlier_does_not_flatten_the_rest():
     # (they were ~1/33 apart on the free axis spanning -12.8..0.6)
     assert abs(cy[0] - cy[1]) > 4 * abs(cy_free[0] - cy_free[1])
     assert "nan" not in svg and cy[2] == max(cy)       # the outlier sits on the lower edge
+
+
+def test_report_plots_chain_departures_against_the_prediction(tmp_path):
+    _fake_run(tmp_path, ["a", "b", "c"])
+    deps = {"a": [(30.0, 35.0), (-30.0, -20.0)], "b": [(10.0, None), (-40.0, -45.0)]}
+    for name, pairs in deps.items():
+        FolderSink(tmp_path / name).json(schema.SCORE_FILE, {"scored": True, "departures": [
+            {"load": 0, "side": "+" if p > 0 else "-", "predicted_deg": p, "observed_deg": o}
+            for p, o in pairs]})
+        info = json.loads((tmp_path / name / schema.FRAME_FILE).read_text())
+        info["outputs"].append(schema.SCORE_FILE)
+        (tmp_path / name / schema.FRAME_FILE).write_text(json.dumps(info))
+    html = build_report(tmp_path).read_text()
+    # three pairs with both angles (one has no observed chain); their correlation
+    r = np.corrcoef([30.0, -30.0, -40.0], [35.0, -20.0, -45.0])[0, 1]
+    assert f"(n = 3, r = {r:.2f})" in html
+    svg = html.split("chains leaving the loads", 1)[1].split("</svg>")[0]
+    assert svg.count("<circle") == 3

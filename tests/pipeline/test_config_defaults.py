@@ -63,10 +63,19 @@ def _keys():
             yield f"{section}.{f.name}", getattr(getattr(cfg, section), f.name)
 
 
+#: (function, keyword) whose default differs from the key's on purpose, and why; the
+#: pipeline does not pass the key to it
+PINNED = {
+    ("network_chains", "cone_deg"): "overview chains (no load) keep Peters' 45 deg",
+    ("network_chains", "memory"): "overview chains (no load) keep Peters' last link",
+}
+
+
 @pytest.mark.parametrize("key,value", list(_keys()))
 def test_a_key_is_its_stages_keyword_with_the_same_default(key, value):
     section, name = key.split(".")
-    params = [inspect.signature(fn).parameters.get(name) for fn in SECTION_FUNCS[section]]
+    params = [inspect.signature(fn).parameters.get(name) for fn in SECTION_FUNCS[section]
+              if (fn.__name__, name) not in PINNED]
     params = [p for p in params if p is not None]
     if key in ADAPTED:
         # an adapted key must not shadow a keyword of the same name with another meaning

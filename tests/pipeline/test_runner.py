@@ -148,8 +148,9 @@ def test_no_load_point_skips_tracing_and_scoring(scene_dir, tmp_path):
     got = pd.read_csv(folder / schema.CHAINS_FILE)
     disks = pd.read_csv(folder / schema.DISKS_FILE)
     contacts = pd.read_csv(folder / schema.CONTACTS_FILE)
+    # the overview keeps network_chains' own cone (Peters' 45 deg), not chains.cone_deg
     want = network_chains(disks, valid_contacts(contacts), k=cfg.chains.k,
-                          cone_deg=cfg.chains.cone_deg, min_grains=cfg.chains.min_grains)
+                          min_grains=cfg.chains.min_grains)
     assert len(want) and (got[schema.LOAD] == -1).all()
     assert got[schema.DISK].tolist() == want[schema.DISK].tolist()
     cfg.chains.without_load = "none"

@@ -30,7 +30,7 @@ from tests.helpers.planar import contact_points
 
 FABRIC_COLUMNS = [S.ID, S.PXX, S.PXY, S.PYY, S.AREA, S.REGIME, S.DET, S.NLOOPS]
 CURVE_COLUMNS = [S.LOAD, S.BRANCH, S.STEP, S.X, S.Y, S.DISK, S.REGIME, FLAG]
-LOAD_COLUMNS = [S.LOAD, S.X, S.Y, S.FX, S.FY, S.DISK, S.INWARD_X, S.INWARD_Y]
+LOAD_COLUMNS = [S.LOAD, S.X, S.Y, S.FX, S.FY, S.DISK, S.INWARD_X, S.INWARD_Y, S.SOURCE]
 STOPS = {"max_steps", "outside", "wall", "boundary", "elliptic", "no_direction", "cycle",
          "trapped"}
 
@@ -795,7 +795,8 @@ def test_load_at_the_centroid_and_on_an_empty_packing():
     # (its rays are oriented along the force).
     L = resolve_loads([{"x": 0.0, "y": 0.0, "along": "inward"},
                        {"x": 0.0, "y": 0.0, "fx": 0.0, "fy": 1.0}], disks, con)
-    assert L[S.LOAD].tolist() == [1]
+    # rows are numbered 0..n-1; source names the [[loads]] entry each comes from
+    assert L[S.LOAD].tolist() == [0] and L[S.SOURCE].tolist() == [1]
     cur, per_load = trace(disks, con, fab, L, return_loads=True)
     assert (cur[FLAG] == "no_direction").all() and per_load[0]["split"] == "no_direction"
     e, ec = frames(np.zeros((0, 2)), 10.0, NO_EDGES)
