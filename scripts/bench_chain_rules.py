@@ -33,11 +33,12 @@ from synthetic_images import RenderOptions, make_scene
 
 RULES = {
     "default": {},
+    "default without ties (tie_ratio 1)": {"tie_ratio": 1.0},
     "old default (45 deg, memory 1, floor 0.6)": {"cone_deg": 45.0, "memory": 1,
-                                                    "min_ratio": 0.6},
+                                                    "min_ratio": 0.6, "tie_ratio": 1.0},
     "Peters": dict(chains.PETERS_RULE),
-    "60 deg / 3 links, no floor": {"min_ratio": 0.0},
-    "60 deg / 3 links, floor 0.6": {"min_ratio": 0.6},
+    "60 deg / 3 links, no floor": {"min_ratio": 0.0, "tie_ratio": 1.0},
+    "60 deg / 3 links, floor 0.6": {"min_ratio": 0.6, "tie_ratio": 1.0},
 }
 
 

@@ -7,7 +7,8 @@ Folder layout written by :func:`write_scene`::
     (.jpg instead of .png with RenderOptions.jpeg_quality)
     folder/truth/disks.csv               id,x,y,r[,chain,chain_order][,border,visible] (px)
     folder/truth/contacts.csv            i,j,x,y,kind,gap,fx,fy   (px, N; force on i by j)
-    folder/truth/loads.csv               load,x,y,fx,fy,disk   (px, N)
+    folder/truth/loads.csv               load,x,y,fx,fy,disk[,segment]   (px, N)
+    folder/truth/<name>.csv              Scene.truth_tables (physical scenes: chains, photo)
     folder/scene.json                    every parameter, seed, generator version, units
     folder/config.toml                   a photoelastic run config matching the scene
 
@@ -64,13 +65,16 @@ UNITS = {"x": "px", "y": "px", "r": "px", "gap": "px", "fx": "N", "fy": "N",
 
 @dataclass
 class Scene:
-    """A packing, its rendering, the options, the generator parameters and the seed."""
+    """A packing, its rendering, the options, the generator parameters and the seed;
+    ``truth_tables`` are extra truth tables ({name: DataFrame}, written as truth/name.csv,
+    e.g. the truth chains of :func:`synthetic_images.physical.physical_scene`)."""
 
     packing: pk.Packing
     rendered: Rendered
     options: RenderOptions
     params: dict = field(default_factory=dict)
     seed: int = 0
+    truth_tables: dict = field(default_factory=dict)
 
 
 def _seed(rng) -> int:
@@ -91,7 +95,8 @@ def make_packing(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), load
     if kind in ("jammed", "planted"):
         jkw: dict[str, Any] = {
             k: kw.pop(k) for k in ("fractions", "polydispersity", "aspect", "pressure",
-                                   "overlap", "friction", "mu", "margin") if k in kw}
+                                   "overlap", "friction", "mu", "margin", "gravity",
+                                   "free_surface", "z_target") if k in kw}
         curves = kw.pop("curves", None)
         pkw: dict[str, Any] = {
             k: kw.pop(k) for k in ("chain_force", "background", "width", "max_turn",
@@ -161,10 +166,12 @@ def make_scene(kind: str = "jammed", *, n: int = 200, radii=(20.0, 28.0), loads=
     rng : int seed (or Generator: a seed is drawn from it). The packing and the render
         use independent child streams, so changing render options keeps the packing.
     **kw : jammed: fractions, polydispersity, aspect, pressure, overlap, friction, mu,
-        margin; planted: also curves (list of (M, 2) arrays, or "characteristics": the
-        predicted characteristics of ``loads`` from the truth geometry, see
-        ``_planted_on_characteristics``), rotate_deg (with "characteristics": turn each
-        branch by rotate_deg towards the load direction before planting, a control),
+        margin, gravity, free_surface, z_target (the physical scenes of
+        :mod:`synthetic_images.packings.static`); planted: also curves (list of (M, 2)
+        arrays, or "characteristics": the predicted characteristics of ``loads`` from the
+        truth geometry, see ``_planted_on_characteristics``), rotate_deg (with
+        "characteristics": turn each branch by rotate_deg towards the load direction
+        before planting, a control),
         straight (with rotate_deg: True, straight control rays as far from the
         prediction as the packing allows; "load", one straight chain along the load
         direction; see ``_planted_on_characteristics``), field
@@ -225,7 +232,7 @@ def write_truth(packing: pk.Packing, folder: Path, *, f_sigma=None, border=None,
     """
     folder.mkdir(parents=True, exist_ok=True)
     cols = [schema.ID, schema.X, schema.Y, schema.R]
-    for extra in (pk.CHAIN, pk.CHAIN_ORDER, schema.TRACK):
+    for extra in (pk.CHAIN, pk.CHAIN_ORDER, schema.TRACK, pk.WEIGHT):
         if extra in packing.disks:
             cols.append(extra)
     disks = packing.disks[cols].copy()
@@ -234,11 +241,15 @@ def write_truth(packing: pk.Packing, folder: Path, *, f_sigma=None, border=None,
     if border is not None and visible is not None and (np.any(border) or np.any(visible < 1)):
         disks[schema.BORDER] = np.asarray(border, bool)
         disks[VISIBLE] = np.round(np.asarray(visible, float), 6)
+    if pk.WEIGHT in disks:
+        # weights (N) at the contacts' precision, not the 1e-6 of positions
+        disks[pk.WEIGHT] = disks[pk.WEIGHT].map(lambda v: f"{v:.9g}")
     disks.to_csv(folder / schema.DISKS_FILE, index=False, float_format="%.6f")
     packing.contacts[pk.CONTACT_COLS].to_csv(folder / schema.CONTACTS_FILE, index=False,
                                              float_format="%.9g")
-    packing.loads[pk.LOAD_COLS].to_csv(folder / schema.LOADS_FILE, index=False,
-                                       float_format="%.9g")
+    # a line load's rows name it (the index of the segment in the scene's loads)
+    lcols = pk.LOAD_COLS + ([pk.SEGMENT] if pk.SEGMENT in packing.loads else [])
+    packing.loads[lcols].to_csv(folder / schema.LOADS_FILE, index=False, float_format="%.9g")
 
 
 def _toml_value(v) -> str:
@@ -289,7 +300,15 @@ def config_toml(packing: pk.Packing, options: RenderOptions) -> str:
     for name, body in sections.items():
         lines.append(f"\n[{name}]")
         lines += [f"{k} = {_toml_value(v)}" for k, v in body.items()]
+    segments = {s["spec"]: s for s in packing.info.get("segments", [])}
     for _, row in packing.loads.iterrows():
+        seg = int(row[pk.SEGMENT]) if pk.SEGMENT in row else -1
+        if seg >= 0 and seg in segments:
+            # a line load as one point load per pressed disk (the split of the truth), and
+            # the segment itself for a reader that takes segments
+            s = segments.pop(seg)
+            lines.append(f"\n# segment: {s['x0']!r} {s['y0']!r} {s['x1']!r} {s['y1']!r} "
+                         f"{s['force']!r}")
         lines.append("\n[[loads]]")
         for k in (schema.X, schema.Y, schema.FX, schema.FY):
             lines.append(f"{k} = {_toml_value(float(row[k]))}")
@@ -341,6 +360,9 @@ def write_scene(scene: Scene, folder) -> Path:
     files = write_images(scene.rendered, scene.options, folder, stem)
     write_truth(scene.packing, folder / schema.TRUTH_DIR, f_sigma=scene.rendered.f_sigma,
                 border=scene.rendered.border, visible=scene.rendered.visible)
+    for name, table in scene.truth_tables.items():
+        table.to_csv(folder / schema.TRUTH_DIR / f"{name}.csv", index=False,
+                     float_format="%.9g")
     meta = scene_metadata(scene, frames=[f.name for f in files])
     (folder / schema.SCENE_FILE).write_text(json.dumps(meta, indent=1, default=_json_default),
                                             encoding="utf-8")

@@ -38,7 +38,7 @@ Chains from a load (``observed_chains``)
       a small one under the same load.
 
     Peters et al.'s rule itself is ``PETERS_RULE``: ``strength="g2", min_ratio=0,
-    branch_ratio=0, cone_deg=45, memory=1`` (the
+    branch_ratio=0, cone_deg=45, memory=1, tie_ratio=1`` (the
     brightest candidate, no floor, every branch kept). The defaults recover chains planted
     along the characteristics better (docs/photo_and_chains.md: grain Jaccard >= 0.9 on 55
     of 66 planted chains of seeds 1-70 against 34 with Peters' rule). ``select="aligned"``
@@ -78,7 +78,7 @@ OUTPUT_COLUMNS = tuple(schema.TABLES["chains"].columns)
 #: Peters et al. (2005)'s rule as ``observed_chains`` keywords: the brightest strong
 #: neighbour within 45 deg of the last link, no strength floor, every branch kept
 PETERS_RULE = {"strength": "g2", "min_ratio": 0.0, "branch_ratio": 0.0, "cone_deg": 45.0,
-               "memory": 1}
+               "memory": 1, "tie_ratio": 1.0}
 
 
 def _disk_contacts(contacts: pd.DataFrame | None) -> np.ndarray:
@@ -189,7 +189,7 @@ def _chain_strength(gkey: np.ndarray, path: list[int]) -> float:
 
 
 def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="strongest",
-          min_ratio=0.0, min_grains=3, walls=None):
+          min_ratio=0.0, min_grains=3, walls=None, tie_ratio=1.0):
     """Extend ``start`` (load disk, first link) greedily through free strong neighbours.
 
     A candidate link must make an angle of at most the cone with the chain direction
@@ -197,7 +197,9 @@ def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="stro
     once the path has ``min_grains`` grains, the candidate's strength must be at least
     ``min_ratio`` x the median strength of the path's grains after the load disk.
     ``select = "strongest"`` takes the highest strength (then lowest index; Peters);
-    ``"aligned"`` the highest ``strength x (1 + cos turn) / 2``. The chain stops at a grain
+    ``"aligned"`` the highest ``strength x (1 + cos turn) / 2``; with ``tie_ratio`` < 1 the
+    candidates within that fraction of the best score go first, straightest first. The
+    chain stops at a grain
     touching a wall it runs into (``walls``: the grain's wall contact points; the direction
     towards one is within the cone of the chain direction): the wall takes the chain's
     force there. (A
@@ -216,8 +218,13 @@ def _grow(xy, gkey, strong, nbrs, start, used, cos_cone, memory, *, select="stro
             c = float(_unit(xy[n] - xy[cur]) @ dirn)
             if c >= cos_cone - 1e-12:
                 score = gkey[n] * (1.0 + c) / 2.0 if select == "aligned" else gkey[n]
-                out.append((-score, n))
-        return [n for _, n in sorted(out)]
+                out.append((-score, -c, n))
+        out.sort()
+        if tie_ratio < 1.0 and out and -out[0][0] > 0:
+            # strengths the image cannot tell apart: the straighter continuation
+            tied = [o for o in out if -o[0] >= tie_ratio * -out[0][0]]
+            out = sorted(tied, key=lambda o: (o[1], o[0], o[2])) + out[len(tied):]
+        return [n for _, _, n in out]
 
     def at_wall(path):
         if not walls or path[-1] not in walls or len(path) < 2:
@@ -258,7 +265,8 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
                     *, k: float = 0.0, cone_deg: float = 60.0, min_grains: int = 3,
                     memory: int = 3, strength: str = "force", select: str = "strongest",
                     min_ratio: float = 0.4, stop_at_walls: bool = True,
-                    straddle_deg: float = 10.0, branch_ratio: float = 0.5) -> pd.DataFrame:
+                    straddle_deg: float = 10.0, branch_ratio: float = 0.5,
+                    tie_ratio: float = 0.9) -> pd.DataFrame:
     """Force chains grown through the strong network from each load disk.
 
     Parameters
@@ -286,7 +294,7 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
     select : ``"strongest"`` (default): the admissible neighbour of highest strength;
         ``"aligned"``: the highest ``strength x (1 + cos turn) / 2`` (turn = angle of the
         link to the chain direction), which prefers the straighter of comparable grains.
-    min_ratio : > 0 (default 0.6): once a chain has ``min_grains`` grains, a neighbour
+    min_ratio : > 0 (default 0.4): once a chain has ``min_grains`` grains, a neighbour
         qualifies only when its strength is at least this fraction of the median strength
         of the chain's grains after the load disk (a chain is a path of comparable
         forces; the load that leaves a chain's end lights its neighbours at a fraction of
@@ -305,6 +313,11 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
         below this fraction of its other branch's is dropped: it is the load's spill
         beside a chain (the load disk lights its side neighbours), not a second chain
         (default 0.5; 0 keeps every branch of ``min_grains``).
+    tie_ratio : candidates whose strength is at least this fraction of the strongest's are
+        told apart by geometry, not by strength: the one that turns least from the chain
+        direction continues it (default 0.9). A noisy image ranks near-equal grains at
+        random (5 % noise: ~3 % force error per disk on physical scenes, so a 4 % lead
+        flips), and one flipped fork loses the rest of a long chain; 1 is strongest only.
 
     Returns
     -------
@@ -324,6 +337,8 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
                          f"{select!r}")
     if not 0.0 <= min_ratio <= 1.0:
         raise ValueError(f"observed_chains: min_ratio must be in [0, 1], got {min_ratio}")
+    if not 0.0 <= tie_ratio <= 1.0:
+        raise ValueError(f"observed_chains: tie_ratio must be in [0, 1], got {tie_ratio}")
     if not 0.0 <= branch_ratio <= 1.0:
         raise ValueError(f"observed_chains: branch_ratio must be in [0, 1], got {branch_ratio}")
     if not 0.0 <= straddle_deg < 90.0:
@@ -389,7 +404,7 @@ def observed_chains(disks: pd.DataFrame, contacts: pd.DataFrame | None, loads: p
                 continue
             path = _grow(xy, gkey, strong, nbrs, [p0, firsts[name]], used, cos_cone, memory,
                          select=select, min_ratio=min_ratio, min_grains=min_grains,
-                         walls=walls)
+                         walls=walls, tie_ratio=tie_ratio)
             used.update(path)
             if len(path) >= min_grains:
                 kept.append((name, path))

@@ -23,6 +23,7 @@ import pandas as pd
 from photoelastic import schema
 from photoelastic.output.plots import histogram, line_chart, scatter
 from photoelastic.output.sinks import FolderSink, listed_output, read_table
+from photoelastic.score.frame import departure_agreement
 
 log = logging.getLogger(__name__)
 
@@ -324,10 +325,9 @@ def _departure_plot(out: Path, frames: list, infos: dict) -> str:
                 obs.append(float(o))
     if not pred:
         return ""
-    n = len(pred)
-    r = float(np.corrcoef(pred, obs)[0, 1]) if n >= 3 and np.std(pred) > 0 and np.std(obs) > 0 \
-        else float("nan")
-    title = (f"chains leaving the loads: observed vs predicted angle, deg (n = {n}"
-             + (f", r = {r:.2f})" if np.isfinite(r) else ")"))
-    return scatter(title, pred, obs, xlabel="predicted characteristic angle, deg",
-                   lim=(-90.0, 90.0), diagonal=True)
+    ag = departure_agreement(pred, obs)
+    title = (f"chains leaving the loads: observed vs predicted angle off the load direction, "
+             f"deg (n = {ag['n']}" + (f", r = {ag['r']:.2f})" if np.isfinite(ag["r"]) else ")"))
+    return scatter(title, np.abs(pred), np.abs(obs),
+                   xlabel="predicted characteristic, |angle| deg", lim=(0.0, 90.0),
+                   diagonal=True)

@@ -246,6 +246,10 @@ class ChainOptions:
     branch_ratio: float = opt(0.5, "drop a load's branch whose median strength is below this "
                               "fraction of its other branch's (the load's spill beside a "
                               "chain; 0 keeps both)", lo=0.0, hi=1.0)
+    tie_ratio: float = opt(0.9, "neighbours within this fraction of the strongest count as "
+                           "equally strong and the straightest of them continues the chain "
+                           "(5 % image noise leaves ~3 % error per disk; 1: strongest only)",
+                           lo=0.0, hi=1.0)
     without_load: Literal["network", "none"] = opt(
         "network", "a frame without a load point on a grain: every quasi-linear chain of the "
         "strong network (chains.network_chains; load -1, no branch; whatever the method), "

@@ -324,7 +324,7 @@ def _stage_chains(st: _Ctx) -> None:
             cone_deg=c.cone_deg, min_grains=c.min_grains, memory=c.memory,
             strength=c.strength, select=c.select, min_ratio=c.min_ratio,
             stop_at_walls=c.stop_at_walls, straddle_deg=c.straddle_deg,
-            branch_ratio=c.branch_ratio)
+            branch_ratio=c.branch_ratio, tie_ratio=c.tie_ratio)
 
 
 def _stage_score(st: _Ctx) -> None:

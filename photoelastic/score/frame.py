@@ -173,6 +173,28 @@ def departures(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
     return out
 
 
+def departure_agreement(predicted: Sequence[float], observed: Sequence[float]) -> dict:
+    """How the angles chains leave their loads at follow the predicted ones.
+
+    Angles as :func:`departures` (degrees from the load direction, signed by side). The
+    sides are folded (``|angle|``) before the correlation: the pairs are matched by side,
+    so signed angles correlate by construction (physical scenes: r = 0.75 signed, 0.74
+    with the predictions shuffled within each side, 0.08 folded).
+
+    Returns
+    -------
+    dict ``n``, ``r`` (Pearson of |predicted| and |observed|; NaN for n < 3 or no
+    spread), ``median_abs_diff_deg`` (median |observed - predicted|, NaN for n = 0).
+    """
+    p = np.abs(np.asarray(predicted, dtype=float))
+    o = np.abs(np.asarray(observed, dtype=float))
+    n = len(p)
+    r = float(np.corrcoef(p, o)[0, 1]) if n >= 3 and np.std(p) > 0 and np.std(o) > 0 \
+        else float("nan")
+    diff = np.abs(np.asarray(observed, float) - np.asarray(predicted, float))
+    return {"n": n, "r": r, "median_abs_diff_deg": float(np.median(diff)) if n else float("nan")}
+
+
 def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
                 disks: pd.DataFrame | None, contacts: pd.DataFrame | None,
                 loads: pd.DataFrame | None, *, widths: Sequence[float] = (0.5, 1.0),

@@ -17,10 +17,19 @@ External loads are applied along a quasi-static path of the linear elastic conta
 network (positions kept; contacts open, or slide on the Coulomb cone, as the load grows):
 relaxing soft disks under a point load far above their pressure would let the loaded disk
 sink through the packing. Loads act through the loaded disk's centre, so they exert no torque.
+
+Physical scenes (``jammed(gravity=..., free_surface=..., z_target=..., loads=[segment])``,
+:mod:`.static`): the packing settled under its weight, a free surface, line loads (rigid
+bars), thinned nearly isostatic frictional networks, the loads carried by the frictional
+elastic response of :mod:`.response` (body forces, bars).
 """
 
 from __future__ import annotations
 
+from synthetic_images.packings.bars import (
+    SEGMENT,
+    resolve_segments,
+)
 from synthetic_images.packings.base import (
     BALANCE_TOL,
     CHAIN,
@@ -39,6 +48,7 @@ from synthetic_images.packings.jammed import (
     jammed,
 )
 from synthetic_images.packings.mechanics import (
+    WEIGHT,
     equilibrium_matrix,
     force_balance,
 )
@@ -46,6 +56,9 @@ from synthetic_images.packings.planted import (
     CHAIN_FORCE,
     contact_geometry,
     plant_chains,
+)
+from synthetic_images.packings.static import (
+    coordination,
 )
 
 __all__ = [
@@ -67,4 +80,8 @@ __all__ = [
     "contact_geometry",
     "CHAIN_FORCE",
     "plant_chains",
+    "WEIGHT",
+    "SEGMENT",
+    "coordination",
+    "resolve_segments",
 ]

@@ -96,7 +96,8 @@ class Packing:
         return len(self.disks)
 
     def force_balance(self) -> pd.DataFrame:
-        """Per-disk residuals of force and torque balance (contacts, walls and loads).
+        """Per-disk residuals of force and torque balance (contacts, walls, loads and, in
+        gravity scenes, the disks' ``weight`` column: in the net force only, at the centre).
 
         Returns
         -------

@@ -29,6 +29,7 @@ from synthetic_images.packings.mechanics import (
     _resolve_loads,
     _respond,
 )
+from synthetic_images.packings.static import is_segment, static_packing
 
 log = logging.getLogger(__name__)
 
@@ -187,7 +188,9 @@ def _radii(n, radii, fractions, polydispersity, g):
 
 def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float = 0.0,
            aspect: float = 1.0, pressure: float = 0.1, overlap: float = 0.01, loads=None,
-           friction: bool = True, mu: float = 0.5, rng=None, margin: float = 30.0) -> Packing:
+           friction: bool = True, mu: float = 0.5, rng=None, margin: float = 30.0,
+           gravity: float = 0.0, free_surface: bool = False,
+           z_target: float | None = None) -> Packing:
     """Jammed soft-disk packing in a walled box, balanced to round-off.
 
     Parameters
@@ -207,7 +210,13 @@ def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float 
         disk (so it exerts no torque); "top-centre" is the disk nearest the top wall within
         2 mean radii of the box's centre line among those resting on two disks that cradle
         the force (one each side of its line of action). See ``friction`` for how
-        the packing carries them. A load on a rattler is an error.
+        the packing carries them. A load on a rattler is an error. A line load (a rigid
+        bar) is ``{"x0", "y0", "x1", "y1": px, "force": total N}`` with an optional
+        direction (``"fx", "fy"`` or ``"angle"``; default normal to the segment, into the
+        packing): see :func:`synthetic_images.packings.static.resolve_segments`. With the
+        physical options below, ``loads`` may also be a function of the unloaded packing
+        (a Packing in N, ids as its disks) returning that list (loads sized or placed on the
+        packing the options made; ``info["loads_resolved"]`` records what it returned).
     friction : True: add a random frictional self-stress (tangential forces with zero net
         force and torque per disk), scaled so |f_t| <= mu f_n everywhere (0.9 mu f_n at the
         most constrained contact), and carry loads by the frictional elastic response of
@@ -220,11 +229,26 @@ def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float 
     mu : friction coefficient for the Coulomb bound.
     rng : Generator or seed.
     margin : px between the image origin and the box's inner faces (x0 = y0 = margin).
+    gravity : weight per unit disk area, N/px^2, along +y (down the image); disk k weighs
+        ``gravity * pi r_k^2`` N (truth disks column ``weight``). 0 (default): none.
+    free_surface : no top wall: the top is the packing's own boundary (needs ``gravity``;
+        ``overlap`` is then the mean overlap the packing settles to under its weight).
+    z_target : with friction, open the weakest contacts (re-solving the equilibrium each
+        time) until the mean coordination reaches this or the network would fail: nearly
+        isostatic frictional packings (see
+        :func:`synthetic_images.packings.static.static_packing`). None: no thinning.
+
+    With ``gravity``, ``free_surface``, ``z_target`` or a line load given, the forces are
+    the static equilibrium of :func:`synthetic_images.packings.static.static_packing`
+    (the packing settled under its weight, friction, then the loads by the elastic
+    response of the contact network); without them the packing is what it always was, bit
+    for bit.
 
     Returns
     -------
-    Packing with ``walls`` = the 4 box walls, rattlers kept as disks without contacts.
-    Every disk balances in force and torque to ``BALANCE_TOL`` of its mean force.
+    Packing with ``walls`` = the 4 box walls (3 with a free surface), rattlers kept as disks
+    without contacts (removed under gravity). Every disk balances in force and torque to
+    ``BALANCE_TOL`` of its mean force (its weight included).
     """
     g = _rng(rng)
     r = _radii(int(n), radii, fractions, polydispersity, g)
@@ -287,6 +311,11 @@ def jammed(n: int, *, radii=(20.0, 28.0), fractions=None, polydispersity: float 
     if not dmask.any():
         raise ValueError(f"jammed: n={n} gave no contacts (box did not jam)")
     scale = pressure / float(cov[dmask].mean())      # N per internal force unit
+    if (gravity or free_surface or z_target is not None or callable(loads)
+            or any(map(is_segment, loads or []))):
+        return static_packing(p, r, box, walls, scale=scale, loads=loads, friction=friction,
+                              mu=mu, gravity=gravity, free_surface=free_surface,
+                              z_target=z_target, overlap=overlap, pressure=pressure, g=g)
 
     info = {"pressure_used": pressure}
     carrying = np.zeros(len(p), bool)

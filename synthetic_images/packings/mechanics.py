@@ -11,6 +11,9 @@ from scipy.spatial import cKDTree
 
 from photoelastic import schema
 
+#: disks column of gravity scenes: the disk's weight, N, acting at its centre along +y
+WEIGHT = "weight"
+
 
 def force_balance(disks: pd.DataFrame, contacts: pd.DataFrame,
                   loads: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -48,6 +51,9 @@ def force_balance(disks: pd.DataFrame, contacts: pd.DataFrame,
         k = loads[schema.DISK].to_numpy(int)
         add(k, loads[schema.X].to_numpy(float), loads[schema.Y].to_numpy(float),
             loads[schema.FX].to_numpy(float), loads[schema.FY].to_numpy(float))
+    if WEIGHT in disks:
+        # a body force at the centre: in the net force, not the torque or the mean contact force
+        net[:, 1] += disks[WEIGHT].to_numpy(float)
     mean_f = np.where(cnt > 0, fsum / np.maximum(cnt, 1), 0.0)
     force = np.hypot(net[:, 0], net[:, 1])
     safe = np.where(mean_f > 0, mean_f, 1.0)
@@ -60,30 +66,32 @@ def force_balance(disks: pd.DataFrame, contacts: pd.DataFrame,
     })
 
 
-def _contacts_and_forces(p, r, box, walls, fext_idx, *, tol):
-    """Overlapping pairs/walls and their harmonic normal forces (k = 1); rattlers removed."""
-    n = len(p)
-    pr = cKDTree(p).query_pairs(2 * r.max(), output_type="ndarray")
-    if len(pr):
-        i, j = pr[:, 0].copy(), pr[:, 1].copy()
-        d = np.hypot(*(p[j] - p[i]).T)
-        ov = r[i] + r[j] - d
-        m = ov > tol
-        i, j, ov = i[m], j[m], ov[m]
-    else:
-        i = j = np.zeros(0, int)
-        ov = np.zeros(0)
-    wi, wj, wov = [], [], []
+def geometric_contacts(p, r, walls, tol):
+    """Overlapping disk pairs (i < j) and disk-wall pairs (j = wall id) beyond ``tol`` px,
+    with their overlaps (px); no rattler pruning."""
+    pr = cKDTree(p).query_pairs(2 * r.max(), output_type="ndarray") if len(p) > 1 else \
+        np.zeros((0, 2), int)
+    i = pr[:, 0].astype(int) if len(pr) else np.zeros(0, int)
+    j = pr[:, 1].astype(int) if len(pr) else np.zeros(0, int)
+    sw = i > j
+    i[sw], j[sw] = j[sw].copy(), i[sw].copy()
+    ov = r[i] + r[j] - np.hypot(*(p[j] - p[i]).T) if len(i) else np.zeros(0)
+    m = ov > tol
+    ci, cj, cov = [i[m]], [j[m]], [ov[m]]
     for w in walls:
         o = r - w.distance(p[:, 0], p[:, 1])
         k = np.flatnonzero(o > tol)
-        wi.append(k)
-        wj.append(np.full(len(k), w.id))
-        wov.append(o[k])
-    ci = np.concatenate([i] + wi).astype(int)
-    cj = np.concatenate([j] + wj).astype(int)
-    cov = np.concatenate([ov] + wov)
-    alive = _prune(n, ci, cj, fext_idx)
+        ci.append(k)
+        cj.append(np.full(len(k), w.id))
+        cov.append(o[k])
+    return (np.concatenate(ci).astype(int), np.concatenate(cj).astype(int),
+            np.concatenate(cov))
+
+
+def _contacts_and_forces(p, r, box, walls, fext_idx, *, tol):
+    """Overlapping pairs/walls and their harmonic normal forces (k = 1); rattlers removed."""
+    ci, cj, cov = geometric_contacts(p, r, walls, tol)
+    alive = _prune(len(p), ci, cj, fext_idx)
     return ci[alive], cj[alive], cov[alive]
 
 
@@ -123,6 +131,45 @@ def _stiffness(n, ci, cj, nvec):
     return (k + 1e-9 * scipy.sparse.identity(2 * n)).tocsc()
 
 
+def active_directions(alive, slide, nvec, tvec, mu, frictional):
+    """The unknowns of one sliding step: sticking contacts carry a normal (and, frictional,
+    a tangential) force, sliding ones a normal force along their friction-cone edge.
+
+    Returns stick (C,) bool, the column indices of the normal, tangential and sliding
+    unknowns, their contact index per unknown (dirs_i) and unit direction (dirs, (K, 2)).
+    """
+    stick = alive & (slide == 0)
+    cols_n = np.flatnonzero(stick)
+    cols_t = cols_n if frictional else cols_n[:0]
+    cols_s = np.flatnonzero(alive & (slide != 0))
+    dirs_i = np.concatenate([cols_n, cols_t, cols_s])
+    dirs = np.concatenate([nvec[cols_n], tvec[cols_t],
+                           nvec[cols_s] + (slide[cols_s] * mu)[:, None] * tvec[cols_s]])
+    return stick, cols_n, cols_t, cols_s, dirs_i, dirs
+
+
+def first_events(fn_open, fn, ft, dn, dt, alive, stick, mu, frictional):
+    """Fraction of a force step (dn, dt) at which each contact first opens (fn_open + s dn
+    reaches 0) or, sticking, reaches the Coulomb cone |ft + s dt| = mu (fn + s dn); (hits,
+    kind) with kind 1: opens, 2/3: slides with +/- sign, 0: neither (hits inf)."""
+    c = len(fn)
+    hits = np.full(c, np.inf)
+    m = alive & (dn < 0)
+    hits[m] = fn_open[m] / -dn[m]
+    kind = np.zeros(c, int)
+    kind[m] = 1
+    if frictional:
+        for sign, code in ((1.0, 2), (-1.0, 3)):
+            slope = sign * dt - mu * dn
+            gap_ = mu * fn - sign * ft
+            mm = stick & (slope > 0)
+            sh = np.where(mm, np.maximum(gap_, 0.0) / np.where(mm, slope, 1.0), np.inf)
+            better = sh < hits
+            hits[better] = sh[better]
+            kind[better] = code
+    return hits, kind
+
+
 def _respond(n, ci, cj, nvec, arm_i, arm_j, fn0, ft0, fext, load_idx, *, mu, kt_ratio=0.5,
              frictional=True, max_steps=600, batch=1.5):
     """Quasi-static linear elastic response of the contact network to the loads.
@@ -158,14 +205,8 @@ def _respond(n, ci, cj, nvec, arm_i, arm_j, fn0, ft0, fext, load_idx, *, mu, kt_
         if np.abs(resid).max() < 1e-11 * scale:
             ok = True
             break
-        stick = alive & (slide == 0)
-        sl = alive & (slide != 0)
-        cols_n = np.flatnonzero(stick)
-        cols_t = cols_n if frictional else cols_n[:0]
-        cols_s = np.flatnonzero(sl)
-        dirs_i = np.concatenate([cols_n, cols_t, cols_s])
-        dirs = np.concatenate([nvec[cols_n], tvec[cols_t],
-                               nvec[cols_s] + (slide[cols_s] * mu)[:, None] * tvec[cols_s]])
+        stick, cols_n, cols_t, cols_s, dirs_i, dirs = active_directions(
+            alive, slide, nvec, tvec, mu, frictional)
         wts = np.concatenate([np.ones(len(cols_n)), np.full(len(cols_t), kt_ratio),
                               np.ones(len(cols_s))])
         a = equilibrium_matrix(n, ci[dirs_i], cj[dirs_i], [dirs], arm_i[dirs_i],
@@ -180,20 +221,7 @@ def _respond(n, ci, cj, nvec, arm_i, arm_j, fn0, ft0, fext, load_idx, *, mu, kt_
         dn[cols_s] = dx[k2:]
         dt[cols_s] = slide[cols_s] * mu * dx[k2:]
         # first event along the step: a contact opens, or a sticking one reaches the cone
-        hits = np.full(c, np.inf)
-        m = alive & (dn < 0)
-        hits[m] = fn[m] / -dn[m]
-        kind = np.zeros(c, int)         # 1: opens, 2/3: slides with +/- sign
-        kind[m] = 1
-        if frictional:
-            for sign, code in ((1.0, 2), (-1.0, 3)):
-                slope = sign * dt - mu * dn
-                gap_ = mu * fn - sign * ft
-                mm = stick & (slope > 0)
-                sh = np.where(mm, np.maximum(gap_, 0.0) / np.where(mm, slope, 1.0), np.inf)
-                better = sh < hits
-                hits[better] = sh[better]
-                kind[better] = code
+        hits, kind = first_events(fn, fn, ft, dn, dt, alive, stick, mu, frictional)
         step = min(1.0, float(hits.min())) if c else 1.0
         fn = fn + step * dn
         ft = ft + step * dt

@@ -230,13 +230,28 @@ def test_select_aligned_prefers_the_straighter_of_comparable_grains():
     # disk 3 (40 deg turn) slightly brighter than disk 2 (straight on): Peters takes 3;
     # "aligned" scores 1.0 * 1 vs 1.1 * (1 + cos 40) / 2 = 0.97 and goes straight
     disks, contacts, loads = _fork(1.0, 1.1)
-    assert _path(chains.observed_chains(disks, contacts, loads, min_grains=2))[:3] == [0, 1, 3]
-    out = chains.observed_chains(disks, contacts, loads, min_grains=2, select="aligned")
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, tie_ratio=1.0)
+    assert _path(out)[:3] == [0, 1, 3]
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, select="aligned",
+                                 tie_ratio=1.0)
     assert _path(out)[:3] == [0, 1, 2]
     # a much brighter turned grain still wins: 2.0 * 0.88 > 1.0
     disks, contacts, loads = _fork(1.0, 2.0)
     out = chains.observed_chains(disks, contacts, loads, min_grains=2, select="aligned")
     assert _path(out)[:3] == [0, 1, 3]
+
+
+@pytest.mark.parametrize(("g_turned", "tie", "expected"), [
+    (1.05, 0.9, 2),     # 5 % brighter: a tie, the straight grain continues
+    (1.05, 1.0, 3),     # ties off: the brighter
+    (1.2, 0.9, 3),      # 20 % brighter is outside the tie
+    (0.95, 0.9, 2),     # straight and brighter: straight either way
+])
+def test_tie_ratio_lets_geometry_decide_between_near_equal_grains(g_turned, tie, expected):
+    disks, contacts, loads = _fork(1.0, g_turned)
+    out = chains.observed_chains(disks, contacts, loads, min_grains=2, strength="g2",
+                                 tie_ratio=tie)
+    assert _path(out)[:3] == [0, 1, expected]
 
 
 def test_strength_force_ranks_by_calibrated_load_not_g2():
@@ -293,7 +308,8 @@ def test_chain_stops_at_a_wall_it_runs_into():
 @pytest.mark.parametrize("kw,match", [({"strength": "area"}, "strength"),
                                       ({"select": "first"}, "select"),
                                       ({"min_ratio": 1.5}, "min_ratio"),
-                                      ({"branch_ratio": -0.1}, "branch_ratio")])
+                                      ({"branch_ratio": -0.1}, "branch_ratio"),
+                                     ({"tie_ratio": 1.5}, "tie_ratio")])
 def test_bad_extractor_options_name_the_option(kw, match):
     disks, contacts, loads, *_ = planted()
     with pytest.raises(ValueError, match=match):

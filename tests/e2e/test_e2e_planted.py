@@ -220,10 +220,14 @@ def test_default_chain_force_is_in_the_linear_g2_range(r):
 # Since 2026-12-22 the defaults are chosen on mechanical scenes, whose chains' force decays
 # (cone 60 deg over 3 links, floor 0.4 of the chain's median; docs/photo_and_chains.md,
 # "Physical chains"): on these planted ones they run a grain on at seeds 4 and 13 (the old
-# 45 deg / 0.6 rule: 1.00 on both) and stay as before elsewhere
-JACCARD_XFAIL = {(3, "default"): "Jaccard 1.00, 0.80",
+# 45 deg / 0.6 rule: 1.00 on both) and stay as before elsewhere. Near-equal candidates
+# (within 10 %) are decided by the turn since the same day (chains.tie_ratio; measured on
+# mechanical scenes, docs/physical_scenes.md): seeds 3 and 5 then take a straighter grain
+# where the planted chain bends (ties off: 1.00, 0.80 and 1.00, 0.89), seed 11 moves from
+# 0.80, 0.60
+JACCARD_XFAIL = {(3, "default"): "Jaccard 0.75, 1.00",
                  (4, "default"): "Jaccard 1.00, 0.83",
-                 (5, "default"): "Jaccard 1.00, 0.89", (11, "default"): "Jaccard 0.80, 0.60",
+                 (5, "default"): "Jaccard 0.60, 1.00", (11, "default"): "Jaccard 0.57, 0.67",
                  (13, "default"): "Jaccard 1.00, 0.80",
                  (3, "peters"): "Jaccard 0.38, 1.00",
                  (11, "peters"): "Jaccard 0.57, 0.50",
@@ -248,9 +252,10 @@ def test_planted_chains_recovered_with_jaccard_09(seed, extractor, tmp_path_fact
 # the chain's next; the default's strength floor stops them (F1 0.98 and 0.94).
 F1_XFAIL = {(3, "peters"): "F1 0.74 at w = 1 d",
             (11, "peters"): "F1 0.76 at w = 1 d",
-            # the mechanics-chosen defaults (above): 0.98 and 0.94 with the old rule
-            (4, "default"): "F1 0.90 at w = 1 d (0.898)",
-            (11, "default"): "F1 0.76 at w = 1 d"}
+            # the mechanics-chosen defaults (above): 0.98 and 0.94 with the old rule;
+            # seed 3 with ties decided by the turn (seed 11: 0.76 -> 0.93 with them)
+            (3, "default"): "F1 0.86 at w = 1 d",
+            (4, "default"): "F1 0.90 at w = 1 d (0.898)"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(F1_XFAIL))
@@ -262,8 +267,8 @@ def test_planted_along_prediction_f1_09_at_1d(seed, extractor, tmp_path_factory)
 SKILL_XFAIL = {(3, "peters"): "skill at w = 1 d 0.68 / 0.11 / 0.25 (straight / fixed30 / "
                               "random walk)",
                (11, "peters"): "skill at w = 1 d 0.60 / 0.09 / 0.36",
-               (11, "default"): "skill at w = 1 d 0.60 / 0.09 / 0.36 (the mechanics-chosen "
-                                "defaults)"}
+               (3, "default"): "skill at w = 1 d 0.83 / 0.38 / 0.50 (the mechanics-chosen "
+                               "defaults, ties decided by the turn)"}
 
 
 @pytest.mark.parametrize("seed,extractor", _cases(SKILL_XFAIL))

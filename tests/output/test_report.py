@@ -166,8 +166,11 @@ def test_report_plots_chain_departures_against_the_prediction(tmp_path):
         info["outputs"].append(schema.SCORE_FILE)
         (tmp_path / name / schema.FRAME_FILE).write_text(json.dumps(info))
     html = build_report(tmp_path).read_text()
-    # three pairs with both angles (one has no observed chain); their correlation
-    r = np.corrcoef([30.0, -30.0, -40.0], [35.0, -20.0, -45.0])[0, 1]
+    # three pairs with both angles (one has no observed chain); their correlation with the
+    # sides folded (pairs are matched by side, so signed angles correlate by construction)
+    r = np.corrcoef([30.0, 30.0, 40.0], [35.0, 20.0, 45.0])[0, 1]
     assert f"(n = 3, r = {r:.2f})" in html
+    signed = np.corrcoef([30.0, -30.0, -40.0], [35.0, -20.0, -45.0])[0, 1]
+    assert f"r = {signed:.2f}" not in html
     svg = html.split("chains leaving the loads", 1)[1].split("</svg>")[0]
     assert svg.count("<circle") == 3

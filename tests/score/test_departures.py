@@ -63,3 +63,15 @@ def test_a_side_without_a_chain_has_none_and_a_rotated_load_is_its_own_frame():
         assert a["side"] == b["side"]
         for k in ("predicted_deg", "observed_deg"):
             assert (a[k] is None and b[k] is None) or a[k] == pytest.approx(b[k], abs=1e-9)
+
+
+def test_departure_agreement_folds_the_sides_before_correlating():
+    from photoelastic.score import departure_agreement
+    # signed pairs matched by side: +-40 against +-35 correlate perfectly signed, but the
+    # magnitudes carry no information (constant prediction): r is NaN, not 1
+    ag = departure_agreement([40.0, -40.0, 40.0, -40.0], [35.0, -30.0, 20.0, -45.0])
+    assert ag["n"] == 4 and np.isnan(ag["r"])
+    assert ag["median_abs_diff_deg"] == pytest.approx(7.5)       # |d| = 5, 10, 20, 5
+    ag = departure_agreement([10.0, -20.0, 30.0], [12.0, -22.0, 32.0])
+    assert ag["r"] == pytest.approx(1.0)
+    assert np.isnan(departure_agreement([], [])["median_abs_diff_deg"])
