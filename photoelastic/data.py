@@ -34,7 +34,7 @@ class FrameData:
         The frame's name (its output folder's name).
     frame : Frame or None
         The loaded frame (particle and fringe signals), when analysed in memory.
-    disks, contacts, fabric, loads, curves, chains : DataFrame or None
+    disks, contacts, fabric, loads, curves, chains, forces, balance : DataFrame or None
         The stage tables (columns in :mod:`photoelastic.schema`).
     rim : RimFit or None
         The optical-rim correction the detect stage applied to the radii (px).
@@ -85,6 +85,9 @@ class FrameData:
     curves: pd.DataFrame | None = None
     load_traces: list[LoadTrace] | None = None
     chains: pd.DataFrame | None = None
+    forces: pd.DataFrame | None = None
+    balance: pd.DataFrame | None = None
+    closure: dict[str, Any] | None = None
     score: Score | None = None
     overlay: np.ndarray | None = None
     next_track: int | None = None

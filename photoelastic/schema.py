@@ -20,6 +20,8 @@ CONTACTS_FILE = "contacts.csv"
 FABRIC_FILE = "fabric.csv"
 CURVES_FILE = "curves.csv"
 CHAINS_FILE = "chains.csv"
+FORCES_FILE = "forces.csv"
+BALANCE_FILE = "balance.csv"
 SCORE_FILE = "score.json"
 OVERLAY_FILE = "overlay.png"
 FRAME_FILE = "frame.json"
@@ -81,6 +83,13 @@ RATTLER = "rattler"
 REGIMES = (HYPERBOLIC, ELLIPTIC, DEGENERATE, BOUNDARY, RATTLER)
 
 FABRIC_COLUMNS = (ID, PXX, PXY, PYY, AREA, REGIME)
+# with the forces output: each grain's Love-Weber stress from its fitted contact forces
+# (force units / px, compression < 0; theory.closure) and its closure residual
+SXX = "sxx"
+SXY = "sxy"
+SYY = "syy"
+CLOSURE = "closure"            # |p_yy s_xx + p_xx s_yy - 2 p_xy s_xy| / (|P| |s|), 0..1
+CLOSURE_NULL = "closure_null"  # the same with P from a random other grain
 
 # --- curves.csv (predicted characteristics) --------------------------------------
 LOAD = "load"        # int, load index (config order)
@@ -104,6 +113,25 @@ CHAIN = "chain"      # int, chain index
 ORDER = "order"      # int, 0 at the load disk
 
 CHAIN_COLUMNS = (CHAIN, ORDER, DISK, X, Y)
+
+# --- forces.csv (contact forces fitted to the fringes) and balance.csv (per disk) ----
+# I, J, X, Y, KIND as contacts.csv; FX, FY the force on disk i by j; newtons with
+# photo.f_sigma and input.px_per_mm, else fringe-px (q = F px_per_m / f_sigma)
+FN = "fn"            # normal force, >= 0 pressing
+FT = "ft"            # tangential force along (-uy, ux), u from i's centre to the contact
+FN_ERR = "fn_err"    # standard error of fn (the two disks' estimates combined)
+FT_ERR = "ft_err"
+FN_I = "fn_i"        # fn as disk i's fringes alone give it
+FT_I = "ft_i"
+FN_J = "fn_j"        # ... disk j's (NaN for a wall contact)
+FT_J = "ft_j"
+FX_NET = "fx_net"    # net force of a disk's fitted forces (and loads), x
+FY_NET = "fy_net"
+FORCE_IMBALANCE = "force_imbalance"    # |net force| / sum |f| (0: balanced)
+TORQUE_IMBALANCE = "torque_imbalance"  # |sum r ft| / (r sum |f|)
+FIT_RMS = "fit_rms"  # residual RMS of the disk's fit, units of its patch's spread
+N_FORCES = "n_forces"  # forces fitted on the disk
+SUSPECT = "suspect"  # bool: a disk of the contact is out of balance by > forces.BALANCE_TOL
 
 # --- loads (config and truth/loads.csv) -------------------------------------------
 # LOAD, X, Y, FX, FY, DISK: a point load at (x, y) px on grain DISK.
@@ -151,7 +179,10 @@ TABLES: dict[str, Table] = {t.name: t for t in (
           CONTACT_COLUMNS, {FORCE: "float", FX: "float", FY: "float", FIT_EVIDENCE: "float",
                             FIT_FORCE: "float"}),
     Table("fabric", {ID: "int", PXX: "float", PXY: "float", PYY: "float", AREA: "float",
-                     REGIME: "text"}, FABRIC_COLUMNS, {DET: "float", NLOOPS: "int"}),
+                     REGIME: "text"}, FABRIC_COLUMNS, {DET: "float", NLOOPS: "int",
+                                                       SXX: "float", SXY: "float",
+                                                       SYY: "float", CLOSURE: "float",
+                                                       CLOSURE_NULL: "float"}),
     Table("loads", {LOAD: "int", X: "float", Y: "float", FX: "float", FY: "float",
                     DISK: "int"}, (LOAD, X, Y), {INWARD_X: "float", INWARD_Y: "float",
                                                  SOURCE: "int"}),
@@ -159,6 +190,13 @@ TABLES: dict[str, Table] = {t.name: t for t in (
                      DISK: "int"}, CURVE_COLUMNS, {REGIME: "text", FLAG: "text"}),
     Table("chains", {CHAIN: "int", ORDER: "int", DISK: "int", X: "float", Y: "float",
                      LOAD: "int", BRANCH: "text"}, CHAIN_COLUMNS),
+    Table("forces", {I: "int", J: "int", X: "float", Y: "float", KIND: "text", FN: "float",
+                     FT: "float", FN_ERR: "float", FT_ERR: "float", FX: "float", FY: "float",
+                     FN_I: "float", FT_I: "float", FN_J: "float", FT_J: "float",
+                     SATURATED: "bool", SUSPECT: "bool"}, (I, J, FN, FT)),
+    Table("balance", {ID: "int", FX_NET: "float", FY_NET: "float", FORCE_IMBALANCE: "float",
+                      TORQUE_IMBALANCE: "float", FIT_RMS: "float", N_FORCES: "int"},
+          (ID, FORCE_IMBALANCE, TORQUE_IMBALANCE)),
 )}
 
 
@@ -250,4 +288,5 @@ class Score(TypedDict, total=False):
     skill: dict[str, dict[str, float | None]]
     skill_vs_best_null: dict[str, float | None]
     departures: list[dict[str, Any]]
+    closure: dict[str, Any]      # with the forces output: theory.closure.closure_summary
     notes: list[str]

@@ -147,3 +147,15 @@ def planted_chains(packing, det: pd.DataFrame) -> pd.DataFrame:
                          (schema.BRANCH_PLUS, schema.BRANCH_MINUS)[k % 2]))
     cols = (*schema.CHAIN_COLUMNS, schema.LOAD, schema.BRANCH)
     return pd.DataFrame(rows, columns=list(cols))
+
+
+def normal_tangential(packing) -> tuple[np.ndarray, np.ndarray]:
+    """(fn, ft) of every truth contact in the forces stage's convention: fn >= 0 pressing, ft
+    along (-uy, ux), u the unit vector from disk i's centre to the contact point."""
+    d = packing.disks.set_index(schema.ID)
+    c = packing.contacts
+    xy = [schema.X, schema.Y]
+    u = c[xy].to_numpy(float) - d.loc[c[schema.I], xy].to_numpy(float)
+    u /= np.hypot(u[:, 0], u[:, 1])[:, None]
+    f = c[[schema.FX, schema.FY]].to_numpy(float)
+    return -(f * u).sum(1), (f * np.column_stack([-u[:, 1], u[:, 0]])).sum(1)

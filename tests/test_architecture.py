@@ -17,7 +17,7 @@ PKG = next(p / "photoelastic" for p in Path(__file__).resolve().parents
 
 #: the stage order: a subpackage may import only those before it (and itself)
 #: (photo before contacts: contact validation samples the G^2 map)
-ORDER = ("schema", "_shared", "data", "io", "detect", "photo", "contacts", "theory",
+ORDER = ("schema", "_shared", "data", "io", "detect", "photo", "contacts", "forces", "theory",
          "chains", "score", "output", "pipeline")
 
 MAX_LINES = 600

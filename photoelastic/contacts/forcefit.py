@@ -93,6 +93,9 @@ class DiskFits:
         independent residual, ``(1 + rho_x)(1 + rho_y) / ((1 - rho_x)(1 - rho_y))`` from
         the residuals' lag-1 autocorrelations (1 for white residuals; the evidence is
         divided by it).
+    errors : (D, K, 2) standard errors of ``forces``, fringe-px: the Gauss-Newton
+        covariance at the optimum, residual variance x correlation factor x H^-1 (local:
+        it does not see a fit caught in another minimum of the sin^2 model).
     """
 
     forces: np.ndarray
@@ -100,6 +103,7 @@ class DiskFits:
     rss: np.ndarray
     pixels: np.ndarray
     correlation: np.ndarray
+    errors: np.ndarray | None = None
 
 
 def _basis(lx, ly, ang, r, cap):
@@ -208,6 +212,39 @@ class _Batch:
         res = self.residual(m)[0]
         return (res * res).sum(1)
 
+    def _normal_equations(self, J, res, gain, mc, var):
+        """Gauss-Newton Hessian (D, p, p) and gradient (D, p) of the cost (halved)."""
+        # variable projection: the Jacobian of the residual with offset and gain
+        # re-fitted is gain x (J minus its projection on 1 and m), inside the mask;
+        # the residual is orthogonal to both, so the gradient needs no projection
+        w = self.w_fit[:, :, None]
+        Jm = (w * J).sum(1) / np.maximum(self.n, 1.0)[:, None]
+        Jc = (J - Jm[:, None, :].astype(np.float32)) * w
+        JcT = Jc.transpose(0, 2, 1)
+        H0 = np.matmul(JcT, Jc).astype(np.float64)
+        v = np.matmul(JcT, mc[:, :, None].astype(np.float32))[:, :, 0].astype(np.float64)
+        gain2 = (gain * gain)[:, None, None]
+        H = gain2 * (H0 - v[:, :, None] * v[:, None, :] / np.maximum(var, 1e-12)[:, None, None])
+        g = gain[:, None] * np.matmul(JcT, res[:, :, None].astype(np.float32))[:, :, 0]
+        return H, g
+
+    def covariance(self, th, free, s2):
+        """(D, p, p) parameter covariance s2 H^-1 on the ``free`` parameters (NaN where
+        H is singular), the Gauss-Newton estimate at the optimum ``th``."""
+        m, J = self.model(th, jac=True)
+        res, gain, mc, var = self.residual(m)
+        H, _ = self._normal_equations(J, res, gain, mc, var)
+        fm = free.astype(np.float64)
+        H = H * fm[:, :, None] * fm[:, None, :] + (1.0 - fm)[:, :, None] * np.eye(H.shape[1])
+        cov = np.full(H.shape, np.nan)
+        for q in range(len(H)):
+            try:
+                cov[q] = np.linalg.inv(H[q]) * s2[q]
+            except np.linalg.LinAlgError:
+                continue
+        cov *= fm[:, :, None] * fm[:, None, :]
+        return cov
+
     def fit(self, th, free, *, iters, mu, k):
         """Levenberg-Marquardt from ``th`` (D, p) on the ``free`` (D, p) parameters."""
         th = _project(th.astype(np.float64), k, mu)
@@ -217,18 +254,7 @@ class _Batch:
         cost = (res * res).sum(1)
         fmask = free.astype(np.float64)
         for _ in range(iters):
-            # variable projection: the Jacobian of the residual with offset and gain
-            # re-fitted is gain x (J minus its projection on 1 and m), inside the mask;
-            # the residual is orthogonal to both, so the gradient needs no projection
-            w = self.w_fit[:, :, None]
-            Jm = (w * J).sum(1) / np.maximum(self.n, 1.0)[:, None]
-            Jc = (J - Jm[:, None, :].astype(np.float32)) * w
-            JcT = Jc.transpose(0, 2, 1)
-            H0 = np.matmul(JcT, Jc).astype(np.float64)
-            v = np.matmul(JcT, mc[:, :, None].astype(np.float32))[:, :, 0].astype(np.float64)
-            gain2 = (gain * gain)[:, None, None]
-            H = gain2 * (H0 - v[:, :, None] * v[:, None, :] / np.maximum(var, 1e-12)[:, None, None])
-            g = gain[:, None] * np.matmul(JcT, res[:, :, None].astype(np.float32))[:, :, 0]
+            H, g = self._normal_equations(J, res, gain, mc, var)
             H *= fmask[:, :, None] * fmask[:, None, :]
             g = g * fmask
             diag = np.diagonal(H, axis1=1, axis2=2)
@@ -278,7 +304,8 @@ def _patches(img, x, y, r, side, rim):
 
 def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: float = 1.0,
               cap: float = 1.5, mu: float = FIT_MU, rim: float = FIT_RIM, restarts: int = 2,
-              iters: int = 12, radius: float = FIT_RADIUS, rng=None) -> DiskFits:
+              iters: int = 12, radius: float = FIT_RADIUS, rng=None,
+              scales=None, start=None) -> DiskFits:
     """Fit the contact forces of D disks to their fringe pattern; test chosen contacts.
 
     Parameters
@@ -301,6 +328,11 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
         ceil(r / radius) (default ``FIT_RADIUS``). Smaller is faster and loses evidence:
         14 fits 20-28 px disks at half resolution, ~4.6x faster (docs/contacts.md).
     rng : seed or Generator of the restarts.
+    scales : equal-load starting forces to try, fringe-px of the image (default
+        ``_SCALES``, 0.5-40: the validation's range).
+    start : (D, K, 2) starting (normal, tangential) forces, fringe-px of the image, or None:
+        a disk's fit from it replaces the blind one (equal-load grid and restarts) where
+        it reaches a lower cost.
 
     Returns
     -------
@@ -322,13 +354,18 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
     none = ~known.any(1)
     known[none] = np.isfinite(ang[none])
     g = np.random.default_rng(rng)
+    if start is not None:
+        start = np.asarray(start, dtype=np.float64)
+        if start.shape != (d, k, 2):
+            raise ValueError(f"start must be (D, K, 2) = ({d}, {k}, 2), got {start.shape}")
     forces = np.full((d, k, 2), np.nan)
     evidence = np.full((d, k), np.nan)
     rss = np.full(d, np.nan)
     pixels = np.zeros(d)
     corr = np.full(d, np.nan)
+    errors = np.full((d, k, 2), np.nan)
     if d == 0 or k == 0:
-        return DiskFits(forces, evidence, rss, pixels, corr)
+        return DiskFits(forces, evidence, rss, pixels, corr, errors)
     # large disks are fitted on a block-averaged image (FIT_RADIUS px per radius at most):
     # the fringes a fit needs are resolved there, and the cost falls with the pixel count
     factor = np.maximum(1, np.ceil(r / float(radius))).astype(int)
@@ -355,8 +392,9 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
                 idx = members[s0:s0 + per]
                 _fit_group(im, idx, xs, ys, rs, ang, test, known, side, forces, evidence, rss,
                            pixels, corr, blur=bl, cap=cp, mu=mu, rim=rm, restarts=restarts,
-                           iters=iters, g=g, unit=float(f))
-    return DiskFits(forces, evidence, rss, pixels, corr)
+                           iters=iters, g=g, unit=float(f), errors=errors, scales=scales,
+                           start=start)
+    return DiskFits(forces, evidence, rss, pixels, corr, errors)
 
 
 def _correlation(res, w, side):
@@ -377,7 +415,8 @@ def _correlation(res, w, side):
 
 
 def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss, pixels, corr, *,
-               blur, cap, mu, rim, restarts, iters, g, unit):
+               blur, cap, mu, rim, restarts, iters, g, unit, errors=None, scales=None,
+               start=None):
     k = ang.shape[1]
     vals, w_in, w_fit, lx, ly = _patches(img, x[idx], y[idx], r[idx], side, rim)
     A, B = _basis(lx, ly, ang[idx], r[idx], cap)
@@ -385,18 +424,27 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
     free = np.concatenate([np.isfinite(ang[idx])] * 2, axis=1)
     # 1. equal loads on the known contacts, on a grid of scales (cost only)
     kn = known[idx].astype(np.float64)
-    ns = len(_SCALES)
+    grid = _SCALES if scales is None else np.asarray(scales, float) / unit
+    ns = len(grid)
     batch = _Batch(vals, w_in, w_fit, A, B, blur)
     c = np.empty((nd, ns))
-    for j, scale in enumerate(_SCALES):
+    for j, scale in enumerate(grid):
         c[:, j] = batch.cost(np.concatenate([kn * scale, np.zeros((nd, k))], 1))
-    best = np.concatenate([kn * _SCALES[c.argmin(1)][:, None], np.zeros((nd, k))], 1)
+    best = np.concatenate([kn * grid[c.argmin(1)][:, None], np.zeros((nd, k))], 1)
     th, cost = batch.fit(best, free, iters=iters, mu=mu, k=k)
     # 2. random restarts around the best fit
     for _ in range(restarts):
         init = th.copy()
         init[:, :k] = (init[:, :k] + 0.3 * kn) * np.exp(0.5 * g.standard_normal((nd, k)))
         init[:, k:] = 0.0
+        t2, c2 = batch.fit(init, free, iters=iters, mu=mu, k=k)
+        better = c2 < cost
+        th[better], cost[better] = t2[better], c2[better]
+    if start is not None:
+        # a given start (a previous frame's forces, another estimate): kept where it ends
+        # in a lower minimum than the blind one
+        st0 = np.nan_to_num(start[idx] / unit)
+        init = np.concatenate([st0[:, :, 0], st0[:, :, 1]], 1)
         t2, c2 = batch.fit(init, free, iters=iters, mu=mu, k=k)
         better = c2 < cost
         th[better], cost[better] = t2[better], c2[better]
@@ -414,6 +462,11 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
     m, _ = batch.model(th, jac=False)
     f_corr = _correlation(batch.residual(m)[0], w_fit, side)
     corr[idx] = np.where(ok, f_corr, np.nan)
+    if errors is not None:
+        var = np.diagonal(batch.covariance(th, free, s2 * f_corr), axis1=1, axis2=2)
+        se = np.sqrt(np.where(var >= 0, var, np.nan)) * unit
+        errors[idx] = np.where(free[:, :k, None] & ok[:, None, None],
+                               np.stack([se[:, :k], se[:, k:]], -1), np.nan)
     # 3. each tested contact: the nested likelihood ratio. Refit with its force held at
     # zero (longer: an under-converged restricted fit would inflate the evidence), then
     # free it again from that optimum, so both costs come from the same basin

@@ -32,6 +32,7 @@ LOAD_COLOUR = (255, 0, 255)
 CURVE_COLOURS = {schema.BRANCH_PLUS: (0, 255, 255), schema.BRANCH_MINUS: (255, 255, 0)}
 CHAIN_COLOUR = (255, 40, 40)
 GLYPH_COLOUR = (255, 255, 255)        # P's axis of its positive eigenvalue
+FORCE_COLOUR = (0, 0, 0)               # fitted contact forces: black, apart from every hue
 GLYPH_NEG_COLOUR = (255, 120, 120)    # ... and of its negative one (thin; chains are thick)
 
 
@@ -73,10 +74,13 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
                  fabric: pd.DataFrame | None = None, loads: pd.DataFrame | None = None,
                  curves: pd.DataFrame | None = None, chains: pd.DataFrame | None = None,
                  walls: list | None = None, max_side: int = 1600,
-                 px_per_mm: float | None = None, background: str = "mix") -> np.ndarray:
+                 px_per_mm: float | None = None, background: str = "mix",
+                 forces: pd.DataFrame | None = None) -> np.ndarray:
     """Render the overlay; returns an (H', W', 3) uint8 RGB image. ``background``: the
     picture under the drawing, ``"mix"`` (mean of particle and fringe signals),
-    ``"particle"`` or ``"fringe"`` (to check chains against the fringes themselves)."""
+    ``"particle"`` or ``"fringe"`` (to check chains against the fringes themselves).
+    ``forces`` (the forces stage's table): each contact's force as a segment through its
+    contact point along (fx, fy), a mean disk radius long at the frame's largest force."""
     h, w = np.asarray(frame.fringe).shape[:2]
     s = min(1.0, max_side / max(h, w, 1))
     img = np.ascontiguousarray(_base_image(frame, s, background))
@@ -118,6 +122,9 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
                            cv2.LINE_AA, sh)
     if fabric is not None and len(fabric) and have_disks:
         _draw_glyphs(img, disks, fabric, s, lw)
+    drew_forces = False
+    if forces is not None and len(forces) and disks is not None and len(disks):
+        drew_forces = _draw_forces(img, forces, float(np.median(disks[schema.R])), s, lw, sh)
     if chains is not None and len(chains):
         for _, ch in chains.sort_values([schema.CHAIN, schema.ORDER]).groupby(schema.CHAIN):
             p = _pts(ch[[schema.X, schema.Y]].to_numpy(), s).reshape(-1, 1, 2)
@@ -139,9 +146,27 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
             cv2.arrowedLine(img, tuple(int(v) for v in _pts([tail], s)[0]),
                             tuple(int(v) for v in _pts([tip], s)[0]), LOAD_COLOUR, 2 * lw,
                             cv2.LINE_AA, sh, 0.25)
-    _legend(img, lw, bool(regimes))
+    _legend(img, lw, bool(regimes), with_forces=drew_forces)
     _scale_bar(img, s, lw, px_per_mm)
     return img
+
+
+def _draw_forces(img, forces: pd.DataFrame, r: float, s: float, lw: int, sh: int) -> bool:
+    """Force segments centred on the contact points, length proportional to |f|."""
+    f = forces[[schema.FX, schema.FY]].to_numpy(float)
+    mag = np.hypot(f[:, 0], f[:, 1])
+    ok = np.isfinite(mag) & (mag > 0)
+    if not ok.any():
+        return False
+    half = 0.5 * r * mag / mag[ok].max()
+    u = f / np.where(ok, mag, 1.0)[:, None]
+    c = forces[[schema.X, schema.Y]].to_numpy(float)
+    a = _pts(c - u * half[:, None], s)
+    b = _pts(c + u * half[:, None], s)
+    for k in np.flatnonzero(ok):
+        cv2.line(img, (int(a[k, 0]), int(a[k, 1])), (int(b[k, 0]), int(b[k, 1])),
+                 FORCE_COLOUR, lw + 1, cv2.LINE_AA, sh)
+    return True
 
 
 def _draw_glyphs(img, disks, fabric, s, lw) -> None:
@@ -169,7 +194,7 @@ def _draw_glyphs(img, disks, fabric, s, lw) -> None:
                      max(1, lw), cv2.LINE_AA, 4)
 
 
-def _legend(img, lw, with_regimes: bool) -> None:
+def _legend(img, lw, with_regimes: bool, *, with_forces: bool = False) -> None:
     items = []
     if with_regimes:
         # the fabric's "rattler": pruned from the network with fewer than two contacts left
@@ -185,6 +210,8 @@ def _legend(img, lw, with_regimes: bool) -> None:
               ("observed chain", CHAIN_COLOUR), ("wall", WALL_COLOUR),
               ("P axis, eigenvalue > 0", GLYPH_COLOUR),
               ("P axis, eigenvalue < 0", GLYPH_NEG_COLOUR)]
+    if with_forces:
+        items.append(("contact force (length ~ |f|)", FORCE_COLOUR))
     fs = 0.4 * lw
     lh = int(16 * lw)
     # the box fits its longest label (a fixed width let long labels run out of it)
@@ -199,6 +226,8 @@ def _legend(img, lw, with_regimes: bool) -> None:
     for k, (name, col) in enumerate(items):
         y = 5 + 4 + lh * k + lh // 2
         cv2.rectangle(img, (10, y - 4 * lw), (10 + 12 * lw, y + 4 * lw), col, -1)
+        # a light outline keeps a dark swatch (the black force segments) visible on the box
+        cv2.rectangle(img, (10, y - 4 * lw), (10 + 12 * lw, y + 4 * lw), (200, 200, 200), 1)
         cv2.putText(img, name, (16 + 12 * lw, y + 4 * lw), cv2.FONT_HERSHEY_SIMPLEX, fs,
                     (255, 255, 255), 1, cv2.LINE_AA)
 

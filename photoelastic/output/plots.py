@@ -135,3 +135,21 @@ def scatter(title: str, x, y, *, xlabel: str = "", ylabel: str = "",
             f'fill-opacity="0.7"/>' for a, b in zip(x, y)]
     out.append("</svg>")
     return "\n".join(out)
+
+
+def log_distribution(title: str, values, *, bins: int = 20, xlabel: str = "") -> str:
+    """The probability density of positive values normalised by their mean, P(v / <v>),
+    on log-log axes (log10 of both; logarithmic bins), the field's plot of force
+    distributions."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v) & (v > 0)]
+    if v.size < 2:
+        return f'<p class="muted">{escape(title)}: no data</p>'
+    v = v / v.mean()
+    edges = np.geomspace(v.min(), v.max() * (1 + 1e-9), bins + 1)
+    counts, _ = np.histogram(v, bins=edges)
+    dens = counts / (v.size * np.diff(edges))
+    mid = np.sqrt(edges[:-1] * edges[1:])
+    keep = counts > 0
+    return scatter(f"{title} (n = {v.size})", np.log10(mid[keep]), np.log10(dens[keep]),
+                   xlabel=xlabel or "log10 (v / <v>); y: log10 P")

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from photoelastic import schema
-from photoelastic.output.plots import histogram, line_chart, scatter
+from photoelastic.output.plots import histogram, line_chart, log_distribution, scatter
 from photoelastic.output.sinks import FolderSink, listed_output, read_table
 from photoelastic.score.frame import departure_agreement
 
@@ -283,9 +283,13 @@ def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list,
         # the rest: the axis stops at [-1, 1], beyond it points sit on the edge
         plots.append(line_chart("skill vs nulls (axis clipped to -1..1)", x,
                                 dict(list(skill.items())[:6]), ylim=(-1.0, 1.0)))
-    g2, aniso = [], []
+    g2, aniso, fn, clo, clo_null = [], [], [], [], []
     for name in frames[:2000]:
         info = infos.get(str(name))
+        fc = _read_table(out / str(name), schema.FORCES_FILE) \
+            if listed_output(info, schema.FORCES_FILE) else None
+        if fc is not None and schema.FN in fc:
+            fn.append(pd.to_numeric(fc[schema.FN], errors="coerce").to_numpy())
         d = _read_table(out / str(name), schema.DISKS_FILE) \
             if listed_output(info, schema.DISKS_FILE) else None
         if d is not None and schema.G2 in d:
@@ -294,6 +298,21 @@ def _plots_section(out: Path, summary: pd.DataFrame | None, frames: list,
             if listed_output(info, schema.FABRIC_FILE) else None
         if f is not None and schema.PXX in f:
             aniso.append(_half_angle(f))
+        if f is not None and schema.CLOSURE in f:
+            clo.append(pd.to_numeric(f[schema.CLOSURE], errors="coerce").to_numpy())
+            clo_null.append(pd.to_numeric(f[schema.CLOSURE_NULL], errors="coerce").to_numpy())
+    if fn:
+        plots.append(log_distribution("contact force distribution P(f / <f>)",
+                                      np.concatenate(fn), xlabel="log10 (f / <f>); y: log10 P"))
+    if clo:
+        c, z = np.concatenate(clo), np.concatenate(clo_null)
+        med = [f"{np.median(v[np.isfinite(v)]):.2f}" if np.isfinite(v).any() else "-"
+               for v in (c, z)]
+        plots.append(histogram(f"closure residual per grain (0: the relation holds; median "
+                               f"{med[0]}, null {med[1]})", c,
+                               xlabel="|adj(P) : s| / (|P| |s|)"))
+        plots.append(histogram("closure null: P from a random other grain", z,
+                               xlabel="|adj(P') : s| / (|P'| |s|)"))
     if g2:
         plots.append(histogram("per-disk G^2", np.concatenate(g2), xlabel="G^2"))
     if aniso:

@@ -33,7 +33,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--config", help="TOML config file (see `photoelastic config`)")
     r.add_argument("--jobs", type=int, help="worker processes (overrides run.jobs)")
     r.add_argument("--outputs", help="comma-separated outputs: all or disks,contacts,fabric,"
-                   "curves,chains,score,overlay (overrides output.outputs)")
+                   "curves,chains,forces,score,overlay (overrides output.outputs)")
     r.add_argument("--scheduler", help="dask.distributed scheduler address tcp://host:port, or "
                    "local:N for a local cluster of N workers")
     r.add_argument("--force", action="store_true", help="redo frames whose outputs are current")
@@ -54,7 +54,40 @@ def _parser() -> argparse.ArgumentParser:
     rad = sub.add_parser("radius", help="estimate the disk radius range of a frame")
     rad.add_argument("input", metavar="INPUT", help="an image file (or a folder: its first frame)")
     rad.add_argument("--config", help="TOML config file (input layout, channels, polarity)")
+    cal = sub.add_parser("calibrate", help="fit photo.f_sigma to frames of one disk under "
+                         "known diametric loads")
+    cal.add_argument("inputs", nargs="+", metavar="INPUT", help="frames (files, folders, globs)")
+    cal.add_argument("--loads", required=True, help="comma-separated loads in N, one per frame "
+                     "in listing order")
+    cal.add_argument("--config", help="TOML config file (input layout, px_per_mm, radius range)")
+    cal.add_argument("--angle", type=float, default=90.0, help="load direction through the "
+                     "disk, degrees from the x axis (90: vertical)")
     return p
+
+
+def _cmd_calibrate(a: argparse.Namespace) -> int:
+    from photoelastic.io.decode import FrameError
+    from photoelastic.pipeline.calibrate import calibrate_frames
+    from photoelastic.pipeline.config import ConfigError, load_config
+    try:
+        try:
+            loads = [float(v) for v in a.loads.split(",") if v.strip()]
+        except ValueError:
+            raise ValueError(f"--loads: expected comma-separated numbers of N, got "
+                             f"{a.loads!r}") from None
+        cfg = load_config(a.config)
+        cal, recs = calibrate_frames(a.inputs, loads, cfg, angle_deg=a.angle)
+    except (ConfigError, FrameError, ValueError) as exc:
+        _print_error(exc)
+        return 2
+    print("   frame                     load N   fitted fringe-px   off the line")
+    for r in recs:
+        print(f"  {r['frame'][:24]:24s} {r['load']:9.4g} {r['q']:14.4g} "
+              f"{100 * r['residual']:+11.2f} %")
+    print(f"f_sigma = {cal.f_sigma:.5g} +- {cal.f_sigma_err:.2g} N/m ({len(recs)} frames)")
+    print("[photo]")
+    print(f"f_sigma = {cal.f_sigma:.5g}")
+    return 0
 
 
 def _print_error(exc: BaseException) -> None:
@@ -248,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         a = parser.parse_args(argv)
     _setup_logging(getattr(a, "quiet", False), getattr(a, "verbose", False))
     handlers = {"run": _cmd_run, "synth": _cmd_synth, "report": _cmd_report,
-                "config": _cmd_config, "radius": _cmd_radius}
+                "config": _cmd_config, "radius": _cmd_radius, "calibrate": _cmd_calibrate}
     try:
         return handlers[a.command](a)
     except BrokenPipeError:

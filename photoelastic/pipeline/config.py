@@ -257,16 +257,38 @@ class ChainOptions:
 
 
 @dataclass
+class ForceOptions:
+    cap: float = opt(1.5, "contact half-width capping the Flamant 1/rho singularity of the "
+                     "force model, px", lo=0.0)
+    mu: float = opt(1.0, "Coulomb bound of the fitted tangential forces: abs(ft) <= mu fn",
+                    lo=0.0, hi=10.0)
+    rim: float = opt(2.0, "px left out inside each disk's edge (its blur and rim)", lo=0.0)
+    radius: float = opt(32.0, "disks larger than this (px) are fitted on a block-averaged "
+                        "image (faster; fringes stay resolved)", lo=4.0)
+    restarts: int = opt(2, "random restarts of each disk's fit (the sin^2 model has local "
+                        "minima)", lo=0, hi=50)
+    iters: int = opt(12, "Levenberg-Marquardt iterations per fit stage", lo=1, hi=500)
+    rng: int = opt(0, "seed of the restarts", lo=0)
+
+
+@dataclass
 class ScoreOptions:
     widths: list[float] = opt(factory=lambda: [0.5, 1.0], doc="buffer widths, disk diameters")
     n_walks: int = opt(50, "random walks averaged for the random-walk null", lo=1)
     rng: int = opt(0, "seed of the null predictors", lo=0)
 
 
+#: what a run writes by default: every output but the forces, whose fit costs ~50 ms per
+#: disk (a 1000-disk frame: ~50 s) where the rest takes about a second
+DEFAULT_OUTPUTS: tuple[str, ...] = ("disks", "contacts", "fabric", "curves", "chains", "score",
+                                    "overlay")
+
+
 @dataclass
 class OutputOptions:
-    outputs: list[str] = opt(factory=lambda: ["all"], doc="what to write: all, or a list of "
-                             "disks, contacts, fabric, curves, chains, score, overlay")
+    outputs: list[str] = opt(factory=lambda: list(DEFAULT_OUTPUTS), doc="what to write: a list "
+                             "of disks, contacts, fabric, curves, chains, forces, score, "
+                             "overlay, or all; forces (~50 ms per disk) only when asked for")
     table_format: Literal["csv", "parquet"] = opt("csv", "table format (parquet needs pyarrow)")
     overlay_background: Literal["mix", "particle", "fringe"] = opt(
         "mix", "picture under the overlay: the mean of the particle and fringe signals, or "
@@ -294,6 +316,7 @@ class Config:
     trace: TraceOptions = field(default_factory=TraceOptions)
     photo: PhotoOptions = field(default_factory=PhotoOptions)
     chains: ChainOptions = field(default_factory=ChainOptions)
+    forces: ForceOptions = field(default_factory=ForceOptions)
     score: ScoreOptions = field(default_factory=ScoreOptions)
     output: OutputOptions = field(default_factory=OutputOptions)
     run: RunOptions = field(default_factory=RunOptions)
@@ -475,7 +498,9 @@ def _check_object(obj: Any, prefix: str) -> None:
                               f"({keys})")
 
 
-OUTPUT_NAMES = ("all", "disks", "contacts", "fabric", "curves", "chains", "score", "overlay")
+OUTPUT_NAMES = ("all", "disks", "contacts", "fabric", "curves", "chains", "forces", "score",
+                "overlay")
+
 
 
 def config_from_dict(data: dict, *, source: str = "config") -> Config:

@@ -59,6 +59,10 @@ _WRITES = {
     "fabric": [("fabric", schema.FABRIC_FILE, "fabric")],
     "trace": [("curves", schema.CURVES_FILE, "curves")],
     "chains": [("chains", schema.CHAINS_FILE, "chains")],
+    "forces": [("forces", schema.FORCES_FILE, "forces"),
+               ("forces", schema.BALANCE_FILE, "balance"),
+               # the grains' stress and closure residual join P: fabric.csv rewritten
+               ("fabric", schema.FABRIC_FILE, "fabric")],
     "score": [("score", schema.SCORE_FILE, "score")],
     "overlay": [("overlay", schema.OVERLAY_FILE, "overlay")],
     # photo adds columns to disks.csv and contacts.csv: rewritten after it
@@ -94,6 +98,9 @@ def summary_row(ref, st: FrameData | None, status: str, error: str | None,
         for k, v in st.phase.items():
             if np.isscalar(v):
                 row[k] = v
+    if st.closure:
+        row.update({f"closure_{k}" if not k.startswith("closure") else k: v
+                    for k, v in st.closure.items()})
     if st.disks is not None and schema.G2 in st.disks and len(st.disks):
         row["g2_mean"] = float(np.nanmean(st.disks[schema.G2]))
     if st.score:
@@ -221,7 +228,8 @@ def _read_table(folder: Path, fname: str, table: schema.Table) -> pd.DataFrame |
 
 _TABLES = (("disks", schema.DISKS_FILE), ("contacts", schema.CONTACTS_FILE),
            ("fabric", schema.FABRIC_FILE), ("curves", schema.CURVES_FILE),
-           ("chains", schema.CHAINS_FILE))
+           ("chains", schema.CHAINS_FILE), ("forces", schema.FORCES_FILE),
+           ("balance", schema.BALANCE_FILE))
 
 
 def read_frame_outputs(folder: str | Path) -> FrameData:

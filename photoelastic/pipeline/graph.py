@@ -22,14 +22,16 @@ STAGES: dict[str, tuple[str, ...]] = {
     "loads": ("detect", "contacts", "walls"),
     "trace": ("fabric", "loads"),
     "chains": ("photo", "loads"),
+    "forces": ("detect", "contacts", "photo", "fabric", "loads"),
     "score": ("trace", "chains"),
     "overlay": (),
 }
 
 
 # dependencies a stage runs without when they were skipped (it is planned after them and
-# uses what they give when they ran): chains without a load are the strong network's chains
-SOFT_DEPS: dict[str, tuple[str, ...]] = {"chains": ("loads",)}
+# uses what they give when they ran): chains without a load are the strong network's chains,
+# forces without one are the contacts' alone (and without a fabric, no closure residual)
+SOFT_DEPS: dict[str, tuple[str, ...]] = {"chains": ("loads",), "forces": ("loads", "fabric")}
 
 
 # requested output -> the stage that produces it
@@ -39,6 +41,7 @@ OUTPUT_STAGE = {
     "fabric": "fabric",
     "curves": "trace",
     "chains": "chains",
+    "forces": "forces",
     "score": "score",
     "overlay": "overlay",
 }

@@ -18,13 +18,14 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from photoelastic import chains, contacts, detect, output, photo, schema, score, theory
+from photoelastic import chains, contacts, detect, forces, output, photo, schema, score, theory
 from photoelastic.data import FrameData
 from photoelastic.io.frames import Frame, load_frame
 from photoelastic.io.listing import list_frames
 from photoelastic.pipeline.config import Config
 from photoelastic.pipeline.graph import ALL_OUTPUTS, SOFT_DEPS, STAGES, expand_outputs, plan
 from photoelastic.pipeline.radius import detection_image, radius_range
+from photoelastic.theory import closure
 
 log = logging.getLogger(__name__)
 
@@ -327,6 +328,31 @@ def _stage_chains(st: _Ctx) -> None:
             branch_ratio=c.branch_ratio, tie_ratio=c.tie_ratio)
 
 
+def _stage_forces(st: _Ctx) -> None:
+    f, p = st.cfg.forces, st.cfg.photo
+    vc = valid_contacts(st.data.contacts)
+    if vc is None or not len(vc):
+        raise Skip("no valid contact to fit a force to")
+    to_n = (p.f_sigma / (st.cfg.input.px_per_mm * 1000.0)
+            if p.f_sigma is not None and st.cfg.input.px_per_mm is not None else None)
+    st.data.forces, st.data.balance = forces.contact_forces(
+        st.frame.fringe, st.data.disks, vc, loads=st.data.loads, blur=p.blur_sigma,
+        cap=f.cap, mu=f.mu, rim=f.rim, radius=f.radius, restarts=f.restarts, iters=f.iters,
+        to_newton=to_n, rng=f.rng)
+    fab = st.data.fabric
+    if fab is not None and len(fab) and len(st.data.forces):
+        # each grain's stress from its fitted forces (over its quadron area) and the
+        # closure residual of the theory's constitutive relation, beside P in fabric.csv
+        stress = closure.grain_stress(st.data.disks, st.data.forces, area="quadron",
+                                      fabric=fab)
+        res = closure.closure_residual(fab, stress, rng=st.cfg.score.rng)
+        extra = stress[[schema.ID, schema.SXX, schema.SXY, schema.SYY]].merge(
+            res[[schema.ID, schema.CLOSURE, schema.CLOSURE_NULL]], on=schema.ID, how="left")
+        keep = [c for c in fab.columns if c not in extra.columns or c == schema.ID]
+        st.data.fabric = fab[keep].merge(extra, on=schema.ID, how="left")
+        st.data.closure = closure.closure_summary(res)
+
+
 def _stage_score(st: _Ctx) -> None:
     s = st.cfg.score
     st.data.score = score.score_frame(st.data.curves, st.data.chains, st.data.disks,
@@ -334,6 +360,8 @@ def _stage_score(st: _Ctx) -> None:
                                       widths=tuple(s.widths), n_walks=s.n_walks,
                                       rng=s.rng, fabric=st.data.fabric,
                                       load_traces=st.data.load_traces)
+    if st.data.closure is not None:
+        st.data.score["closure"] = st.data.closure
 
 
 def _stage_overlay(st: _Ctx) -> None:
@@ -341,13 +369,15 @@ def _stage_overlay(st: _Ctx) -> None:
     d.overlay = output.draw_overlay(st.frame, disks=d.disks, contacts=d.contacts, fabric=d.fabric,
                                     loads=d.loads, curves=d.curves, chains=d.chains,
                                     walls=d.walls, px_per_mm=st.cfg.input.px_per_mm,
-                                    background=st.cfg.output.overlay_background)
+                                    background=st.cfg.output.overlay_background,
+                                    forces=d.forces)
 
 
 _RUNNERS = {
     "detect": _stage_detect, "walls": _stage_walls, "contacts": _stage_contacts,
     "photo": _stage_photo, "fabric": _stage_fabric, "loads": _stage_loads, "trace": _stage_trace,
-    "chains": _stage_chains, "score": _stage_score, "overlay": _stage_overlay,
+    "chains": _stage_chains, "forces": _stage_forces, "score": _stage_score,
+    "overlay": _stage_overlay,
 }
 
 

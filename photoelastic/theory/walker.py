@@ -128,8 +128,12 @@ class _Tracer:
                 if reg == S.HYPERBOLIC:
                     return tp, tm, self.locate(q)[0]
             return None, None, -1
-        dist, idx = self.tree.query(p, k=min(12, len(self.r)))
-        dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
+        # every grain within 3 diameters, as documented: the 12 nearest reach only ~2.5 d
+        # at a packing's edge, and a free surface can leave all of them non-hyperbolic
+        idx = np.asarray(self.tree.query_ball_point(p, 3 * self.d), dtype=np.int64)
+        if not len(idx):
+            idx = np.atleast_1d(self.tree.query(p, k=1)[1]).astype(np.int64)
+        dist = np.hypot(*(self.xy[idx] - p).T)
         # the loaded grain is the one of least power |p - c|^2 - r^2 (the tracer's cells;
         # ~0 on its own rim), not the nearest centre: near a contact with a smaller disk
         # that centre is the neighbour's (17 % of rim points of jammed scenes), whose P

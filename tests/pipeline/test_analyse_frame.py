@@ -34,9 +34,10 @@ def _load(ref, cfg):
 
 def test_analyse_frame_fills_every_stage_without_attrs(scene):
     _, cfg, refs = scene
-    data = pe.analyse_frame(_load(refs[0], cfg), cfg)
+    data = pe.analyse_frame(_load(refs[0], cfg), cfg, outputs="all")
     assert isinstance(data, pe.FrameData)
-    for name in ("disks", "contacts", "fabric", "loads", "curves", "chains"):
+    for name in ("disks", "contacts", "fabric", "loads", "curves", "chains", "forces",
+                 "balance"):
         table = getattr(data, name)
         schema.check(name, table)          # the contract's columns and dtypes
         assert not table.attrs, name       # nothing travels in DataFrame.attrs
@@ -45,6 +46,13 @@ def test_analyse_frame_fills_every_stage_without_attrs(scene):
     assert data.load_traces and {"A+", "A-", "tension"} <= set(data.load_traces[0])
     assert data.next_track == int(data.disks[schema.TRACK].max()) + 1
     assert data.skipped == {} and set(data.timings) >= {"detect", "score", "overlay"}
+
+
+def test_the_default_outputs_leave_out_only_the_forces(scene):
+    _, cfg, refs = scene
+    data = pe.analyse_frame(_load(refs[0], cfg), cfg)
+    assert data.skipped == {"forces": "not needed for the requested outputs"}
+    assert data.forces is None and data.score is not None
 
 
 def test_outputs_run_only_the_stages_they_need(scene):

@@ -62,9 +62,11 @@ def _fn_ft(p: pk.Packing):
 def _assert_static(p: pk.Packing, mu: float, what: str) -> None:
     fb = p.force_balance()
     # force and torque balance of every disk, weight and loads included, to round-off of
-    # its mean contact force (BALANCE_TOL = 1e-8; the solver reaches ~1e-15)
-    assert fb["rel_force"].max() < pk.BALANCE_TOL, what
-    assert fb["rel_torque"].max() < pk.BALANCE_TOL, what
+    # its mean contact force: measured 3e-16 - 4e-15 on these scenes (2026-12-22), so
+    # 1e-12 leaves a thousandfold margin for other BLAS builds (the generator's own check,
+    # pk.BALANCE_TOL, is 1e-8)
+    assert fb["rel_force"].max() < 1e-12, what
+    assert fb["rel_torque"].max() < 1e-12, what
     fn, ft = _fn_ft(p)
     scale = float(np.abs(fn).mean())
     assert fn.min() >= 0.0, f"{what}: a tensile contact"

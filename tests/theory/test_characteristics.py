@@ -749,6 +749,27 @@ def test_start_grain_must_lie_within_three_diameters():
     assert far["stop_plus"] == far["stop_minus"] == "no_direction"
 
 
+def test_start_grain_is_searched_over_all_grains_within_three_diameters():
+    # the grains within 2.7 d of the load are all 'boundary' (a free surface above a
+    # network with gaps, as under bar-descent's bar): the 12 nearest (at
+    # 0.71-2.55 d), so the search must reach the hyperbolic ones at 2.92 d, still < 3 d
+    disks, con = square_packing(12)
+    fab = uniform_fabric(disks, rim=False)
+    d, p = 20.0, np.array([110.0, -10.0])
+    dist = np.hypot(disks[S.X] - p[0], disks[S.Y] - p[1])
+    fab.loc[dist < 2.7 * d, S.REGIME] = S.BOUNDARY
+    assert (dist < 2.7 * d).sum() == 12
+    ld = pd.DataFrame([{S.LOAD: 0, S.X: p[0], S.Y: p[1], S.FX: 0.0, S.FY: 1.0,
+                        INWARD_X: 0.0, INWARD_Y: 1.0}])
+    _, (meta,) = trace(disks, con, fab, ld, return_loads=True)
+    g = meta["start_disk"]
+    assert g >= 0 and meta["split"] == "ok"
+    assert fab.loc[g, S.REGIME] == S.HYPERBOLIC and 2.7 * d <= dist[g] <= 3 * d
+    # the least-power order still picks the nearest such grain
+    hyp = (fab[S.REGIME] == S.HYPERBOLIC) & (disks[S.Y] > p[1])
+    assert dist[g] == pytest.approx(dist[hyp].min())
+
+
 def test_inward_normal_takes_the_nearest_of_two_walls_at_a_corner():
     # corner of the walls x = -10 (left) and y = -10 (top), both within one diameter of
     # the point: the nearer wall's inward normal, exactly

@@ -1,0 +1,230 @@
+"""Contact forces from the fringes: every disk's pattern fitted with the forces of its contacts.
+
+Each disk's fringe image is fitted (``contacts.forcefit.fit_disks``: the Flamant superposition
+of its contacts' normal and tangential forces under ``I = offset + gain sin^2``, Levenberg-
+Marquardt with restarts) with one (normal, tangential) pair per valid contact, wall contact and
+load point on it. A disk-disk contact is then seen from both of its disks; the two estimates
+are combined by their inverse variances, and both are kept (they should agree: Newton's third
+law is a check here, not a constraint). Nothing forces a disk's balance: its net force and
+torque are reported per disk.
+
+Units: the fit gives fringe-px, ``q = F px_per_m / f_sigma``; with ``to_newton`` = f_sigma /
+px_per_m (N/m over px/m) the tables are in newtons.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pandas as pd
+
+from photoelastic import schema as S
+from photoelastic.contacts.forcefit import FIT_MU, FIT_RADIUS, FIT_RIM, fit_disks
+
+log = logging.getLogger(__name__)
+
+#: a disk whose fitted forces leave more than this fraction of their summed magnitude as a
+#: net force is suspect: on mechanical scenes the median disk is balanced to 0.5-1 %, and a
+#: scene whose fits fell into wrong minima of the sin^2 model (heavy loads, many fringes)
+#: had a median of 30 % (docs/forces.md)
+BALANCE_TOL = 0.25
+
+#: columns of the per-contact table (forces.csv), in order
+FORCE_COLUMNS = (S.I, S.J, S.X, S.Y, S.KIND, S.FN, S.FT, S.FN_ERR, S.FT_ERR, S.FX, S.FY,
+                 S.FN_I, S.FT_I, S.FN_J, S.FT_J, S.SATURATED, S.SUSPECT)
+#: columns of the per-disk balance table (balance.csv)
+BALANCE_COLUMNS = (S.ID, S.FX_NET, S.FY_NET, S.FORCE_IMBALANCE, S.TORQUE_IMBALANCE, S.FIT_RMS,
+                   S.N_FORCES)
+
+
+def _slots(disks: pd.DataFrame, contacts: pd.DataFrame, loads: pd.DataFrame | None):
+    """Per disk the polar angles of its force points, and where each came from.
+
+    Returns ang (D, K) rad (NaN padded), the contact row and side (0: disk i, 1: disk j) of
+    each contact slot, and the load row of each load slot.
+    """
+    ids = disks[S.ID].to_numpy(np.int64)
+    pos = {int(v): n for n, v in enumerate(ids)}
+    xy = disks[[S.X, S.Y]].to_numpy(float)
+    per: list[list[tuple[float, str, int, int]]] = [[] for _ in ids]
+    ci = contacts[S.I].to_numpy(np.int64)
+    cj = contacts[S.J].to_numpy(np.int64)
+    cx = contacts[S.X].to_numpy(float)
+    cy = contacts[S.Y].to_numpy(float)
+    for row in range(len(contacts)):
+        for side, d in ((0, ci[row]), (1, cj[row])):
+            p = pos.get(int(d)) if d >= 0 else None
+            if p is not None:
+                per[p].append((float(np.arctan2(cy[row] - xy[p, 1], cx[row] - xy[p, 0])), "c",
+                               row, side))
+    if loads is not None and len(loads) and S.DISK in loads:
+        for row, (d, x, y) in enumerate(zip(loads[S.DISK], loads[S.X], loads[S.Y])):
+            p = pos.get(int(d)) if np.isfinite(d) else None
+            if p is not None:
+                per[p].append((float(np.arctan2(y - xy[p, 1], x - xy[p, 0])), "l", row, 0))
+    k = max((len(v) for v in per), default=0)
+    ang = np.full((len(ids), k), np.nan)
+    for p, lst in enumerate(per):
+        for q, (a, *_rest) in enumerate(lst):
+            ang[p, q] = a
+    return ang, per
+
+
+def _combine(a, ea, b, eb):
+    """Inverse-variance mean of two estimates (either may be NaN) and its standard error."""
+    wa = np.where(np.isfinite(a) & np.isfinite(ea) & (ea > 0), 1.0 / np.maximum(ea, 1e-300) ** 2,
+                  0.0)
+    wb = np.where(np.isfinite(b) & np.isfinite(eb) & (eb > 0), 1.0 / np.maximum(eb, 1e-300) ** 2,
+                  0.0)
+    w = wa + wb
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (wa * np.nan_to_num(a) + wb * np.nan_to_num(b)) / w
+        err = 1.0 / np.sqrt(w)
+    # without a usable error: the plain mean of what is finite
+    plain = np.nanmean(np.column_stack([a, b]), axis=1) if len(a) else np.zeros(0)
+    return np.where(w > 0, mean, plain), np.where(w > 0, err, np.nan)
+
+
+def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFrame | None, *,
+                   loads: pd.DataFrame | None = None, blur: float = 1.0, cap: float = 1.5,
+                   mu: float = FIT_MU, rim: float = FIT_RIM, radius: float = FIT_RADIUS,
+                   restarts: int = 2, iters: int = 12, to_newton: float | None = None,
+                   rng=0) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Normal and tangential force of every contact, fitted to the fringes of its disks.
+
+    Parameters
+    ----------
+    fringe : (H, W) fringe image (any gain, offset and polarity).
+    disks : DataFrame id, x, y, r (px); a ``saturated`` column (photo stage) flags the
+        contacts of disks with more fringes than G^2 resolves.
+    contacts : DataFrame i, j, x, y, kind (+ valid): the valid rows are fitted (all rows
+        without a ``valid`` column); wall rows (j < 0) count as force points of disk i.
+    loads : DataFrame load, x, y, disk or None: load points are force points of their disk
+        (fitted like a contact; they explain its fringes and enter its balance).
+    blur : Gaussian PSF sigma of the model, px.
+    cap : contact half-width capping the Flamant 1/rho singularity, px.
+    mu : Coulomb bound of the fitted tangential forces, ``|ft| <= mu fn``.
+    rim : px left out inside each disk's edge.
+    radius : disks larger than this (px) are fitted on a block-averaged image.
+    restarts, iters : random restarts and Levenberg-Marquardt iterations per stage.
+    to_newton : N per fringe-px (``f_sigma / px_per_m``), or None to stay in fringe-px.
+    rng : seed or Generator of the restarts.
+
+    Returns
+    -------
+    forces : DataFrame, one row per fitted contact, columns ``FORCE_COLUMNS``: fn (>= 0,
+        pressing) and ft (positive along the tangent (-uy, ux) of disk i, u the unit vector
+        from i's centre to the contact), their standard errors, fx, fy the force on i by j
+        (or by the wall), the per-disk estimates fn_i, ft_i, fn_j, ft_j (NaN for a wall or
+        an unfitted disk), saturated, suspect (a disk of the contact is out of balance by
+        more than ``BALANCE_TOL``: its fit is not to be trusted).
+    balance : DataFrame, one row per disk, ``BALANCE_COLUMNS``: the net force (fx_net,
+        fy_net) of its fitted contacts and loads, the force imbalance |net| / sum |f| and
+        torque imbalance |sum r ft| / (r sum |f|) (0 balanced, NaN without forces), the
+        fit's residual RMS in units of the disk patch's spread, and the number of forces.
+    """
+    if contacts is None or not len(contacts) or not len(disks):
+        return _empty_forces(), _balance(disks, None, None, None)
+    c = contacts
+    if S.VALID in c:
+        c = c[c[S.VALID].astype(bool)]
+    c = c.reset_index(drop=True)
+    ang, per = _slots(disks, c, loads)
+    fits = fit_disks(fringe, disks[S.X].to_numpy(float), disks[S.Y].to_numpy(float),
+                     disks[S.R].to_numpy(float), ang, np.zeros(ang.shape, bool), blur=blur,
+                     cap=cap, mu=mu, rim=rim, radius=radius, restarts=restarts, iters=iters,
+                     rng=rng)
+    unit = 1.0 if to_newton is None else float(to_newton)
+    f = fits.forces * unit
+    e = (fits.errors if fits.errors is not None else np.full(f.shape, np.nan)) * unit
+    n = len(c)
+    est = np.full((n, 2, 2), np.nan)     # contact, side, (fn, ft)
+    err = np.full((n, 2, 2), np.nan)
+    load_f = {}
+    for p, lst in enumerate(per):
+        for q, (a, kind, row, side) in enumerate(lst):
+            if kind == "c":
+                est[row, side] = f[p, q]
+                err[row, side] = e[p, q]
+            else:
+                load_f[row] = (p, a, f[p, q, 0], f[p, q, 1])
+    fn, fn_err = _combine(est[:, 0, 0], err[:, 0, 0], est[:, 1, 0], err[:, 1, 0])
+    ft, ft_err = _combine(est[:, 0, 1], err[:, 0, 1], est[:, 1, 1], err[:, 1, 1])
+    pos = {int(v): k for k, v in enumerate(disks[S.ID].to_numpy(np.int64))}
+    pi = np.array([pos[int(v)] for v in c[S.I]], np.int64)
+    xy = disks[[S.X, S.Y]].to_numpy(float)
+    u = np.column_stack([c[S.X].to_numpy(float) - xy[pi, 0], c[S.Y].to_numpy(float) - xy[pi, 1]])
+    u /= np.maximum(np.hypot(u[:, 0], u[:, 1]), 1e-12)[:, None]
+    t = np.column_stack([-u[:, 1], u[:, 0]])
+    fvec = -fn[:, None] * u + ft[:, None] * t
+    sat = np.zeros(n, bool)
+    if S.SATURATED in disks:
+        s = disks[S.SATURATED].fillna(False).to_numpy(bool)
+        sat = s[pi] | np.array([s[pos[int(j)]] if j >= 0 and int(j) in pos else False
+                                for j in c[S.J]], bool)
+    out = pd.DataFrame({
+        S.I: c[S.I].to_numpy(np.int64), S.J: c[S.J].to_numpy(np.int64),
+        S.X: c[S.X].to_numpy(float), S.Y: c[S.Y].to_numpy(float),
+        S.KIND: c[S.KIND].astype(str).to_numpy() if S.KIND in c else S.KIND_DISK,
+        S.FN: fn, S.FT: ft, S.FN_ERR: fn_err, S.FT_ERR: ft_err,
+        S.FX: fvec[:, 0], S.FY: fvec[:, 1],
+        S.FN_I: est[:, 0, 0], S.FT_I: est[:, 0, 1], S.FN_J: est[:, 1, 0], S.FT_J: est[:, 1, 1],
+        S.SATURATED: sat})
+    bal = _balance(disks, out, load_f, fits.rss / np.maximum(fits.pixels, 1))
+    bad = (bal[S.FORCE_IMBALANCE] > BALANCE_TOL).to_numpy()
+    pj = np.array([pos.get(int(j), -1) if j >= 0 else -1 for j in c[S.J]], np.int64)
+    out[S.SUSPECT] = bad[pi] | np.where(pj >= 0, bad[np.maximum(pj, 0)], False)
+    if out[S.SUSPECT].any():
+        log.warning("forces: %d of %d disks out of balance by more than %d %% (their %d "
+                    "contacts flagged suspect: a fit in a wrong minimum, or a contact missed)",
+                    int(bad.sum()), len(disks), round(100 * BALANCE_TOL),
+                    int(out[S.SUSPECT].sum()))
+    log.debug("contact_forces: %d contacts on %d disks", n, len(disks))
+    return out, bal
+
+
+def _empty_forces() -> pd.DataFrame:
+    return S.empty("forces")
+
+
+def _balance(disks: pd.DataFrame, forces: pd.DataFrame | None, load_f: dict | None,
+             ms: np.ndarray | None) -> pd.DataFrame:
+    """Net force and torque of each disk from its fitted contact (and load) forces."""
+    nd = len(disks)
+    ids = disks[S.ID].to_numpy(np.int64)
+    r = disks[S.R].to_numpy(float)
+    net = np.zeros((nd, 2))
+    mag = np.zeros(nd)
+    torque = np.zeros(nd)
+    count = np.zeros(nd, np.int64)
+    if forces is not None and len(forces):
+        pos = {int(v): k for k, v in enumerate(ids)}
+        fv = forces[[S.FX, S.FY]].to_numpy(float)
+        ok = np.isfinite(fv).all(1)
+        fm = np.hypot(fv[:, 0], fv[:, 1])
+        ft = forces[S.FT].to_numpy(float)
+        for col, sign in ((S.I, 1.0), (S.J, -1.0)):
+            p = np.array([pos.get(int(v), -1) for v in forces[col]], np.int64)
+            m = ok & (p >= 0)
+            np.add.at(net, p[m], sign * fv[m])
+            np.add.at(mag, p[m], fm[m])
+            # ft turns both disks of a contact the same way (its sign is the same in both
+            # disks' frames), by r ft each
+            np.add.at(torque, p[m], r[p[m]] * ft[m])
+            np.add.at(count, p[m], 1)
+    for p, a, fn, ft in (load_f or {}).values():
+        if np.isfinite(fn) and np.isfinite(ft):
+            u = np.array([np.cos(a), np.sin(a)])
+            fv = -fn * u + ft * np.array([-u[1], u[0]])
+            net[p] += fv
+            mag[p] += float(np.hypot(*fv))
+            torque[p] += r[p] * ft
+            count[p] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fimb = np.where(mag > 0, np.hypot(net[:, 0], net[:, 1]) / mag, np.nan)
+        timb = np.where(mag > 0, np.abs(torque) / (r * mag), np.nan)
+    return pd.DataFrame({S.ID: ids, S.FX_NET: net[:, 0], S.FY_NET: net[:, 1],
+                         S.FORCE_IMBALANCE: fimb, S.TORQUE_IMBALANCE: timb,
+                         S.FIT_RMS: np.sqrt(ms) if ms is not None else np.full(nd, np.nan),
+                         S.N_FORCES: count})
