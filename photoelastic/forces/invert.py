@@ -81,8 +81,11 @@ def _combine(a, ea, b, eb):
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = (wa * np.nan_to_num(a) + wb * np.nan_to_num(b)) / w
         err = 1.0 / np.sqrt(w)
-    # without a usable error: the plain mean of what is finite
-    plain = np.nanmean(np.column_stack([a, b]), axis=1) if len(a) else np.zeros(0)
+    # without a usable error: the plain mean of what is finite (NaN where neither is)
+    both = np.column_stack([a, b])
+    n = np.isfinite(both).sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        plain = np.where(n > 0, np.nansum(both, axis=1) / n, np.nan)
     return np.where(w > 0, mean, plain), np.where(w > 0, err, np.nan)
 
 

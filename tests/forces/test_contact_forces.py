@@ -186,3 +186,17 @@ def test_a_run_with_forces_writes_the_tables_overlay_and_distribution(tmp_path):
     h = plain.shape[0] // 2      # the lower half: away from the legend (it changes too)
     lower = back.forces[S.Y].to_numpy() * plain.shape[0] / frame.fringe.shape[0] > h + 5
     assert (plain[h:] != with_f[h:]).any(axis=2).sum() > 5 * lower.sum() > 0
+
+
+def test_a_wall_contact_is_seen_from_its_disk_alone_and_pairs_combine_by_weight():
+    sc = _scene(0.02, "dark")
+    f, _ = _fit(sc)
+    wall = f[S.J].to_numpy() < 0
+    assert wall.any() and f.loc[wall, S.FN_J].isna().all()
+    np.testing.assert_array_equal(f.loc[wall, S.FN].to_numpy(), f.loc[wall, S.FN_I].to_numpy())
+    pair = ~wall & np.isfinite(f[[S.FN_I, S.FN_J, S.FN_ERR]].to_numpy()).all(1)
+    lo = np.minimum(f[S.FN_I], f[S.FN_J])[pair].to_numpy()
+    hi = np.maximum(f[S.FN_I], f[S.FN_J])[pair].to_numpy()
+    fn = f.loc[pair, S.FN].to_numpy()
+    # an inverse-variance mean lies between its two estimates
+    assert (fn >= lo - 1e-12).all() and (fn <= hi + 1e-12).all()
