@@ -15,6 +15,7 @@ px_per_m (N/m over px/m) the tables are in newtons.
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -71,6 +72,48 @@ def _slots(disks: pd.DataFrame, contacts: pd.DataFrame, loads: pd.DataFrame | No
     return ang, per
 
 
+def _imbalance(ang: np.ndarray, forces: np.ndarray) -> np.ndarray:
+    """(D,) |net force| / sum |f| of each disk's own fitted slots (NaN without forces)."""
+    u = np.stack([np.cos(ang), np.sin(ang)], -1)
+    t = np.stack([-u[..., 1], u[..., 0]], -1)
+    fv = -forces[..., :1] * u + forces[..., 1:] * t
+    fv = np.where(np.isfinite(fv), fv, 0.0)
+    mag = np.hypot(fv[..., 0], fv[..., 1]).sum(1)
+    net = np.hypot(*fv.sum(1).T)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(mag > 0, net / mag, np.nan)
+
+
+def _refit_from_neighbours(fringe, xyr, ang, per, fits, kw) -> bool:
+    """Fit the disks out of balance again from their neighbours' estimates of the shared
+    contacts; update ``fits`` in place. False when no disk was refitted."""
+    bad = np.flatnonzero(_imbalance(ang, fits.forces) > BALANCE_TOL)
+    if not len(bad):
+        return False
+    other: dict[tuple[int, int], tuple[int, int]] = {}    # (contact row, side) -> (disk, slot)
+    for p, lst in enumerate(per):
+        for q, (_a, kind, row, side) in enumerate(lst):
+            if kind == "c":
+                other[(row, side)] = (p, q)
+    start = fits.forces[bad].copy()
+    for n, b in enumerate(bad):
+        for q, (_a, kind, row, side) in enumerate(per[int(b)]):
+            hit = other.get((row, 1 - side)) if kind == "c" else None
+            if hit is not None and np.isfinite(fits.forces[hit[0], hit[1]]).all():
+                start[n, q] = fits.forces[hit[0], hit[1]]     # fn, ft read alike from both
+    sub = fit_disks(fringe, xyr[0][bad], xyr[1][bad], xyr[2][bad], ang[bad],
+                    np.zeros(ang[bad].shape, bool), start=np.nan_to_num(start), **kw)
+    better = np.nan_to_num(sub.rss, nan=np.inf) < np.nan_to_num(fits.rss[bad], nan=np.inf)
+    idx = bad[better]
+    fits.forces[idx] = sub.forces[better]
+    fits.rss[idx] = sub.rss[better]
+    if fits.errors is not None and sub.errors is not None:
+        fits.errors[idx] = sub.errors[better]
+    log.debug("forces: %d disks out of balance refitted from their neighbours, %d improved",
+              len(bad), int(better.sum()))
+    return bool(better.any())
+
+
 def _combine(a, ea, b, eb):
     """Inverse-variance mean of two estimates (either may be NaN) and its standard error."""
     wa = np.where(np.isfinite(a) & np.isfinite(ea) & (ea > 0), 1.0 / np.maximum(ea, 1e-300) ** 2,
@@ -93,7 +136,7 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
                    loads: pd.DataFrame | None = None, blur: float = 1.0, cap: float = 1.5,
                    mu: float = FIT_MU, rim: float = FIT_RIM, radius: float = FIT_RADIUS,
                    restarts: int = 2, iters: int = 12, to_newton: float | None = None,
-                   rng=0) -> tuple[pd.DataFrame, pd.DataFrame]:
+                   consistency: int = 0, rng=0) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Normal and tangential force of every contact, fitted to the fringes of its disks.
 
     Parameters
@@ -112,6 +155,12 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
     radius : disks larger than this (px) are fitted on a block-averaged image.
     restarts, iters : random restarts and Levenberg-Marquardt iterations per stage.
     to_newton : N per fringe-px (``f_sigma / px_per_m``), or None to stay in fringe-px.
+    consistency : passes in which every disk out of balance by more than ``BALANCE_TOL`` is
+        fitted again, started from its neighbours' estimates of the contacts it shares with
+        them (the lower minimum of that fit and its own is kept); 0 (default): none. On the
+        truth geometry of one mechanical scene one pass took the 90th percentile of the fn
+        error from 43 % to 36 % (+7 % time); on a heavily loaded scene whose neighbours are
+        wrong too it changed nothing (+70 % time, docs/forces.md).
     rng : seed or Generator of the restarts.
 
     Returns
@@ -134,10 +183,13 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
         c = c[c[S.VALID].astype(bool)]
     c = c.reset_index(drop=True)
     ang, per = _slots(disks, c, loads)
-    fits = fit_disks(fringe, disks[S.X].to_numpy(float), disks[S.Y].to_numpy(float),
-                     disks[S.R].to_numpy(float), ang, np.zeros(ang.shape, bool), blur=blur,
-                     cap=cap, mu=mu, rim=rim, radius=radius, restarts=restarts, iters=iters,
-                     rng=rng)
+    xyr = [disks[k].to_numpy(float) for k in (S.X, S.Y, S.R)]
+    kw: dict[str, Any] = dict(blur=blur, cap=cap, mu=mu, rim=rim, radius=radius,
+                              restarts=restarts, iters=iters, rng=rng)
+    fits = fit_disks(fringe, xyr[0], xyr[1], xyr[2], ang, np.zeros(ang.shape, bool), **kw)
+    for _ in range(consistency):
+        if not _refit_from_neighbours(fringe, xyr, ang, per, fits, kw):
+            break
     unit = 1.0 if to_newton is None else float(to_newton)
     f = fits.forces * unit
     e = (fits.errors if fits.errors is not None else np.full(f.shape, np.nan)) * unit

@@ -268,6 +268,8 @@ class ForceOptions:
     restarts: int = opt(2, "random restarts of each disk's fit (the sin^2 model has local "
                         "minima)", lo=0, hi=50)
     iters: int = opt(12, "Levenberg-Marquardt iterations per fit stage", lo=1, hi=500)
+    consistency: int = opt(0, "passes that refit each disk out of balance (> 25 %) from its "
+                           "neighbours' estimates of their shared contacts", lo=0, hi=10)
     rng: int = opt(0, "seed of the restarts", lo=0)
 
 

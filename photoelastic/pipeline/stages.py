@@ -338,7 +338,7 @@ def _stage_forces(st: _Ctx) -> None:
     st.data.forces, st.data.balance = forces.contact_forces(
         st.frame.fringe, st.data.disks, vc, loads=st.data.loads, blur=p.blur_sigma,
         cap=f.cap, mu=f.mu, rim=f.rim, radius=f.radius, restarts=f.restarts, iters=f.iters,
-        to_newton=to_n, rng=f.rng)
+        to_newton=to_n, consistency=f.consistency, rng=f.rng)
     fab = st.data.fabric
     if fab is not None and len(fab) and len(st.data.forces):
         # each grain's stress from its fitted forces (over its quadron area) and the

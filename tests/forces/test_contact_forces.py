@@ -200,3 +200,20 @@ def test_a_wall_contact_is_seen_from_its_disk_alone_and_pairs_combine_by_weight(
     fn = f.loc[pair, S.FN].to_numpy()
     # an inverse-variance mean lies between its two estimates
     assert (fn >= lo - 1e-12).all() and (fn <= hi + 1e-12).all()
+
+
+def test_a_consistency_pass_never_raises_a_refitted_disks_cost():
+    from photoelastic.contacts.forcefit import fit_disks
+    from photoelastic.forces.invert import BALANCE_TOL, _imbalance, _refit_from_neighbours, _slots
+    sc = _scene(0.05, "dark")
+    c = sc.packing.contacts.copy()
+    d = sc.packing.disks
+    ang, per = _slots(d, c, sc.packing.loads)
+    xyr = [d[k].to_numpy(float) for k in (S.X, S.Y, S.R)]
+    kw = {"rng": 0}
+    fits = fit_disks(sc.rendered.fringe, *xyr, ang, np.zeros(ang.shape, bool), **kw)
+    before = fits.rss.copy()
+    bad = _imbalance(ang, fits.forces) > BALANCE_TOL
+    _refit_from_neighbours(sc.rendered.fringe, xyr, ang, per, fits, kw)
+    assert (np.nan_to_num(fits.rss, nan=np.inf) <= np.nan_to_num(before, nan=np.inf)).all()
+    np.testing.assert_array_equal(fits.rss[~bad], before[~bad])     # the others untouched
