@@ -305,7 +305,7 @@ def _patches(img, x, y, r, side, rim):
 def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: float = 1.0,
               cap: float = 1.5, mu: float = FIT_MU, rim: float = FIT_RIM, restarts: int = 2,
               iters: int = 12, radius: float = FIT_RADIUS, rng=None,
-              scales=None, start=None) -> DiskFits:
+              start=None) -> DiskFits:
     """Fit the contact forces of D disks to their fringe pattern; test chosen contacts.
 
     Parameters
@@ -328,8 +328,6 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
         ceil(r / radius) (default ``FIT_RADIUS``). Smaller is faster and loses evidence:
         14 fits 20-28 px disks at half resolution, ~4.6x faster (docs/contacts.md).
     rng : seed or Generator of the restarts.
-    scales : equal-load starting forces to try, fringe-px of the image (default
-        ``_SCALES``, 0.5-40: the validation's range).
     start : (D, K, 2) starting (normal, tangential) forces, fringe-px of the image, or None:
         a disk's fit from it replaces the blind one (equal-load grid and restarts) where
         it reaches a lower cost.
@@ -392,8 +390,7 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
                 idx = members[s0:s0 + per]
                 _fit_group(im, idx, xs, ys, rs, ang, test, known, side, forces, evidence, rss,
                            pixels, corr, blur=bl, cap=cp, mu=mu, rim=rm, restarts=restarts,
-                           iters=iters, g=g, unit=float(f), errors=errors, scales=scales,
-                           start=start)
+                           iters=iters, g=g, unit=float(f), errors=errors, start=start)
     return DiskFits(forces, evidence, rss, pixels, corr, errors)
 
 
@@ -415,8 +412,7 @@ def _correlation(res, w, side):
 
 
 def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss, pixels, corr, *,
-               blur, cap, mu, rim, restarts, iters, g, unit, errors=None, scales=None,
-               start=None):
+               blur, cap, mu, rim, restarts, iters, g, unit, errors=None, start=None):
     k = ang.shape[1]
     vals, w_in, w_fit, lx, ly = _patches(img, x[idx], y[idx], r[idx], side, rim)
     A, B = _basis(lx, ly, ang[idx], r[idx], cap)
@@ -424,13 +420,12 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
     free = np.concatenate([np.isfinite(ang[idx])] * 2, axis=1)
     # 1. equal loads on the known contacts, on a grid of scales (cost only)
     kn = known[idx].astype(np.float64)
-    grid = _SCALES if scales is None else np.asarray(scales, float) / unit
-    ns = len(grid)
+    ns = len(_SCALES)
     batch = _Batch(vals, w_in, w_fit, A, B, blur)
     c = np.empty((nd, ns))
-    for j, scale in enumerate(grid):
+    for j, scale in enumerate(_SCALES):
         c[:, j] = batch.cost(np.concatenate([kn * scale, np.zeros((nd, k))], 1))
-    best = np.concatenate([kn * grid[c.argmin(1)][:, None], np.zeros((nd, k))], 1)
+    best = np.concatenate([kn * _SCALES[c.argmin(1)][:, None], np.zeros((nd, k))], 1)
     th, cost = batch.fit(best, free, iters=iters, mu=mu, k=k)
     # 2. random restarts around the best fit
     for _ in range(restarts):

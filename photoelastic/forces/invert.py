@@ -31,14 +31,6 @@ log = logging.getLogger(__name__)
 #: had a median of 30 % (docs/forces.md)
 BALANCE_TOL = 0.25
 
-#: columns of the per-contact table (forces.csv), in order
-FORCE_COLUMNS = (S.I, S.J, S.X, S.Y, S.KIND, S.FN, S.FT, S.FN_ERR, S.FT_ERR, S.FX, S.FY,
-                 S.FN_I, S.FT_I, S.FN_J, S.FT_J, S.SATURATED, S.SUSPECT)
-#: columns of the per-disk balance table (balance.csv)
-BALANCE_COLUMNS = (S.ID, S.FX_NET, S.FY_NET, S.FORCE_IMBALANCE, S.TORQUE_IMBALANCE, S.FIT_RMS,
-                   S.N_FORCES)
-
-
 def _slots(disks: pd.DataFrame, contacts: pd.DataFrame, loads: pd.DataFrame | None):
     """Per disk the polar angles of its force points, and where each came from.
 
@@ -165,19 +157,19 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
 
     Returns
     -------
-    forces : DataFrame, one row per fitted contact, columns ``FORCE_COLUMNS``: fn (>= 0,
-        pressing) and ft (positive along the tangent (-uy, ux) of disk i, u the unit vector
-        from i's centre to the contact), their standard errors, fx, fy the force on i by j
+    forces : DataFrame, one row per fitted contact (columns: ``schema.TABLES["forces"]``):
+        fn (>= 0, pressing) and ft (positive along the tangent (-uy, ux) of disk i, u the
+        unit vector from i's centre to the contact), their standard errors, fx, fy the force on i by j
         (or by the wall), the per-disk estimates fn_i, ft_i, fn_j, ft_j (NaN for a wall or
         an unfitted disk), saturated, suspect (a disk of the contact is out of balance by
         more than ``BALANCE_TOL``: its fit is not to be trusted).
-    balance : DataFrame, one row per disk, ``BALANCE_COLUMNS``: the net force (fx_net,
-        fy_net) of its fitted contacts and loads, the force imbalance |net| / sum |f| and
+    balance : DataFrame, one row per disk (columns: ``schema.TABLES["balance"]``): the net
+        force (fx_net, fy_net) of its fitted contacts and loads, the force imbalance |net| / sum |f| and
         torque imbalance |sum r ft| / (r sum |f|) (0 balanced, NaN without forces), the
         fit's residual RMS in units of the disk patch's spread, and the number of forces.
     """
     if contacts is None or not len(contacts) or not len(disks):
-        return _empty_forces(), _balance(disks, None, None, None)
+        return S.empty("forces"), _balance(disks, None, None, None)
     c = contacts
     if S.VALID in c:
         c = c[c[S.VALID].astype(bool)]
@@ -237,10 +229,6 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
                     int(out[S.SUSPECT].sum()))
     log.debug("contact_forces: %d contacts on %d disks", n, len(disks))
     return out, bal
-
-
-def _empty_forces() -> pd.DataFrame:
-    return S.empty("forces")
 
 
 def _balance(disks: pd.DataFrame, forces: pd.DataFrame | None, load_f: dict | None,

@@ -45,6 +45,14 @@ _CENTRAL4 = (
 NOISE_G2 = {"central4": 0.375, "sobel": 0.1875}
 
 
+def _impulse(smooth: float) -> np.ndarray:
+    """A unit impulse centred in a square wide enough for a blur of sigma ``smooth`` px."""
+    n = 2 * int(np.ceil(4.0 * smooth)) + 7
+    delta = np.zeros((n, n), np.float32)
+    delta[n // 2, n // 2] = 1.0
+    return delta
+
+
 def noise_g2(stencil: str = "central4", smooth: float = 0.0) -> float:
     """Mean G^2 of unit white noise for ``g2_map(..., stencil=stencil, smooth=smooth)``.
 
@@ -55,11 +63,8 @@ def noise_g2(stencil: str = "central4", smooth: float = 0.0) -> float:
         raise ValueError(f"unknown G^2 stencil {stencil!r} (use 'central4' or 'sobel')")
     if not smooth > 0:
         return NOISE_G2[stencil]
-    n = 2 * int(np.ceil(4.0 * smooth)) + 7
-    delta = np.zeros((n, n), np.float32)
-    delta[n // 2, n // 2] = 1.0
     # G^2 of one impulse sums, over the pixels, the squared filter taps of every derivative
-    return float(g2_map(delta, stencil=stencil, smooth=smooth).sum())
+    return float(g2_map(_impulse(smooth), stencil=stencil, smooth=smooth).sum())
 
 
 def smoothed_noise(smooth: float) -> float:
@@ -67,10 +72,8 @@ def smoothed_noise(smooth: float) -> float:
     the root sum of the squared taps (1 without smoothing; ~1 / (2 sqrt(pi) sigma))."""
     if not smooth > 0:
         return 1.0
-    n = 2 * int(np.ceil(4.0 * smooth)) + 7
-    delta = np.zeros((n, n), np.float32)
-    delta[n // 2, n // 2] = 1.0
-    h = cv2.GaussianBlur(delta, (0, 0), float(smooth), borderType=cv2.BORDER_REPLICATE)
+    h = cv2.GaussianBlur(_impulse(smooth), (0, 0), float(smooth),
+                         borderType=cv2.BORDER_REPLICATE)
     return float(np.sqrt(np.sum(h.astype(np.float64) ** 2)))
 
 

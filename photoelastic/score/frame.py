@@ -21,7 +21,7 @@ from photoelastic.score.matching import (
     width_key,
 )
 from photoelastic.score.nulls import NULL_KINDS, null_rays
-from photoelastic.score.polylines import _arclength
+from photoelastic.score.polylines import _arclength, _point_at
 
 # --------------------------------------------------------------------------------
 # a frame's score.json
@@ -103,17 +103,6 @@ def _drop_tensile(curves: pd.DataFrame, split: list[dict]) -> tuple[pd.DataFrame
 DEPARTURE_D = 2.0
 
 
-def _point_at(xy: np.ndarray, length: float) -> np.ndarray | None:
-    """The point at arclength ``length`` along the polyline xy (its end when shorter)."""
-    if len(xy) < 2:
-        return None
-    s = _arclength(xy)
-    if not s[-1] > 0:
-        return None
-    t = min(length, float(s[-1]))
-    return np.array([np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])])
-
-
 def departures(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
                loads: pd.DataFrame | None, *, d: float,
                length: float = DEPARTURE_D) -> list[dict[str, Any]]:
@@ -153,8 +142,9 @@ def departures(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
             cu = curves[curves[S.LOAD] == lid]
             for _, ray in cu.groupby(S.BRANCH):
                 xy = ray.sort_values(S.STEP)[[S.X, S.Y]].to_numpy(float)
-                q = _point_at(xy, length * d)
-                a = angle(q) if q is not None else None
+                if len(xy) < 2:      # an empty ray (no direction found) predicts nothing
+                    continue
+                a = angle(_point_at(xy, np.array([length * d]))[0])
                 if a is not None:
                     pred.setdefault("+" if a >= 0 else "-", a)
         obs: dict[str, float] = {}
@@ -162,8 +152,7 @@ def departures(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
             ch = chains[chains[S.LOAD] == lid]
             for _, c in ch.groupby(S.CHAIN):
                 xy = np.vstack([p0, c.sort_values(S.ORDER)[[S.X, S.Y]].to_numpy(float)])
-                q = _point_at(xy, length * d)
-                a = angle(q) if q is not None else None
+                a = angle(_point_at(xy, np.array([length * d]))[0])
                 if a is not None:
                     obs.setdefault("+" if a >= 0 else "-", a)
         for side in ("+", "-"):

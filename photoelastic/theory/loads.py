@@ -70,12 +70,12 @@ SEGMENT_KEYS = ("x0", "y0", "x1", "y1")
 SPLITS = ("photo", "equal")
 
 
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distance (N,) of points p (N, 2) to the segment a-b and the closest points (N, 2)."""
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (N,) of points p (N, 2) to the segment a-b."""
     ab = b - a
     t = np.clip(((p - a) @ ab) / float(ab @ ab), 0.0, 1.0)
     q = a[None, :] + t[:, None] * ab[None, :]
-    return np.hypot(*(p - q).T), q
+    return np.hypot(*(p - q).T)
 
 
 def pressed_disks(segment, disks: pd.DataFrame, *, reach: float | None = None) -> np.ndarray:
@@ -104,7 +104,7 @@ def pressed_disks(segment, disks: pd.DataFrame, *, reach: float | None = None) -
         return np.zeros(0, np.int64)
     if reach is None:
         reach = max(2.0, 0.1 * float(np.median(r)))
-    dist, _ = _segment_distance(xy, a, b)
+    dist = _segment_distance(xy, a, b)
     rows = np.flatnonzero(dist - r <= reach)
     t = (xy[rows] - a) @ (b - a)
     return rows[np.argsort(t, kind="stable")]
