@@ -159,14 +159,15 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
     -------
     forces : DataFrame, one row per fitted contact (columns: ``schema.TABLES["forces"]``):
         fn (>= 0, pressing) and ft (positive along the tangent (-uy, ux) of disk i, u the
-        unit vector from i's centre to the contact), their standard errors, fx, fy the force on i by j
-        (or by the wall), the per-disk estimates fn_i, ft_i, fn_j, ft_j (NaN for a wall or
-        an unfitted disk), saturated, suspect (a disk of the contact is out of balance by
-        more than ``BALANCE_TOL``: its fit is not to be trusted).
-    balance : DataFrame, one row per disk (columns: ``schema.TABLES["balance"]``): the net
-        force (fx_net, fy_net) of its fitted contacts and loads, the force imbalance |net| / sum |f| and
-        torque imbalance |sum r ft| / (r sum |f|) (0 balanced, NaN without forces), the
-        fit's residual RMS in units of the disk patch's spread, and the number of forces.
+        unit vector from i's centre to the contact), their standard errors, fx, fy the
+        force on i by j (or by the wall), the per-disk estimates fn_i, ft_i, fn_j, ft_j
+        (NaN for a wall or an unfitted disk), saturated, suspect (a disk of the contact
+        is out of balance by more than ``BALANCE_TOL``: its fit is not to be trusted).
+    balance : DataFrame, one row per disk (columns: ``schema.TABLES["balance"]``): the
+        net force (fx_net, fy_net) of its fitted contacts and loads, the force imbalance
+        |net| / sum |f| and torque imbalance |sum r ft| / (r sum |f|) (0 balanced, NaN
+        without forces), the fit's residual RMS in units of the disk patch's spread, and
+        the number of forces.
     """
     if contacts is None or not len(contacts) or not len(disks):
         return S.empty("forces"), _balance(disks, None, None, None)
