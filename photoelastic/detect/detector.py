@@ -53,11 +53,11 @@ import math
 import cv2
 import numpy as np
 import pandas as pd
-from scipy.spatial import cKDTree
 
 from photoelastic import schema
 from photoelastic._shared.geometry import roi_bounds
 from photoelastic.detect import pixelfit as diskfit
+from photoelastic.detect.bands import repair_band_interiors
 from photoelastic.detect.coarse import _coarse_peaks, _coarse_radii, _shrink
 from photoelastic.detect.constants import _SMOOTH
 from photoelastic.detect.holes import _holes
@@ -71,6 +71,8 @@ from photoelastic.detect.rays import (
     _template_width,
 )
 from photoelastic.detect.rim import apply_rim, border_flags
+from photoelastic.detect.suppression import _best_first, _suppress
+from photoelastic.detect.vacancies import fill_vacancies
 
 log = logging.getLogger(__name__)
 
@@ -128,13 +130,12 @@ _PEAK_EXTRA = 1.0
 _WIDTH_TRUST = (0.67, 1.5)
 
 
-# Greedy suppression after the wide first fit: two circles clash when they overlap by more
-# than this fraction of the smaller radius + 1 px. Pressed disks can overlap in the image
-# by a fifth of a radius (synthetic jammed scenes at 6 % mean overlap: up to 5.7 px on 20 px
-# disks, and 0.15 dropped 2-3 disks in 100 there); brightfield-box's red channel: 29 -> 39
-# fringed disks found at 0.25, incline-flow 396 -> 399 (12 new, 9 re-fitted or lost); the
-# particle-image figures of scripts/bench_detect.py are unchanged.
-_FIRST_OVERLAP = 0.25
+# Seed disks in lit areas no detected disk covers (photoelastic.detect.vacancies), in up
+# to this many rounds: two missed neighbours make one vacancy, and a wrong circle between
+# them can win the first round's suppression and then fail (incline-flow's loaded chain at
+# the base: the second round finds the disk it displaced).
+_VACANCIES = True
+_VACANCY_ROUNDS = 3
 
 
 # Candidates (the strongest by votes) on which "auto" polarity is decided.
@@ -447,24 +448,50 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0,
                             min_quality=min_quality, blur=blur,
                             raw=(a, pol == "bright"), pixel_fit=pixel_fit,
                             downscaled=downscaled)
-        if rank > 0:
-            # The second sign must earn its place: a disk of the minority polarity cut by
-            # the border is more often a background hole between disks than a disk.
-            H, W = a.shape
-            x, y, r = fit[:, 0], fit[:, 1], fit[:, 2]
-            inside = (x - r >= -0.25) & (y - r >= -0.25) & (x + r <= W - 0.75) & (y + r <= H - 0.75)
-            fit = fit[inside]
         log.debug("polarity %s: %d disks", pol, len(fit))
-        results.append(fit)
+        results.append((pol, fit))
+    dark_field = False
+    if polarity == "auto":
+        results, dark_field = repair_band_interiors(results, sm, rmin=rmin, rmax=rmax,
+                                                     sigma_n=sigma_n, min_quality=min_quality)
+    H, W = a.shape
+    for k, (pol, fit) in enumerate(results):
+        # The second sign must earn its place: a disk of the minority polarity cut by the
+        # border is more often a background hole between disks than a disk -- except the
+        # bright sign of a dark-field frame, the disks' own, which keeps the cut disks whose
+        # centre is in the frame (most of the disk seen)
+        if k == 0:
+            continue
+        x, y, r = fit[:, 0], fit[:, 1], fit[:, 2]
+        reach = r * (0.0 if dark_field and pol == "bright" else 1.0)  # centre / whole disk
+        keep = (x - reach >= -0.25) & (y - reach >= -0.25) & (x + reach <= W - 0.75) \
+            & (y + reach <= H - 0.75)
+        results[k] = (pol, fit[keep])
+    results = [f for _, f in results]
     fit = np.concatenate(results) if results else np.zeros((0, 4))
     if len(results) > 1:
         # After refinement both members of a moderate overlap are usually real disks, one
         # with a slightly wrong radius: only a gross overlap (a duplicate) is removed here.
-        fit = _suppress(fit[np.argsort(-fit[:, 3], kind="stable")], overlap=0.4)
+        fit = _suppress(fit[_best_first(fit, rmin, rmax)], overlap=0.4)
     if len(fit):
         # dark-field frames: a ring of lit disks round a patch of background fits as a
         # "dark disk"; its interior is at the background's level, a real disk's is not
         fit = fit[~_holes(sm, fit)]
+    if refine and len(fit) and _VACANCIES:
+        # the disks' own polarity: bright on a dark-field frame, else the vote's winner
+        pol = "bright" if dark_field else trials[0][1]
+        img = sm if pol == "bright" else 1.0 - sm
+
+        def refit(cand):
+            return _fit_polarity(img, cand, rmin, rmax, w1=w1, sigma_n=sigma_n, refine=True,
+                                 min_quality=min_quality, blur=blur, raw=(a, pol == "bright"),
+                                 pixel_fit=pixel_fit, downscaled=downscaled)
+
+        for _ in range(_VACANCY_ROUNDS):
+            n0 = len(fit)
+            fit = fill_vacancies(img, fit, refit, rmin=rmin, rmax=rmax, sigma_n=sigma_n)
+            if len(fit) == n0:
+                break
     log.debug("detected %d disks", len(fit))
     return fit
 
@@ -493,7 +520,7 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
     noisy = sigma_n > _HIGH_NOISE and pixel_fit is not False and raw is not None
     keep = fit[:, 3] >= (_FIRST_PASS_Q_NOISY if noisy else _FIRST_PASS_Q) * min_quality
     fit, bonus = fit[keep], bonus[keep]
-    fit = _suppress(fit[np.lexsort((-fit[:, 3], -bonus))])
+    fit = _suppress(fit[_best_first(fit, rmin, rmax, bonus)])
     if not refine or len(fit) == 0:
         return fit[(fit[:, 3] >= min_quality) & (fit[:, 3] > 0)]
     K = _n_rays(rmax)
@@ -558,7 +585,7 @@ def _fit_polarity(b, cand, rmin, rmax, *, w1, sigma_n, refine, min_quality, blur
         log.debug("pixel fit: %d of %d disks", int(pf.ok.sum()), len(fit))
     fit[:, 2] += corr / (2.0 * fit[:, 2])
     fit = fit[keep]
-    return _suppress(fit[np.argsort(-fit[:, 3], kind="stable")], overlap=0.4)
+    return _suppress(fit[_best_first(fit, rmin, rmax)], overlap=0.4)
 
 
 def _pixel_fit_wanted(pixel_fit, sigma_n, contrast):
@@ -568,32 +595,3 @@ def _pixel_fit_wanted(pixel_fit, sigma_n, contrast):
         return bool(pixel_fit)
     c = contrast[contrast > 0]
     return bool(len(c)) and sigma_n >= _PIXEL_FIT_NOISE * float(np.median(c))
-
-
-def _suppress(fit, overlap=_FIRST_OVERLAP):
-    """Greedy non-overlap suppression of rows already sorted best first.
-
-    Two circles clash when they overlap by more than ``overlap`` x the smaller radius + 1 px.
-    """
-    n = len(fit)
-    if n < 2:
-        return fit
-    tree = cKDTree(fit[:, :2])
-    keep = np.ones(n, bool)
-    pairs = tree.query_pairs(2 * fit[:, 2].max(), output_type="ndarray")
-    if len(pairs) == 0:
-        return fit
-    i, j = pairs.min(axis=1), pairs.max(axis=1)
-    d = np.hypot(*(fit[i, :2] - fit[j, :2]).T)
-    rmin_pair = np.minimum(fit[i, 2], fit[j, 2])
-    # rigid disks do not overlap: more than ~15 % of the smaller radius means one is wrong
-    clash = d < fit[i, 2] + fit[j, 2] - (overlap * rmin_pair + 1.0)
-    i, j = i[clash], j[clash]
-    order = np.argsort(i, kind="stable")
-    i, j = i[order], j[order]
-    starts = np.searchsorted(i, np.arange(n))
-    ends = np.searchsorted(i, np.arange(n), side="right")
-    for a in range(n):
-        if keep[a]:
-            keep[j[starts[a]:ends[a]]] = False
-    return fit[keep]

@@ -63,33 +63,41 @@ def _holes(b, fit):
     the frame is dark-field: the darkest pixels ("void") lie outside the disks that are not
     holes, and holes are a minority (in bright field the dark pixels are the disks).
     """
+    dark, hole = _dark_field(b, fit)
+    return hole if dark else np.zeros(len(fit), bool)
+
+
+def _dark_field(b, fit):
+    """(dark, hole): whether the frame ``b`` (disks bright) is dark-field -- its darkest
+    pixels are the background outside the disks ``fit`` (rows x, y, r, ...) that are not
+    holes -- and (N,) which rows are holes in that background (see :func:`_holes`)."""
     n = len(fit)
     no = np.zeros(n, bool)
     if n < 3:
-        return no
+        return False, no
     H, W = b.shape
     med = _interior_median(b, fit)
     fin = np.isfinite(med)
     level = float(np.median(med[fin])) if fin.any() else 0.0
     if not level > 0:
-        return no
+        return False, no
     t_void = _VOID_FRAC * level
     cx, cy, r = fit[:, 0], fit[:, 1], fit[:, 2]
     x0, x1 = int(max(0, (cx - r).min())), int(min(W, (cx + r).max() + 1))
     y0, y1 = int(max(0, (cy - r).min())), int(min(H, (cy + r).max() + 1))
     if x1 <= x0 or y1 <= y0:
-        return no
+        return False, no
     # pixel statistics on a subsample (a fraction and a median need no more than ~250k)
     st = max(1, int(math.sqrt((x1 - x0) * (y1 - y0) / 250_000)))
     sub = b[y0:y1:st, x0:x1:st]
     box = sub < t_void
     nvoid = int(box.sum())
     if nvoid < 0.01 * box.size:
-        return no
+        return False, no
     v0 = float(np.median(sub[box]))
     hole = fin & (med < v0 + _HOLE_FRAC * (t_void - v0))
     if hole.mean() > _MAX_HOLES:
-        return no
+        return False, no
     inside = np.zeros(box.shape, np.uint8)
     # on the subsample's grid, with 4 fractional bits
     fill_disks(inside, cx[~hole] - x0, cy[~hole] - y0, r[~hole], scale=16.0 / st)
@@ -97,5 +105,5 @@ def _holes(b, fit):
     log.debug("void < %.3f: %.3f of the box, %.3f of it outside the disks; %d holes", t_void,
               nvoid / box.size, frac_out, int(hole.sum()))
     if frac_out < _VOID_OUTSIDE:
-        return no
-    return hole
+        return False, no
+    return True, hole

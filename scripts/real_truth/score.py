@@ -87,6 +87,7 @@ def disk_scores(truth: pd.DataFrame, det: pd.DataFrame) -> dict:
             "centre_err_p95": float(np.percentile(err, 95)) if err else float("nan"),
             "centre_err_max": float(np.max(err)) if err else float("nan"),
             "radius_bias_median": float(np.median(derr)) if derr else float("nan"),
+            "radius_off_fraction": float(np.mean(np.abs(derr) > 1.5)) if derr else float("nan"),
             "match": m}
 
 

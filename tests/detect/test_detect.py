@@ -435,11 +435,10 @@ def test_bright_field_is_not_taken_for_dark_field():
     assert not detect_holes._holes(_smoothed(img), np.c_[xs, ys, rs]).any()
 
 
-@pytest.mark.xfail(strict=True, reason="banded dark-field rims: 'auto' picks the dark sign "
-                   "(its vote is stronger) and fits the band's inner edge, radius -4.3 px; the "
-                   "bright sign alone gives +0.3 px. Which edge is the disk's on incline-flow is "
-                   "not settled (see docs/detection.md, issue-3 fringe-only work)")
 def test_banded_rims_radius_is_the_outer_edge():
+    # incline-flow's look: 'auto' picks the dark sign (its vote is stronger) and fits the
+    # band's inner edge (measured -4.2 px, 36 of 40 disks, before detect.bands); the frame
+    # is dark-field, so those circles are refitted at the band's outer edge (+0.25 px, 40)
     xs, ys, rs = touching_packing(40, (18.0, 24.0), SHAPE, rng=5, gap=(0.0, 1.0))
     det = detect.disks(banded(xs, ys, rs, SHAPE), radius_range=(16, 27))
     ti, di = match(det, xs, ys, rs)
@@ -451,7 +450,7 @@ def test_banded_rims_radius_is_the_outer_edge():
 def test_first_pass_suppression_rule(overlap_frac, clash):
     # _suppress's documented rule: two circles clash when they overlap by more than
     # _FIRST_OVERLAP (0.25) x the smaller radius + 1 px; the better (first) one is kept
-    from photoelastic.detect.detector import _FIRST_OVERLAP, _suppress
+    from photoelastic.detect.suppression import _FIRST_OVERLAP, _suppress
     r1, r2 = 30.0, 20.0
     ov = overlap_frac * r2 + 1.0          # overlap depth, px
     fit = np.array([[100.0, 100.0, r1, 0.9], [100.0 + r1 + r2 - ov, 100.0, r2, 0.8]])

@@ -23,12 +23,12 @@ _CACHE: dict = {}
 
 # measured on DATE (scripts/bench_real.py); a target not met today is xfail(strict) with its figure
 XFAIL = {
-    ("incline-flow", "disks"): "recall 0.980, precision 0.982 (395 truth disks)",
-    ("incline-flow", "centre"): "centre error p95 2.68 px (median 0.53)",
-    ("incline-flow", "contacts"): "loaded-contact recall 0.633 (19 of 30), precision 0.950",
-    ("brightfield-box", "disks"): "recall 0.929, precision 1.000 (39 of 42 detected)",
-    ("brightfield-box", "centre"): "centre error p95 3.59 px (median 0.48)",
-    ("brightfield-box", "contacts"): "loaded-contact recall 0.725, precision 0.935",
+    ("incline-flow", "disks"): "recall 0.997, precision 0.990 (0.98995; 395 truth disks)",
+    ("incline-flow", "centre"): "centre error p95 2.76 px (median 0.45)",
+    ("incline-flow", "contacts"): "loaded-contact recall 0.933 (28 of 30), precision 0.757",
+    ("brightfield-box", "disks"): "recall 0.976, precision 1.000 (41 of 42 detected)",
+    ("brightfield-box", "centre"): "centre error p95 5.12 px (median 0.51)",
+    ("brightfield-box", "contacts"): "loaded-contact recall 0.900 (36 of 40), precision 0.923",
     ("bar-150", "centre"): "centre error p95 2.24 px (median 0.34)",
     ("bar-162", "centre"): "centre error p95 2.67 px (median 0.43)",
     ("bar-174", "centre"): "centre error p95 3.15 px (median 1.72)",
@@ -80,3 +80,15 @@ def test_truth_tables_are_consistent():
         assert len(d) > 0, key
         assert {"x", "y", "r", "cut", "visible"} <= set(d.columns)
         assert ((d.visible >= 0) & (d.visible <= 1)).all()
+
+
+def test_incline_flow_radii_sit_on_the_outer_edge(real_dir, tmp_path_factory):
+    # incline-flow's disks show a bright band 4-5 px wide at the edge: the dark polarity
+    # fits its inner boundary. Measured 2026-12-22: 44 % of the matched disks more than
+    # 1.5 px off the truth radius before the band repair (detect.bands), 6-7 % after. 1.5 px:
+    # the truth's own edge-definition uncertainty there (-0.5/+1.5 px, docs/real_truth.md)
+    # plus the band's width would not be told apart below it; 15 % leaves room for the
+    # loaded disks whose fringe spot pulls the fit (the ones still off today)
+    r = _scores(real_dir, "incline-flow", tmp_path_factory)
+    assert r["radius_off_fraction"] <= 0.15, r
+    assert abs(r["radius_bias_median"]) <= 0.3, r

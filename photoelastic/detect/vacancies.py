@@ -1,0 +1,134 @@
+"""Disks the coarse vote missed, seeded from the lit area no detected disk covers.
+
+A disk covered in fringes (a loaded disk: bright contact spots, a glowing interior) sends
+its strong gradients to wrong centres, so the coarse vote often has no candidate for it,
+though its material is plainly there: a disk-sized patch at the disks' brightness that no
+circle covers (incline-flow: the loaded disks of the force chain at the base; "the lit area
+no circle covers has room for 10-16 more disk cores", docs/detection.md).
+:func:`vacancy_seeds` finds such patches: the detection image (disks bright), smoothed at a
+quarter of the smallest radius so fringes inside a disk merge, thresholded half-way between
+the background and the disks' median interior level, minus the detected disks; the maxima
+of its distance transform that hold a disk core (>= 0.7 rmin) are seeds.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+from scipy.ndimage import maximum_filter
+from scipy.spatial import cKDTree
+
+from photoelastic._shared.masks import fill_disks
+from photoelastic.detect.holes import _interior_median
+from photoelastic.detect.suppression import _RANGE_SLACK, _best_first, _suppress
+
+log = logging.getLogger(__name__)
+
+#: a vacancy must hold a disk core of this fraction of the smallest radius
+CORE = 0.7
+#: "lit": above this fraction of the way from the background to the disks' median interior
+LIT = 0.5
+#: the disks must stand this many noise sigmas above the background for "lit" to mean much
+MIN_CONTRAST = 5.0
+#: a disk found from a seed is lit over at least this fraction of its inner disc
+MIN_LIT = 0.75
+#: at most this many seeds per detected disk (a frame of mostly missed disks is not a
+#: vacancy problem: its detection failed, and seeding the whole frame would be slow)
+MAX_SEEDS = 0.25
+
+
+def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
+    """Seed circles in lit, disk-sized areas no circle of ``fit`` covers.
+
+    Parameters
+    ----------
+    b : (H, W) float32 detection image, disks bright (normalised, smoothed).
+    fit : (N, >=3) detected circles x, y, r (px).
+    rmin, rmax : radius range, px. sigma_n : pixel noise (normalised units).
+
+    Returns
+    -------
+    seeds : (M, 3) x, y, r px; lit : (H, W) bool, the lit mask (covered or not), or None
+    when there is nothing to seed.
+    """
+    none = (np.zeros((0, 3)), None)
+    if len(fit) < 3:
+        return none
+    H, W = b.shape
+    x, y, r = (np.asarray(fit[:, k], float) for k in range(3))
+    covered = fill_disks(np.zeros((H, W), np.uint8), x, y, r + 1.0)
+    level = float(np.nanmedian(_interior_median(b, fit)))
+    near = cv2.dilate(covered, np.ones((7, 7), np.uint8))
+    out = b[near == 0]
+    if out.size < 0.01 * b.size or not np.isfinite(level):
+        return none
+    bg = float(np.median(out))
+    if not level - bg > MIN_CONTRAST * sigma_n:
+        return none
+    soft = cv2.GaussianBlur(b, (0, 0), max(1.0, 0.25 * rmin))
+    lit = soft > bg + LIT * (level - bg)
+    vac = lit & (covered == 0)
+    dt = cv2.distanceTransform(vac.astype(np.uint8), cv2.DIST_L2, 5)
+    core = CORE * rmin
+    peak = (dt >= core) & (dt >= maximum_filter(dt, size=max(3, int(rmin))))
+    ys, xs = np.nonzero(peak)
+    if not len(xs):
+        return none
+    if len(xs) > MAX_SEEDS * len(fit):
+        log.debug("vacancies: %d seeds for %d disks, not seeded", len(xs), len(fit))
+        return none
+    rs = np.clip(dt[ys, xs] + 1.0, rmin, rmax)
+    log.debug("vacancies: %d seeds", len(xs))
+    return np.c_[xs.astype(float), ys.astype(float), rs], lit
+
+
+def lit_fraction(lit, circ, *, inner=0.8):
+    """(M,) fraction of each circle's inner disc (``inner`` x r) that is lit: a disk found
+    from a seed must be material all over (a circle in the lit sliver of a disk half hidden
+    by an occluder or the frame's edge reaches into the dark)."""
+    out = np.zeros(len(circ))
+    H, W = lit.shape
+    for k, (x, y, r) in enumerate(np.asarray(circ, float)[:, :3]):
+        m = fill_disks(np.zeros((H, W), np.uint8), [x], [y], [inner * r])
+        n = int(m.sum())
+        out[k] = float(lit[m > 0].sum()) / n if n else 0.0
+    return out
+
+
+def fill_vacancies(b, fit, refit, *, rmin, rmax, sigma_n):
+    """Disks found from :func:`vacancy_seeds`, added to ``fit`` (N, 4: x, y, r, quality).
+
+    ``refit(cand)`` is the detector's fit of candidate rows (x, y, r, votes; +inf votes for
+    rows that win ties). The seeds are fitted among their neighbours (the disks of ``fit``
+    within 3 rmax, as tie-winning candidates); the rows of ``fit`` stay as they are and only
+    the fitted rows that are new disks are taken -- whole disks of the range: the centre in
+    the frame, the radius in the range (+-10 %), the inner disc lit (a circle in the lit
+    sliver of a disk behind an occluder or the frame's edge is not one).
+    """
+    seeds, lit = vacancy_seeds(b, fit, rmin=rmin, rmax=rmax, sigma_n=sigma_n)
+    if not len(seeds) or lit is None:
+        return fit
+    near = np.isfinite(cKDTree(seeds[:, :2]).query(fit[:, :2],
+                                                   distance_upper_bound=3.0 * rmax)[0])
+    ctx = fit[near]
+    redo = refit(np.r_[np.c_[ctx[:, :3], np.full(len(ctx), np.inf)],
+                       np.c_[seeds, np.zeros(len(seeds))]])
+    if not len(redo):
+        return fit
+    d, _ = cKDTree(fit[:, :2]).query(redo[:, :2])
+    new = redo[d > 0.5 * np.minimum(redo[:, 2], rmin)]
+    H, W = b.shape
+    inside = (new[:, 0] >= 0) & (new[:, 1] >= 0) & (new[:, 0] <= W - 1) & (new[:, 1] <= H - 1)
+    lo, hi = (1.0 - _RANGE_SLACK) * rmin, (1.0 + _RANGE_SLACK) * rmax
+    new = new[inside & (new[:, 2] >= lo) & (new[:, 2] <= hi)]
+    new = new[lit_fraction(lit, new) >= MIN_LIT]
+    if not len(new):
+        return fit
+    both = np.r_[fit, new]
+    bonus = np.r_[np.ones(len(fit)), np.zeros(len(new))]
+    out = _suppress(both[_best_first(both, rmin, rmax, bonus)], overlap=0.4)
+    log.info("%d disks found in lit areas no disk covered (%d seeds)", len(out) - len(fit),
+             len(seeds))
+    return out

@@ -1,0 +1,71 @@
+"""Disks the coarse vote missed, found from the lit area no detected disk covers
+(photoelastic.detect.vacancies; incline-flow's loaded chain at the base, brightfield-box's
+fringed disks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from photoelastic.detect import detector
+from photoelastic.detect.vacancies import fill_vacancies, lit_fraction, vacancy_seeds
+from tests.helpers.disk_scenes import SHAPE, interior, render, touching_packing
+
+RANGE = (16, 27)
+
+
+def _scene(seed=5):
+    xs, ys, rs = touching_packing(40, (18.0, 24.0), SHAPE, rng=seed, gap=(0.0, 1.0))
+    img = render(xs, ys, rs, SHAPE, noise=0.02)
+    return xs, ys, rs, img, detector._normalise(img)
+
+
+def _refit(a, sigma):
+    def refit(cand):
+        return detector._fit_polarity(a, cand, *RANGE, w1=4.0, sigma_n=sigma, refine=True,
+                                      min_quality=0.3, raw=(a, True))
+    return refit
+
+
+def test_no_vacancy_no_seed():
+    # every disk found: the lit area is covered, nothing is seeded and nothing changes
+    xs, ys, rs, img, a = _scene()
+    fit = np.c_[xs, ys, rs, np.ones(len(xs))]
+    seeds, _ = vacancy_seeds(a, fit, rmin=RANGE[0], rmax=RANGE[1],
+                             sigma_n=detector._noise_sigma(a))
+    assert len(seeds) == 0
+
+
+@pytest.mark.parametrize("missing", [[7], [3, 11, 20], [14, 15]])
+def test_missed_disks_are_found_where_they_are(missing):
+    xs, ys, rs, img, a = _scene()
+    inside = np.flatnonzero(interior(xs, ys, rs, SHAPE, margin=3.0))
+    gone = inside[missing]
+    keep = np.setdiff1d(np.arange(len(xs)), gone)
+    fit = np.c_[xs[keep], ys[keep], rs[keep], np.ones(len(keep))]
+    sigma = detector._noise_sigma(a)
+    seeds, lit = vacancy_seeds(a, fit, rmin=RANGE[0], rmax=RANGE[1], sigma_n=sigma)
+    # one seed at least in each missing disk, none elsewhere
+    d, k = cKDTree(np.c_[xs, ys]).query(seeds[:, :2])
+    assert set(gone) <= set(k[d < rs[k]]), (seeds, gone)
+    assert set(k[d < rs[k]]) <= set(gone)
+    out = fill_vacancies(a, fit, _refit(a, sigma), rmin=RANGE[0], rmax=RANGE[1], sigma_n=sigma)
+    # the rows given stay as they were; the missed disks are added at their place (the
+    # refit's accuracy on these 2 %-noise ideal disks: well under half a px)
+    assert len(out) == len(xs)
+    d, k = cKDTree(out[:, :2]).query(np.c_[xs[gone], ys[gone]])
+    assert d.max() < 0.5
+    np.testing.assert_allclose(np.abs(out[k, 2] - rs[gone]).max(), 0, atol=0.5)
+    np.testing.assert_array_equal(np.sort(out[:len(keep)], axis=0), np.sort(fit, axis=0))
+
+
+def test_lit_fraction_of_half_hidden_and_whole_disks():
+    # the inner disc (0.8 r) of a circle: all lit, half lit (a bar across its middle), and
+    # a circle over the dark: 1, ~0.5 (to the pixel grid's rounding), 0
+    lit = np.zeros((200, 200), bool)
+    lit[:, :100] = True
+    circ = np.array([[50.0, 100.0, 20.0], [100.0, 100.0, 30.0], [160.0, 100.0, 20.0]])
+    f = lit_fraction(lit, circ)
+    assert f[0] == 1.0 and f[2] == 0.0
+    assert abs(f[1] - 0.5) < 0.03
