@@ -19,7 +19,7 @@ were fitted at all (a contact not found or not validated has no force), the robu
 of the pulls (fn - fn_true) / fn_err, and the forces stage's time
 per disk (one core, the same run).
 
-Run: .venv/bin/python scripts/bench_forces.py [--n 200] [--limit 40] [--json out.json]
+Run: .venv/bin/python scripts/bench_forces.py [--n 200] [--limit 40] [--only 0,24] [--json out.json]
 """
 
 from __future__ import annotations
@@ -100,8 +100,10 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--limit", type=int, default=40)
+    ap.add_argument("--only", default=None, help="comma-separated scene indices to run")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
+    only = None if a.only is None else {int(v) for v in a.only.split(",")}
     logging.basicConfig(level=logging.ERROR)
     print(f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, {platform.platform()}, "
           f"{os.cpu_count()} cpus, python {platform.python_version()}, numpy {np.__version__}")
@@ -110,6 +112,8 @@ def main(argv=None) -> int:
     recs = []
     with tempfile.TemporaryDirectory() as tmp:
         for k, (mu, z, load, bound, pol) in enumerate(configs):
+            if only is not None and k not in only:
+                continue
             kw = bpc._kwargs(mu, z, load, bound, a.n)
             kw["render_options"] = RenderOptions(noise=kw.pop("noise"), polarity=pol)
             sc = None

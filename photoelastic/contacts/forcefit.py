@@ -67,8 +67,15 @@ FIT_RIM = 2.0
 FIT_RADIUS = 32.0
 #: elements of one numpy batch (entries x pixels x parameters): ~16 MB in float32
 _BATCH = 1 << 22
-#: equal-load starting scales
-_SCALES = np.geomspace(0.5, 40.0, 12)  # fringe-px of the working (block-averaged) image
+#: equal-load starting scales, fringe-px of the working (block-averaged) image: a geometric
+#: ladder for light loads, then (:func:`_start_scales`) steps of ``_N_STEP`` fringe at the
+#: disk's centre (the diametric equivalent N = 4 q / (pi r)) up to the densest fringes the
+#: working image resolves (``_N_SPACING`` px apart over the radius, at most ``_N_MAX``). The
+#: ladder alone stopped at 40 fringe-px, 1.8 fringes at the centre of a 28 px disk: a
+#: diametric load of 2.3 fringes came out at a third of its value, balanced and unflagged
+#: (tests/forces/test_single_disk_roundtrip.py)
+_SCALES = np.geomspace(0.5, 40.0, 12)
+_N_STEP, _N_SPACING, _N_MAX = 0.25, 3.0, 12.0
 #: residual variance floor (patches have unit spread, _patches): an exactly fitted,
 #: noiseless patch gives zero evidence, not 0 / 0
 _VAR_FLOOR = 1e-12
@@ -411,6 +418,16 @@ def _correlation(res, w, side):
     return (1 + rx) * (1 + ry) / ((1 - rx) * (1 - ry))
 
 
+def _start_scales(r):
+    """(D, S) equal-load starting scales (fringe-px) for disks of radius r (D,) working px;
+    NaN where a disk's image cannot resolve that many fringes."""
+    r = np.asarray(r, np.float64)
+    n = np.arange(_N_STEP, _N_MAX + 1e-9, _N_STEP)
+    q = np.pi * r[:, None] * n[None, :] / 4.0
+    q = np.where(n[None, :] <= np.minimum(_N_MAX, r / _N_SPACING)[:, None], q, np.nan)
+    return np.concatenate([np.broadcast_to(_SCALES, (len(r), len(_SCALES))), q], axis=1)
+
+
 def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss, pixels, corr, *,
                blur, cap, mu, rim, restarts, iters, g, unit, errors=None, start=None):
     k = ang.shape[1]
@@ -420,12 +437,18 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
     free = np.concatenate([np.isfinite(ang[idx])] * 2, axis=1)
     # 1. equal loads on the known contacts, on a grid of scales (cost only)
     kn = known[idx].astype(np.float64)
-    ns = len(_SCALES)
+    scales = _start_scales(r[idx])
     batch = _Batch(vals, w_in, w_fit, A, B, blur)
-    c = np.empty((nd, ns))
-    for j, scale in enumerate(_SCALES):
-        c[:, j] = batch.cost(np.concatenate([kn * scale, np.zeros((nd, k))], 1))
-    best = np.concatenate([kn * _SCALES[c.argmin(1)][:, None], np.zeros((nd, k))], 1)
+    c = np.full(scales.shape, np.inf)
+    for j in range(scales.shape[1]):
+        col = scales[:, j]
+        on = np.isfinite(col)
+        if on.any():
+            cj = batch.cost(np.concatenate([kn * np.nan_to_num(col)[:, None],
+                                            np.zeros((nd, k))], 1))
+            c[:, j] = np.where(on, cj, np.inf)
+    pick = scales[np.arange(nd), c.argmin(1)]
+    best = np.concatenate([kn * pick[:, None], np.zeros((nd, k))], 1)
     th, cost = batch.fit(best, free, iters=iters, mu=mu, k=k)
     # 2. random restarts around the best fit
     for _ in range(restarts):

@@ -116,6 +116,9 @@ def _combine(a, ea, b, eb):
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = (wa * np.nan_to_num(a) + wb * np.nan_to_num(b)) / w
         err = 1.0 / np.sqrt(w)
+    # one usable estimate is the answer itself, not its weighted mean (w a / w is a to
+    # round-off only): a wall contact's fn is its disk's fn exactly
+    mean = np.where(wb == 0, a, np.where(wa == 0, b, mean))
     # without a usable error: the plain mean of what is finite (NaN where neither is)
     both = np.column_stack([a, b])
     n = np.isfinite(both).sum(1)

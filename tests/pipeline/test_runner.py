@@ -427,8 +427,12 @@ def test_interrupted_run_records_what_it_finished(scene_dir, tmp_path, sig, jobs
     cfg_path = scene_dir / "config.toml"
     cmd = [sys.executable, "-m", "photoelastic", "run", str(folder), "-o", str(out),
            "--config", str(cfg_path), "--no-report", "-q", "--jobs", str(jobs)]
+    # the child gets the default SIGINT disposition: a test run launched in the background
+    # (nohup ... &) ignores SIGINT, the child inherits that, Python then installs no
+    # KeyboardInterrupt handler and the run finishes with 0 (seen in three local runs)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True, text=True)
+                            start_new_session=True, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     done = _wait_frames(out, 3, proc)
     assert proc.poll() is None and 3 <= len(done) < 12, "the run must be stopped mid-way"
     # Ctrl-C reaches the whole foreground group; a SIGTERM only the main process
