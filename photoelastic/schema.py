@@ -130,6 +130,7 @@ FY_NET = "fy_net"
 FORCE_IMBALANCE = "force_imbalance"    # |net force| / sum |f| (0: balanced)
 TORQUE_IMBALANCE = "torque_imbalance"  # |sum r ft| / (r sum |f|)
 FIT_RMS = "fit_rms"  # residual RMS of the disk's fit, units of its patch's spread
+MISFIT = "misfit"  # the fit's residual variance over the disk's pixel-noise variance (~1: fit)
 N_FORCES = "n_forces"  # forces fitted on the disk
 SUSPECT = "suspect"  # bool: a disk of the contact is out of balance by > forces.BALANCE_TOL
 
@@ -195,7 +196,8 @@ TABLES: dict[str, Table] = {t.name: t for t in (
                      FN_I: "float", FT_I: "float", FN_J: "float", FT_J: "float",
                      SATURATED: "bool", SUSPECT: "bool"}, (I, J, FN, FT)),
     Table("balance", {ID: "int", FX_NET: "float", FY_NET: "float", FORCE_IMBALANCE: "float",
-                      TORQUE_IMBALANCE: "float", FIT_RMS: "float", N_FORCES: "int"},
+                      TORQUE_IMBALANCE: "float", FIT_RMS: "float", MISFIT: "float",
+                      N_FORCES: "int"},
           (ID, FORCE_IMBALANCE, TORQUE_IMBALANCE)),
 )}
 

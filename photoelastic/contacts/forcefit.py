@@ -103,6 +103,10 @@ class DiskFits:
     errors : (D, K, 2) standard errors of ``forces``, fringe-px: the Gauss-Newton
         covariance at the optimum, residual variance x correlation factor x H^-1 (local:
         it does not see a fit caught in another minimum of the sin^2 model).
+    misfit : (D,) residual variance of the fit over the patch's pixel-noise variance
+        (:func:`_patch_noise`): ~1 where the model explains the disk to the noise; a fit
+        caught in another minimum of the sin^2 model leaves tens (single disks: 1.1-1.8
+        right, 41-54 wrong; tests/forces/test_single_disk_roundtrip.py).
     """
 
     forces: np.ndarray
@@ -111,6 +115,7 @@ class DiskFits:
     pixels: np.ndarray
     correlation: np.ndarray
     errors: np.ndarray | None = None
+    misfit: np.ndarray | None = None
 
 
 def _basis(lx, ly, ang, r, cap):
@@ -369,8 +374,9 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
     pixels = np.zeros(d)
     corr = np.full(d, np.nan)
     errors = np.full((d, k, 2), np.nan)
+    misfit = np.full(d, np.nan)
     if d == 0 or k == 0:
-        return DiskFits(forces, evidence, rss, pixels, corr, errors)
+        return DiskFits(forces, evidence, rss, pixels, corr, errors, misfit)
     # large disks are fitted on a block-averaged image (FIT_RADIUS px per radius at most):
     # the fringes a fit needs are resolved there, and the cost falls with the pixel count
     factor = np.maximum(1, np.ceil(r / float(radius))).astype(int)
@@ -397,8 +403,9 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
                 idx = members[s0:s0 + per]
                 _fit_group(im, idx, xs, ys, rs, ang, test, known, side, forces, evidence, rss,
                            pixels, corr, blur=bl, cap=cp, mu=mu, rim=rm, restarts=restarts,
-                           iters=iters, g=g, unit=float(f), errors=errors, start=start)
-    return DiskFits(forces, evidence, rss, pixels, corr, errors)
+                           iters=iters, g=g, unit=float(f), errors=errors, start=start,
+                           misfit=misfit)
+    return DiskFits(forces, evidence, rss, pixels, corr, errors, misfit)
 
 
 def _correlation(res, w, side):
@@ -418,6 +425,29 @@ def _correlation(res, w, side):
     return (1 + rx) * (1 + ry) / ((1 - rx) * (1 - ry))
 
 
+def _patch_noise(vals, w, side):
+    """(D,) pixel-noise std of (D, P) patches inside their masks ``w``: the median absolute
+    response to the 3x3 kernel [[1,-2,1],[-2,4,-2],[1,-2,1]] (std 6 s for white noise of std
+    s; it cancels locally linear signal, and fringes raise it only through the median) over
+    the pixels whose 3x3 neighbourhood is all in the mask, / (0.6745 * 6)."""
+    d = len(vals)
+    v = vals.reshape(d, side, side).astype(np.float32)
+    m = np.asarray(w).reshape(d, side, side) > 0
+    lap = (v[:, :-2, :-2] - 2 * v[:, :-2, 1:-1] + v[:, :-2, 2:]
+           - 2 * v[:, 1:-1, :-2] + 4 * v[:, 1:-1, 1:-1] - 2 * v[:, 1:-1, 2:]
+           + v[:, 2:, :-2] - 2 * v[:, 2:, 1:-1] + v[:, 2:, 2:])
+    inner = m[:, 1:-1, 1:-1].copy()
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            inner &= m[:, dy:dy + side - 2, dx:dx + side - 2]
+    out = np.full(d, np.nan)
+    for q in range(d):
+        a = np.abs(lap[q][inner[q]])
+        if a.size >= 16:
+            out[q] = float(np.median(a)) / (0.6745 * 6.0)
+    return out
+
+
 def _start_scales(r):
     """(D, S) equal-load starting scales (fringe-px) for disks of radius r (D,) working px;
     NaN where a disk's image cannot resolve that many fringes."""
@@ -429,7 +459,8 @@ def _start_scales(r):
 
 
 def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss, pixels, corr, *,
-               blur, cap, mu, rim, restarts, iters, g, unit, errors=None, start=None):
+               blur, cap, mu, rim, restarts, iters, g, unit, errors=None, start=None,
+               misfit=None):
     k = ang.shape[1]
     vals, w_in, w_fit, lx, ly = _patches(img, x[idx], y[idx], r[idx], side, rim)
     A, B = _basis(lx, ly, ang[idx], r[idx], cap)
@@ -477,6 +508,9 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
                            np.stack([th[:, :k], th[:, k:]], -1) * unit, np.nan)
     rss[idx] = np.where(ok, cost, np.nan)
     pixels[idx] = npx
+    if misfit is not None:
+        noise = _patch_noise(vals, w_fit, side)
+        misfit[idx] = np.where(ok & (noise > 0), s2 / np.maximum(noise, 1e-30) ** 2, np.nan)
     m, _ = batch.model(th, jac=False)
     f_corr = _correlation(batch.residual(m)[0], w_fit, side)
     corr[idx] = np.where(ok, f_corr, np.nan)

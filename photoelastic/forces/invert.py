@@ -101,6 +101,8 @@ def _refit_from_neighbours(fringe, xyr, ang, per, fits, kw) -> bool:
     fits.rss[idx] = sub.rss[better]
     if fits.errors is not None and sub.errors is not None:
         fits.errors[idx] = sub.errors[better]
+    if fits.misfit is not None and sub.misfit is not None:
+        fits.misfit[idx] = sub.misfit[better]
     log.debug("forces: %d disks out of balance refitted from their neighbours, %d improved",
               len(bad), int(better.sum()))
     return bool(better.any())
@@ -169,8 +171,11 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
     balance : DataFrame, one row per disk (columns: ``schema.TABLES["balance"]``): the
         net force (fx_net, fy_net) of its fitted contacts and loads, the force imbalance
         |net| / sum |f| and torque imbalance |sum r ft| / (r sum |f|) (0 balanced, NaN
-        without forces), the fit's residual RMS in units of the disk patch's spread, and
-        the number of forces.
+        without forces), the fit's residual RMS in units of the disk patch's spread, its
+        misfit (residual variance / pixel-noise variance: ~1 for a fit to the noise at full
+        resolution, ~10-14 on block-averaged disks, whose averaging the model approximates;
+        33-44 for single disks caught in a wrong minimum; reported, not a flag), and the
+        number of forces.
     """
     if contacts is None or not len(contacts) or not len(disks):
         return S.empty("forces"), _balance(disks, None, None, None)
@@ -222,7 +227,7 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
         S.FX: fvec[:, 0], S.FY: fvec[:, 1],
         S.FN_I: est[:, 0, 0], S.FT_I: est[:, 0, 1], S.FN_J: est[:, 1, 0], S.FT_J: est[:, 1, 1],
         S.SATURATED: sat})
-    bal = _balance(disks, out, load_f, fits.rss / np.maximum(fits.pixels, 1))
+    bal = _balance(disks, out, load_f, fits.rss / np.maximum(fits.pixels, 1), fits.misfit)
     bad = (bal[S.FORCE_IMBALANCE] > BALANCE_TOL).to_numpy()
     pj = np.array([pos.get(int(j), -1) if j >= 0 else -1 for j in c[S.J]], np.int64)
     out[S.SUSPECT] = bad[pi] | np.where(pj >= 0, bad[np.maximum(pj, 0)], False)
@@ -236,7 +241,7 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
 
 
 def _balance(disks: pd.DataFrame, forces: pd.DataFrame | None, load_f: dict | None,
-             ms: np.ndarray | None) -> pd.DataFrame:
+             ms: np.ndarray | None, misfit: np.ndarray | None = None) -> pd.DataFrame:
     """Net force and torque of each disk from its fitted contact (and load) forces."""
     nd = len(disks)
     ids = disks[S.ID].to_numpy(np.int64)
@@ -274,4 +279,5 @@ def _balance(disks: pd.DataFrame, forces: pd.DataFrame | None, load_f: dict | No
     return pd.DataFrame({S.ID: ids, S.FX_NET: net[:, 0], S.FY_NET: net[:, 1],
                          S.FORCE_IMBALANCE: fimb, S.TORQUE_IMBALANCE: timb,
                          S.FIT_RMS: np.sqrt(ms) if ms is not None else np.full(nd, np.nan),
+                         S.MISFIT: misfit if misfit is not None else np.full(nd, np.nan),
                          S.N_FORCES: count})

@@ -101,3 +101,18 @@ def test_single_disk_round_trip(case, radius):
     # the fitted forces balance the disk as the true ones do (a check reported, not forced)
     assert float(bal[S.FORCE_IMBALANCE].iloc[0]) < 0.1
     assert not forces[S.SUSPECT].any()
+    # the fit explains the disk to its pixel noise (measured 0.86-0.93 at full resolution;
+    # 10-14 on block-averaged disks, whose averaging the model approximates by a Gaussian)
+    assert float(bal[S.MISFIT].iloc[0]) < (2.0 if radius <= 32 else 20.0)
+
+
+@pytest.mark.parametrize("case, radius", list(WRONG_BASIN))
+def test_a_wrong_basin_shows_in_the_misfit(case, radius):
+    # the fits of the xfails above balance their disk but leave tens of times the pixel
+    # noise (measured 33-44): the signal a flag could use, reported in balance.csv
+    pk, rd, o = _scene(case, radius, noise=0.02)
+    c = pk.contacts.assign(**{S.VALID: True})
+    _, bal = contact_forces(rd.fringe, pk.disks, c, blur=o.blur_sigma,
+                            to_newton=o.f_sigma / o.px_per_m)
+    assert float(bal[S.FORCE_IMBALANCE].iloc[0]) < 0.25
+    assert float(bal[S.MISFIT].iloc[0]) > 20.0
