@@ -32,6 +32,9 @@ CORE = 0.7
 LIT = 0.5
 #: the disks must stand this many noise sigmas above the background for "lit" to mean much
 MIN_CONTRAST = 5.0
+#: a vacancy holds at most this many of the largest disks' areas (two missed neighbours
+#: make one vacancy; a larger lit region is not missed disks)
+MAX_AREA = 3.0
 #: a disk found from a seed is lit over at least this fraction of its inner disc
 MIN_LIT = 0.75
 #: at most this many seeds per detected disk (a frame of mostly missed disks is not a
@@ -73,6 +76,12 @@ def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
     dt = cv2.distanceTransform(vac.astype(np.uint8), cv2.DIST_L2, 5)
     core = CORE * rmin
     peak = (dt >= core) & (dt >= maximum_filter(dt, size=max(3, int(rmin))))
+    # a vacancy far larger than a few disks is not a missed disk but a lit region that is
+    # no disk at all (in bright field read as dark disks: the dark frame border, a bar)
+    n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(vac.astype(np.uint8), 8)
+    small = stats[:, cv2.CC_STAT_AREA] <= MAX_AREA * np.pi * rmax * rmax
+    small[0] = False
+    peak &= small[lab]
     ys, xs = np.nonzero(peak)
     if not len(xs):
         return none

@@ -69,3 +69,22 @@ def test_lit_fraction_of_half_hidden_and_whole_disks():
     f = lit_fraction(lit, circ)
     assert f[0] == 1.0 and f[2] == 0.0
     assert abs(f[1] - 0.5) < 0.03
+
+
+def test_a_lit_region_larger_than_a_few_disks_is_not_seeded():
+    # a lit band along the frame's edge (bright field read as dark disks: the dark border
+    # outside the box) is a vacancy of many disks' area: no seed there, while a missed disk
+    # elsewhere is still seeded (bar-descent frame 174: the border and the bar made so many
+    # seeds that nothing was seeded)
+    xs, ys, rs, img, a = _scene()
+    band = np.pad(img, ((0, 0), (0, 60)), constant_values=float(img.max()))
+    a2 = detector._normalise(band)
+    inside = np.flatnonzero(interior(xs, ys, rs, SHAPE, margin=3.0))
+    gone = inside[[7]]
+    keep = np.setdiff1d(np.arange(len(xs)), gone)
+    fit = np.c_[xs[keep], ys[keep], rs[keep], np.ones(len(keep))]
+    seeds, _ = vacancy_seeds(a2, fit, rmin=RANGE[0], rmax=RANGE[1],
+                             sigma_n=detector._noise_sigma(a2))
+    assert len(seeds) and (seeds[:, 0] < SHAPE[1]).all()
+    d, k = cKDTree(np.c_[xs, ys]).query(seeds[:, :2])
+    assert set(gone) <= set(k[d < rs[k]])

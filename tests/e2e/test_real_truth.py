@@ -31,8 +31,7 @@ XFAIL = {
     ("brightfield-box", "contacts"): "loaded-contact recall 0.900 (36 of 40), precision 0.923",
     ("bar-150", "centre"): "centre error p95 2.24 px (median 0.34)",
     ("bar-162", "centre"): "centre error p95 2.67 px (median 0.43)",
-    ("bar-174", "centre"): "centre error p95 3.15 px (median 1.72)",
-    ("bar-174", "disks"): "recall 0.985 (64 of 65), precision 1.000",
+    ("bar-174", "centre"): "centre error p95 3.15 px (median 1.69)",
 }
 
 
