@@ -2,7 +2,8 @@
 
 Drawn with OpenCV on the frame itself (fringe signal, with the particle signal
 blended in when the layout has one), downscaled so the longest side is at most
-``max_side`` px; a legend and a scale bar are drawn in a corner.
+``max_side`` px; a scale bar in a corner, and a legend of what is drawn in a panel to the
+right of the picture (never over it).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ REGIME_COLOURS: dict[Any, tuple[int, int, int]] = {
 }
 DISK_COLOUR = (80, 200, 255)         # disks when there is no fabric
 CONTACT_COLOUR = (60, 230, 60)
+REJECTED_COLOUR = (120, 120, 120)    # contact candidates the validation rejected (rings)
 WALL_COLOUR = (205, 133, 63)        # brown: apart from the yellow '-' branch
 LOAD_COLOUR = (255, 0, 255)
 CURVE_COLOURS = {schema.BRANCH_PLUS: (0, 255, 255), schema.BRANCH_MINUS: (255, 255, 0)}
@@ -91,15 +93,26 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
     regimes = {}
     if fabric is not None and len(fabric) and schema.REGIME in fabric:
         regimes = dict(zip(fabric[schema.ID].to_numpy(), fabric[schema.REGIME].to_numpy()))
+    drawn: list[tuple[str, tuple[int, int, int]]] = []   # legend entries, as drawn
     have_disks = disks is not None and len(disks)
     if have_disks:
         assert disks is not None  # have_disks implies it
         xy = _pts(disks[[schema.X, schema.Y]].to_numpy(), s)
         rr = np.round(disks[schema.R].to_numpy(float) * s * 16).astype(np.int32)
+        seen = set()
         for k, did in enumerate(disks[schema.ID].to_numpy()):
-            col = REGIME_COLOURS.get(regimes.get(did), DISK_COLOUR) if regimes else DISK_COLOUR
+            reg = regimes.get(did) if regimes else None
+            col = REGIME_COLOURS.get(reg, DISK_COLOUR)
+            seen.add(reg if reg in REGIME_COLOURS else None)
             cv2.circle(img, (int(xy[k, 0]), int(xy[k, 1])), int(max(rr[k], 16)), col, lw,
                        cv2.LINE_AA, sh)
+        # the fabric's "rattler": pruned from the network with fewer than two contacts left
+        # (a disk with one valid contact, or one hanging on such a disk), not only a caged one
+        names = {schema.RATTLER: "rattler (< 2 contacts in the network)"}
+        drawn += [(names.get(name, name), col) for name, col in REGIME_COLOURS.items()
+                  if name in seen]
+        if None in seen:
+            drawn.append(("disk" if not regimes else "disk, no regime", DISK_COLOUR))
     if walls:
         for wall in walls:
             tx, ty = -wall.ny, wall.nx
@@ -108,6 +121,7 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
             p1 = _pts([[wall.x0 + L * tx, wall.y0 + L * ty]], s)[0]
             cv2.line(img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), WALL_COLOUR,
                      lw, cv2.LINE_AA, sh)
+        drawn.append(("wall", WALL_COLOUR))
     if contacts is not None and len(contacts) and have_disks:
         valid = contacts[schema.VALID].astype(bool).to_numpy() if schema.VALID in contacts \
             else np.ones(len(contacts), bool)
@@ -118,24 +132,36 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
                 cv2.circle(img, (int(cxy[k, 0]), int(cxy[k, 1])), rad, CONTACT_COLOUR, -1,
                            cv2.LINE_AA, sh)
             else:
-                cv2.circle(img, (int(cxy[k, 0]), int(cxy[k, 1])), rad, (120, 120, 120), 1,
+                cv2.circle(img, (int(cxy[k, 0]), int(cxy[k, 1])), rad, REJECTED_COLOUR, 1,
                            cv2.LINE_AA, sh)
+        if valid.any():
+            drawn.append(("contact", CONTACT_COLOUR))
+        if (~valid).any():
+            drawn.append(("rejected contact candidate", REJECTED_COLOUR))
     if fabric is not None and len(fabric) and have_disks:
-        _draw_glyphs(img, disks, fabric, s, lw)
-    drew_forces = False
+        signs = _draw_glyphs(img, disks, fabric, s, lw)
+        drawn += [(f"P axis, eigenvalue {'>' if sg > 0 else '<'} 0",
+                   GLYPH_COLOUR if sg > 0 else GLYPH_NEG_COLOUR) for sg in (1, -1) if sg in signs]
     if forces is not None and len(forces) and disks is not None and len(disks):
-        drew_forces = _draw_forces(img, forces, float(np.median(disks[schema.R])), s, lw, sh)
+        if _draw_forces(img, forces, float(np.median(disks[schema.R])), s, lw, sh):
+            drawn.append(("contact force (length ~ |f|)", FORCE_COLOUR))
     if chains is not None and len(chains):
         for _, ch in chains.sort_values([schema.CHAIN, schema.ORDER]).groupby(schema.CHAIN):
             p = _pts(ch[[schema.X, schema.Y]].to_numpy(), s).reshape(-1, 1, 2)
             cv2.polylines(img, [p], False, CHAIN_COLOUR, 3 * lw, cv2.LINE_AA, sh)
+        drawn.append(("observed chain", CHAIN_COLOUR))
     if curves is not None and len(curves):
+        branches = set()
         for (_, br), cu in curves.sort_values([schema.LOAD, schema.BRANCH, schema.STEP]).groupby(
                 [schema.LOAD, schema.BRANCH]):
             p = _pts(cu[[schema.X, schema.Y]].to_numpy(), s).reshape(-1, 1, 2)
             cv2.polylines(img, [p], False, CURVE_COLOURS.get(br, (0, 255, 255)), lw + 1,
                           cv2.LINE_AA, sh)
+            branches.add(br)
+        drawn += [(f"predicted {'+' if br == schema.BRANCH_PLUS else '-'}", col)
+                  for br, col in CURVE_COLOURS.items() if br in branches]
     if loads is not None and len(loads):
+        drawn.append(("load", LOAD_COLOUR))
         for _, ld in loads.iterrows():
             f = np.array([ld[schema.FX], ld[schema.FY]], float)
             n = np.hypot(*f)
@@ -146,9 +172,8 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
             cv2.arrowedLine(img, tuple(int(v) for v in _pts([tail], s)[0]),
                             tuple(int(v) for v in _pts([tip], s)[0]), LOAD_COLOUR, 2 * lw,
                             cv2.LINE_AA, sh, 0.25)
-    _legend(img, lw, bool(regimes), with_forces=drew_forces)
     _scale_bar(img, s, lw, px_per_mm)
-    return img
+    return _legend(img, lw, drawn)
 
 
 def _draw_forces(img, forces: pd.DataFrame, r: float, s: float, lw: int, sh: int) -> bool:
@@ -169,17 +194,19 @@ def _draw_forces(img, forces: pd.DataFrame, r: float, s: float, lw: int, sh: int
     return True
 
 
-def _draw_glyphs(img, disks, fabric, s, lw) -> None:
+def _draw_glyphs(img, disks, fabric, s, lw) -> set:
+    """P's principal axes on each grain; returns the signs (+1, -1) of the axes drawn."""
     f = fabric.merge(disks[[schema.ID, schema.X, schema.Y, schema.R]], on=schema.ID)
     f = f[np.isfinite(f[schema.PXX]) & np.isfinite(f[schema.PXY]) & np.isfinite(f[schema.PYY])]
+    signs: set = set()
     if not len(f):
-        return
+        return signs
     P = np.stack([np.stack([f[schema.PXX], f[schema.PXY]], -1),
                   np.stack([f[schema.PXY], f[schema.PYY]], -1)], -2)
     vals, vecs = np.linalg.eigh(P)
     scale = np.nanmax(np.abs(vals)) if np.isfinite(vals).any() else 0.0
     if not scale > 0:
-        return
+        return signs
     for k in range(len(f)):
         c = np.array([f[schema.X].iloc[k], f[schema.Y].iloc[k]])
         r = f[schema.R].iloc[k] * 0.6
@@ -189,57 +216,55 @@ def _draw_glyphs(img, disks, fabric, s, lw) -> None:
                 continue
             e = vecs[k, :, m]
             col = GLYPH_COLOUR if vals[k, m] > 0 else GLYPH_NEG_COLOUR
+            signs.add(1 if vals[k, m] > 0 else -1)
             p0, p1 = _pts([c - L * e], s)[0], _pts([c + L * e], s)[0]
             cv2.line(img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), col,
                      max(1, lw), cv2.LINE_AA, 4)
+    return signs
 
 
-def _legend(img, lw, with_regimes: bool, *, with_forces: bool = False) -> None:
-    items = []
-    if with_regimes:
-        # the fabric's "rattler": pruned from the network with fewer than two contacts left
-        # (a disk with one valid contact, or one hanging on such a disk), not only a caged one
-        rattler = "rattler (< 2 contacts in the network)"
-        items += [(rattler if name == schema.RATTLER else name, col)
-                  for name, col in REGIME_COLOURS.items()]
-    else:
-        items.append(("disk", DISK_COLOUR))
-    items += [("contact", CONTACT_COLOUR), ("load", LOAD_COLOUR),
-              ("predicted +", CURVE_COLOURS[schema.BRANCH_PLUS]),
-              ("predicted -", CURVE_COLOURS[schema.BRANCH_MINUS]),
-              ("observed chain", CHAIN_COLOUR), ("wall", WALL_COLOUR),
-              ("P axis, eigenvalue > 0", GLYPH_COLOUR),
-              ("P axis, eigenvalue < 0", GLYPH_NEG_COLOUR)]
-    if with_forces:
-        items.append(("contact force (length ~ |f|)", FORCE_COLOUR))
+def _legend(img, lw, items) -> np.ndarray:
+    """The picture with a panel to its right listing ``items`` (label, colour): only what
+    was drawn, and never over the picture (a corner box covered its disks). Too short a
+    picture for the list keeps no legend."""
+    if not items:
+        return img
     fs = 0.4 * lw
     lh = int(16 * lw)
-    # the box fits its longest label (a fixed width let long labels run out of it)
     text_w = max(cv2.getTextSize(name, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)[0][0]
                  for name, _ in items)
-    wbox, hbox = max(int(190 * lw), 16 + 12 * lw + text_w + 6), lh * len(items) + 8
+    wbox, hbox = 16 + 12 * lw + text_w + 10, lh * len(items) + 8
     H, W = img.shape[:2]
-    if W < wbox + 10 or H < hbox + 10:
-        return
-    roi = img[5:5 + hbox, 5:5 + wbox]
-    roi[:] = (roi * 0.35).astype(np.uint8)
+    if H < hbox + 10:
+        return img
+    panel = np.full((H, wbox, 3), 32, np.uint8)
     for k, (name, col) in enumerate(items):
         y = 5 + 4 + lh * k + lh // 2
-        cv2.rectangle(img, (10, y - 4 * lw), (10 + 12 * lw, y + 4 * lw), col, -1)
+        cv2.rectangle(panel, (6, y - 4 * lw), (6 + 12 * lw, y + 4 * lw), col, -1)
         # a light outline keeps a dark swatch (the black force segments) visible on the box
-        cv2.rectangle(img, (10, y - 4 * lw), (10 + 12 * lw, y + 4 * lw), (200, 200, 200), 1)
-        cv2.putText(img, name, (16 + 12 * lw, y + 4 * lw), cv2.FONT_HERSHEY_SIMPLEX, fs,
+        cv2.rectangle(panel, (6, y - 4 * lw), (6 + 12 * lw, y + 4 * lw), (200, 200, 200), 1)
+        cv2.putText(panel, name, (12 + 12 * lw, y + 4 * lw), cv2.FONT_HERSHEY_SIMPLEX, fs,
                     (255, 255, 255), 1, cv2.LINE_AA)
+    return np.ascontiguousarray(np.concatenate([img, panel], axis=1))
+
+
+def _round_length(target: float) -> float:
+    """The largest 1, 2 or 5 x 10^k not above ``target`` (> 0): a scale bar's length."""
+    k = np.floor(np.log10(max(target, 1e-12)))
+    for m in (5.0, 2.0, 1.0):
+        if m * 10 ** k <= target:
+            return float(m * 10 ** k)
+    return float(10 ** k)
 
 
 def _scale_bar(img, s, lw, px_per_mm) -> None:
     H, W = img.shape[:2]
-    target = W / 6 / s  # source px
+    target = W / 6 / s  # source px: a bar of about a sixth of the picture
     if px_per_mm:
-        mm = 10 ** np.floor(np.log10(max(target / px_per_mm, 1e-9)))
+        mm = _round_length(target / px_per_mm)
         length, label = mm * px_per_mm, f"{mm:g} mm"
     else:
-        length = 10 ** np.floor(np.log10(max(target, 1)))
+        length = _round_length(max(target, 1.0))
         label = f"{length:g} px"
     L = int(round(length * s))
     if L < 4 or W < L + 20 or H < 30:

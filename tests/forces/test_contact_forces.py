@@ -183,9 +183,11 @@ def test_a_run_with_forces_writes_the_tables_overlay_and_distribution(tmp_path):
     frame = load_frame(list_frames(folder, **opts)[0], **opts)
     plain = draw_overlay(frame, disks=back.disks, contacts=back.contacts)
     with_f = draw_overlay(frame, disks=back.disks, contacts=back.contacts, forces=back.forces)
-    h = plain.shape[0] // 2      # the lower half: away from the legend (it changes too)
-    lower = back.forces[S.Y].to_numpy() * plain.shape[0] / frame.fringe.shape[0] > h + 5
-    assert (plain[h:] != with_f[h:]).any(axis=2).sum() > 5 * lower.sum() > 0
+    h = plain.shape[0] // 2      # the lower half of the picture (the legend is beside it)
+    k = plain.shape[0] / frame.fringe.shape[0]
+    w = int(round(frame.fringe.shape[1] * k))
+    lower = back.forces[S.Y].to_numpy() * k > h + 5
+    assert (plain[h:, :w] != with_f[h:, :w]).any(axis=2).sum() > 5 * lower.sum() > 0
 
 
 def test_a_wall_contact_is_seen_from_its_disk_alone_and_pairs_combine_by_weight():
