@@ -40,6 +40,9 @@ Algorithm (details, figures and tuning in ``docs/detection.md``):
 6. *Holes* (dark-field frames, where the darkest pixels are the background): "disks" whose
    interior is at the background's level (a patch of background ringed by lit disks) are
    removed.
+7. *Band interiors* (dark-field frames, before the merge): dark-sign circles in a bright band are
+   refitted at its outer edge (:mod:`.bands`). 8. *Vacancies*: disks the vote missed are
+   seeded from the lit area no disk covers (:mod:`.vacancies`).
 
 :func:`chroma` gives the particle signal of bright-field colour frames (coloured disks on
 a neutral back-light).
@@ -130,12 +133,9 @@ _PEAK_EXTRA = 1.0
 _WIDTH_TRUST = (0.67, 1.5)
 
 
-# Seed disks in lit areas no detected disk covers (photoelastic.detect.vacancies), in up
-# to this many rounds: two missed neighbours make one vacancy, and a wrong circle between
-# them can win the first round's suppression and then fail (incline-flow's loaded chain at
-# the base: the second round finds the disk it displaced).
-_VACANCIES = True
-_VACANCY_ROUNDS = 3
+# Vacancy seeds (.vacancies) in up to 3 rounds: two missed neighbours make one vacancy, and
+# a wrong circle between them can win a round and fail (incline-flow's chain at the base).
+_VACANCIES, _VACANCY_ROUNDS = True, 3
 
 
 # Candidates (the strongest by votes) on which "auto" polarity is decided.
