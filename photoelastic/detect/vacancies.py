@@ -37,6 +37,8 @@ MIN_CONTRAST = 5.0
 MAX_AREA = 3.0
 #: a disk found from a seed is lit over at least this fraction of its inner disc
 MIN_LIT = 0.75
+#: the vacancy masks are built on a copy shrunk so that rmin is at least this many px
+_SHRUNK_RMIN = 8
 #: at most this many seeds per detected disk (a frame of mostly missed disks is not a
 #: vacancy problem: its detection failed, and seeding the whole frame would be slow)
 MAX_SEEDS = 0.25
@@ -61,25 +63,38 @@ def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
         return none
     H, W = b.shape
     x, y, r = (np.asarray(fit[:, k], float) for k in range(3))
-    covered = fill_disks(np.zeros((H, W), np.uint8), x, y, r + 1.0)
     level = float(np.nanmedian(_interior_median(b, fit)))
-    near = cv2.dilate(covered, np.ones((7, 7), np.uint8))
-    out = b[near == 0]
-    if out.size < 0.01 * b.size or not np.isfinite(level):
+    if not np.isfinite(level):
         return none
-    bg = float(np.median(out))
+    # on a copy shrunk so that rmin is >= 8 px: a vacancy is disk-sized, and the blur, the
+    # distance transform and the maximum filter cost ~f^2 less (4 MP, 426 disks: +0.2 s
+    # at full resolution for a frame without a vacancy)
+    f = max(1, int(rmin // _SHRUNK_RMIN))
+    bs = b if f == 1 else cv2.resize(b, (max(1, W // f), max(1, H // f)),
+                                     interpolation=cv2.INTER_AREA)
+    hs, ws = bs.shape
+    covered = fill_disks(np.zeros((hs, ws), np.uint8), (x + 0.5) / f - 0.5,
+                         (y + 0.5) / f - 0.5, (r + 1.0) / f)
+    k = 2 * int(np.ceil(3.0 / f)) + 1
+    near = cv2.dilate(covered, np.ones((k, k), np.uint8))
+    out = bs[near == 0]
+    if out.size < 0.01 * bs.size:
+        return none
+    bg = float(np.median(out[::max(1, out.size // 250_000)]))
     if not level - bg > MIN_CONTRAST * sigma_n:
         return none
-    soft = cv2.GaussianBlur(b, (0, 0), max(1.0, 0.25 * rmin))
+    soft = cv2.GaussianBlur(bs, (0, 0), max(1.0, 0.25 * rmin / f))
     lit = soft > bg + LIT * (level - bg)
-    vac = lit & (covered == 0)
-    dt = cv2.distanceTransform(vac.astype(np.uint8), cv2.DIST_L2, 5)
+    vac = (lit & (covered == 0)).astype(np.uint8)
+    dt = cv2.distanceTransform(vac, cv2.DIST_L2, 5) * f       # px of the frame
     core = CORE * rmin
-    peak = (dt >= core) & (dt >= maximum_filter(dt, size=max(3, int(rmin))))
+    if not dt.max() >= core:
+        return none
+    peak = (dt >= core) & (dt >= maximum_filter(dt, size=max(3, int(rmin / f))))
     # a vacancy far larger than a few disks is not a missed disk but a lit region that is
     # no disk at all (in bright field read as dark disks: the dark frame border, a bar)
-    n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(vac.astype(np.uint8), 8)
-    small = stats[:, cv2.CC_STAT_AREA] <= MAX_AREA * np.pi * rmax * rmax
+    _, lab, stats, _ = cv2.connectedComponentsWithStats(vac, 8)
+    small = stats[:, cv2.CC_STAT_AREA] * f * f <= MAX_AREA * np.pi * rmax * rmax
     small[0] = False
     peak &= small[lab]
     ys, xs = np.nonzero(peak)
@@ -90,7 +105,9 @@ def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
         return none
     rs = np.clip(dt[ys, xs] + 1.0, rmin, rmax)
     log.debug("vacancies: %d seeds", len(xs))
-    return np.c_[xs.astype(float), ys.astype(float), rs], lit
+    if f > 1:
+        lit = cv2.resize(lit.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
+    return np.c_[(xs + 0.5) * f - 0.5, (ys + 0.5) * f - 0.5, rs], lit
 
 
 def lit_fraction(lit, circ, *, inner=0.8):
