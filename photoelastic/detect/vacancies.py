@@ -55,8 +55,8 @@ def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
 
     Returns
     -------
-    seeds : (M, 3) x, y, r px; lit : (H, W) bool, the lit mask (covered or not), or None
-    when there is nothing to seed.
+    seeds : (M, 3) x, y, r px; lit : (H, W) bool, the pixels of ``b`` above the lit level
+    (covered or not), or None when there is nothing to seed.
     """
     none = (np.zeros((0, 3)), None)
     if len(fit) < 3:
@@ -75,10 +75,15 @@ def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
     hs, ws = bs.shape
     covered = fill_disks(np.zeros((hs, ws), np.uint8), (x + 0.5) / f - 0.5,
                          (y + 0.5) / f - 0.5, (r + 1.0) / f)
-    k = 2 * int(np.ceil(3.0 / f)) + 1
-    near = cv2.dilate(covered, np.ones((k, k), np.uint8))
-    out = bs[near == 0]
-    if out.size < 0.01 * bs.size:
+    # the background is read in a ring just outside the disks (3 px to 3 px + rmin / 2):
+    # the gaps between disks, not a far, differently lit part of the frame (brightfield-
+    # box's chroma: its white top read as the background made the beige gaps "lit")
+    k1 = 2 * int(np.ceil(3.0 / f)) + 1
+    k2 = 2 * int(np.ceil((3.0 + 0.5 * rmin) / f)) + 1
+    near = cv2.dilate(covered, np.ones((k1, k1), np.uint8))
+    ring = cv2.dilate(covered, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k2, k2)))
+    out = bs[(near == 0) & (ring > 0)]
+    if out.size < 0.002 * bs.size:
         return none
     bg = float(np.median(out[::max(1, out.size // 250_000)]))
     if not level - bg > MIN_CONTRAST * sigma_n:
@@ -105,9 +110,11 @@ def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
         return none
     rs = np.clip(dt[ys, xs] + 1.0, rmin, rmax)
     log.debug("vacancies: %d seeds", len(xs))
-    if f > 1:
-        lit = cv2.resize(lit.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
-    return np.c_[(xs + 0.5) * f - 0.5, (ys + 0.5) * f - 0.5, rs], lit
+    # the check of a found disk (lit_fraction) reads the image itself, not the smoothed
+    # mask: smoothing at rmin / 4 lights the gaps between disks (brightfield-box's chroma
+    # channel: two circles in such gaps passed on the smoothed mask)
+    fine = b > bg + LIT * (level - bg)
+    return np.c_[(xs + 0.5) * f - 0.5, (ys + 0.5) * f - 0.5, rs], fine
 
 
 def lit_fraction(lit, circ, *, inner=0.8):

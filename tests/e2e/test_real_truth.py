@@ -28,7 +28,7 @@ XFAIL = {
     ("incline-flow", "contacts"): "loaded-contact recall 0.933 (28 of 30), precision 0.757",
     ("brightfield-box", "disks"): "recall 0.976, precision 1.000 (41 of 42 detected)",
     ("brightfield-box", "centre"): "centre error p95 5.12 px (median 0.51)",
-    ("brightfield-box", "contacts"): "loaded-contact recall 0.900 (36 of 40), precision 0.923",
+    ("brightfield-box", "contacts"): "loaded-contact recall 0.875 (35 of 40), precision 0.921",
     ("bar-150", "centre"): "centre error p95 2.24 px (median 0.34)",
     ("bar-162", "centre"): "centre error p95 2.67 px (median 0.43)",
     ("bar-174", "centre"): "centre error p95 3.15 px (median 1.69)",
