@@ -124,9 +124,14 @@ def lit_fraction(lit, circ, *, inner=0.8):
     out = np.zeros(len(circ))
     H, W = lit.shape
     for k, (x, y, r) in enumerate(np.asarray(circ, float)[:, :3]):
-        m = fill_disks(np.zeros((H, W), np.uint8), [x], [y], [inner * r])
+        # drawn in the circle's own box, not on a frame-sized canvas per circle
+        x0, y0 = max(0, int(x - r) - 1), max(0, int(y - r) - 1)
+        x1, y1 = min(W, int(x + r) + 2), min(H, int(y + r) + 2)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        m = fill_disks(np.zeros((y1 - y0, x1 - x0), np.uint8), [x - x0], [y - y0], [inner * r])
         n = int(m.sum())
-        out[k] = float(lit[m > 0].sum()) / n if n else 0.0
+        out[k] = float(lit[y0:y1, x0:x1][m > 0].sum()) / n if n else 0.0
     return out
 
 
