@@ -59,6 +59,7 @@ KIND_WALL = "wall"
 GAP = "gap"          # px, surface separation (negative = overlap)
 VALID = "valid"      # bool, confirmed by the photoelastic signal
 CONTRAST = "contrast"  # validation statistic (docs/contacts.md), valid when > contacts.threshold
+GAP_DIP = "gap_dip"  # visible-gap statistic of a disk pair (docs/contacts.md), not valid > 0.5
 FIT_EVIDENCE = "fit_evidence"  # force-fit evidence, with contacts.force_fit (docs/contacts.md)
 FIT_FORCE = "fit_force"  # force fit's normal force of a tested candidate, fringe-px
 FX = "fx"            # force on disk i exerted by j (or by the wall), x component
@@ -176,7 +177,8 @@ TABLES: dict[str, Table] = {t.name: t for t in (
                     BORDER: "bool"}, DISK_COLUMNS[:4],
           {TRACK: "int", G2: "float", FORCE: "float", SATURATED: "bool"}),
     Table("contacts", {I: "int", J: "int", X: "float", Y: "float", KIND: "text",
-                       GAP: "float", VALID: "bool", G2: "float", CONTRAST: "float"},
+                       GAP: "float", VALID: "bool", G2: "float", CONTRAST: "float",
+                       GAP_DIP: "float"},
           CONTACT_COLUMNS, {FORCE: "float", FX: "float", FY: "float", FIT_EVIDENCE: "float",
                             FIT_FORCE: "float"}),
     Table("fabric", {ID: "int", PXX: "float", PXY: "float", PYY: "float", AREA: "float",

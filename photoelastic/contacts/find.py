@@ -69,6 +69,7 @@ from photoelastic.contacts.candidates import (
     wall_candidates,
 )
 from photoelastic.contacts.forcefit import FIT_MAX_FORCE, FIT_RADIUS, FIT_THRESHOLD
+from photoelastic.contacts.gaps import DIP_MAX, dip_applies, gap_dips
 from photoelastic.contacts.tolerance import GapCalibration, calibrate_gap, fixed_gap
 from photoelastic.contacts.validation import (
     _faint_touches,
@@ -159,6 +160,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
                   press_gap: float | None = PRESS_GAP, force_fit: bool = False,
                   fit_threshold: float = FIT_THRESHOLD, fit_blur: float = 1.0,
                   fit_cap: float = 1.5, fit_radius: float = FIT_RADIUS,
+                  particle: np.ndarray | None = None, gap_dip: float | None = DIP_MAX,
                   rng=0) -> pd.DataFrame:
     """Contact candidates between disks (and walls), validated by the photoelastic signal.
 
@@ -235,11 +237,17 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     fit_radius : px; disks larger than this are force-fitted on a block-averaged image
         (speed against evidence: 14 instead of 32 on 20-28 px disks is ~4.6x faster, mean
         F1 at 20 % noise 0.976 instead of 0.979; docs/contacts.md).
+    particle : (H, W) image in which the disks stand out from the background (the
+        detection image), for the visible-gap test (None: no test; a fringe image is no
+        such image: its fringes, not the disks' outlines, make its light and dark).
+    gap_dip : a disk pair whose light between the rims falls more than this fraction of
+        the way to the background shows a gap and is not valid, whatever its spots
+        (:mod:`photoelastic.contacts.gaps`; None: off). Column gap_dip.
     rng : seed or Generator of the force fit's random restarts (default 0: reproducible).
 
     Returns
     -------
-    DataFrame with columns i, j, x, y, kind, gap, valid, g2, contrast: one row per
+    DataFrame with columns i, j, x, y, kind, gap, valid, g2, contrast, gap_dip: one row per
     candidate (every candidate, not only the valid ones: use :func:`valid_only`). Disk
     rows have i < j (disk ids), kind "disk", and come first, sorted by (i, j); wall rows
     have j = the wall id (< 0), kind "wall". x, y: contact point, px; gap: surface gap,
@@ -247,7 +255,9 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
     (intensity^2 / px^2); contrast: the validation statistic (NaN without a fringe
     image or where the spot leaves the image: such a candidate is not valid when
     ``validate``); with ``force_fit``, also fit_evidence: the smaller evidence over the
-    contact's disks (NaN where not tested: candidates valid by the other levels).
+    contact's disks (NaN where not tested: candidates valid by the other levels);
+    gap_dip: the visible-gap statistic of disk pairs (NaN for walls, without ``particle``
+    and where the disks do not stand out from the background).
     """
     if not isinstance(gap_tol, GapCalibration) and (not np.isfinite(gap_tol)
                                                      or gap_tol <= -1.0):
@@ -351,6 +361,15 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         faint = np.nan_to_num(fit_force, nan=np.inf) <= FIT_MAX_FORCE
         valid = valid | ((np.nan_to_num(evidence, nan=-np.inf) > fit_threshold) & faint)
 
+    dips = np.full(nd + nw, np.nan)
+    if particle is not None and nd:
+        dips[:nd] = gap_dips(particle, x, y, r, a, b)
+        if validate and gap_dip is not None and dip_applies(dips[:nd], rel[:nd], cal.width):
+            gaps_seen = np.nan_to_num(dips, nan=-np.inf) > float(gap_dip)
+            log.info("contacts: %d candidates show a gap between their rims (not valid)",
+                     int((gaps_seen & valid).sum()))
+            valid &= ~gaps_seen
+
     ii = np.concatenate([ids[a], ids[wa]])
     jj = np.concatenate([ids[b], wid])
     # ids can be in any order in the disks table: restore i < j for disk pairs
@@ -361,7 +380,7 @@ def find_contacts(disks: pd.DataFrame, fringe: np.ndarray | None = None, *,
         schema.X: np.concatenate([xc, wxf]), schema.Y: np.concatenate([yc, wyf]),
         schema.KIND: [schema.KIND_DISK] * nd + [schema.KIND_WALL] * nw,
         schema.GAP: np.concatenate([gap, wgap]),
-        schema.VALID: valid, schema.G2: g2c, CONTRAST: contrast,
+        schema.VALID: valid, schema.G2: g2c, CONTRAST: contrast, schema.GAP_DIP: dips,
     })
     if evidence is not None:
         out[FIT_EVIDENCE] = evidence

@@ -63,6 +63,7 @@ from photoelastic.detect import pixelfit as diskfit
 from photoelastic.detect.bands import repair_band_interiors
 from photoelastic.detect.coarse import _coarse_peaks, _coarse_radii, _shrink
 from photoelastic.detect.constants import _SMOOTH
+from photoelastic.detect.growth import grow_short
 from photoelastic.detect.holes import _holes
 from photoelastic.detect.rays import (
     _EDGE_SIGMA,
@@ -75,7 +76,7 @@ from photoelastic.detect.rays import (
 )
 from photoelastic.detect.rim import apply_rim, border_flags
 from photoelastic.detect.suppression import _best_first, _suppress
-from photoelastic.detect.vacancies import fill_vacancies
+from photoelastic.detect.vacancies import fill_vacancies, lit_fraction
 
 log = logging.getLogger(__name__)
 
@@ -136,6 +137,8 @@ _WIDTH_TRUST = (0.67, 1.5)
 # Vacancy seeds (.vacancies) in up to 3 rounds: two missed neighbours make one vacancy, and
 # a wrong circle between them can win a round and fail (incline-flow's chain at the base).
 _VACANCIES, _VACANCY_ROUNDS = True, 3
+# Short circles grown to their disk's lit outline (.growth) after the vacancy rounds.
+_GROWTH = True
 
 
 # Candidates (the strongest by votes) on which "auto" polarity is decided.
@@ -487,11 +490,11 @@ def _detect(a, rmin, rmax, *, polarity, refine, min_quality, prior, blur=1.0,
                                  min_quality=min_quality, blur=blur, raw=(a, pol == "bright"),
                                  pixel_fit=pixel_fit, downscaled=downscaled)
 
-        for _ in range(_VACANCY_ROUNDS):
-            n0 = len(fit)
-            fit = fill_vacancies(img, fit, refit, rmin=rmin, rmax=rmax, sigma_n=sigma_n)
-            if len(fit) == n0:
-                break
+        fit, lit = fill_vacancies(img, fit, refit, rmin=rmin, rmax=rmax, sigma_n=sigma_n,
+                                  rounds=_VACANCY_ROUNDS)
+        if lit is not None and _GROWTH:
+            fit = grow_short(fit, lit, refit, rmin=rmin, rmax=rmax, rounds=_VACANCY_ROUNDS,
+                             lit_fraction=lambda c: lit_fraction(lit, c))
     log.debug("detected %d disks", len(fit))
     return fit
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from photoelastic._shared.images import sample_bilinear
 from photoelastic.detect.constants import _SMOOTH
 
 # A ray whose edge point lies closer than this to a neighbour's rim (px) sees a blurred,
@@ -30,16 +30,7 @@ _RAY_CONTRAST_SE = 0.45
 
 def _remap(img, mx, my):
     """Bilinear samples of img at (mx, my) (equal shapes (..., S)), NaN outside the image."""
-    shape = mx.shape
-    S = shape[-1]
-    fx = mx.reshape(-1, S)
-    fy = my.reshape(-1, S)
-    out = np.empty(fx.shape, np.float32)
-    rows = 30000  # cv2.remap wants map sides below 2^15
-    for i in range(0, len(fx), rows):
-        out[i:i + rows] = cv2.remap(img, fx[i:i + rows], fy[i:i + rows], cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
-    return out.reshape(shape)
+    return sample_bilinear(img, mx, my)
 
 
 def _n_rays(rmax, cap=128):

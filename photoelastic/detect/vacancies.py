@@ -41,7 +41,7 @@ MIN_LIT = 0.75
 _SHRUNK_RMIN = 8
 #: at most this many seeds per detected disk (a frame of mostly missed disks is not a
 #: vacancy problem: its detection failed, and seeding the whole frame would be slow)
-MAX_SEEDS = 0.25
+MAX_SEEDS = 0.5
 
 
 def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
@@ -56,7 +56,7 @@ def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
     Returns
     -------
     seeds : (M, 3) x, y, r px; lit : (H, W) bool, the pixels of ``b`` above the lit level
-    (covered or not), or None when there is nothing to seed.
+    (covered or not), or None when the disks do not stand out from the background.
     """
     none = (np.zeros((0, 3)), None)
     if len(fit) < 3:
@@ -88,6 +88,11 @@ def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
     bg = float(np.median(out[::max(1, out.size // 250_000)]))
     if not level - bg > MIN_CONTRAST * sigma_n:
         return none
+    # the check of a found disk (lit_fraction) reads the image itself, not the smoothed
+    # mask: smoothing at rmin / 4 lights the gaps between disks (brightfield-box's chroma
+    # channel: two circles in such gaps passed on the smoothed mask)
+    fine = b > bg + LIT * (level - bg)
+    none = (np.zeros((0, 3)), fine)
     soft = cv2.GaussianBlur(bs, (0, 0), max(1.0, 0.25 * rmin / f))
     lit = soft > bg + LIT * (level - bg)
     vac = (lit & (covered == 0)).astype(np.uint8)
@@ -97,24 +102,41 @@ def vacancy_seeds(b, fit, *, rmin, rmax, sigma_n):
         return none
     peak = (dt >= core) & (dt >= maximum_filter(dt, size=max(3, int(rmin / f))))
     # a vacancy far larger than a few disks is not a missed disk but a lit region that is
-    # no disk at all (in bright field read as dark disks: the dark frame border, a bar)
-    _, lab, stats, _ = cv2.connectedComponentsWithStats(vac, 8)
+    # no disk at all (in bright field read as dark disks: the dark frame border, a bar);
+    # its size is that of the room for disk cores, so a thin lit strip (a back-lit border
+    # along brightfield-box's bottom row) does not join missed disks into one large region
+    _, lab, stats, _ = cv2.connectedComponentsWithStats((dt >= core).astype(np.uint8), 8)
     small = stats[:, cv2.CC_STAT_AREA] * f * f <= MAX_AREA * np.pi * rmax * rmax
     small[0] = False
     peak &= small[lab]
+    # a plateau of the distance transform (a vacancy whose lit edge runs parallel to a
+    # neighbour's rim) holds many equal maxima: the guard below counts vacancies (plateaus),
+    # not maxima (brightfield-box: 24 maxima for 7 vacancies read as "a frame of missed
+    # disks"), and a plateau is seeded every rmin / 4 along it (its fits differ)
+    n_vac = cv2.connectedComponents(peak.astype(np.uint8), connectivity=8)[0] - 1
     ys, xs = np.nonzero(peak)
     if not len(xs):
         return none
-    if len(xs) > MAX_SEEDS * len(fit):
-        log.debug("vacancies: %d seeds for %d disks, not seeded", len(xs), len(fit))
+    if n_vac > MAX_SEEDS * len(fit):
+        log.debug("vacancies: %d vacancies for %d disks, not seeded", n_vac, len(fit))
         return none
+    keep = _thin(np.c_[xs, ys] * f, 0.25 * rmin)
+    ys, xs = ys[keep], xs[keep]
     rs = np.clip(dt[ys, xs] + 1.0, rmin, rmax)
     log.debug("vacancies: %d seeds", len(xs))
-    # the check of a found disk (lit_fraction) reads the image itself, not the smoothed
-    # mask: smoothing at rmin / 4 lights the gaps between disks (brightfield-box's chroma
-    # channel: two circles in such gaps passed on the smoothed mask)
-    fine = b > bg + LIT * (level - bg)
     return np.c_[(xs + 0.5) * f - 0.5, (ys + 0.5) * f - 0.5, rs], fine
+
+
+def _thin(pts, dist):
+    """Indices of ``pts`` (M, 2) kept greedily in order, none within ``dist`` of another."""
+    keep = []
+    tree = cKDTree(pts)
+    taken = np.zeros(len(pts), bool)
+    for k in range(len(pts)):
+        if not taken[k]:
+            keep.append(k)
+            taken[tree.query_ball_point(pts[k], dist)] = True
+    return np.asarray(keep, int)
 
 
 def lit_fraction(lit, circ, *, inner=0.8):
@@ -135,8 +157,9 @@ def lit_fraction(lit, circ, *, inner=0.8):
     return out
 
 
-def fill_vacancies(b, fit, refit, *, rmin, rmax, sigma_n):
-    """Disks found from :func:`vacancy_seeds`, added to ``fit`` (N, 4: x, y, r, quality).
+def fill_vacancies(b, fit, refit, *, rmin, rmax, sigma_n, rounds=1):
+    """Disks found from :func:`vacancy_seeds`, added to ``fit`` (N, 4: x, y, r, quality),
+    in up to ``rounds`` rounds; returns (fit, lit), lit the last round's lit mask or None.
 
     ``refit(cand)`` is the detector's fit of candidate rows (x, y, r, votes; +inf votes for
     rows that win ties). The seeds are fitted among their neighbours (the disks of ``fit``
@@ -145,16 +168,26 @@ def fill_vacancies(b, fit, refit, *, rmin, rmax, sigma_n):
     the frame, the radius in the range (+-10 %), the inner disc lit (a circle in the lit
     sliver of a disk behind an occluder or the frame's edge is not one).
     """
+    lit = None
+    for _ in range(rounds):
+        n0 = len(fit)
+        fit, lit = _fill_round(b, fit, refit, rmin=rmin, rmax=rmax, sigma_n=sigma_n)
+        if len(fit) == n0:
+            break
+    return fit, lit
+
+
+def _fill_round(b, fit, refit, *, rmin, rmax, sigma_n):
     seeds, lit = vacancy_seeds(b, fit, rmin=rmin, rmax=rmax, sigma_n=sigma_n)
     if not len(seeds) or lit is None:
-        return fit
+        return fit, lit
     near = np.isfinite(cKDTree(seeds[:, :2]).query(fit[:, :2],
                                                    distance_upper_bound=3.0 * rmax)[0])
     ctx = fit[near]
     redo = refit(np.r_[np.c_[ctx[:, :3], np.full(len(ctx), np.inf)],
                        np.c_[seeds, np.zeros(len(seeds))]])
     if not len(redo):
-        return fit
+        return fit, lit
     d, _ = cKDTree(fit[:, :2]).query(redo[:, :2])
     new = redo[d > 0.5 * np.minimum(redo[:, 2], rmin)]
     H, W = b.shape
@@ -163,10 +196,10 @@ def fill_vacancies(b, fit, refit, *, rmin, rmax, sigma_n):
     new = new[inside & (new[:, 2] >= lo) & (new[:, 2] <= hi)]
     new = new[lit_fraction(lit, new) >= MIN_LIT]
     if not len(new):
-        return fit
+        return fit, lit
     both = np.r_[fit, new]
     bonus = np.r_[np.ones(len(fit)), np.zeros(len(new))]
     out = _suppress(both[_best_first(both, rmin, rmax, bonus)], overlap=0.4)
     log.info("%d disks found in lit areas no disk covered (%d seeds)", len(out) - len(fit),
              len(seeds))
-    return out
+    return out, lit

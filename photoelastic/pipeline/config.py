@@ -136,6 +136,10 @@ class ContactOptions:
                        "(and grow by it), for frames whose disks show an optical rim or whose "
                        "detected radii run short (docs/contacts.md; 0 = at the contact)",
                        lo=0.0, hi=20.0)
+    gap_dip: float = opt(0.5, "a disk pair whose light between the rims falls more than this "
+                         "fraction of the way to the background shows a gap: not a contact, "
+                         "whatever its spots (read on the detection image; 0 = off; "
+                         "docs/contacts.md)", lo=0.0, hi=1.0)
     force_fit: bool = opt(False, "third validation level: fit every candidate's force to the "
                           "whole fringe pattern of each disk with a candidate still not valid, "
                           "and accept candidates whose force the fit needs (for noisy frames; "

@@ -203,7 +203,9 @@ def _stage_contacts(st: _Ctx) -> None:
         threshold=c.threshold, touch_threshold=c.touch_threshold if c.faint_touches else None,
         touch_gap=c.touch_gap, inset=c.inset, walls=st.data.walls, press_gap=c.press_gap,
         force_fit=c.force_fit, fit_threshold=c.fit_threshold, fit_blur=c.fit_blur,
-        fit_cap=c.fit_cap, fit_radius=c.fit_radius,
+        fit_cap=c.fit_cap, fit_radius=c.fit_radius, gap_dip=c.gap_dip or None,
+        # the visible-gap test reads the disks against their background
+        particle=detection_image(st.frame, st.cfg),
         # the frame's one G^2 map (the photo stage reuses it), so the g2 column is
         # photo.contact_columns' whatever is validated
         g2=_g2(st))

@@ -50,7 +50,8 @@ def test_missed_disks_are_found_where_they_are(missing):
     d, k = cKDTree(np.c_[xs, ys]).query(seeds[:, :2])
     assert set(gone) <= set(k[d < rs[k]]), (seeds, gone)
     assert set(k[d < rs[k]]) <= set(gone)
-    out = fill_vacancies(a, fit, _refit(a, sigma), rmin=RANGE[0], rmax=RANGE[1], sigma_n=sigma)
+    out, _ = fill_vacancies(a, fit, _refit(a, sigma), rmin=RANGE[0], rmax=RANGE[1],
+                            sigma_n=sigma)
     # the rows given stay as they were; the missed disks are added at their place (the
     # refit's accuracy on these 2 %-noise ideal disks: well under half a px)
     assert len(out) == len(xs)
@@ -88,3 +89,20 @@ def test_a_lit_region_larger_than_a_few_disks_is_not_seeded():
     assert len(seeds) and (seeds[:, 0] < SHAPE[1]).all()
     d, k = cKDTree(np.c_[xs, ys]).query(seeds[:, :2])
     assert set(gone) <= set(k[d < rs[k]])
+
+
+def test_a_fifth_of_the_disks_missed_is_still_seeded():
+    # 8 of 40 disks missed (brightfield-box with the radius range estimated: 7 of 42): each
+    # vacancy is seeded, and the guard against a failed detection counts vacancies, not the
+    # many equal maxima of a distance-transform plateau (24 for 7 vacancies there, so that
+    # nothing was seeded)
+    xs, ys, rs, img, a = _scene()
+    inside = np.flatnonzero(interior(xs, ys, rs, SHAPE, margin=3.0))
+    gone = inside[[1, 4, 7, 10, 13, 16, 19, 22]]
+    keep = np.setdiff1d(np.arange(len(xs)), gone)
+    fit = np.c_[xs[keep], ys[keep], rs[keep], np.ones(len(keep))]
+    sigma = detector._noise_sigma(a)
+    out, _ = fill_vacancies(a, fit, _refit(a, sigma), rmin=RANGE[0], rmax=RANGE[1],
+                            sigma_n=sigma, rounds=3)
+    d, _ = cKDTree(out[:, :2]).query(np.c_[xs[gone], ys[gone]])
+    assert (d < 0.5).all(), d

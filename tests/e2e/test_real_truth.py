@@ -24,14 +24,15 @@ _CACHE: dict = {}
 # measured on DATE (scripts/bench_real.py); a target not met today is xfail(strict) with its figure
 XFAIL = {
     ("incline-flow", "disks"): "recall 0.997, precision 0.990 (0.98995; 395 truth disks)",
-    ("incline-flow", "centre"): "centre error p95 2.76 px (median 0.45)",
-    ("incline-flow", "contacts"): "loaded-contact recall 0.933 (28 of 30), precision 0.757",
+    ("incline-flow", "centre"): "centre error p95 2.62 px (median 0.44)",
+    ("incline-flow", "contacts"): "loaded-contact recall 1.000 (30 of 30), precision 0.909 "
+                                  "(3 false)",
     ("brightfield-box", "disks"): "recall 0.976, precision 1.000 (41 of 42 detected)",
     ("brightfield-box", "centre"): "centre error p95 5.12 px (median 0.51)",
     ("brightfield-box", "contacts"): "loaded-contact recall 0.875 (35 of 40), precision 0.921",
     ("bar-150", "centre"): "centre error p95 2.24 px (median 0.34)",
     ("bar-162", "centre"): "centre error p95 2.67 px (median 0.43)",
-    ("bar-174", "centre"): "centre error p95 3.15 px (median 1.69)",
+    ("bar-174", "centre"): "centre error p95 3.09 px (median 1.65)",
 }
 
 
