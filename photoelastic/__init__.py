@@ -68,6 +68,7 @@ _API = {
     "read_frame_outputs": ("pipeline.frame", "read_frame_outputs"),
     "run": ("pipeline.runner", "run"),
     "build_report": ("output.report", "build_report"),
+    "read_results": ("output.results", "read_results"),
     "link_tracks": ("detect.tracking", "link"),
 }
 

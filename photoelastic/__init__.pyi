@@ -20,6 +20,7 @@ from photoelastic.io.frames import load_frame as load_frame
 from photoelastic.io.listing import iter_frames as iter_frames
 from photoelastic.io.listing import list_frames as list_frames
 from photoelastic.output.report import build_report as build_report
+from photoelastic.output.results import read_results as read_results
 from photoelastic.photo.calibration import calibrate as calibrate
 from photoelastic.photo.columns import contact_columns as contact_columns
 from photoelastic.photo.columns import disk_columns as disk_columns
@@ -83,5 +84,6 @@ __all__ = [
     "read_frame_outputs",
     "run",
     "build_report",
+    "read_results",
     "link_tracks",
 ]
