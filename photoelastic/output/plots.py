@@ -19,7 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import EllipseCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
-from matplotlib.ticker import FuncFormatter, MaxNLocator, NullLocator
+from matplotlib.ticker import FuncFormatter, MaxNLocator, NullFormatter, NullLocator
 
 from photoelastic import schema
 
@@ -102,6 +102,11 @@ def distribution(values: np.ndarray, *, symbol: str, bins: int = 20) -> Figure |
     ax.plot(mid[keep], dens[keep], "o-", color=_PALETTE[0], ms=4, lw=1)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    for axis, vals in ((ax.xaxis, mid[keep]), (ax.yaxis, dens[keep])):
+        # whole decades: two labelled ticks at least, and no crowded minor-tick labels
+        lo, hi = np.floor(np.log10(vals.min())), np.ceil(np.log10(vals.max()))
+        (ax.set_xlim if axis is ax.xaxis else ax.set_ylim)(10.0 ** lo, 10.0 ** max(hi, lo + 1))
+        axis.set_minor_formatter(NullFormatter())
     ax.set_xlabel(f"{symbol} / <{symbol}>")
     ax.set_ylabel(f"P({symbol} / <{symbol}>)")
     ax.grid(True, which="major", alpha=0.3)
@@ -257,13 +262,17 @@ def histograms(series: Mapping[str, np.ndarray], *, xlabel: str,
         pad = min(abs(mid) * 0.1, 1e300) or 1.0
         lo, hi = mid - pad, mid + pad
     edges = np.linspace(lo, hi, bins + 1).tolist()
-    fig, (ax,) = _figure()
+    fig, (ax,) = _figure(margins=(0.75, 0.15, 0.55, 0.4))
     for k, (name, v) in enumerate(vals.items()):
         ax.hist(np.clip(v, lo, hi), bins=edges, histtype="step", lw=1.5,
-                color=_PALETTE[k % len(_PALETTE)], label=f"{label(name)} (n = {v.size})")
+                color=_PALETTE[k % len(_PALETTE)],
+                label=f"{label(name, width=40)} (n = {v.size})")
     ax.set_xlabel(label(xlabel, width=60))
     ax.set_ylabel("count")
-    ax.legend(fontsize=8)
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    # above the axes, where it covers no bar
+    ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=len(vals),
+              frameon=False, borderaxespad=0.2)
     return fig
 
 

@@ -82,6 +82,8 @@ def _thumb_uri(path: Path, width: int = 260) -> str | None:
     if not ok:
         return None
     return "data:image/jpeg;base64," + base64.b64encode(buf.tobytes()).decode()
+
+
 def _cell(v) -> str:
     if isinstance(v, (float, np.floating)):
         if not np.isfinite(v):
@@ -384,7 +386,12 @@ def _plots_section(out: Path, summary: pd.DataFrame | None, entries: list[FrameE
     root = out.resolve()
     fd = _FrameData()
     for e in entries[:MAX_PLOT_FRAMES]:
-        fd.add(e, root, notes)
+        try:
+            fd.add(e, root, notes)
+        except (ValueError, TypeError, KeyError) as exc:
+            # a hand-edited table (text in a number column): the frame is left out, not the report
+            notes.append(f"frame {e.name!r}: its tables could not be plotted ({exc})")
+            log.warning(notes[-1])
     n_read = min(len(entries), MAX_PLOT_FRAMES)
     over = f"{n_read} frame(s)" + (f", the first {MAX_PLOT_FRAMES} of {len(entries)}"
                                    if len(entries) > MAX_PLOT_FRAMES else "")

@@ -104,3 +104,14 @@ def test_report_cli_on_a_tampered_folder_exits_clean(tmp_path, capsys):
     assert main(["report", str(out)]) == 0
     html = (out / schema.REPORT_FILE).read_text()
     assert html.count('class="warn"') == 3 and str(SECRET) not in html
+
+
+def test_a_table_with_text_in_number_columns_leaves_its_frame_out_of_the_plots(tmp_path):
+    _frame(tmp_path, "good", n=3)
+    _frame(tmp_path, "bad")
+    (tmp_path / "bad" / schema.FABRIC_FILE).write_text(
+        "id,pxx,pxy,pyy,area,regime\nzero,a,b,c,d,hyperbolic\n")
+    _summary(tmp_path, ["bad", "good"])
+    html = build_report(tmp_path).read_text()
+    assert "frame &#x27;bad&#x27;: its tables could not be plotted" in html
+    assert "frame good (the first frame with disks and fabric" in html
