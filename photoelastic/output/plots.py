@@ -98,7 +98,7 @@ def distribution(values: np.ndarray, *, symbol: str, bins: int = 20) -> Figure |
     dens = counts / (v.size * np.diff(edges))
     mid = np.sqrt(edges[:-1] * edges[1:])
     keep = counts > 0
-    fig, (ax,) = _figure()
+    fig, (ax,) = _figure(margins=(0.75, 0.15, 0.55, 0.35))
     ax.plot(mid[keep], dens[keep], "o-", color=_PALETTE[0], ms=4, lw=1)
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -110,7 +110,7 @@ def distribution(values: np.ndarray, *, symbol: str, bins: int = 20) -> Figure |
     ax.set_xlabel(f"{symbol} / <{symbol}>")
     ax.set_ylabel(f"P({symbol} / <{symbol}>)")
     ax.grid(True, which="major", alpha=0.3)
-    ax.text(0.02, 0.04, f"n = {v.size}", transform=ax.transAxes, fontsize=9)
+    ax.set_title(f"n = {v.size}", fontsize=9, loc="right")     # above the axes: on no point
     return fig
 
 
@@ -119,15 +119,14 @@ def chain_lengths(lengths: np.ndarray) -> Figure | None:
     n = np.asarray(lengths, int)
     if not n.size:
         return None
-    fig, (ax,) = _figure()
+    fig, (ax,) = _figure(margins=(0.75, 0.15, 0.55, 0.35))
     ks, counts = np.unique(n, return_counts=True)
     ax.bar(ks, counts, width=0.8, color=_PALETTE[0])
     ax.set_xlabel("grains per chain")
     ax.set_ylabel("chains")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.text(0.98, 0.95, f"{n.size} chains, median {np.median(n):g} grains",
-            transform=ax.transAxes, ha="right", va="top", fontsize=9)
+    ax.set_title(f"{n.size} chains, median {np.median(n):g} grains", fontsize=9, loc="right")
     return fig
 
 
