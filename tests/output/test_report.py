@@ -317,3 +317,12 @@ def test_force_distribution_is_preferred_to_g2_when_forces_were_written(tmp_path
     s.json(schema.FRAME_FILE, info)
     html = build_report(tmp_path).read_text()
     assert "contact force distribution P(f / &lt;f&gt;)" in html and "G^2 distribution" not in html
+
+
+def test_time_series_of_frames_with_times_in_their_names_is_drawn_against_time(tmp_path):
+    _fake_run(tmp_path, ["run_t0.5", "run_t1.5", "run_t2.0"])
+    html = build_report(tmp_path).read_text()
+    assert "time series over 3 frames, against their times" in html
+    _fake_run(tmp_path / "b", ["run_t0.5", "frame_2", "run_t2.0"])   # one frame without a time
+    assert "time series over 3 frames, against frame names" in build_report(tmp_path / "b") \
+        .read_text()

@@ -56,3 +56,16 @@ def test_only_listed_tables_and_named_tables_are_read(tmp_path):
         read_results(tmp_path, tables=("disk",))
     with pytest.raises(FileNotFoundError):
         read_results(tmp_path / "nope")
+
+
+def test_parquet_tables_are_read_like_csv(tmp_path):
+    pytest.importorskip("pyarrow")
+    from photoelastic.output.sinks import FolderSink
+    s = FolderSink(tmp_path / "a", table_format="parquet")
+    written = s.table(schema.DISKS_FILE, pd.DataFrame({schema.ID: [0, 1], schema.X: [1.0, 2.0],
+                                                       schema.Y: 0.0, schema.R: 3.0}))
+    s.json(schema.FRAME_FILE, {"frame": "a", "status": "ok", "outputs": [written]})
+    _summary(tmp_path, ["a"])
+    res = read_results(tmp_path)
+    assert written == "disks.parquet" and list(res.disks[schema.X]) == [1.0, 2.0]
+    assert list(res.disks["frame"]) == ["a", "a"]
