@@ -23,7 +23,6 @@ _CACHE: dict = {}
 
 # measured on DATE (scripts/bench_real.py); a target not met today is xfail(strict) with its figure
 XFAIL = {
-    ("incline-flow", "disks"): "recall 0.997, precision 0.990 (0.98995; 395 truth disks)",
     ("incline-flow", "centre"): "centre error p95 2.62 px (median 0.44)",
     ("incline-flow", "contacts"): "loaded-contact recall 1.000 (30 of 30), precision 0.909 "
                                   "(3 false)",
