@@ -228,16 +228,20 @@ class _Batch:
         """Gauss-Newton Hessian (D, p, p) and gradient (D, p) of the cost (halved)."""
         # variable projection: the Jacobian of the residual with offset and gain
         # re-fitted is gain x (J minus its projection on 1 and m), inside the mask;
-        # the residual is orthogonal to both, so the gradient needs no projection
-        w = self.w_fit[:, :, None]
-        Jm = (w * J).sum(1) / np.maximum(self.n, 1.0)[:, None]
-        Jc = (J - Jm[:, None, :].astype(np.float32)) * w
-        JcT = Jc.transpose(0, 2, 1)
-        H0 = np.matmul(JcT, Jc).astype(np.float64)
-        v = np.matmul(JcT, mc[:, :, None].astype(np.float32))[:, :, 0].astype(np.float64)
+        # the residual is orthogonal to both, so the gradient needs no projection.
+        # With the 0/1 mask W, Jc = W (J - 1 Jm^T) gives Jc^T Jc = (WJ)^T (WJ) - n Jm Jm^T,
+        # and mc and res are masked and sum to 0, so Jc^T mc = J^T mc, Jc^T res = J^T res:
+        # no centred copy of J (the strided mean and the copy were 2/3 of the time)
+        n = np.maximum(self.n, 1.0)
+        Jw = J * self.w_fit[:, :, None]
+        JwT = Jw.transpose(0, 2, 1)
+        Jm = np.matmul(self.w_fit[:, None, :], J)[:, 0, :].astype(np.float64) / n[:, None]
+        H0 = np.matmul(JwT, Jw).astype(np.float64) - n[:, None, None] * (
+            Jm[:, :, None] * Jm[:, None, :])
+        v = np.matmul(JwT, mc[:, :, None].astype(np.float32))[:, :, 0].astype(np.float64)
         gain2 = (gain * gain)[:, None, None]
         H = gain2 * (H0 - v[:, :, None] * v[:, None, :] / np.maximum(var, 1e-12)[:, None, None])
-        g = gain[:, None] * np.matmul(JcT, res[:, :, None].astype(np.float32))[:, :, 0]
+        g = gain[:, None] * np.matmul(JwT, res[:, :, None].astype(np.float32))[:, :, 0]
         return H, g
 
     def covariance(self, th, free, s2):

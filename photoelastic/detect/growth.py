@@ -35,7 +35,7 @@ FENCE_SHRINK = 2.0
 #: the grown circle must contain the short one within this slack (px): a fit off by a few
 #: px on one side still lies inside its disk
 CONTAIN_SLACK = 3.0
-#: closing radius (fraction of rmin) of the lit mask: dark fringe lines inside a loaded disk
+#: closing radius (fraction of rmax) of the lit mask: dark fringe lines inside a loaded disk
 #: close, the gaps between disks (fenced by the neighbours anyway) do not matter
 CLOSE = 0.2
 #: a grown disk is lit over at least this fraction of its inner disc (vacancies.MIN_LIT)

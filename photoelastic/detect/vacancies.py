@@ -32,14 +32,14 @@ CORE = 0.7
 LIT = 0.5
 #: the disks must stand this many noise sigmas above the background for "lit" to mean much
 MIN_CONTRAST = 5.0
-#: a vacancy holds at most this many of the largest disks' areas (two missed neighbours
-#: make one vacancy; a larger lit region is not missed disks)
+#: a vacancy's room for disk cores is at most this many of the largest disks' areas (two
+#: missed neighbours make one vacancy; a larger lit region is not missed disks)
 MAX_AREA = 3.0
 #: a disk found from a seed is lit over at least this fraction of its inner disc
 MIN_LIT = 0.75
 #: the vacancy masks are built on a copy shrunk so that rmin is at least this many px
 _SHRUNK_RMIN = 8
-#: at most this many seeds per detected disk (a frame of mostly missed disks is not a
+#: at most this many vacancies per detected disk (a frame of mostly missed disks is not a
 #: vacancy problem: its detection failed, and seeding the whole frame would be slow)
 MAX_SEEDS = 0.5
 
