@@ -8,9 +8,13 @@ sink's folder.
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import hashlib
 import json
 import os
+import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Protocol
@@ -55,8 +59,25 @@ def _umask() -> int:
     return mask
 
 
+def digest(data: bytes) -> str:
+    """The content hash frame.json records per output file (blake2b, 16 bytes, hex)."""
+    return hashlib.blake2b(data, digest_size=16).hexdigest()
+
+
+def file_digest(path: str | Path) -> str:
+    """:func:`digest` of a file's bytes, read in chunks."""
+    h = hashlib.blake2b(digest_size=16)
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
 def write_atomic(path: str | Path, data: bytes) -> None:
-    """Write bytes to ``path`` via a temporary file in the same folder and a rename."""
+    """Write bytes to ``path`` via a temporary file in the same folder and a rename.
+
+    The rename replaces a symlink at ``path`` by the file: nothing is written through it.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
@@ -76,6 +97,87 @@ def write_atomic(path: str | Path, data: bytes) -> None:
         except FileNotFoundError:
             pass
         raise
+
+
+#: the characters a spreadsheet reads as the start of a formula (OWASP's CSV injection list)
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_safe(df: pd.DataFrame, columns: tuple[str, ...]) -> pd.DataFrame:
+    """A copy of ``df`` whose text cells in ``columns`` that start like a formula get a
+    leading single quote (a spreadsheet then shows them as text, never runs them)."""
+    out = df.copy()
+    for c in columns:
+        if c in out:
+            out[c] = [("'" + v) if isinstance(v, str) and v.startswith(FORMULA_START) else v
+                      for v in out[c]]
+    return out
+
+
+def new_folder(parent: str | Path, prefix: str) -> Path:
+    """A new empty folder ``parent/prefix<random>`` with the mode an ordinary mkdir gives;
+    a symlink (or a file) at ``parent`` is removed first, never followed."""
+    parent = Path(parent)
+    if parent.is_symlink() or (parent.exists() and not parent.is_dir()):
+        remove_path(parent)
+    parent.mkdir(parents=True, exist_ok=True)
+    folder = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+    os.chmod(folder, 0o777 & ~_umask())   # mkdtemp's 0700 would hide the frame from the lab
+    return folder
+
+
+def remove_path(path: str | Path) -> None:
+    """Delete a file, a symlink (the link, never its target) or a folder tree."""
+    path = Path(path)
+    if path.is_symlink() or not path.is_dir():
+        path.unlink(missing_ok=True)
+    else:
+        shutil.rmtree(path)
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+@functools.lru_cache(maxsize=1)
+def _renameat2():
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    return fn
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
+    fn = _renameat2()
+    if fn is None:
+        return False
+    return fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0
+
+
+def swap_in(staged: str | Path, final: str | Path) -> None:
+    """Put the folder ``staged`` at ``final`` whole, replacing what was there.
+
+    A real folder at ``final`` is exchanged atomically where the OS can (Linux), else
+    renamed aside first (``final`` is then absent for an instant, never mixed); a symlink
+    or a file at ``final`` is replaced, never written through. ``staged`` must be on the
+    same file system (beside ``final``).
+    """
+    staged, final = Path(staged), Path(final)
+    if final.is_dir() and not final.is_symlink() and _exchange(staged, final):
+        remove_path(staged)      # now holds the old folder
+        return
+    if os.path.lexists(final):
+        old = staged.with_name(staged.name + ".old")
+        os.rename(final, old)    # a symlink is moved as the link itself
+        os.rename(staged, final)
+        remove_path(old)
+        return
+    os.rename(staged, final)
 
 
 def listed_output(info: dict | None, name: str) -> bool:
@@ -141,6 +243,13 @@ class FolderSink:
     def __init__(self, folder: str | Path, *, table_format: str = "csv") -> None:
         self.folder = Path(folder)
         self.table_format = table_format
+        #: every file written: name -> {"size", "blake2b"} of its last write (frame.json)
+        self.files: dict[str, dict[str, Any]] = {}
+
+    def _put(self, name: str, data: bytes) -> str:
+        write_atomic(self._path(name), data)
+        self.files[name] = {"size": len(data), "blake2b": digest(data)}
+        return name
 
     def _path(self, name: str) -> Path:
         if not name or name in {".", ".."} or "/" in name or "\\" in name or "\x00" in name:
@@ -151,20 +260,16 @@ class FolderSink:
         """Write ``df`` atomically (Parquet instead of CSV with table_format parquet)."""
         if self.table_format == "parquet" and name.endswith(".csv"):
             name = name[:-4] + ".parquet"
-        write_atomic(self._path(name), table_bytes(df, self.table_format))
-        return name
+        return self._put(name, table_bytes(df, self.table_format))
 
     def json(self, name: str, obj: Any) -> str:
         """Write ``obj`` atomically as JSON (non-finite floats as null)."""
-        write_atomic(self._path(name), dumps_json(obj).encode())
-        return name
+        return self._put(name, dumps_json(obj).encode())
 
     def image(self, name: str, img: np.ndarray) -> str:
         """Write an RGB image atomically as PNG."""
-        write_atomic(self._path(name), png_bytes(img))
-        return name
+        return self._put(name, png_bytes(img))
 
     def text(self, name: str, text: str) -> str:
         """Write ``text`` atomically as UTF-8."""
-        write_atomic(self._path(name), text.encode())
-        return name
+        return self._put(name, text.encode())

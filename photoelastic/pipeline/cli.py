@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import re
 import signal
 import sys
 import time
@@ -80,20 +81,45 @@ def _cmd_calibrate(a: argparse.Namespace) -> int:
     except (ConfigError, FrameError, ValueError) as exc:
         _print_error(exc)
         return 2
-    print("   frame                     load N   fitted fringe-px   off the line")
+    _print("   frame                     load N   fitted fringe-px   off the line")
     for r in recs:
-        print(f"  {r['frame'][:24]:24s} {r['load']:9.4g} {r['q']:14.4g} "
+        _print(f"  {r['frame'][:24]:24s} {r['load']:9.4g} {r['q']:14.4g} "
               f"{100 * r['residual']:+11.2f} %")
-    print(f"f_sigma = {cal.f_sigma:.5g} +- {cal.f_sigma_err:.2g} N/m ({len(recs)} frames)")
-    print("[photo]")
-    print(f"f_sigma = {cal.f_sigma:.5g}")
+    _print(f"f_sigma = {cal.f_sigma:.5g} +- {cal.f_sigma_err:.2g} N/m ({len(recs)} frames)")
+    _print("[photo]")
+    _print(f"f_sigma = {cal.f_sigma:.5g}")
     return 0
+
+
+#: control characters (C0 but tab and newline, DEL, C1): a file name holding an ANSI
+#: escape must not drive the terminal
+_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def clean_text(text: object) -> str:
+    """``text`` with every control character shown as a backslash escape (inert)."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", str(text))
+
+
+def _print(*parts: object, file=None) -> None:
+    print(*(clean_text(p) for p in parts), file=file)
+
+
+class _CleanFilter(logging.Filter):
+    """Console log lines with control characters made inert (frame names, errors)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        """Render the message once, cleaned."""
+        msg = record.getMessage()
+        if _CONTROL.search(msg):
+            record.msg, record.args = clean_text(msg), None
+        return True
 
 
 def _print_error(exc: BaseException) -> None:
     """One "photoelastic: error:" line per problem (a config file can have several)."""
     for line in str(exc).splitlines() or [type(exc).__name__]:
-        print(f"photoelastic: error: {line}", file=sys.stderr)
+        _print(f"photoelastic: error: {line}", file=sys.stderr)
 
 
 def _setup_logging(quiet: bool = False, verbose: bool = False) -> None:
@@ -104,6 +130,8 @@ def _setup_logging(quiet: bool = False, verbose: bool = False) -> None:
     for h in logging.getLogger().handlers:    # "[frame] message" while a frame runs
         if not any(isinstance(f, FrameNameFilter) for f in h.filters):
             h.addFilter(FrameNameFilter())
+        if not any(isinstance(f, _CleanFilter) for f in h.filters):
+            h.addFilter(_CleanFilter())
     if not verbose:   # dask's cluster start-up chatter (~30 INFO lines) is not the run's
         logging.getLogger("distributed").setLevel(max(level, logging.WARNING))
 
@@ -152,6 +180,7 @@ def _term_as_interrupt():
 def _cmd_run(a: argparse.Namespace) -> int:
     from photoelastic.io.decode import FrameError
     from photoelastic.pipeline.config import ConfigError, load_config
+    from photoelastic.pipeline.lock import OutputLocked
     from photoelastic.pipeline.runner import run
 
     try:
@@ -176,18 +205,18 @@ def _cmd_run(a: argparse.Namespace) -> int:
     try:
         res = run(a.inputs, cfg, a.out, force=a.force, scheduler=a.scheduler, progress=prog,
                   command=sys.argv, write_report=not a.no_report)
-    except (FrameError, ConfigError, ValueError) as exc:
+    except (FrameError, ConfigError, ValueError, OutputLocked) as exc:
         prog.close()
         _print_error(exc)
         return 2
     except OSError as exc:      # e.g. an output folder that cannot be written
         prog.close()
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"photoelastic: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        _print(f"photoelastic: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         prog.close()
-        print(f"photoelastic: interrupted; the finished frames are recorded in {a.out} "
+        _print(f"photoelastic: interrupted; the finished frames are recorded in {a.out} "
               f"(summary.csv, run.json): rerun the same command to resume", file=sys.stderr)
         return 130
     finally:
@@ -196,14 +225,14 @@ def _cmd_run(a: argparse.Namespace) -> int:
     prog.close()
     out = Path(a.out)
     n = len(res.rows)
-    print(f"{n} frame(s): {n - res.n_failed} ok, {res.n_failed} failed, "
+    _print(f"{n} frame(s): {n - res.n_failed} ok, {res.n_failed} failed, "
           f"{res.n_skipped} already current; {res.seconds:.2f} s")
     for r in res.rows:
         if r.get("status") == "failed":
-            print(f"  failed: {r.get('frame')}: {r.get('error')}")
-    print(f"outputs: {out.resolve()}")
+            _print(f"  failed: {r.get('frame')}: {r.get('error')}")
+    _print(f"outputs: {out.resolve()}")
     if not a.no_report:
-        print(f"report:  {(out / 'report.html').resolve()}")
+        _print(f"report:  {(out / 'report.html').resolve()}")
     return res.exit_code
 
 
@@ -216,10 +245,10 @@ def _cmd_report(a: argparse.Namespace) -> int:
     from photoelastic.output.report import build_report
     out = Path(a.out)
     if not out.is_dir():
-        print(f"photoelastic: error: {out}: not an output folder", file=sys.stderr)
+        _print(f"photoelastic: error: {out}: not an output folder", file=sys.stderr)
         return 2
     path = build_report(out)
-    print(f"report: {path.resolve()}")
+    _print(f"report: {path.resolve()}")
     return 0
 
 
@@ -234,9 +263,9 @@ def _cmd_config(a: argparse.Namespace) -> int:
             _print_error(exc)
             return 2
         from photoelastic.output.sinks import dumps_json
-        print(dumps_json(config_to_dict(cfg)))
+        _print(dumps_json(config_to_dict(cfg)))
         return 0
-    print(reference())
+    _print(reference())
     return 0
 
 
@@ -254,20 +283,20 @@ def _cmd_radius(a: argparse.Namespace) -> int:
     except (ConfigError, FrameError, ValueError) as exc:
         _print_error(exc)
         return 2
-    print(f"{refs[0].name}: radius bands tried (score = quality-weighted share of the image "
+    _print(f"{refs[0].name}: radius bands tried (score = quality-weighted share of the image "
           f"the band's disks cover)")
-    print("   band px      disks  counted  score")
+    _print("   band px      disks  counted  score")
     for b in est["bands"]:
         mark = " <- best" if est["band"] == (b["lo"], b["hi"]) else ""
-        print(f"  {b['lo']:6.1f}-{b['hi']:<6.1f} {b['found']:6d} {b['counted']:8d}  "
+        _print(f"  {b['lo']:6.1f}-{b['hi']:<6.1f} {b['found']:6d} {b['counted']:8d}  "
               f"{b['score']:.3f}{mark}")
     if est["radius_min"] is None:
-        print("no disks found: give detect.radius_min and radius_max by hand")
+        _print("no disks found: give detect.radius_min and radius_max by hand")
         return 1
-    print(f"estimate: {est['n']} disks, median radius {est['median']:.1f} px")
-    print("[detect]")
-    print(f"radius_min = {est['radius_min']:.1f}")
-    print(f"radius_max = {est['radius_max']:.1f}")
+    _print(f"estimate: {est['n']} disks, median radius {est['median']:.1f} px")
+    _print("[detect]")
+    _print(f"radius_min = {est['radius_min']:.1f}")
+    _print(f"radius_max = {est['radius_max']:.1f}")
     return 0
 
 

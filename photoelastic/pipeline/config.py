@@ -474,6 +474,14 @@ def _check_object(obj: Any, prefix: str) -> None:
             raise ConfigError(f"{p}along: 'inward' excludes fx/fy")
         if obj.along in (None, "vector") and (obj.fx is None or obj.fy is None):
             raise ConfigError(f"{p}fx: a load needs fx and fy, or along = 'inward'")
+        if has_vec and (obj.fx or 0.0) == 0 and (obj.fy or 0.0) == 0:
+            raise ConfigError(f"{p}fx: (fx, fy) = (0, 0): a load needs a nonzero force")
+    if isinstance(obj, WallOptions):
+        for a, b in (("left", "right"), ("top", "bottom")):
+            va, vb = getattr(obj, a), getattr(obj, b)
+            if va is not None and vb is not None and va >= vb:
+                raise ConfigError(f"{p}{a}: {va} is not {'left' if a == 'left' else 'above'} "
+                                  f"of {b} {vb} (inner faces, px)")
     if isinstance(obj, RunOptions) and obj.roi is not None:
         if len(obj.roi) != 4 or obj.roi[0] >= obj.roi[2] or obj.roi[1] >= obj.roi[3]:
             raise ConfigError(f"{p}roi: expected [x0, y0, x1, y1] with x0 < x1 and y0 < y1")

@@ -1,14 +1,16 @@
 """One frame end to end on disk: load, analyse, write through a sink; and reading it back.
 
 :func:`process_frame` is load + :func:`~photoelastic.pipeline.stages.analyse_frame` + write:
-each stage's outputs are written atomically as soon as the stage has run, so a failure later
-keeps them; ``frame.json`` (status, timings, skips, warnings, resume key) is deleted first and
-written last, so it vouches only for a complete frame. :func:`read_frame_outputs` reads a
+each stage's outputs are written as soon as the stage has run (a failure later keeps them)
+into a staging folder under ``OUT/.photoelastic-tmp``, ``frame.json`` (status, timings, skips,
+warnings, resume key, each file's size and hash) last, and the folder is then swapped in whole:
+a frame folder is always one run's. :func:`read_frame_outputs` reads a
 finished frame's folder back into a :class:`~photoelastic.data.FrameData`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import contextvars
 import dataclasses
 import json
@@ -25,7 +27,7 @@ from photoelastic import __version__, contacts, detect, schema
 from photoelastic._shared.jsonsafe import jsonable
 from photoelastic.data import FrameData
 from photoelastic.io.frames import load_frame
-from photoelastic.output.sinks import FolderSink, read_table
+from photoelastic.output.sinks import FolderSink, new_folder, read_table, remove_path, swap_in
 from photoelastic.pipeline.config import Config
 from photoelastic.pipeline.graph import expand_outputs
 from photoelastic.pipeline.stages import StageError, _Collect, analyse_frame, valid_contacts
@@ -69,6 +71,15 @@ _WRITES = {
     "photo": [("disks", schema.DISKS_FILE, "disks"),
               ("contacts", schema.CONTACTS_FILE, "contacts")],
 }
+
+
+#: where frames are written before they are swapped in (under OUT; emptied as a run starts)
+STAGING_DIR = ".photoelastic-tmp"
+
+
+def staging_folder(out: Path, name: str) -> Path:
+    """A new empty folder for frame ``name``'s outputs under ``out/.photoelastic-tmp``."""
+    return new_folder(out / STAGING_DIR, f"{name}.")
 
 
 def _write(sink: FolderSink, name: str, value: Any) -> str:
@@ -127,13 +138,13 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
     """
     t_start = time.perf_counter()
     folder = Path(out_dir) / ref.name
-    sink = FolderSink(folder, table_format=cfg.output.table_format)
-    # an earlier run's frame.json must not vouch for outputs this run is overwriting: it
-    # goes first and is rewritten last, so a run killed in between leaves the frame to redo
     try:
-        (folder / schema.FRAME_FILE).unlink(missing_ok=True)
-    except OSError:
-        pass
+        staged = staging_folder(Path(out_dir), ref.name)
+    except OSError as exc:
+        why = f"cannot write {folder}: {exc.strerror or exc}"
+        log.warning("frame %s failed: %s", ref.name, why)
+        return FrameResult(row=summary_row(ref, None, schema.STATUS_FAILED, why, 0.0))
+    sink = FolderSink(staged, table_format=cfg.output.table_format)
     outputs = expand_outputs(cfg.output.outputs)
     timings: dict[str, float] = {}
     written: list[str] = []
@@ -191,7 +202,7 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         "timings": {k: round(v, 5) for k, v in timings.items()},
         "write_seconds": round(t_write, 5),
         "skipped": data.skipped if data is not None else {},
-        "warnings": collect.messages, "summary": row,
+        "warnings": collect.messages, "summary": row, "files": dict(sink.files),
     }
     if data is not None and data.calibration:
         info["calibration"] = [c.to_dict() for c in data.calibration]
@@ -206,8 +217,13 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         info["resolved_loads"] = jsonable(data.loads.to_dict(orient="records"))
     try:
         sink.json(schema.FRAME_FILE, info)
-    except OSError as exc:  # pragma: no cover - disk full etc.
-        row["status"], row["error"] = schema.STATUS_FAILED, f"cannot write frame.json: {exc}"
+        swap_in(staged, folder)
+    except OSError as exc:  # disk full, a folder in the way: the frame is not recorded
+        row["status"] = schema.STATUS_FAILED
+        row["error"] = f"cannot write {folder}: {exc.strerror or exc}"
+        log.warning("frame %s failed: %s", ref.name, row["error"])
+        with contextlib.suppress(OSError):
+            remove_path(staged)
     keep = None
     if data is not None and cfg.run.series and status == schema.STATUS_OK:
         # only what seeds the next frame: the images and maps are not held across frames

@@ -2,15 +2,37 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import os
 
 from photoelastic import __version__
 from photoelastic.output.sinks import dumps_json
 from photoelastic.pipeline.config import Config, config_to_dict
 
 
+@functools.lru_cache(maxsize=8)
+def _file_hash(path: str, stamp: tuple[int, int, int]) -> str:
+    # cached per (inode, size, mtime): a reference frame is hashed once per run, not per frame
+    del stamp
+    h = hashlib.blake2b(digest_size=16)
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def content_hash(path: str | os.PathLike) -> str:
+    """Content hash of a file the results depend on (e.g. ``photo.reference``)."""
+    st = os.stat(path)
+    return _file_hash(os.fspath(path), (st.st_ino, st.st_size, st.st_mtime_ns))
+
+
 def _config_for_key(cfg: Config) -> dict:
     d = config_to_dict(cfg)
+    if cfg.photo.reference:
+        # by content, not by name: a reference frame changed in place changes every result
+        d["photo"]["reference"] = content_hash(cfg.photo.reference)
     d.pop("run", None)           # jobs and scheduling never change a frame's result
     d.get("output", {}).pop("outputs", None)  # outputs are checked separately
     roi = cfg.run.roi

@@ -26,13 +26,28 @@ import pandas as pd
 
 from photoelastic import __version__, schema
 from photoelastic.data import FrameData
+from photoelastic.io.decode import FrameError, read_image
 from photoelastic.io.listing import list_frames
 from photoelastic.output.report import build_report
-from photoelastic.output.sinks import FolderSink, listed_output, read_table
+from photoelastic.output.sinks import (
+    FolderSink,
+    file_digest,
+    listed_output,
+    read_table,
+    remove_path,
+    spreadsheet_safe,
+)
 from photoelastic.pipeline.config import Config, ConfigError, config_to_dict
-from photoelastic.pipeline.frame import FrameNameFilter, FrameResult, process_frame, summary_row
+from photoelastic.pipeline.frame import (
+    STAGING_DIR,
+    FrameNameFilter,
+    FrameResult,
+    process_frame,
+    summary_row,
+)
 from photoelastic.pipeline.graph import expand_outputs
 from photoelastic.pipeline.keys import frame_key
+from photoelastic.pipeline.lock import output_lock
 from photoelastic.pipeline.radius import radius_range, resolve_radius
 from photoelastic.pipeline.stages import next_track_id
 from photoelastic.score.aggregate import aggregate_rows
@@ -141,21 +156,45 @@ def _single_threaded_env() -> Iterator[None]:
                 os.environ[v] = val
 
 
+def _intact(folder: Path, info: dict) -> bool:
+    """Whether every file frame.json lists is there, a plain file of its recorded size and
+    hash (a file replaced, truncated or edited after the run makes the frame stale)."""
+    files = info.get("files")
+    outputs = info.get("outputs")
+    if not isinstance(files, dict) or not isinstance(outputs, list):
+        return False
+    for name in outputs:
+        rec = files.get(name)
+        path = folder / str(name)
+        if not isinstance(rec, dict) or path.is_symlink() or not path.is_file():
+            return False
+        try:
+            if path.stat().st_size != rec.get("size") or file_digest(path) != rec.get("blake2b"):
+                return False
+        except OSError:
+            return False
+    return True
+
+
 def _current(out_dir: Path, ref, key: str, requested: tuple[str, ...]) -> dict | None:
     """The stored summary row when the frame's outputs are current, else None."""
-    path = out_dir / ref.name / schema.FRAME_FILE
+    folder = out_dir / ref.name
+    if folder.is_symlink():      # never read (or later write) through a link out of OUT
+        return None
     try:
-        info = json.loads(path.read_text(encoding="utf-8"))
+        info = json.loads((folder / schema.FRAME_FILE).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    if info.get("key") != key or info.get("status") != schema.STATUS_OK:
+    if not isinstance(info, dict) or info.get("key") != key \
+            or info.get("status") != schema.STATUS_OK:
         return None
     if not set(requested) <= set(info.get("requested", [])):
         return None
-    for name in info.get("outputs", []):
-        if not (out_dir / ref.name / name).is_file():
-            return None
-    return info.get("summary")
+    if not _intact(folder, info):
+        log.info("%s: outputs changed since they were written; redone", ref.name)
+        return None
+    summary = info.get("summary")
+    return summary if isinstance(summary, dict) else None
 
 
 #: a gap_tol above this (mean diameters) was likely set for the fixed tolerance of old
@@ -179,11 +218,24 @@ def check_runnable(cfg: Config) -> None:
                     "the reach beyond the frame's measured touching gap, not from 0; a "
                     "gap_tol raised to make up for short radii is no longer needed (the "
                     "default 0.03 suffices; docs/contacts.md)", cfg.contacts.gap_tol)
-    if cfg.photo.reference and not Path(cfg.photo.reference).exists():
-        raise ConfigError(f"photo.reference: {cfg.photo.reference}: no such file or folder")
+    if cfg.photo.reference:
+        _check_reference(Path(cfg.photo.reference))
     if cfg.walls.mode == "config" and all(v is None for v in (
             cfg.walls.left, cfg.walls.right, cfg.walls.top, cfg.walls.bottom)):
         raise ConfigError("walls.mode: 'config' needs at least one of walls.left/right/top/bottom")
+
+
+def _check_reference(path: Path) -> None:
+    """photo.reference must be one readable image (a folder took its first frame)."""
+    if not path.exists():
+        raise ConfigError(f"photo.reference: {path}: no such file")
+    if path.is_dir():
+        raise ConfigError(f"photo.reference: {path} is a folder: give the unloaded frame's "
+                          f"image file")
+    try:
+        read_image(path)
+    except FrameError as exc:
+        raise ConfigError(f"photo.reference: {exc}") from None
 
 
 def _previous_radius(out: Path) -> dict | None:
@@ -211,12 +263,16 @@ def _stored_disks(out: Path, ref) -> pd.DataFrame | None:
 
 
 def _remove_stale_parts(out: Path) -> None:
-    """Temporary files a killed run left behind (never under a final name)."""
+    """Temporary files and staged frames a killed run left behind (never under a final
+    name); called under the output lock, so no other run's are among them."""
     for part in list(out.glob(".*.part")) + list(out.glob("*/.*.part")):
         try:
             part.unlink()
         except OSError:
             pass
+    with contextlib.suppress(OSError):
+        if os.path.lexists(out / STAGING_DIR):
+            remove_path(out / STAGING_DIR)
 
 
 def _executor(jobs: int, scheduler: str | None):
@@ -282,9 +338,19 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     out = Path(out_dir)
     refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
                        fringe_token=cfg.input.fringe_token)
+    out.mkdir(parents=True, exist_ok=True)
+    with output_lock(out):
+        return _run_locked(inputs, refs, cfg, out, force=force, scheduler=scheduler,
+                           progress=progress, command=command, write_report=write_report,
+                           t_start=t_start, started=started)
+
+
+def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force: bool,
+                scheduler: str | None, progress: Progress | None, command: list[str] | None,
+                write_report: bool, t_start: float, started: str) -> RunResult:
+    """:func:`run` once the output folder's lock is held."""
     cfg, radius_source = resolve_radius(cfg, refs,
                                         previous=None if force else _previous_radius(out))
-    out.mkdir(parents=True, exist_ok=True)
     _remove_stale_parts(out)
     requested = expand_outputs(cfg.output.outputs)
     total = len(refs)
@@ -378,7 +444,9 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     # before n_disks): the summary row's own keys, then the rest as they appear
     first = ("frame", "path", "page", "status", "error", "seconds", "resumed")
     cols = list(dict.fromkeys(list(first) + [k for r in ordered for k in r]))
-    sink.table(schema.SUMMARY_FILE, pd.DataFrame(ordered, columns=cols))
+    # the paths and errors hold the user's file names: a spreadsheet must not run them
+    sink.table(schema.SUMMARY_FILE, spreadsheet_safe(pd.DataFrame(ordered, columns=cols),
+                                                     ("path", "error")))
     record = {
         "photoelastic": __version__, "command": command, "inputs": [str(i) for i in inputs],
         "started": started, "seconds": round(seconds, 4), "frames": total,

@@ -341,9 +341,10 @@ def test_series_resume_never_reuses_a_departed_disks_track_id(tmp_path, monkeypa
     assert first == again == [0, 1, 3]
 
 
-def test_frame_interrupted_under_another_config_is_redone(scene_dir, tmp_path, monkeypatch):
-    # config A finishes; a run with config B is killed after B's disks.csv replaced A's; a
-    # rerun with A must not take the frame's old frame.json (A's) for the mixed folder
+def test_frame_interrupted_under_another_config_leaves_the_old_frame_whole(scene_dir, tmp_path,
+                                                                         monkeypatch):
+    # config A finishes; a run with config B is killed after B's disks.csv was written: B's
+    # files stay in its staging folder, so A's frame folder is whole and A's rerun resumes it
     cfg_a = _cfg(scene_dir)
     out = tmp_path / "out"
     run([str(scene_dir)], cfg_a, out, write_report=False)
@@ -358,9 +359,11 @@ def test_frame_interrupted_under_another_config_is_redone(scene_dir, tmp_path, m
         with pytest.raises(KeyboardInterrupt):
             run([str(scene_dir)], cfg_b, out, write_report=False)
     first = _frames(scene_dir)[0].stem
-    assert not pd.read_csv(out / first / schema.DISKS_FILE).equals(clean[first])  # B's
+    staged = list((out / ".photoelastic-tmp").glob(f"{first}.*/{schema.DISKS_FILE}"))
+    assert len(staged) == 1 and not pd.read_csv(staged[0]).equals(clean[first])  # B's
+    pd.testing.assert_frame_equal(pd.read_csv(out / first / schema.DISKS_FILE), clean[first])
     res = run([str(scene_dir)], cfg_a, out, write_report=False)
-    assert res.n_skipped == 2 and not res.rows[0]["resumed"]
+    assert res.n_skipped == 3 and not (out / ".photoelastic-tmp").exists()
     pd.testing.assert_frame_equal(pd.read_csv(out / first / schema.DISKS_FILE), clean[first])
 
 

@@ -1,0 +1,273 @@
+"""Issue 25: the output lock, staged frame folders swapped in whole, resume that checks every
+listed file, symlinks in the output folder, spreadsheet-safe summary cells."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from photoelastic import schema
+from photoelastic.output import sinks
+from photoelastic.pipeline.cli import main
+from photoelastic.pipeline.config import load_config
+from photoelastic.pipeline.lock import LOCK_FILE, OutputLocked, output_lock
+from photoelastic.pipeline.runner import run
+from synthetic_images import scenes
+from synthetic_images.render import RenderOptions
+
+#: two small frames of one loaded packing (a time series; its config beside them)
+SCENE = {"frames": 2, "drift": 0.3, "rng": 7, "kind": "jammed", "n": 30, "radii": (14.0, 19.0),
+         "loads": [{"disk": "top-centre", "fx": 0.0, "fy": 0.3}],
+         "render": RenderOptions(layout="channels", noise=0.03)}
+
+
+@pytest.fixture(scope="module")
+def scene_dir(tmp_path_factory) -> Path:
+    """The SCENE frames and config in a folder."""
+    folder = tmp_path_factory.mktemp("scene")
+    scenes.write_series(folder, **SCENE)
+    return folder
+
+
+def _cfg(scene_dir: Path, outputs=("disks", "contacts")):
+    cfg = load_config(scene_dir / "config.toml")
+    cfg.output.outputs = list(outputs)
+    return cfg
+
+
+def _first(scene_dir: Path) -> str:
+    return sorted(scene_dir.glob("*.png"))[0].stem
+
+
+def test_a_second_run_into_a_locked_folder_is_refused_naming_the_holder(scene_dir, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    with output_lock(out) as me:
+        with pytest.raises(OutputLocked) as info:
+            run([str(scene_dir)], _cfg(scene_dir), out, write_report=False)
+    msg = str(info.value)
+    assert f"pid {me['pid']}" in msg and socket.gethostname() in msg and me["started"] in msg
+    assert "\n" not in msg
+    assert not any(p.name != LOCK_FILE for p in out.iterdir())   # nothing was written
+
+
+def test_cli_refuses_a_locked_folder_in_one_line(scene_dir, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    with output_lock(out):
+        code = main(["run", str(scene_dir), "-o", str(out), "--config",
+                     str(scene_dir / "config.toml"), "--no-report", "-q"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "in use by another run" in err[0], err
+
+
+def test_a_dead_runs_lock_is_taken_over_with_a_log_line(scene_dir, tmp_path, caplog):
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / LOCK_FILE).write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname(),
+                                             "started": "2026-01-01T00:00:00+00:00"}))
+    with caplog.at_level(logging.WARNING, logger="photoelastic"):
+        res = run([str(scene_dir)], _cfg(scene_dir), out, write_report=False)
+    assert res.exit_code == 0
+    assert any(f"pid {dead.pid}" in r.getMessage() and "taking over" in r.getMessage()
+               for r in caplog.records)
+    assert (out / LOCK_FILE).read_text() == ""   # released: the next run takes no one over
+
+
+def test_a_lock_of_another_host_is_not_taken_over(tmp_path):
+    (tmp_path / LOCK_FILE).write_text(json.dumps({"pid": 1, "host": "elsewhere.invalid",
+                                                  "started": "x"}))
+    with pytest.raises(OutputLocked, match="another host.*elsewhere.invalid"):
+        with output_lock(tmp_path):
+            pass
+
+
+def test_a_symlinked_lock_file_is_refused(tmp_path):
+    target = tmp_path / "secret"
+    target.write_text("keep")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / LOCK_FILE).symlink_to(target)
+    with pytest.raises(OutputLocked, match="symlink"):
+        with output_lock(out):
+            pass
+    assert target.read_text() == "keep"
+
+
+def test_frame_json_records_each_files_size_and_hash(scene_dir, tmp_path):
+    out = tmp_path / "out"
+    run([str(scene_dir)], _cfg(scene_dir), out, write_report=False)
+    folder = out / _first(scene_dir)
+    info = json.loads((folder / schema.FRAME_FILE).read_text())
+    assert set(info["files"]) == set(info["outputs"]) == {schema.DISKS_FILE,
+                                                          schema.CONTACTS_FILE}
+    for name, rec in info["files"].items():
+        data = (folder / name).read_bytes()
+        assert rec == {"size": len(data), "blake2b": sinks.digest(data)}
+    assert not (out / ".photoelastic-tmp").exists() or not any(
+        (out / ".photoelastic-tmp").iterdir())
+
+
+@pytest.mark.parametrize("tamper", ["edit", "truncate", "delete", "symlink"])
+def test_resume_redoes_a_frame_whose_listed_file_changed(scene_dir, tmp_path, tamper):
+    out = tmp_path / "out"
+    cfg = _cfg(scene_dir)
+    run([str(scene_dir)], cfg, out, write_report=False)
+    path = out / _first(scene_dir) / schema.CONTACTS_FILE
+    clean = path.read_bytes()
+    if tamper == "edit":     # same size, other bytes
+        path.write_bytes(clean[:-2] + (b"9" if clean[-2:-1] != b"9" else b"8") + clean[-1:])
+    elif tamper == "truncate":
+        path.write_bytes(clean[: len(clean) // 2])
+    elif tamper == "delete":
+        path.unlink()
+    else:
+        copy = tmp_path / "copy.csv"
+        copy.write_bytes(clean)
+        path.unlink()
+        path.symlink_to(copy)
+    res = run([str(scene_dir)], cfg, out, write_report=False)
+    assert res.n_skipped == 1 and not res.rows[0]["resumed"]
+    assert not path.is_symlink() and path.read_bytes() == clean
+
+
+def test_a_symlinked_frame_folder_is_replaced_never_written_through(scene_dir, tmp_path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "mine.txt").write_text("keep")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / _first(scene_dir)).symlink_to(outside, target_is_directory=True)
+    res = run([str(scene_dir)], _cfg(scene_dir), out, write_report=False)
+    assert res.exit_code == 0
+    assert sorted(p.name for p in outside.iterdir()) == ["mine.txt"]
+    folder = out / _first(scene_dir)
+    assert not folder.is_symlink() and (folder / schema.DISKS_FILE).is_file()
+
+
+def test_a_symlinked_staging_folder_is_not_followed(scene_dir, tmp_path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / ".photoelastic-tmp").symlink_to(outside, target_is_directory=True)
+    res = run([str(scene_dir)], _cfg(scene_dir), out, write_report=False)
+    assert res.exit_code == 0 and not any(outside.iterdir())
+
+
+@pytest.mark.parametrize("exchange", [True, False])
+def test_swap_in_replaces_a_folder_whole(tmp_path, monkeypatch, exchange):
+    if not exchange:     # the portable path: the old folder renamed aside, then the new in
+        monkeypatch.setattr(sinks, "_exchange", lambda a, b: False)
+    final = tmp_path / "f"
+    final.mkdir()
+    (final / "old.csv").write_text("old")
+    staged = tmp_path / ".tmp" / "f.abc"
+    staged.mkdir(parents=True)
+    (staged / "new.csv").write_text("new")
+    sinks.swap_in(staged, final)
+    assert [p.name for p in final.iterdir()] == ["new.csv"]
+    assert not staged.exists() and not list((tmp_path / ".tmp").iterdir())
+
+
+def test_spreadsheet_safe_prefixes_formula_starts_only():
+    df = pd.DataFrame({"path": ["=cmd|x", "+1", "-A1", "@SUM(1)", "ok", "\ttab", None],
+                       "n": [1, 2, 3, 4, 5, 6, 7]})
+    safe = sinks.spreadsheet_safe(df, ("path",))
+    assert list(safe["path"][:6]) == ["'=cmd|x", "'+1", "'-A1", "'@SUM(1)", "ok", "'\ttab"]
+    assert pd.isna(safe["path"][6]) and list(safe["n"]) == list(df["n"])
+
+
+def test_relative_input_named_like_a_formula_is_quoted_in_summary(scene_dir, tmp_path,
+                                                                   monkeypatch):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    shutil.copy(sorted(scene_dir.glob("*.png"))[0], folder / "=HYPERLINK(1).png")
+    monkeypatch.chdir(folder)
+    out = tmp_path / "out"
+    run(["=HYPERLINK(1).png"], _cfg(scene_dir), out, write_report=False)
+    summary = pd.read_csv(out / schema.SUMMARY_FILE, dtype=str, keep_default_na=False)
+    assert list(summary["path"]) == ["'=HYPERLINK(1).png"]
+    assert os.path.basename(summary["frame"][0])[0] not in "=+-@"
+
+
+def test_terminal_output_shows_control_characters_inert(scene_dir, tmp_path, capsys):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    (folder / "bad\x1b[2J\x1b]0;owned\x07.png").write_bytes(b"not an image at all")
+    out = tmp_path / "out"
+    code = main(["run", str(folder), "-o", str(out), "--config", str(scene_dir / "config.toml"),
+                 "--no-report"])
+    cap = capsys.readouterr()
+    assert code == 1
+    for text in (cap.out, cap.err):
+        assert "\x1b" not in text and "\x07" not in text
+    assert "\\x1b[2J" in cap.out     # shown, inert
+
+
+def test_a_reference_frame_changed_in_place_makes_the_frames_stale(scene_dir, tmp_path):
+    import cv2
+    import numpy as np
+    src = sorted(scene_dir.glob("*.png"))[0]
+    reference = tmp_path / "reference.png"
+    img = cv2.imread(str(src), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(reference), (img // 2).astype(np.uint8))
+    cfg = _cfg(scene_dir)
+    cfg.photo.reference = str(reference)
+    out = tmp_path / "out"
+    run([str(scene_dir)], cfg, out, write_report=False)
+    assert run([str(scene_dir)], cfg, out, write_report=False).n_skipped == 2
+    cv2.imwrite(str(reference), (img // 3).astype(np.uint8))     # same path, new content
+    res = run([str(scene_dir)], cfg, out, write_report=False)
+    assert res.n_skipped == 0
+    moved = tmp_path / "moved.png"        # same content elsewhere: still current
+    shutil.copy(reference, moved)
+    cfg.photo.reference = str(moved)
+    assert run([str(scene_dir)], cfg, out, write_report=False).n_skipped == 2
+
+
+@pytest.mark.parametrize("what", ["folder", "text"])
+def test_a_reference_that_is_not_an_image_is_refused_at_config_check(scene_dir, tmp_path,
+                                                                     capsys, what):
+    if what == "folder":
+        ref = tmp_path / "refs"
+        ref.mkdir()
+        shutil.copy(sorted(scene_dir.glob("*.png"))[0], ref / "r.png")
+    else:
+        ref = tmp_path / "ref.png"
+        ref.write_text("not an image")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f"[detect]\nradius_min = 10\nradius_max = 12\n[photo]\nreference = '{ref}'\n")
+    assert main(["config", "--check", str(cfg)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "photo.reference" in err[0]
+    assert ("folder" in err[0]) == (what == "folder")
+
+
+def test_a_zero_force_load_is_refused_at_config_check(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[detect]\nradius_min = 10\nradius_max = 12\n"
+                   "[[loads]]\nx = 5.0\ny = 5.0\nfx = 0.0\nfy = 0.0\n")
+    assert main(["config", "--check", str(cfg)]) == 2
+    assert "loads[0].fx" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("walls", ["left = 300.0\nright = 100.0", "top = 50.0\nbottom = 50.0"])
+def test_inconsistent_walls_are_refused_at_config_check(tmp_path, capsys, walls):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f"[detect]\nradius_min = 10\nradius_max = 12\n[walls]\nmode = 'config'\n"
+                   f"{walls}\n")
+    assert main(["config", "--check", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "walls.left" in err or "walls.top" in err
