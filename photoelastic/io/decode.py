@@ -248,7 +248,10 @@ def _format_of(path: Path, head: bytes) -> str:
         raise _fail(path, "empty file (0 bytes)")
     fmt = _sniff(head)
     if fmt is None:
-        raise _fail(path, f"not a PNG, JPEG or TIFF image (content starts with {head[:8]!r})")
+        # what kind of file, never its bytes: a link to a private file must not leak
+        # them into summary.csv, run.json and the report
+        kind = "text" if all(32 <= b < 127 or b in b"\t\r\n" for b in head) else "binary"
+        raise _fail(path, f"not a PNG, JPEG or TIFF image ({kind} content)")
     return fmt
 
 

@@ -36,7 +36,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--outputs", help="comma-separated outputs: all or disks,contacts,fabric,"
                    "curves,chains,forces,score,overlay (overrides output.outputs)")
     r.add_argument("--scheduler", help="dask.distributed scheduler address tcp://host:port, or "
-                   "local:N for a local cluster of N workers")
+                   "local:N for a local cluster of N workers (on 127.0.0.1: for machines "
+                   "whose users you trust)")
+    r.add_argument("--dashboard", action="store_true", help="with --scheduler local:N: start "
+                   "the dask dashboard, on 127.0.0.1")
+    r.add_argument("--force-jobs", action="store_true", help="allow more workers than cores")
     r.add_argument("--force", action="store_true", help="redo frames whose outputs are current")
     r.add_argument("--no-report", action="store_true", help="do not build report.html")
     r.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
@@ -204,7 +208,8 @@ def _cmd_run(a: argparse.Namespace) -> int:
     old_term = _term_as_interrupt()
     try:
         res = run(a.inputs, cfg, a.out, force=a.force, scheduler=a.scheduler, progress=prog,
-                  command=sys.argv, write_report=not a.no_report)
+                  command=sys.argv, write_report=not a.no_report, dashboard=a.dashboard,
+                  force_jobs=a.force_jobs)
     except (FrameError, ConfigError, ValueError, OutputLocked) as exc:
         prog.close()
         _print_error(exc)

@@ -17,9 +17,7 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
@@ -38,9 +36,15 @@ from photoelastic.output.sinks import (
     spreadsheet_safe,
 )
 from photoelastic.pipeline.config import Config, ConfigError, config_to_dict
+from photoelastic.pipeline.executors import (
+    check_reachable,
+    check_scheduler,
+    dask_executor,
+    run_pool,
+    single_threaded_env,
+)
 from photoelastic.pipeline.frame import (
     STAGING_DIR,
-    FrameNameFilter,
     FrameResult,
     process_frame,
     summary_row,
@@ -56,8 +60,6 @@ log = logging.getLogger(__name__)
 
 Progress = Callable[[int, int, dict], None]
 
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
 
 
 @dataclasses.dataclass
@@ -98,62 +100,6 @@ def machine() -> dict:
     return {"platform": platform.platform(), "machine": platform.machine(),
             "processor": platform.processor(), "cpus": os.cpu_count(),
             "python_implementation": platform.python_implementation()}
-
-
-def _log_setup() -> tuple[int, str | None]:
-    """The parent's root log level and format, for workers (a spawned process starts with
-    no handlers, so its frame warnings would be lost)."""
-    root = logging.getLogger()
-    fmt = next((h.formatter._fmt for h in root.handlers if h.formatter is not None), None)
-    return root.getEffectiveLevel(), fmt
-
-
-def _watch_parent(ppid: int) -> None:
-    # a worker whose run was killed (SIGTERM, SIGKILL) must not live on holding memory
-    while True:
-        time.sleep(1.0)
-        if os.getppid() != ppid:
-            os._exit(1)
-
-
-def _worker_init(log_setup: tuple[int, str | None] | None = None,
-                 ppid: int | None = None) -> None:
-    import cv2
-    cv2.setNumThreads(1)
-    for var in _THREAD_VARS:
-        os.environ[var] = "1"
-    if log_setup is not None and not logging.getLogger().handlers:
-        level, fmt = log_setup
-        if fmt:
-            logging.basicConfig(level=level, stream=sys.stderr, format=fmt)
-        else:
-            logging.basicConfig(level=level, stream=sys.stderr)
-        for h in logging.getLogger().handlers:
-            h.addFilter(FrameNameFilter())
-    if ppid is not None and ppid != os.getpid():
-        import threading
-        threading.Thread(target=_watch_parent, args=(ppid,), daemon=True).start()
-
-
-def _work(ref, cfg: Config, out_dir: str, key: str,
-          log_setup: tuple[int, str | None] | None = None) -> FrameResult:
-    _worker_init(log_setup)
-    return process_frame(ref, cfg, out_dir, key=key)
-
-
-@contextlib.contextmanager
-def _single_threaded_env() -> Iterator[None]:
-    """Children inherit one-thread BLAS/OpenMP settings (set before they import numpy)."""
-    old = {v: os.environ.get(v) for v in _THREAD_VARS}
-    os.environ.update({v: "1" for v in _THREAD_VARS})
-    try:
-        yield
-    finally:
-        for v, val in old.items():
-            if val is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = val
 
 
 def _intact(folder: Path, info: dict) -> bool:
@@ -275,46 +221,6 @@ def _remove_stale_parts(out: Path) -> None:
             remove_path(out / STAGING_DIR)
 
 
-def _executor(jobs: int, scheduler: str | None):
-    """(submit, iterate-completed futures, close) for the chosen backend."""
-    if scheduler:
-        # importing distributed applies its own logging config ("distributed": INFO) over
-        # the level the caller gave it (the CLI's -q printed ~24 cluster INFO lines)
-        dlog = logging.getLogger("distributed")
-        before = dlog.level
-        try:
-            from dask.distributed import Client, LocalCluster
-            from dask.distributed import as_completed as dask_completed
-        except ImportError as exc:
-            raise ValueError("--scheduler needs dask.distributed "
-                             "(pip install 'photoelastic[dask]')") from exc
-        finally:
-            if before != logging.NOTSET:
-                dlog.setLevel(before)
-        if scheduler.startswith("local"):
-            n = int(scheduler.split(":", 1)[1]) if ":" in scheduler else jobs
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", host="127.0.0.1")
-            client = Client(cluster)
-        else:
-            cluster = None
-            client = Client(scheduler)
-
-        def close() -> None:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-
-        return (lambda *a: client.submit(_work, *a, _log_setup(), pure=False),
-                dask_completed, close)
-    if jobs > 1:
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
-                                   initializer=_worker_init, initargs=(_log_setup(), os.getpid()))
-        return (lambda *a: pool.submit(_work, *a), as_completed,
-                lambda: pool.shutdown(wait=True, cancel_futures=True))
-    raise AssertionError("no parallel backend requested")  # pragma: no cover
-
-
 def _score_summary(rows: list[dict]) -> dict | None:
     """The run's score aggregate (``score.aggregate_rows``) over the frames that have a
     score (summary.csv's ``score_*`` columns), or None when no frame has one."""
@@ -326,13 +232,28 @@ def _score_summary(rows: list[dict]) -> dict | None:
 
 def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = False,
         scheduler: str | None = None, progress: Progress | None = None,
-        command: list[str] | None = None, write_report: bool = True) -> RunResult:
+        command: list[str] | None = None, write_report: bool = True,
+        dashboard: bool = False, force_jobs: bool = False) -> RunResult:
     """Run the pipeline over every frame of ``inputs`` and write the run's records.
 
     Raises ``FrameError``/``ValueError`` before any work when an input matches nothing
-    or an option is unusable; a frame that fails later is recorded, not raised.
+    or an option is unusable (``--scheduler`` checked and, if remote, reached within a
+    few seconds), and :class:`~photoelastic.pipeline.lock.OutputLocked` when another run
+    holds ``out_dir``; a frame that fails later is recorded, not raised. ``run.jobs`` is
+    capped at the machine's cores unless ``force_jobs``; ``dashboard``: a local dask
+    cluster's dashboard, on 127.0.0.1 (off by default).
     """
     check_runnable(cfg)
+    if scheduler is not None:
+        kind, where = check_scheduler(scheduler)
+        if kind == "remote":
+            check_reachable(str(where))
+    cores = os.cpu_count() or 1
+    if cfg.run.jobs > cores and not force_jobs:
+        # more workers than cores only costs memory and time (12 on 2 cores: 8x slower)
+        log.warning("run.jobs = %d is above this machine's %d cores: %d used (--force-jobs "
+                    "to use %d)", cfg.run.jobs, cores, cores, cfg.run.jobs)
+        cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, jobs=cores))
     t_start = time.perf_counter()
     started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     out = Path(out_dir)
@@ -342,12 +263,13 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     with output_lock(out):
         return _run_locked(inputs, refs, cfg, out, force=force, scheduler=scheduler,
                            progress=progress, command=command, write_report=write_report,
-                           t_start=t_start, started=started)
+                           t_start=t_start, started=started, dashboard=dashboard)
 
 
 def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force: bool,
                 scheduler: str | None, progress: Progress | None, command: list[str] | None,
-                write_report: bool, t_start: float, started: str) -> RunResult:
+                write_report: bool, t_start: float, started: str,
+                dashboard: bool) -> RunResult:
     """:func:`run` once the output folder's lock is held."""
     cfg, radius_source = resolve_radius(cfg, refs,
                                         previous=None if force else _previous_radius(out))
@@ -409,26 +331,28 @@ def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force:
         else:
             # workers start on the first submit (pool) or with the cluster (dask): they must
             # inherit one-thread BLAS/OpenMP settings, which are read when numpy loads
-            with _single_threaded_env():
-                submit, completed, close = _executor(cfg.run.jobs, scheduler)
-                try:
-                    futs = {}
-                    for ref, key in pending:
-                        futs[submit(ref, cfg, str(out), key)] = ref
-                    for fut in completed(list(futs)):
-                        ref = futs[fut]
-                        try:
-                            res = fut.result()
-                        except Exception as exc:
-                            # process_frame never raises for a bad frame: this is the worker
-                            # (killed, out of memory, a lost dask worker); its frame fails alone
-                            msg = " ".join(str(exc).split()) or type(exc).__name__
-                            log.warning("frame %s failed: worker: %s", ref.name, msg)
-                            res = FrameResult(row=summary_row(ref, None, schema.STATUS_FAILED,
-                                                              f"worker: {msg}", 0.0))
-                        finish(ref, res)
-                finally:
-                    close()
+            with single_threaded_env():
+                if scheduler is None:
+                    run_pool(pending, cfg, str(out), cfg.run.jobs, finish)
+                else:
+                    submit, completed, close = dask_executor(*check_scheduler(scheduler),
+                                                             cfg.run.jobs, dashboard=dashboard)
+                    try:
+                        futs = {submit(ref, cfg, str(out), key): ref for ref, key in pending}
+                        for fut in completed(list(futs)):
+                            ref = futs[fut]
+                            try:
+                                res = fut.result()
+                            except Exception as exc:
+                                # process_frame never raises for a bad frame: this is the
+                                # worker (a lost dask worker, KilledWorker); it fails alone
+                                msg = " ".join(str(exc).split()) or type(exc).__name__
+                                log.warning("frame %s failed: worker: %s", ref.name, msg)
+                                res = FrameResult(row=summary_row(
+                                    ref, None, schema.STATUS_FAILED, f"worker: {msg}", 0.0))
+                            finish(ref, res)
+                    finally:
+                        close()
     except KeyboardInterrupt:
         # Ctrl-C (or SIGTERM, which the CLI turns into it): the finished frames keep their
         # records; the rest are listed as not run, and a rerun resumes

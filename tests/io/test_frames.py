@@ -939,3 +939,14 @@ def test_real_brightfield_colourdev_separates_loaded_from_unloaded_disks(real_di
     # measured: unloaded 0.03-0.08 (surface texture), loaded 0.13-0.20
     assert max(unloaded) < min(loaded)
     assert np.median(loaded) > 2.5 * np.median(unloaded)
+
+
+def test_a_non_image_input_is_named_without_its_bytes(tmp_path):
+    # a symlink input to a private file: the error names the file, never its content
+    secret = tmp_path / "secret.txt"
+    secret.write_text("SECRET-TOKEN-abc123")
+    link = tmp_path / "a.png"
+    link.symlink_to(secret)
+    with pytest.raises(FrameError) as info:
+        read_image(link)
+    assert "SECRET" not in str(info.value) and "not a PNG, JPEG or TIFF" in str(info.value)

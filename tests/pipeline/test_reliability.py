@@ -271,3 +271,104 @@ def test_inconsistent_walls_are_refused_at_config_check(tmp_path, capsys, walls)
     assert main(["config", "--check", str(cfg)]) == 2
     err = capsys.readouterr().err
     assert "walls.left" in err or "walls.top" in err
+
+
+def _dying_work(ref, cfg, out_dir, key, log_setup=None):
+    # runs in a pool worker: a frame named "die" kills its worker as the OOM killer would
+    if ref.name.startswith("die"):
+        os.kill(os.getpid(), 9)
+    from photoelastic.pipeline.frame import process_frame
+    return process_frame(ref, cfg, out_dir, key=key)
+
+
+@pytest.mark.slow
+def test_a_dead_pool_worker_fails_its_frame_alone(scene_dir, tmp_path, monkeypatch, caplog):
+    from photoelastic.pipeline import executors
+    folder = tmp_path / "in"
+    folder.mkdir()
+    src = sorted(scene_dir.glob("*.png"))[0]
+    for name in ("a", "b", "die", "c", "d"):
+        shutil.copy(src, folder / f"{name}.png")
+    monkeypatch.setattr(executors, "_work", _dying_work)
+    cfg = _cfg(scene_dir, outputs=("disks",))
+    cfg.run.jobs = 2
+    with caplog.at_level(logging.WARNING, logger="photoelastic"):
+        res = run([str(folder)], cfg, tmp_path / "out", write_report=False, force_jobs=True)
+    by = {r["frame"]: r for r in res.rows}
+    assert by["die"]["status"] == "failed" and "worker process died" in by["die"]["error"]
+    assert res.n_failed == 1 and [by[n]["status"] for n in "abcd"] == ["ok"] * 4
+    assert any("pool is rebuilt" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.parametrize("bad", ["local:0", "local:-3", "garbage", "tcp://host", "h:99999",
+                                 "tcp://a b:80"])
+def test_a_bad_scheduler_is_refused_before_any_work_naming_the_flag(scene_dir, tmp_path, capsys,
+                                                                    bad):
+    out = tmp_path / "out"
+    code = main(["run", str(scene_dir), "-o", str(out), "--config",
+                 str(scene_dir / "config.toml"), "--scheduler", bad, "-q"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--scheduler" in err[0], err
+    assert not out.exists()
+
+
+def test_an_unreachable_scheduler_is_refused_within_seconds(scene_dir, tmp_path, capsys):
+    import time
+
+    from photoelastic.pipeline.config import ConfigError
+    from photoelastic.pipeline.executors import check_reachable
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match="--scheduler: cannot reach"):
+        check_reachable("tcp://192.0.2.1:8786", timeout=0.5)    # TEST-NET: never answers
+    assert time.monotonic() - t0 < 2.0
+    code = main(["run", str(scene_dir), "-o", str(tmp_path / "out"), "--config",
+                 str(scene_dir / "config.toml"), "--scheduler", "tcp://127.0.0.1:1", "-q"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--scheduler: cannot reach" in err[0], err
+
+
+@pytest.mark.slow
+def test_a_local_cluster_listens_on_localhost_only_without_the_dashboard():
+    import http.client
+    import urllib.error
+    import urllib.request
+
+    import psutil
+
+    from photoelastic.pipeline.executors import dask_executor
+    pytest.importorskip("dask.distributed")
+    before = {c.laddr for c in psutil.net_connections("tcp") if c.status == "LISTEN"}
+    submit, completed, close = dask_executor("local", 1, 1)
+    try:
+        me = psutil.Process()
+        pids = {me.pid} | {p.pid for p in me.children(recursive=True)}
+        new = [c for c in psutil.net_connections("tcp") if c.status == "LISTEN"
+               and c.pid in pids and c.laddr not in before]
+        assert new and all(c.laddr.ip == "127.0.0.1" for c in new), new
+        pages = {"/health": 0, "/status": 0, "/info/main/workers.html": 0}
+        for c in new:
+            for page in pages:
+                try:
+                    with urllib.request.urlopen(f"http://127.0.0.1:{c.laddr.port}{page}",
+                                                timeout=2):
+                        pages[page] += 1
+                except (urllib.error.URLError, OSError, ValueError, http.client.HTTPException):
+                    pass
+        # the probe sees a page where there is one; no dashboard, no info pages anywhere
+        assert pages["/health"] >= 1 and pages["/status"] == 0, pages
+        assert pages["/info/main/workers.html"] == 0, pages
+    finally:
+        close()
+
+
+def test_jobs_above_the_cores_are_capped_unless_forced(scene_dir, tmp_path, caplog):
+    out = tmp_path / "out"
+    cfg = _cfg(scene_dir, outputs=("disks",))
+    run([str(scene_dir)], cfg, out, write_report=False)
+    cfg.run.jobs = (os.cpu_count() or 1) + 10
+    with caplog.at_level(logging.WARNING, logger="photoelastic"):
+        run([str(scene_dir)], cfg, out, write_report=False)    # all resumed: no pool starts
+    assert json.loads((out / schema.RUN_FILE).read_text())["jobs"] == os.cpu_count()
+    assert any("above this machine's" in r.getMessage() for r in caplog.records)
+    run([str(scene_dir)], cfg, out, write_report=False, force_jobs=True)
+    assert json.loads((out / schema.RUN_FILE).read_text())["jobs"] == cfg.run.jobs

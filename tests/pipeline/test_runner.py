@@ -466,36 +466,6 @@ def test_interrupted_run_records_what_it_finished(scene_dir, tmp_path, sig, jobs
     assert res.exit_code == 0 and res.n_skipped >= max(len(done), status.count("ok"))
 
 
-def test_a_dead_worker_fails_its_frame_alone(scene_dir, tmp_path, monkeypatch):
-    # a worker killed under a frame (OOM killer, a node lost) must not lose the run
-    from concurrent.futures import Future, as_completed
-    from concurrent.futures.process import BrokenProcessPool
-
-    from photoelastic.pipeline import runner as runner
-    from photoelastic.pipeline.frame import process_frame
-
-    victim = _frames(scene_dir)[1].stem
-
-    def executor(jobs, scheduler):
-        def submit(ref, cfg, out, key):
-            fut = Future()
-            if ref.name == victim:
-                fut.set_exception(BrokenProcessPool("A process in the process pool was "
-                                                    "terminated abruptly"))
-            else:
-                fut.set_result(process_frame(ref, cfg, out, key=key))
-            return fut
-        return submit, as_completed, lambda: None
-
-    monkeypatch.setattr(runner, "_executor", executor)
-    cfg = _cfg(scene_dir, run={"jobs": 2}, output={"outputs": ["disks"]})
-    res = run([str(scene_dir)], cfg, tmp_path / "out", write_report=False)
-    by = {r["frame"]: r for r in res.rows}
-    assert by[victim]["status"] == "failed" and "worker" in by[victim]["error"]
-    assert res.n_failed == 1 and sum(r["status"] == "ok" for r in res.rows) == 2
-    assert (tmp_path / "out" / schema.RUN_FILE).is_file()
-
-
 @pytest.mark.slow
 def test_worker_warnings_reach_the_console(scene_dir, tmp_path):
     folder = tmp_path / "in"
