@@ -104,6 +104,11 @@ _RUN_LEVEL_NAMES = frozenset(n.casefold() for n in (
     schema.RUN_FILE, schema.REPORT_FILE))
 
 
+#: the largest image decoded by default, pixels (width x height): the header is read first, so
+#: a small file that claims a huge image (a 109 KB PNG drove memory to 4.5 GB) fails at once
+MAX_PIXELS = 200_000_000
+
+
 class FrameError(ValueError):
     """An input image that cannot be listed or read (the message names the file)."""
 
@@ -274,7 +279,9 @@ def _check_png(path: Path, buf: bytes) -> dict:
         if pos == 8:
             if kind != b"IHDR" or length < 13:
                 raise _fail(path, "corrupt PNG (first chunk is not IHDR)")
-            info = {"bit_depth": buf[pos + 16], "color_type": buf[pos + 17]}
+            info = {"bit_depth": buf[pos + 16], "color_type": buf[pos + 17],
+                    "width": int.from_bytes(buf[pos + 8:pos + 12], "big"),
+                    "height": int.from_bytes(buf[pos + 12:pos + 16], "big")}
         if kind == b"IEND":
             return info
         pos = end
@@ -307,8 +314,10 @@ def _check_jpeg(path: Path, buf: bytes) -> dict:
             raise _fail(path, f"corrupt JPEG (segment length {length} at byte {pos})")
         if pos + length > n:
             raise _fail(path, truncated)
-        if marker in _JPEG_SOF and length >= 8:
-            info = {"bit_depth": buf[pos + 2], "components": buf[pos + 7]}
+        if marker in _JPEG_SOF and length >= 8 and not info:
+            info = {"bit_depth": buf[pos + 2], "components": buf[pos + 7],
+                    "height": int.from_bytes(buf[pos + 3:pos + 5], "big"),
+                    "width": int.from_bytes(buf[pos + 5:pos + 7], "big")}
         pos += length
         if marker == 0xDA:  # start of scan: entropy-coded data up to the next marker
             m = _JPEG_SCAN_MARKER.search(buf, pos)
@@ -320,6 +329,13 @@ def _check_jpeg(path: Path, buf: bytes) -> dict:
 # --------------------------------------------------------------------------------
 # decoding
 # --------------------------------------------------------------------------------
+
+def _check_size(path: Path, width: int, height: int, max_pixels: int) -> None:
+    """Refuse, before decoding, an image above the pixel-count limit."""
+    if width * height > max_pixels:
+        raise _fail(path, f"image is {width}x{height} px ({width * height / 1e6:.0f} MP), "
+                          f"above the limit of {max_pixels / 1e6:g} MP (input.max_pixels)")
+
 
 def _decode_cv2(path: Path, buf: bytes, fmt: str,
                 flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
@@ -347,8 +363,9 @@ def _bgr_to_rgb(img: np.ndarray) -> np.ndarray:
     return img
 
 
-def _read_png(path: Path, buf: bytes) -> tuple[np.ndarray, dict]:
+def _read_png(path: Path, buf: bytes, max_pixels: int) -> tuple[np.ndarray, dict]:
     ihdr = _check_png(path, buf)
+    _check_size(path, ihdr.get("width", 0), ihdr.get("height", 0), max_pixels)
     img = _decode_cv2(path, buf, "png")
     if ihdr.get("color_type") in (0, 4) and img.ndim == 3:
         img = img[:, :, 0]  # OpenCV expands grey + alpha to BGRA; the signal is grey
@@ -357,8 +374,9 @@ def _read_png(path: Path, buf: bytes) -> tuple[np.ndarray, dict]:
     return img, {"format": "png", "bit_depth": int(ihdr.get("bit_depth", img.dtype.itemsize * 8))}
 
 
-def _read_jpeg(path: Path, buf: bytes) -> tuple[np.ndarray, dict]:
+def _read_jpeg(path: Path, buf: bytes, max_pixels: int) -> tuple[np.ndarray, dict]:
     sof = _check_jpeg(path, buf)
+    _check_size(path, sof.get("width", 0), sof.get("height", 0), max_pixels)
     if sof.get("components") == 4:
         # CMYK / YCCK: let OpenCV convert to colour (orientation still ignored).
         img = _decode_cv2(path, buf, "jpeg", cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
@@ -396,7 +414,8 @@ def _tiff_page_count(path: Path, tif: tifffile.TiffFile,
 
 
 def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int,
-                     caught: list[logging.LogRecord]) -> tuple[np.ndarray, dict]:
+                     caught: list[logging.LogRecord], max_pixels: int = MAX_PIXELS
+                     ) -> tuple[np.ndarray, dict]:
     n = _tiff_page_count(path, tif, caught)
     if not 0 <= page < n:
         raise _fail(path, f"page {page} out of range (the TIFF has {n} page"
@@ -412,6 +431,8 @@ def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int,
     if ends and max(ends) > size:
         raise _fail(path, f"truncated TIFF (page {page}: its image data ends at byte "
                           f"{max(ends)}, the file has {size} bytes)")
+    _check_size(path, int(p.imagewidth), int(p.imagelength) * max(1, int(p.imagedepth)),
+                max_pixels)
     photometric = int(p.photometric)
     info = {"format": "tiff", "bit_depth": int(p.bitspersample)}
     if int(p.compression) not in _TIFFFILE_CODECS:
@@ -472,19 +493,21 @@ def _file_head(path: Path) -> bytes:
         raise _fail(path, f"cannot read ({exc.strerror or exc})") from None
 
 
-def _read(path: Path, page: int | None) -> tuple[np.ndarray, dict]:
+def _read(path: Path, page: int | None, max_pixels: int = MAX_PIXELS
+          ) -> tuple[np.ndarray, dict]:
     """Decode one image: (native array, HxW or HxWx3 RGB; facts)."""
     path = Path(path)
     head = _file_head(path)
     fmt = _format_of(path, head)
     if fmt == "tiff":
         with _tifffile_log(path) as caught, _open_tiff(path) as tif:
-            img, info = _tiff_page_array(path, tif, 0 if page is None else int(page), caught)
+            img, info = _tiff_page_array(path, tif, 0 if page is None else int(page), caught,
+                                         max_pixels)
     else:
         if page not in (None, 0):
             raise _fail(path, f"page {page} out of range (a {fmt.upper()} has 1 page)")
         buf = _read_bytes(path)
-        img, info = _read_png(path, buf) if fmt == "png" else _read_jpeg(path, buf)
+        img, info = (_read_png if fmt == "png" else _read_jpeg)(path, buf, max_pixels)
     if img.size == 0:
         raise _fail(path, f"image has no pixels (shape {img.shape})")
     if img.dtype.kind not in "buif":
@@ -492,7 +515,8 @@ def _read(path: Path, page: int | None) -> tuple[np.ndarray, dict]:
     return img, info
 
 
-def read_image(path: os.PathLike | str, *, page: int | None = None) -> np.ndarray:
+def read_image(path: os.PathLike | str, *, page: int | None = None,
+               max_pixels: int = MAX_PIXELS) -> np.ndarray:
     """Decode one image in its native dtype.
 
     Parameters
@@ -501,6 +525,8 @@ def read_image(path: os.PathLike | str, *, page: int | None = None) -> np.ndarra
         PNG, JPEG or TIFF file; the format is recognised by content, not extension.
     page : int, optional
         Page of a TIFF stack (default: the first). Must be None or 0 for PNG/JPEG.
+    max_pixels : int
+        Largest width x height decoded; a larger image fails before decoding.
 
     Returns
     -------
@@ -510,9 +536,10 @@ def read_image(path: os.PathLike | str, *, page: int | None = None) -> np.ndarra
     Raises
     ------
     FrameError
-        Missing, empty, truncated, corrupt or non-image file; page out of range.
+        Missing, empty, truncated, corrupt or non-image file; page out of range; an image
+        above ``max_pixels``.
     """
-    return _read(Path(path), page)[0]
+    return _read(Path(path), page, max_pixels)[0]
 
 
 def count_pages(path: os.PathLike | str) -> int:

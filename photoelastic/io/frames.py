@@ -9,7 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from photoelastic.io.decode import CHANNELS, LAYOUTS, POLARITIES, _fail, _missing_partner, _read
+from photoelastic.io.decode import (
+    CHANNELS,
+    LAYOUTS,
+    MAX_PIXELS,
+    POLARITIES,
+    _fail,
+    _missing_partner,
+    _read,
+)
 from photoelastic.io.signals import _channel, _grey
 
 log = logging.getLogger(__name__)
@@ -98,7 +106,7 @@ def _check_options(layout: str, particle_channel: str, fringe_channel: str,
 
 def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str = "red",
                fringe_channel: str = "green", crosstalk: float = 0.0, polarity: str = "dark",
-               **ignored) -> Frame:
+               max_pixels: int = MAX_PIXELS, **ignored) -> Frame:
     """Decode one listed frame into float32 particle and fringe images.
 
     Parameters
@@ -119,6 +127,9 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
     polarity : {"dark", "bright"}
         Stored on the frame; nothing is inverted. The "colourdev" channel uses it to
         tell unstressed colours from dark fringes (:func:`unstressed_colours`).
+    max_pixels : int
+        Largest width x height decoded (each file of a pair): a larger image fails
+        before it is decoded.
     **ignored
         Other input options (so the caller can pass a whole options mapping).
 
@@ -136,7 +147,7 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
         An option outside its allowed values.
     """
     _check_options(layout, particle_channel, fringe_channel, crosstalk, polarity)
-    img, info = _read(ref.path, ref.page)
+    img, info = _read(ref.path, ref.page, max_pixels)
     meta = _facts(img, info)
     meta.update(page=int(ref.page), layout=layout)
     pair_img = None
@@ -161,7 +172,7 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
         if not os.path.lexists(ref.pair):  # removed since listing: the same error
             raise _missing_partner(Path(ref.path), Path(ref.pair))
         particle = _grey(img)
-        pair_img, pair_info = _read(ref.pair, ref.page)
+        pair_img, pair_info = _read(ref.pair, ref.page, max_pixels)
         fringe = _grey(pair_img)
         meta["fringe_source"] = _facts(pair_img, pair_info)
         if fringe.shape != particle.shape:

@@ -258,7 +258,8 @@ def _cmd_report(a: argparse.Namespace) -> int:
 
 
 def _cmd_config(a: argparse.Namespace) -> int:
-    from photoelastic.pipeline.config import ConfigError, config_to_dict, load_config, reference
+    from photoelastic.pipeline.config import ConfigError, config_to_dict, load_config
+    from photoelastic.pipeline.config_doc import reference
     if a.check:
         from photoelastic.pipeline.runner import check_runnable
         try:

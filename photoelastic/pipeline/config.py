@@ -21,6 +21,12 @@ from typing import Any, Literal, Union, cast, get_args, get_origin, get_type_hin
 
 from photoelastic.score.matching import width_key
 
+#: caps on a config file's size, on any list in it ([[loads]] included) and on any string: a
+#: config of 250,000 loads took 52 s to check and never finished a frame
+MAX_CONFIG_BYTES = 1_000_000
+MAX_LIST = 1000
+MAX_STRING = 4096
+
 
 class ConfigError(ValueError):
     """A configuration key, type or value the user must fix (message names the key)."""
@@ -61,6 +67,8 @@ class InputOptions:
         "dark", "polariscope: dark field (fringes bright on black) or bright field")
     px_per_mm: float | None = opt(None, "image scale, pixels per millimetre (enables mm radii "
                                   "and newtons)", lo=1e-6)
+    max_pixels: int = opt(200_000_000, "largest image read, pixels (width x height): a larger "
+                          "frame fails before decoding (a small file can claim gigabytes)", lo=1)
 
 
 @dataclass
@@ -365,6 +373,8 @@ def _coerce(value: Any, tp: Any, key: str, meta: dict) -> Any:
         (inner,) = get_args(tp)
         if not isinstance(value, list):
             raise ConfigError(f"{key}: expected {_type_name(tp)}, got {type(value).__name__}")
+        if len(value) > MAX_LIST:
+            raise ConfigError(f"{key}: {len(value)} entries, more than the limit {MAX_LIST}")
         return [_coerce(v, inner, f"{key}[{n}]", meta) for n, v in enumerate(value)]
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
@@ -390,6 +400,9 @@ def _coerce(value: Any, tp: Any, key: str, meta: dict) -> Any:
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{key}: expected a string, got {value!r}")
+        if len(value) > MAX_STRING:
+            raise ConfigError(f"{key}: a string of {len(value)} characters, longer than the "
+                              f"limit {MAX_STRING}")
         return value
     raise ConfigError(f"{key}: unsupported option type {tp!r}")  # pragma: no cover
 
@@ -528,6 +541,9 @@ def load_config(path: str | Path | None) -> Config:
         return Config()
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{path}: {path.stat().st_size} bytes, larger than a config can "
+                              f"be ({MAX_CONFIG_BYTES})")
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
@@ -541,51 +557,6 @@ def config_to_dict(cfg: Config) -> dict:
     return dataclasses.asdict(cfg)
 
 
-def _toml_literal(v) -> str:
-    """A default as it is written in a config file (None: not set, so "unset")."""
-    if v is None:
-        return "unset"
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_literal(x) for x in v) + "]"
-    return repr(v)
-
-
-def reference() -> str:
-    """Markdown table of every option with its default, as written in a TOML config (the
-    TOML literal; ``unset`` for an option that has no value unless given), and its doc."""
-    rows = ["| key | default | meaning |", "|---|---|---|"]
-
-    def walk(cls: type, prefix: str) -> None:
-        hints = get_type_hints(cls)
-        for f in dataclasses.fields(cls):
-            tp = hints[f.name]
-            key = f"{prefix}{f.name}"
-            if dataclasses.is_dataclass(tp):
-                walk(cast(type, tp), key + ".")
-                continue
-            if get_origin(tp) is list and dataclasses.is_dataclass(get_args(tp)[0]):
-                walk(get_args(tp)[0], f"[[{key}]].")
-                continue
-            if f.default is not dataclasses.MISSING:
-                default = _toml_literal(f.default)
-            elif f.default_factory is not dataclasses.MISSING:
-                default = _toml_literal(f.default_factory())
-            else:
-                default = "required"
-            doc = f.metadata.get("doc", "")
-            lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
-            if lo is not None or hi is not None:
-                doc += f" [{'' if lo is None else lo}..{'' if hi is None else hi}]"
-            rows.append(f"| `{key}` | `{default}` | {doc} ({_type_name(tp)}) |")
-
-    walk(Config, "")
-    return "\n".join(rows)
-
-
 __all__ = [n for n in dir() if n[0].isupper() or n in {
-    "load_config", "config_from_dict", "config_to_dict", "reference", "opt"}]
+    "load_config", "config_from_dict", "config_to_dict", "opt"}]
 del typing

@@ -34,6 +34,7 @@ def _config_for_key(cfg: Config) -> dict:
         # by content, not by name: a reference frame changed in place changes every result
         d["photo"]["reference"] = content_hash(cfg.photo.reference)
     d.pop("run", None)           # jobs and scheduling never change a frame's result
+    d["input"].pop("max_pixels", None)    # a limit: a frame it refuses fails, never current
     d.get("output", {}).pop("outputs", None)  # outputs are checked separately
     roi = cfg.run.roi
     d["roi"] = roi

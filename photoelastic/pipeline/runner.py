@@ -165,13 +165,13 @@ def check_runnable(cfg: Config) -> None:
                     "gap_tol raised to make up for short radii is no longer needed (the "
                     "default 0.03 suffices; docs/contacts.md)", cfg.contacts.gap_tol)
     if cfg.photo.reference:
-        _check_reference(Path(cfg.photo.reference))
+        _check_reference(Path(cfg.photo.reference), cfg.input.max_pixels)
     if cfg.walls.mode == "config" and all(v is None for v in (
             cfg.walls.left, cfg.walls.right, cfg.walls.top, cfg.walls.bottom)):
         raise ConfigError("walls.mode: 'config' needs at least one of walls.left/right/top/bottom")
 
 
-def _check_reference(path: Path) -> None:
+def _check_reference(path: Path, max_pixels: int) -> None:
     """photo.reference must be one readable image (a folder took its first frame)."""
     if not path.exists():
         raise ConfigError(f"photo.reference: {path}: no such file")
@@ -179,7 +179,7 @@ def _check_reference(path: Path) -> None:
         raise ConfigError(f"photo.reference: {path} is a folder: give the unloaded frame's "
                           f"image file")
     try:
-        read_image(path)
+        read_image(path, max_pixels=max_pixels)
     except FrameError as exc:
         raise ConfigError(f"photo.reference: {exc}") from None
 

@@ -10,8 +10,8 @@ from photoelastic.pipeline.config import (
     config_from_dict,
     config_to_dict,
     load_config,
-    reference,
 )
+from photoelastic.pipeline.config_doc import reference
 
 
 def test_defaults_validate_and_round_trip():
@@ -96,7 +96,7 @@ def test_reference_defaults_are_toml_that_gives_the_defaults():
     import re
     import tomllib
 
-    from photoelastic.pipeline.config import Config, reference
+    from photoelastic.pipeline.config import Config
     cfg = Config()
     n = 0
     for key, lit in re.findall(r"^\| `([^`]+)` \| `([^`]+)` \|", reference(), flags=re.M):

@@ -372,3 +372,28 @@ def test_jobs_above_the_cores_are_capped_unless_forced(scene_dir, tmp_path, capl
     assert any("above this machine's" in r.getMessage() for r in caplog.records)
     run([str(scene_dir)], cfg, out, write_report=False, force_jobs=True)
     assert json.loads((out / schema.RUN_FILE).read_text())["jobs"] == cfg.run.jobs
+
+
+@pytest.mark.parametrize("body, key", [
+    ("".join(f"[[loads]]\nx = {k}.0\ny = 1.0\nfx = 0.0\nfy = 1.0\n" for k in range(1001)),
+     "loads: 1001 entries, more than the limit 1000"),
+    ("[photo]\nreference = '" + "a" * 5000 + "'\n", "photo.reference: a string of 5000"),
+    ("# " + "x" * 1_000_001 + "\n", "larger than a config can be"),
+])
+def test_config_size_limits_are_named(tmp_path, body, key):
+    import time
+
+    from photoelastic.pipeline.config import ConfigError
+    path = tmp_path / "c.toml"
+    path.write_text(body)
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=key):
+        load_config(path)
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_a_frame_above_the_pixel_limit_fails_alone(scene_dir, tmp_path):
+    cfg = _cfg(scene_dir)
+    cfg.input.max_pixels = 100
+    res = run([str(scene_dir)], cfg, tmp_path / "out", write_report=False)
+    assert res.n_failed == 2 and all("input.max_pixels" in r["error"] for r in res.rows)
