@@ -50,6 +50,7 @@ import numpy as np
 import tifffile
 
 from photoelastic import schema
+from photoelastic.io.native import native_messages
 
 log = logging.getLogger(__name__)
 
@@ -337,10 +338,13 @@ def _check_size(path: Path, width: int, height: int, max_pixels: int) -> None:
                           f"above the limit of {max_pixels / 1e6:g} MP (input.max_pixels)")
 
 
-def _decode_cv2(path: Path, buf: bytes, fmt: str,
-                flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
+def _decode_cv2(path: Path, buf: bytes, fmt: str, flags: int = cv2.IMREAD_UNCHANGED,
+                messages: list[str] | None = None) -> np.ndarray:
     try:
-        img = cv2.imdecode(np.frombuffer(buf, np.uint8), flags)
+        with native_messages() as said:
+            img = cv2.imdecode(np.frombuffer(buf, np.uint8), flags)
+        if messages is not None:
+            messages.extend(said)
     except cv2.error as exc:  # e.g. an image beyond OpenCV's pixel-count limit
         raise _fail(path, f"cannot decode {fmt.upper()} (OpenCV: {_one_line(exc, 120)})") \
             from None
@@ -366,23 +370,28 @@ def _bgr_to_rgb(img: np.ndarray) -> np.ndarray:
 def _read_png(path: Path, buf: bytes, max_pixels: int) -> tuple[np.ndarray, dict]:
     ihdr = _check_png(path, buf)
     _check_size(path, ihdr.get("width", 0), ihdr.get("height", 0), max_pixels)
-    img = _decode_cv2(path, buf, "png")
+    said: list[str] = []
+    img = _decode_cv2(path, buf, "png", messages=said)
     if ihdr.get("color_type") in (0, 4) and img.ndim == 3:
         img = img[:, :, 0]  # OpenCV expands grey + alpha to BGRA; the signal is grey
     else:
         img = _bgr_to_rgb(img)
-    return img, {"format": "png", "bit_depth": int(ihdr.get("bit_depth", img.dtype.itemsize * 8))}
+    return img, {"format": "png", "bit_depth": int(ihdr.get("bit_depth", img.dtype.itemsize * 8)),
+                 "decoder_warnings": said}
 
 
 def _read_jpeg(path: Path, buf: bytes, max_pixels: int) -> tuple[np.ndarray, dict]:
     sof = _check_jpeg(path, buf)
     _check_size(path, sof.get("width", 0), sof.get("height", 0), max_pixels)
+    said: list[str] = []
     if sof.get("components") == 4:
         # CMYK / YCCK: let OpenCV convert to colour (orientation still ignored).
-        img = _decode_cv2(path, buf, "jpeg", cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+        img = _decode_cv2(path, buf, "jpeg", cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION,
+                          messages=said)
     else:
-        img = _decode_cv2(path, buf, "jpeg")
-    return _bgr_to_rgb(img), {"format": "jpeg", "bit_depth": int(sof.get("bit_depth", 8))}
+        img = _decode_cv2(path, buf, "jpeg", messages=said)
+    return _bgr_to_rgb(img), {"format": "jpeg", "bit_depth": int(sof.get("bit_depth", 8)),
+                              "decoder_warnings": said}
 
 
 def _open_tiff(path: Path) -> tifffile.TiffFile:
@@ -436,7 +445,9 @@ def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int,
     photometric = int(p.photometric)
     info = {"format": "tiff", "bit_depth": int(p.bitspersample)}
     if int(p.compression) not in _TIFFFILE_CODECS:
-        return _tiff_page_cv2(path, page, photometric), info
+        said: list[str] = []
+        info["decoder_warnings"] = said
+        return _tiff_page_cv2(path, page, photometric, said), info
     try:
         img = p.asarray()
     except Exception as exc:  # short reads (truncation), zlib errors, ...
@@ -466,10 +477,12 @@ def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int,
     return img, info
 
 
-def _tiff_page_cv2(path: Path, page: int, photometric: int) -> np.ndarray:
+def _tiff_page_cv2(path: Path, page: int, photometric: int, said: list[str]) -> np.ndarray:
     try:
-        ok, mats = cv2.imreadmulti(os.fspath(path), start=page, count=1,
-                                   flags=cv2.IMREAD_UNCHANGED)
+        with native_messages() as lines:
+            ok, mats = cv2.imreadmulti(os.fspath(path), start=page, count=1,
+                                       flags=cv2.IMREAD_UNCHANGED)
+        said.extend(lines)
     except cv2.error as exc:
         raise _fail(path, f"corrupt TIFF (OpenCV: {_one_line(exc, 120)})") from None
     if not ok or not mats or mats[0] is None:

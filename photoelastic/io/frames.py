@@ -88,7 +88,8 @@ class Frame:
 def _facts(img: np.ndarray, info: dict) -> dict:
     return {"format": info["format"], "dtype": str(img.dtype), "bit_depth": info["bit_depth"],
             "shape": [int(s) for s in img.shape],
-            "channels": 1 if img.ndim == 2 else int(img.shape[2])}
+            "channels": 1 if img.ndim == 2 else int(img.shape[2]),
+            "decoder_warnings": list(info.get("decoder_warnings", []))}
 
 
 def _check_options(layout: str, particle_channel: str, fringe_channel: str,
@@ -175,6 +176,7 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
         pair_img, pair_info = _read(ref.pair, ref.page, max_pixels)
         fringe = _grey(pair_img)
         meta["fringe_source"] = _facts(pair_img, pair_info)
+        meta["decoder_warnings"] += meta["fringe_source"]["decoder_warnings"]
         if fringe.shape != particle.shape:
             raise _fail(ref.path, f"image is {particle.shape[0]}x{particle.shape[1]} px (rows x "
                                   f"columns) but its fringe partner {ref.pair.name} is "

@@ -230,11 +230,16 @@ def _cmd_run(a: argparse.Namespace) -> int:
     prog.close()
     out = Path(a.out)
     n = len(res.rows)
-    _print(f"{n} frame(s): {n - res.n_failed} ok, {res.n_failed} failed, "
-          f"{res.n_skipped} already current; {res.seconds:.2f} s")
+    n_suspect = sum(r.get("status") == "suspect" for r in res.rows)
+    also = f"{n_suspect} suspect, " if n_suspect else ""
+    _print(f"{n} frame(s): {n - res.n_failed - n_suspect} ok, {also}{res.n_failed} failed, "
+           f"{res.n_skipped} already current; {res.seconds:.2f} s")
     for r in res.rows:
         if r.get("status") == "failed":
             _print(f"  failed: {r.get('frame')}: {r.get('error')}")
+        elif r.get("status") == "suspect":
+            _print(f"  suspect: {r.get('frame')}: the decoder reported a damaged image "
+                   f"(frame.json warnings)")
     _print(f"outputs: {out.resolve()}")
     if not a.no_report:
         _print(f"report:  {(out / 'report.html').resolve()}")

@@ -73,6 +73,10 @@ _WRITES = {
 }
 
 
+#: a frame whose image the decoder called damaged (corrupt JPEG scan data) but decoded: its
+#: results are written, its warnings say why; resumed like "ok", never counted as failed
+STATUS_SUSPECT = "suspect"
+
 #: where frames are written before they are swapped in (under OUT; emptied as a run starts)
 STAGING_DIR = ".photoelastic-tmp"
 
@@ -149,6 +153,7 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
     timings: dict[str, float] = {}
     written: list[str] = []
     status, error = schema.STATUS_OK, None
+    frame = None
     data: FrameData | None = None
     t_write = 0.0
     collect = _Collect()
@@ -192,6 +197,8 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         pe_log.removeHandler(collect)
     if data is not None:
         data.warnings = list(collect.messages)
+    if status == schema.STATUS_OK and frame is not None and frame.meta.get("decoder_warnings"):
+        status = STATUS_SUSPECT     # results from a damaged image: never plain "ok"
     seconds = time.perf_counter() - t_start
     row = summary_row(ref, data, status, error, seconds)
     info = {

@@ -45,6 +45,7 @@ from photoelastic.pipeline.executors import (
 )
 from photoelastic.pipeline.frame import (
     STAGING_DIR,
+    STATUS_SUSPECT,
     FrameResult,
     process_frame,
     summary_row,
@@ -132,7 +133,7 @@ def _current(out_dir: Path, ref, key: str, requested: tuple[str, ...]) -> dict |
     except (OSError, ValueError):
         return None
     if not isinstance(info, dict) or info.get("key") != key \
-            or info.get("status") != schema.STATUS_OK:
+            or info.get("status") not in (schema.STATUS_OK, STATUS_SUSPECT):
         return None
     if not set(requested) <= set(info.get("requested", [])):
         return None

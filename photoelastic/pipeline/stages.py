@@ -437,11 +437,26 @@ def analyse_frame(frame: Frame, cfg: Config | None = None, *,
     pe_log = logging.getLogger("photoelastic")
     pe_log.addHandler(collect)
     try:
+        _input_warnings(frame)
         _run_stages(st, stages, wanted, on_stage)
     finally:
         pe_log.removeHandler(collect)
         data.warnings = collect.messages
     return data
+
+
+def _input_warnings(frame: Frame) -> None:
+    """What the decoder reported and the non-finite pixels the stages fill, as warnings of
+    the frame (frame.json): both change results without failing anything."""
+    meta = getattr(frame, "meta", None) or {}
+    for msg in meta.get("decoder_warnings", []):
+        log.warning("decoder: %s (the image is damaged: the frame is suspect)", msg)
+    if meta.get("has_nonfinite"):
+        arrays = [frame.particle] if frame.fringe is frame.particle else [frame.particle,
+                                                                          frame.fringe]
+        n = max(int(np.count_nonzero(~np.isfinite(a))) for a in arrays)
+        log.warning("%d non-finite pixels (NaN/inf) filled before the analysis: the disks and "
+                    "G^2 near them are unreliable", n)
 
 
 def _run_stages(st: _Ctx, stages: list[str], wanted: tuple[str, ...],

@@ -1,5 +1,5 @@
-"""The pixel-count limit: every decoder reads the image size from the header and refuses a
-frame above ``max_pixels`` before decoding it."""
+"""Decoder checks: every decoder reads the image size from the header and refuses a frame above
+``max_pixels`` before decoding it; libjpeg's corrupt-data lines become the frame's warnings."""
 
 from __future__ import annotations
 
@@ -55,3 +55,18 @@ def test_a_small_png_claiming_a_huge_image_fails_at_once(tmp_path):
     with pytest.raises(FrameError, match=r"60000x60000 px \(3600 MP\), above the limit of 200 MP"):
         read_image(path)
     assert time.perf_counter() - t0 < 0.5
+
+
+def test_corrupt_jpeg_scan_data_is_a_decoder_warning_of_the_frame(tmp_path, capfd):
+    arr = (np.random.default_rng(0).random((200, 200)) * 255).astype(np.uint8)
+    data = bytearray(cv2.imencode(".jpg", arr)[1].tobytes())
+    j = data.index(b"\xff\xda") + 400
+    data[j:j + 2] = b"\xff\xd3"          # a restart marker mid-scan; the end marker intact
+    bad, good = tmp_path / "bad.jpg", tmp_path / "good.jpg"
+    bad.write_bytes(bytes(data))
+    cv2.imwrite(str(good), arr)
+    said = load_frame(FrameRef(path=bad, page=0, index=0, name="bad")).meta["decoder_warnings"]
+    assert said and "Corrupt JPEG data" in said[0]
+    assert load_frame(FrameRef(path=good, page=0, index=0, name="good")).meta[
+        "decoder_warnings"] == []
+    assert "Corrupt JPEG" not in capfd.readouterr().err     # caught, not left raw on stderr

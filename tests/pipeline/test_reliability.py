@@ -397,3 +397,54 @@ def test_a_frame_above_the_pixel_limit_fails_alone(scene_dir, tmp_path):
     cfg.input.max_pixels = 100
     res = run([str(scene_dir)], cfg, tmp_path / "out", write_report=False)
     assert res.n_failed == 2 and all("input.max_pixels" in r["error"] for r in res.rows)
+
+
+def _corrupt_scan(src: Path, dst: Path) -> None:
+    """A JPEG of ``src`` with a restart marker planted mid-scan (end marker intact): libjpeg
+    says "Corrupt JPEG data" on stderr and decodes on."""
+    import cv2
+    ok, buf = cv2.imencode(".jpg", cv2.imread(str(src), cv2.IMREAD_UNCHANGED))
+    data = bytearray(buf.tobytes())
+    j = data.index(b"\xff\xda") + 2000
+    data[j:j + 2] = b"\xff\xd3"
+    dst.write_bytes(bytes(data))
+
+
+def test_corrupt_jpeg_scan_data_makes_the_frame_suspect(scene_dir, tmp_path, capsys):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    src = sorted(scene_dir.glob("*.png"))[0]
+    _corrupt_scan(src, folder / "bad.jpg")
+    import cv2
+    cv2.imwrite(str(folder / "good.jpg"), cv2.imread(str(src), cv2.IMREAD_UNCHANGED))
+    out = tmp_path / "out"
+    code = main(["run", str(folder), "-o", str(out), "--config", str(scene_dir / "config.toml"),
+                 "--no-report", "--outputs", "disks"])
+    cap = capsys.readouterr()
+    assert code == 0 and "1 suspect" in cap.out and "suspect: bad" in cap.out
+    bad = json.loads((out / "bad" / schema.FRAME_FILE).read_text())
+    good = json.loads((out / "good" / schema.FRAME_FILE).read_text())
+    assert bad["status"] == "suspect" and good["status"] == "ok"
+    assert any("Corrupt JPEG data" in w for w in bad["warnings"])
+    assert not any("decoder" in w for w in good["warnings"])
+    summary = pd.read_csv(out / schema.SUMMARY_FILE, dtype=str)
+    assert dict(zip(summary["frame"], summary["status"])) == {"bad": "suspect", "good": "ok"}
+    res = run([str(folder)], _cfg(scene_dir, outputs=("disks",)), out, write_report=False)
+    assert res.n_skipped == 2       # a suspect frame is current like an ok one
+
+
+def test_non_finite_pixels_are_a_warning_of_the_frame(scene_dir, tmp_path):
+    import cv2
+    import numpy as np
+    import tifffile
+    img = cv2.imread(str(sorted(scene_dir.glob("*.png"))[0]), cv2.IMREAD_UNCHANGED)
+    rgb = img[..., ::-1].astype(np.float32) / 255
+    rgb[40:43, 50:52] = np.nan
+    rgb[5, 5] = np.inf
+    folder = tmp_path / "in"
+    folder.mkdir()
+    tifffile.imwrite(folder / "f.tif", rgb, photometric="rgb")
+    out = tmp_path / "out"
+    run([str(folder)], _cfg(scene_dir), out, write_report=False)
+    info = json.loads((out / "f" / schema.FRAME_FILE).read_text())
+    assert any("7 non-finite pixels" in w for w in info["warnings"]), info["warnings"]
