@@ -73,13 +73,15 @@ def file_digest(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def write_atomic(path: str | Path, data: bytes) -> None:
+def write_atomic(path: str | Path, data: bytes, *, create: bool = True) -> None:
     """Write bytes to ``path`` via a temporary file in the same folder and a rename.
 
     The rename replaces a symlink at ``path`` by the file: nothing is written through it.
+    ``create``: make the folder if missing (else a missing folder is an error).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if create:
+        path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     try:
         # mkstemp makes the file private (0600): give it the mode an ordinary open() would,
@@ -91,11 +93,14 @@ def write_atomic(path: str | Path, data: bytes) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError) and exc.filename is None and exc.errno is not None:
+            # disk full said "[Errno 28] No space left on device", naming no file
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
         raise
 
 
@@ -240,14 +245,16 @@ def png_bytes(img: np.ndarray) -> bytes:
 class FolderSink:
     """Writes into one folder; file names must be plain names (no separators, no '..')."""
 
-    def __init__(self, folder: str | Path, *, table_format: str = "csv") -> None:
+    def __init__(self, folder: str | Path, *, table_format: str = "csv",
+                 create: bool = True) -> None:
         self.folder = Path(folder)
         self.table_format = table_format
+        self.create = create      # False: a folder deleted meanwhile is an error, not remade
         #: every file written: name -> {"size", "blake2b"} of its last write (frame.json)
         self.files: dict[str, dict[str, Any]] = {}
 
     def _put(self, name: str, data: bytes) -> str:
-        write_atomic(self._path(name), data)
+        write_atomic(self._path(name), data, create=self.create)
         self.files[name] = {"size": len(data), "blake2b": digest(data)}
         return name
 

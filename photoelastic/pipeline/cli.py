@@ -241,8 +241,10 @@ def _cmd_run(a: argparse.Namespace) -> int:
             _print(f"  suspect: {r.get('frame')}: the decoder reported a damaged image "
                    f"(frame.json warnings)")
     _print(f"outputs: {out.resolve()}")
-    if not a.no_report:
-        _print(f"report:  {(out / 'report.html').resolve()}")
+    if res.report is not None:
+        _print(f"report:  {Path(res.report).resolve()}")
+    elif not a.no_report:
+        _print("report:  not built (the error is above)")
     return res.exit_code
 
 
@@ -257,7 +259,17 @@ def _cmd_report(a: argparse.Namespace) -> int:
     if not out.is_dir():
         _print(f"photoelastic: error: {out}: not an output folder", file=sys.stderr)
         return 2
-    path = build_report(out)
+    try:
+        path = build_report(out)
+    except OSError as exc:      # a read-only or full folder
+        where = f"{exc.filename}: " if exc.filename else f"{out}: "
+        _print(f"photoelastic: error: cannot write the report: {where}"
+               f"{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:    # a damaged output folder: one line, not a traceback
+        _print(f"photoelastic: error: {out}: cannot build the report "
+               f"({type(exc).__name__}: {' '.join(str(exc).split())})", file=sys.stderr)
+        return 2
     _print(f"report: {path.resolve()}")
     return 0
 

@@ -49,12 +49,20 @@ def log_setup() -> tuple[int, str | None]:
     return root.getEffectiveLevel(), fmt
 
 
+#: the pool worker's parent (the run), set by _worker_init; None outside pool workers
+_PARENT: list[int] = []
+
+
 def _watch_parent(ppid: int) -> None:
     # a worker whose run was killed (SIGTERM, SIGKILL) must not live on holding memory
     while True:
         time.sleep(1.0)
         if os.getppid() != ppid:
             os._exit(1)
+
+
+def _orphaned() -> bool:
+    return bool(_PARENT) and os.getppid() != _PARENT[0]
 
 
 def _worker_init(log_setup: tuple[int, str | None] | None = None,
@@ -73,6 +81,9 @@ def _worker_init(log_setup: tuple[int, str | None] | None = None,
             h.addFilter(FrameNameFilter())
     if ppid is not None and ppid != os.getpid():
         import threading
+        _PARENT[:] = [ppid]
+        if _orphaned():     # the run died while this worker was starting
+            os._exit(1)
         threading.Thread(target=_watch_parent, args=(ppid,), daemon=True).start()
 
 
@@ -126,10 +137,12 @@ def check_reachable(address: str, timeout: float = CONNECT_TIMEOUT) -> None:
                           f"({exc.strerror or type(exc).__name__})") from None
 
 
-def _work(ref, cfg: Config, out_dir: str, key: str,
+def _work(ref, cfg: Config, out_dir: str, key: str, owner: dict | None = None,
           log_setup: tuple[int, str | None] | None = None) -> FrameResult:
     _worker_init(log_setup)
-    return process_frame(ref, cfg, out_dir, key=key)
+    if _orphaned():         # a frame queued before the run was killed: not started
+        os._exit(1)
+    return process_frame(ref, cfg, out_dir, key=key, owner=owner)
 
 
 def _failed(ref, exc: BaseException) -> FrameResult:
@@ -149,21 +162,23 @@ def _new_pool(jobs: int) -> ProcessPoolExecutor:
 Finish = Callable[[object, FrameResult], None]
 
 
-def _alone(item: tuple, cfg: Config, out: str) -> FrameResult:
+def _alone(item: tuple, cfg: Config, out: str, owner: dict | None) -> FrameResult:
     """A frame that was in flight when its pool broke, run again in a pool of its own."""
     ref, key = item
     pool = _new_pool(1)
     try:
-        return pool.submit(_work, ref, cfg, out, key).result()
+        return pool.submit(_work, ref, cfg, out, key, owner).result()
     except Exception as exc:   # the worker died again under this frame: it fails alone
         return _failed(ref, exc)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def run_pool(pending: list[tuple], cfg: Config, out: str, jobs: int, finish: Finish) -> None:
+def run_pool(pending: list[tuple], cfg: Config, out: str, jobs: int, finish: Finish,
+             owner: dict | None = None) -> None:
     """Run ``pending`` (ref, key) frames on a pool of ``jobs`` processes; ``finish(ref,
-    result)`` as each ends. A dead worker fails its frame alone (module docstring)."""
+    result)`` as each ends. A dead worker fails its frame alone (module docstring).
+    ``owner``: the output lock's record, checked by each frame before it is put in place."""
     queue = deque(pending)
     pool = _new_pool(jobs)
     inflight: dict = {}
@@ -171,7 +186,7 @@ def run_pool(pending: list[tuple], cfg: Config, out: str, jobs: int, finish: Fin
         while queue or inflight:
             while queue and len(inflight) < jobs:
                 item = queue.popleft()
-                inflight[pool.submit(_work, item[0], cfg, out, item[1])] = item
+                inflight[pool.submit(_work, item[0], cfg, out, item[1], owner)] = item
             done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
             if not any(isinstance(f.exception(), BrokenProcessPool) for f in done):
                 for fut in done:
@@ -193,7 +208,7 @@ def run_pool(pending: list[tuple], cfg: Config, out: str, jobs: int, finish: Fin
             log.warning("a worker process died: the pool is rebuilt and the %d frame(s) it "
                         "was running are run again one at a time", len(suspects))
             for item in suspects:
-                finish(item[0], _alone(item, cfg, out))
+                finish(item[0], _alone(item, cfg, out, owner))
             pool = _new_pool(jobs)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)

@@ -30,6 +30,7 @@ from photoelastic.io.frames import load_frame
 from photoelastic.output.sinks import FolderSink, new_folder, read_table, remove_path, swap_in
 from photoelastic.pipeline.config import Config
 from photoelastic.pipeline.graph import expand_outputs
+from photoelastic.pipeline.lock import still_held
 from photoelastic.pipeline.stages import StageError, _Collect, analyse_frame, valid_contacts
 from photoelastic.score.aggregate import flatten
 
@@ -133,12 +134,13 @@ class FrameResult:
 
 def process_frame(ref, cfg: Config, out_dir: str | Path, *,
                   prior: FrameData | pd.DataFrame | None = None,
-                  key: str | None = None) -> FrameResult:
+                  key: str | None = None, owner: dict | None = None) -> FrameResult:
     """Run the planned stages on one frame and write its outputs to ``out_dir/<name>/``.
 
     Returns the frame's summary row (also stored in ``frame.json``) and, for time series,
     its results (to seed the next frame). Never raises for a bad frame: the error is
-    recorded and the row has status "failed".
+    recorded and the row has status "failed". ``owner``: the runner's output-lock record;
+    the frame is put in place only while that lock still names it.
     """
     t_start = time.perf_counter()
     folder = Path(out_dir) / ref.name
@@ -148,7 +150,8 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         why = f"cannot write {folder}: {exc.strerror or exc}"
         log.warning("frame %s failed: %s", ref.name, why)
         return FrameResult(row=summary_row(ref, None, schema.STATUS_FAILED, why, 0.0))
-    sink = FolderSink(staged, table_format=cfg.output.table_format)
+    # a staging folder removed meanwhile (a run that took over cleans up) is not remade
+    sink = FolderSink(staged, table_format=cfg.output.table_format, create=False)
     outputs = expand_outputs(cfg.output.outputs)
     timings: dict[str, float] = {}
     written: list[str] = []
@@ -224,6 +227,9 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         info["resolved_loads"] = jsonable(data.loads.to_dict(orient="records"))
     try:
         sink.json(schema.FRAME_FILE, info)
+        if owner is not None and not still_held(out_dir, owner):
+            raise OSError("the run no longer holds the output folder's lock (a worker of a "
+                          "killed run?); the frame is not put in place")
         swap_in(staged, folder)
     except OSError as exc:  # disk full, a folder in the way: the frame is not recorded
         row["status"] = schema.STATUS_FAILED

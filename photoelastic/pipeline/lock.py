@@ -16,6 +16,7 @@ import json
 import logging
 import os
 import socket
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -56,6 +57,22 @@ def _alive(pid: object) -> bool:
     return True
 
 
+def still_held(out: str | Path, holder: dict) -> bool:
+    """Whether the lock of ``out`` still names the run ``holder`` (what :func:`output_lock`
+    yielded). A pool worker of a killed run can live on for a moment; it checks this before
+    it swaps a frame in, so a run that took over is never overwritten by it."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0)
+    try:
+        fd = os.open(Path(out) / LOCK_FILE, flags)
+    except OSError:
+        return False
+    try:
+        info = _holder(fd)
+    finally:
+        os.close(fd)
+    return info is not None and info.get("run") == holder.get("run")
+
+
 @contextlib.contextmanager
 def output_lock(out: str | Path) -> Iterator[dict]:
     """Hold the exclusive lock of the output folder ``out`` (which must exist).
@@ -92,7 +109,8 @@ def output_lock(out: str | Path) -> Iterator[dict]:
             log.warning("%s: taking over the lock of a run that did not end cleanly (%s; %s)",
                         out, _describe(prev), state)
         me = {"pid": os.getpid(), "host": host,
-              "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
+              "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+              "run": uuid.uuid4().hex}
         os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps(me).encode(), 0)
         os.fsync(fd)

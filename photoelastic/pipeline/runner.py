@@ -72,6 +72,7 @@ class RunResult:
     n_skipped: int
     seconds: float
     out_dir: Path
+    report: Path | None = None    # report.html when it was built
 
     @property
     def exit_code(self) -> int:
@@ -261,16 +262,16 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
                        fringe_token=cfg.input.fringe_token)
     out.mkdir(parents=True, exist_ok=True)
-    with output_lock(out):
+    with output_lock(out) as owner:
         return _run_locked(inputs, refs, cfg, out, force=force, scheduler=scheduler,
                            progress=progress, command=command, write_report=write_report,
-                           t_start=t_start, started=started, dashboard=dashboard)
+                           t_start=t_start, started=started, dashboard=dashboard, owner=owner)
 
 
 def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force: bool,
                 scheduler: str | None, progress: Progress | None, command: list[str] | None,
                 write_report: bool, t_start: float, started: str,
-                dashboard: bool) -> RunResult:
+                dashboard: bool, owner: dict) -> RunResult:
     """:func:`run` once the output folder's lock is held."""
     cfg, radius_source = resolve_radius(cfg, refs,
                                         previous=None if force else _previous_radius(out))
@@ -324,7 +325,8 @@ def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force:
                 if cfg.run.series and prior is None and ref is not refs[0]:
                     log.warning("run.series: track ids restart at %s (no disks of an earlier "
                                 "frame to link to)", ref.name)
-                res = process_frame(ref, cfg, out, prior=prior, key=todo[ref.index])
+                res = process_frame(ref, cfg, out, prior=prior, key=todo[ref.index],
+                                    owner=owner)
                 if cfg.run.series and res.data is not None:
                     prior = res.data   # a failed frame is bridged: its successor links past it
                     next_track = max(next_track, int(prior.next_track or 0))
@@ -334,12 +336,13 @@ def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force:
             # inherit one-thread BLAS/OpenMP settings, which are read when numpy loads
             with single_threaded_env():
                 if scheduler is None:
-                    run_pool(pending, cfg, str(out), cfg.run.jobs, finish)
+                    run_pool(pending, cfg, str(out), cfg.run.jobs, finish, owner)
                 else:
                     submit, completed, close = dask_executor(*check_scheduler(scheduler),
                                                              cfg.run.jobs, dashboard=dashboard)
                     try:
-                        futs = {submit(ref, cfg, str(out), key): ref for ref, key in pending}
+                        futs = {submit(ref, cfg, str(out), key, owner): ref
+                                for ref, key in pending}
                         for fut in completed(list(futs)):
                             ref = futs[fut]
                             try:
@@ -384,13 +387,14 @@ def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force:
         "score_summary": _score_summary(ordered),
     }
     sink.json(schema.RUN_FILE, record)
+    report = None
     if write_report:
         try:
-            build_report(out)
+            report = build_report(out)
         except Exception as exc:  # the tables are the results; a report failure must not lose them
             log.error("report.html could not be built: %s", exc)
     if interrupted:
         raise KeyboardInterrupt
     return RunResult(rows=ordered, n_failed=n_failed, n_skipped=n_skipped, seconds=seconds,
-                     out_dir=out)
+                     out_dir=out, report=report)
 

@@ -273,12 +273,12 @@ def test_inconsistent_walls_are_refused_at_config_check(tmp_path, capsys, walls)
     assert "walls.left" in err or "walls.top" in err
 
 
-def _dying_work(ref, cfg, out_dir, key, log_setup=None):
+def _dying_work(ref, cfg, out_dir, key, owner=None, log_setup=None):
     # runs in a pool worker: a frame named "die" kills its worker as the OOM killer would
     if ref.name.startswith("die"):
         os.kill(os.getpid(), 9)
     from photoelastic.pipeline.frame import process_frame
-    return process_frame(ref, cfg, out_dir, key=key)
+    return process_frame(ref, cfg, out_dir, key=key, owner=owner)
 
 
 @pytest.mark.slow
@@ -448,3 +448,62 @@ def test_non_finite_pixels_are_a_warning_of_the_frame(scene_dir, tmp_path):
     run([str(folder)], _cfg(scene_dir), out, write_report=False)
     info = json.loads((out / "f" / schema.FRAME_FILE).read_text())
     assert any("7 non-finite pixels" in w for w in info["warnings"]), info["warnings"]
+
+
+def _no_space(*a, **k):
+    import errno
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def test_a_full_disk_names_the_file_it_could_not_write(tmp_path, monkeypatch):
+    monkeypatch.setattr(sinks.os, "fsync", _no_space)
+    with pytest.raises(OSError) as info:
+        sinks.write_atomic(tmp_path / "x.csv", b"a,b\n")
+    assert info.value.filename == str(tmp_path / "x.csv") and info.value.errno == 28
+    assert not list(tmp_path.iterdir())          # no temporary file left behind
+
+
+def test_report_on_an_unwritable_folder_is_one_line(scene_dir, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "out"
+    run([str(scene_dir)], _cfg(scene_dir), out, write_report=False)
+    monkeypatch.setattr(sinks.os, "fsync", _no_space)
+    assert main(["report", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "report.html" in err[0] and "No space left" in err[0], err
+
+
+def test_run_does_not_print_a_report_it_did_not_build(scene_dir, tmp_path, monkeypatch, capsys):
+    from photoelastic.pipeline import runner
+
+    def broken(out):
+        raise OSError(30, "Read-only file system", str(out / "report.html"))
+
+    monkeypatch.setattr(runner, "build_report", broken)
+    code = main(["run", str(scene_dir), "-o", str(tmp_path / "out"), "--config",
+                 str(scene_dir / "config.toml"), "--outputs", "disks"])
+    cap = capsys.readouterr()
+    assert code == 0 and "report:  not built" in cap.out and "report.html" not in cap.out
+
+
+def test_a_worker_of_a_run_that_lost_its_lock_does_not_put_its_frame_in_place(scene_dir,
+                                                                               tmp_path):
+    from photoelastic.io.listing import list_frames
+    from photoelastic.pipeline.frame import process_frame
+    out = tmp_path / "out"
+    out.mkdir()
+    with output_lock(out) as old:
+        pass                       # the killed run's record; a new run holds the lock now
+    with output_lock(out):
+        ref = list_frames([str(scene_dir)], layout="channels")[0]
+        res = process_frame(ref, _cfg(scene_dir), out, key="k", owner=old)
+    assert res.row["status"] == "failed" and "lock" in res.row["error"]
+    assert not (out / ref.name).exists()
+    assert not any((out / ".photoelastic-tmp").iterdir())
+
+
+def test_a_staging_folder_removed_meanwhile_is_not_remade(tmp_path):
+    folder = tmp_path / "gone"
+    sink = sinks.FolderSink(folder, create=False)
+    with pytest.raises(FileNotFoundError):
+        sink.text("a.txt", "x")
+    assert not folder.exists()
