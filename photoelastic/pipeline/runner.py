@@ -62,7 +62,6 @@ log = logging.getLogger(__name__)
 Progress = Callable[[int, int, dict], None]
 
 
-
 @dataclasses.dataclass
 class RunResult:
     """A run's outcome: its summary rows, counts and output folder."""
@@ -113,7 +112,9 @@ def _intact(folder: Path, info: dict) -> bool:
         return False
     for name in outputs:
         rec = files.get(name)
-        path = folder / str(name)
+        if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
+            return False         # a tampered record must not point the check out of OUT
+        path = folder / name
         if not isinstance(rec, dict) or path.is_symlink() or not path.is_file():
             return False
         try:
@@ -387,6 +388,8 @@ def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force:
         "score_summary": _score_summary(ordered),
     }
     sink.json(schema.RUN_FILE, record)
+    with contextlib.suppress(OSError):      # empty once every frame is in place
+        (out / STAGING_DIR).rmdir()
     report = None
     if write_report:
         try:

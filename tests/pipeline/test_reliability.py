@@ -115,8 +115,7 @@ def test_frame_json_records_each_files_size_and_hash(scene_dir, tmp_path):
     for name, rec in info["files"].items():
         data = (folder / name).read_bytes()
         assert rec == {"size": len(data), "blake2b": sinks.digest(data)}
-    assert not (out / ".photoelastic-tmp").exists() or not any(
-        (out / ".photoelastic-tmp").iterdir())
+    assert not (out / ".photoelastic-tmp").exists()     # emptied and removed at the end
 
 
 @pytest.mark.parametrize("tamper", ["edit", "truncate", "delete", "symlink"])
@@ -463,13 +462,21 @@ def test_a_full_disk_names_the_file_it_could_not_write(tmp_path, monkeypatch):
     assert not list(tmp_path.iterdir())          # no temporary file left behind
 
 
-def test_report_on_an_unwritable_folder_is_one_line(scene_dir, tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("why", ["full", "read-only"])
+def test_report_on_an_unwritable_folder_is_one_line(scene_dir, tmp_path, monkeypatch, capsys,
+                                                    why):
     out = tmp_path / "out"
     run([str(scene_dir)], _cfg(scene_dir), out, write_report=False)
-    monkeypatch.setattr(sinks.os, "fsync", _no_space)
+    if why == "full":
+        monkeypatch.setattr(sinks.os, "fsync", _no_space)
+    else:       # what mkstemp raises in a read-only folder (root ignores the mode bits)
+        def denied(*a, dir=None, **k):
+            raise PermissionError(13, "Permission denied", str(dir))
+        monkeypatch.setattr(sinks.tempfile, "mkstemp", denied)
     assert main(["report", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "report.html" in err[0] and "No space left" in err[0], err
+    assert len(err) == 1 and "cannot write the report" in err[0], err
+    assert ("No space left" if why == "full" else "Permission denied") in err[0], err
 
 
 def test_run_does_not_print_a_report_it_did_not_build(scene_dir, tmp_path, monkeypatch, capsys):
@@ -507,3 +514,18 @@ def test_a_staging_folder_removed_meanwhile_is_not_remade(tmp_path):
     with pytest.raises(FileNotFoundError):
         sink.text("a.txt", "x")
     assert not folder.exists()
+
+
+def test_a_tampered_frame_json_naming_a_file_outside_is_not_current(scene_dir, tmp_path):
+    out = tmp_path / "out"
+    cfg = _cfg(scene_dir)
+    run([str(scene_dir)], cfg, out, write_report=False)
+    fj = out / _first(scene_dir) / schema.FRAME_FILE
+    info = json.loads(fj.read_text())
+    outside = tmp_path / "outside.csv"
+    outside.write_bytes(b"x")
+    info["outputs"].append("../../outside.csv")
+    info["files"]["../../outside.csv"] = {"size": 1, "blake2b": sinks.digest(b"x")}
+    fj.write_text(json.dumps(info))
+    res = run([str(scene_dir)], cfg, out, write_report=False)
+    assert res.n_skipped == 1 and not res.rows[0]["resumed"]
