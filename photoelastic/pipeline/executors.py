@@ -8,9 +8,9 @@ frame a rerun). dask.distributed retries lost workers' tasks itself (``KilledWor
 fails that frame alone).
 
 Security: a ``local:N`` cluster listens on 127.0.0.1 only, with the dashboard off unless
-asked for (then on 127.0.0.1 too) and the scheduler's HTTP pages cut to ``/health``. Any
-local user can still connect to the scheduler and run code in its workers: use it on
-machines whose users you trust (docs/reliability.md).
+asked for (then on 127.0.0.1 too) and the scheduler's HTTP pages cut to ``/health`` (and
+``/sitemap.json``). Any local user can still connect to the scheduler and run code in its
+workers: use it on machines whose users you trust (docs/reliability.md).
 """
 
 from __future__ import annotations
