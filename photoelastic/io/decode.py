@@ -50,6 +50,7 @@ import numpy as np
 import tifffile
 
 from photoelastic import schema
+from photoelastic.io.native import native_messages
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +103,11 @@ _WINDOWS_RESERVED = frozenset({"con", "prn", "aux", "nul", *(f"com{i}" for i in 
 _RUN_LEVEL_NAMES = frozenset(n.casefold() for n in (
     schema.SUMMARY_FILE, schema.SUMMARY_FILE.rsplit(".", 1)[0] + ".parquet",
     schema.RUN_FILE, schema.REPORT_FILE))
+
+
+#: the largest image decoded by default, pixels (width x height): the header is read first, so
+#: a small file that claims a huge image (a 109 KB PNG drove memory to 4.5 GB) fails at once
+MAX_PIXELS = 200_000_000
 
 
 class FrameError(ValueError):
@@ -248,7 +254,10 @@ def _format_of(path: Path, head: bytes) -> str:
         raise _fail(path, "empty file (0 bytes)")
     fmt = _sniff(head)
     if fmt is None:
-        raise _fail(path, f"not a PNG, JPEG or TIFF image (content starts with {head[:8]!r})")
+        # what kind of file, never its bytes: a link to a private file must not leak
+        # them into summary.csv, run.json and the report
+        kind = "text" if all(32 <= b < 127 or b in b"\t\r\n" for b in head) else "binary"
+        raise _fail(path, f"not a PNG, JPEG or TIFF image ({kind} content)")
     return fmt
 
 
@@ -271,7 +280,9 @@ def _check_png(path: Path, buf: bytes) -> dict:
         if pos == 8:
             if kind != b"IHDR" or length < 13:
                 raise _fail(path, "corrupt PNG (first chunk is not IHDR)")
-            info = {"bit_depth": buf[pos + 16], "color_type": buf[pos + 17]}
+            info = {"bit_depth": buf[pos + 16], "color_type": buf[pos + 17],
+                    "width": int.from_bytes(buf[pos + 8:pos + 12], "big"),
+                    "height": int.from_bytes(buf[pos + 12:pos + 16], "big")}
         if kind == b"IEND":
             return info
         pos = end
@@ -304,8 +315,10 @@ def _check_jpeg(path: Path, buf: bytes) -> dict:
             raise _fail(path, f"corrupt JPEG (segment length {length} at byte {pos})")
         if pos + length > n:
             raise _fail(path, truncated)
-        if marker in _JPEG_SOF and length >= 8:
-            info = {"bit_depth": buf[pos + 2], "components": buf[pos + 7]}
+        if marker in _JPEG_SOF and length >= 8 and not info:
+            info = {"bit_depth": buf[pos + 2], "components": buf[pos + 7],
+                    "height": int.from_bytes(buf[pos + 3:pos + 5], "big"),
+                    "width": int.from_bytes(buf[pos + 5:pos + 7], "big")}
         pos += length
         if marker == 0xDA:  # start of scan: entropy-coded data up to the next marker
             m = _JPEG_SCAN_MARKER.search(buf, pos)
@@ -318,10 +331,20 @@ def _check_jpeg(path: Path, buf: bytes) -> dict:
 # decoding
 # --------------------------------------------------------------------------------
 
-def _decode_cv2(path: Path, buf: bytes, fmt: str,
-                flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
+def _check_size(path: Path, width: int, height: int, max_pixels: int) -> None:
+    """Refuse, before decoding, an image above the pixel-count limit."""
+    if width * height > max_pixels:
+        raise _fail(path, f"image is {width}x{height} px ({width * height / 1e6:.0f} MP), "
+                          f"above the limit of {max_pixels / 1e6:g} MP (input.max_pixels)")
+
+
+def _decode_cv2(path: Path, buf: bytes, fmt: str, flags: int = cv2.IMREAD_UNCHANGED,
+                messages: list[str] | None = None) -> np.ndarray:
     try:
-        img = cv2.imdecode(np.frombuffer(buf, np.uint8), flags)
+        with native_messages() as said:
+            img = cv2.imdecode(np.frombuffer(buf, np.uint8), flags)
+        if messages is not None:
+            messages.extend(said)
     except cv2.error as exc:  # e.g. an image beyond OpenCV's pixel-count limit
         raise _fail(path, f"cannot decode {fmt.upper()} (OpenCV: {_one_line(exc, 120)})") \
             from None
@@ -344,24 +367,31 @@ def _bgr_to_rgb(img: np.ndarray) -> np.ndarray:
     return img
 
 
-def _read_png(path: Path, buf: bytes) -> tuple[np.ndarray, dict]:
+def _read_png(path: Path, buf: bytes, max_pixels: int) -> tuple[np.ndarray, dict]:
     ihdr = _check_png(path, buf)
-    img = _decode_cv2(path, buf, "png")
+    _check_size(path, ihdr.get("width", 0), ihdr.get("height", 0), max_pixels)
+    said: list[str] = []
+    img = _decode_cv2(path, buf, "png", messages=said)
     if ihdr.get("color_type") in (0, 4) and img.ndim == 3:
         img = img[:, :, 0]  # OpenCV expands grey + alpha to BGRA; the signal is grey
     else:
         img = _bgr_to_rgb(img)
-    return img, {"format": "png", "bit_depth": int(ihdr.get("bit_depth", img.dtype.itemsize * 8))}
+    return img, {"format": "png", "bit_depth": int(ihdr.get("bit_depth", img.dtype.itemsize * 8)),
+                 "decoder_warnings": said}
 
 
-def _read_jpeg(path: Path, buf: bytes) -> tuple[np.ndarray, dict]:
+def _read_jpeg(path: Path, buf: bytes, max_pixels: int) -> tuple[np.ndarray, dict]:
     sof = _check_jpeg(path, buf)
+    _check_size(path, sof.get("width", 0), sof.get("height", 0), max_pixels)
+    said: list[str] = []
     if sof.get("components") == 4:
         # CMYK / YCCK: let OpenCV convert to colour (orientation still ignored).
-        img = _decode_cv2(path, buf, "jpeg", cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+        img = _decode_cv2(path, buf, "jpeg", cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION,
+                          messages=said)
     else:
-        img = _decode_cv2(path, buf, "jpeg")
-    return _bgr_to_rgb(img), {"format": "jpeg", "bit_depth": int(sof.get("bit_depth", 8))}
+        img = _decode_cv2(path, buf, "jpeg", messages=said)
+    return _bgr_to_rgb(img), {"format": "jpeg", "bit_depth": int(sof.get("bit_depth", 8)),
+                              "decoder_warnings": said}
 
 
 def _open_tiff(path: Path) -> tifffile.TiffFile:
@@ -393,7 +423,8 @@ def _tiff_page_count(path: Path, tif: tifffile.TiffFile,
 
 
 def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int,
-                     caught: list[logging.LogRecord]) -> tuple[np.ndarray, dict]:
+                     caught: list[logging.LogRecord], max_pixels: int = MAX_PIXELS
+                     ) -> tuple[np.ndarray, dict]:
     n = _tiff_page_count(path, tif, caught)
     if not 0 <= page < n:
         raise _fail(path, f"page {page} out of range (the TIFF has {n} page"
@@ -409,10 +440,14 @@ def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int,
     if ends and max(ends) > size:
         raise _fail(path, f"truncated TIFF (page {page}: its image data ends at byte "
                           f"{max(ends)}, the file has {size} bytes)")
+    _check_size(path, int(p.imagewidth), int(p.imagelength) * max(1, int(p.imagedepth)),
+                max_pixels)
     photometric = int(p.photometric)
     info = {"format": "tiff", "bit_depth": int(p.bitspersample)}
     if int(p.compression) not in _TIFFFILE_CODECS:
-        return _tiff_page_cv2(path, page, photometric), info
+        said: list[str] = []
+        info["decoder_warnings"] = said
+        return _tiff_page_cv2(path, page, photometric, said), info
     try:
         img = p.asarray()
     except Exception as exc:  # short reads (truncation), zlib errors, ...
@@ -442,10 +477,12 @@ def _tiff_page_array(path: Path, tif: tifffile.TiffFile, page: int,
     return img, info
 
 
-def _tiff_page_cv2(path: Path, page: int, photometric: int) -> np.ndarray:
+def _tiff_page_cv2(path: Path, page: int, photometric: int, said: list[str]) -> np.ndarray:
     try:
-        ok, mats = cv2.imreadmulti(os.fspath(path), start=page, count=1,
-                                   flags=cv2.IMREAD_UNCHANGED)
+        with native_messages() as lines:
+            ok, mats = cv2.imreadmulti(os.fspath(path), start=page, count=1,
+                                       flags=cv2.IMREAD_UNCHANGED)
+        said.extend(lines)
     except cv2.error as exc:
         raise _fail(path, f"corrupt TIFF (OpenCV: {_one_line(exc, 120)})") from None
     if not ok or not mats or mats[0] is None:
@@ -469,19 +506,21 @@ def _file_head(path: Path) -> bytes:
         raise _fail(path, f"cannot read ({exc.strerror or exc})") from None
 
 
-def _read(path: Path, page: int | None) -> tuple[np.ndarray, dict]:
+def _read(path: Path, page: int | None, max_pixels: int = MAX_PIXELS
+          ) -> tuple[np.ndarray, dict]:
     """Decode one image: (native array, HxW or HxWx3 RGB; facts)."""
     path = Path(path)
     head = _file_head(path)
     fmt = _format_of(path, head)
     if fmt == "tiff":
         with _tifffile_log(path) as caught, _open_tiff(path) as tif:
-            img, info = _tiff_page_array(path, tif, 0 if page is None else int(page), caught)
+            img, info = _tiff_page_array(path, tif, 0 if page is None else int(page), caught,
+                                         max_pixels)
     else:
         if page not in (None, 0):
             raise _fail(path, f"page {page} out of range (a {fmt.upper()} has 1 page)")
         buf = _read_bytes(path)
-        img, info = _read_png(path, buf) if fmt == "png" else _read_jpeg(path, buf)
+        img, info = (_read_png if fmt == "png" else _read_jpeg)(path, buf, max_pixels)
     if img.size == 0:
         raise _fail(path, f"image has no pixels (shape {img.shape})")
     if img.dtype.kind not in "buif":
@@ -489,7 +528,8 @@ def _read(path: Path, page: int | None) -> tuple[np.ndarray, dict]:
     return img, info
 
 
-def read_image(path: os.PathLike | str, *, page: int | None = None) -> np.ndarray:
+def read_image(path: os.PathLike | str, *, page: int | None = None,
+               max_pixels: int = MAX_PIXELS) -> np.ndarray:
     """Decode one image in its native dtype.
 
     Parameters
@@ -498,6 +538,8 @@ def read_image(path: os.PathLike | str, *, page: int | None = None) -> np.ndarra
         PNG, JPEG or TIFF file; the format is recognised by content, not extension.
     page : int, optional
         Page of a TIFF stack (default: the first). Must be None or 0 for PNG/JPEG.
+    max_pixels : int
+        Largest width x height decoded; a larger image fails before decoding.
 
     Returns
     -------
@@ -507,9 +549,10 @@ def read_image(path: os.PathLike | str, *, page: int | None = None) -> np.ndarra
     Raises
     ------
     FrameError
-        Missing, empty, truncated, corrupt or non-image file; page out of range.
+        Missing, empty, truncated, corrupt or non-image file; page out of range; an image
+        above ``max_pixels``.
     """
-    return _read(Path(path), page)[0]
+    return _read(Path(path), page, max_pixels)[0]
 
 
 def count_pages(path: os.PathLike | str) -> int:

@@ -9,7 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from photoelastic.io.decode import CHANNELS, LAYOUTS, POLARITIES, _fail, _missing_partner, _read
+from photoelastic.io.decode import (
+    CHANNELS,
+    LAYOUTS,
+    MAX_PIXELS,
+    POLARITIES,
+    _fail,
+    _missing_partner,
+    _read,
+)
 from photoelastic.io.signals import _channel, _grey
 
 log = logging.getLogger(__name__)
@@ -80,7 +88,8 @@ class Frame:
 def _facts(img: np.ndarray, info: dict) -> dict:
     return {"format": info["format"], "dtype": str(img.dtype), "bit_depth": info["bit_depth"],
             "shape": [int(s) for s in img.shape],
-            "channels": 1 if img.ndim == 2 else int(img.shape[2])}
+            "channels": 1 if img.ndim == 2 else int(img.shape[2]),
+            "decoder_warnings": list(info.get("decoder_warnings", []))}
 
 
 def _check_options(layout: str, particle_channel: str, fringe_channel: str,
@@ -98,7 +107,7 @@ def _check_options(layout: str, particle_channel: str, fringe_channel: str,
 
 def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str = "red",
                fringe_channel: str = "green", crosstalk: float = 0.0, polarity: str = "dark",
-               **ignored) -> Frame:
+               max_pixels: int = MAX_PIXELS, **ignored) -> Frame:
     """Decode one listed frame into float32 particle and fringe images.
 
     Parameters
@@ -119,6 +128,9 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
     polarity : {"dark", "bright"}
         Stored on the frame; nothing is inverted. The "colourdev" channel uses it to
         tell unstressed colours from dark fringes (:func:`unstressed_colours`).
+    max_pixels : int
+        Largest width x height decoded (each file of a pair): a larger image fails
+        before it is decoded.
     **ignored
         Other input options (so the caller can pass a whole options mapping).
 
@@ -136,7 +148,7 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
         An option outside its allowed values.
     """
     _check_options(layout, particle_channel, fringe_channel, crosstalk, polarity)
-    img, info = _read(ref.path, ref.page)
+    img, info = _read(ref.path, ref.page, max_pixels)
     meta = _facts(img, info)
     meta.update(page=int(ref.page), layout=layout)
     pair_img = None
@@ -161,9 +173,10 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
         if not os.path.lexists(ref.pair):  # removed since listing: the same error
             raise _missing_partner(Path(ref.path), Path(ref.pair))
         particle = _grey(img)
-        pair_img, pair_info = _read(ref.pair, ref.page)
+        pair_img, pair_info = _read(ref.pair, ref.page, max_pixels)
         fringe = _grey(pair_img)
         meta["fringe_source"] = _facts(pair_img, pair_info)
+        meta["decoder_warnings"] += meta["fringe_source"]["decoder_warnings"]
         if fringe.shape != particle.shape:
             raise _fail(ref.path, f"image is {particle.shape[0]}x{particle.shape[1]} px (rows x "
                                   f"columns) but its fringe partner {ref.pair.name} is "

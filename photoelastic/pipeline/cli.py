@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import re
 import signal
 import sys
 import time
@@ -35,7 +36,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--outputs", help="comma-separated outputs: all or disks,contacts,fabric,"
                    "curves,chains,forces,score,overlay (overrides output.outputs)")
     r.add_argument("--scheduler", help="dask.distributed scheduler address tcp://host:port, or "
-                   "local:N for a local cluster of N workers")
+                   "local:N for a local cluster of N workers (on 127.0.0.1: for machines "
+                   "whose users you trust)")
+    r.add_argument("--dashboard", action="store_true", help="with --scheduler local:N: start "
+                   "the dask dashboard, on 127.0.0.1")
+    r.add_argument("--force-jobs", action="store_true", help="allow more workers than cores")
     r.add_argument("--force", action="store_true", help="redo frames whose outputs are current")
     r.add_argument("--no-report", action="store_true", help="do not build report.html")
     r.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
@@ -80,20 +85,45 @@ def _cmd_calibrate(a: argparse.Namespace) -> int:
     except (ConfigError, FrameError, ValueError) as exc:
         _print_error(exc)
         return 2
-    print("   frame                     load N   fitted fringe-px   off the line")
+    _print("   frame                     load N   fitted fringe-px   off the line")
     for r in recs:
-        print(f"  {r['frame'][:24]:24s} {r['load']:9.4g} {r['q']:14.4g} "
+        _print(f"  {r['frame'][:24]:24s} {r['load']:9.4g} {r['q']:14.4g} "
               f"{100 * r['residual']:+11.2f} %")
-    print(f"f_sigma = {cal.f_sigma:.5g} +- {cal.f_sigma_err:.2g} N/m ({len(recs)} frames)")
-    print("[photo]")
-    print(f"f_sigma = {cal.f_sigma:.5g}")
+    _print(f"f_sigma = {cal.f_sigma:.5g} +- {cal.f_sigma_err:.2g} N/m ({len(recs)} frames)")
+    _print("[photo]")
+    _print(f"f_sigma = {cal.f_sigma:.5g}")
     return 0
+
+
+#: control characters (C0 but tab and newline, DEL, C1): a file name holding an ANSI
+#: escape must not drive the terminal
+_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def clean_text(text: object) -> str:
+    """``text`` with every control character shown as a backslash escape (inert)."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", str(text))
+
+
+def _print(*parts: object, file=None) -> None:
+    print(*(clean_text(p) for p in parts), file=file)
+
+
+class _CleanFilter(logging.Filter):
+    """Console log lines with control characters made inert (frame names, errors)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        """Render the message once, cleaned."""
+        msg = record.getMessage()
+        if _CONTROL.search(msg):
+            record.msg, record.args = clean_text(msg), None
+        return True
 
 
 def _print_error(exc: BaseException) -> None:
     """One "photoelastic: error:" line per problem (a config file can have several)."""
     for line in str(exc).splitlines() or [type(exc).__name__]:
-        print(f"photoelastic: error: {line}", file=sys.stderr)
+        _print(f"photoelastic: error: {line}", file=sys.stderr)
 
 
 def _setup_logging(quiet: bool = False, verbose: bool = False) -> None:
@@ -104,6 +134,8 @@ def _setup_logging(quiet: bool = False, verbose: bool = False) -> None:
     for h in logging.getLogger().handlers:    # "[frame] message" while a frame runs
         if not any(isinstance(f, FrameNameFilter) for f in h.filters):
             h.addFilter(FrameNameFilter())
+        if not any(isinstance(f, _CleanFilter) for f in h.filters):
+            h.addFilter(_CleanFilter())
     if not verbose:   # dask's cluster start-up chatter (~30 INFO lines) is not the run's
         logging.getLogger("distributed").setLevel(max(level, logging.WARNING))
 
@@ -152,6 +184,7 @@ def _term_as_interrupt():
 def _cmd_run(a: argparse.Namespace) -> int:
     from photoelastic.io.decode import FrameError
     from photoelastic.pipeline.config import ConfigError, load_config
+    from photoelastic.pipeline.lock import OutputLocked
     from photoelastic.pipeline.runner import run
 
     try:
@@ -175,19 +208,20 @@ def _cmd_run(a: argparse.Namespace) -> int:
     old_term = _term_as_interrupt()
     try:
         res = run(a.inputs, cfg, a.out, force=a.force, scheduler=a.scheduler, progress=prog,
-                  command=sys.argv, write_report=not a.no_report)
-    except (FrameError, ConfigError, ValueError) as exc:
+                  command=sys.argv, write_report=not a.no_report, dashboard=a.dashboard,
+                  force_jobs=a.force_jobs)
+    except (FrameError, ConfigError, ValueError, OutputLocked) as exc:
         prog.close()
         _print_error(exc)
         return 2
     except OSError as exc:      # e.g. an output folder that cannot be written
         prog.close()
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"photoelastic: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        _print(f"photoelastic: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         prog.close()
-        print(f"photoelastic: interrupted; the finished frames are recorded in {a.out} "
+        _print(f"photoelastic: interrupted; the finished frames are recorded in {a.out} "
               f"(summary.csv, run.json): rerun the same command to resume", file=sys.stderr)
         return 130
     finally:
@@ -196,14 +230,21 @@ def _cmd_run(a: argparse.Namespace) -> int:
     prog.close()
     out = Path(a.out)
     n = len(res.rows)
-    print(f"{n} frame(s): {n - res.n_failed} ok, {res.n_failed} failed, "
-          f"{res.n_skipped} already current; {res.seconds:.2f} s")
+    n_suspect = sum(r.get("status") == "suspect" for r in res.rows)
+    also = f"{n_suspect} suspect, " if n_suspect else ""
+    _print(f"{n} frame(s): {n - res.n_failed - n_suspect} ok, {also}{res.n_failed} failed, "
+           f"{res.n_skipped} already current; {res.seconds:.2f} s")
     for r in res.rows:
         if r.get("status") == "failed":
-            print(f"  failed: {r.get('frame')}: {r.get('error')}")
-    print(f"outputs: {out.resolve()}")
-    if not a.no_report:
-        print(f"report:  {(out / 'report.html').resolve()}")
+            _print(f"  failed: {r.get('frame')}: {r.get('error')}")
+        elif r.get("status") == "suspect":
+            _print(f"  suspect: {r.get('frame')}: the decoder reported a damaged image "
+                   f"(frame.json warnings)")
+    _print(f"outputs: {out.resolve()}")
+    if res.report is not None:
+        _print(f"report:  {Path(res.report).resolve()}")
+    elif not a.no_report:
+        _print("report:  not built (the error is above)")
     return res.exit_code
 
 
@@ -216,15 +257,26 @@ def _cmd_report(a: argparse.Namespace) -> int:
     from photoelastic.output.report import build_report
     out = Path(a.out)
     if not out.is_dir():
-        print(f"photoelastic: error: {out}: not an output folder", file=sys.stderr)
+        _print(f"photoelastic: error: {out}: not an output folder", file=sys.stderr)
         return 2
-    path = build_report(out)
-    print(f"report: {path.resolve()}")
+    try:
+        path = build_report(out)
+    except OSError as exc:      # a read-only or full folder
+        where = f"{exc.filename}: " if exc.filename else f"{out}: "
+        _print(f"photoelastic: error: cannot write the report: {where}"
+               f"{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:    # a damaged output folder: one line, not a traceback
+        _print(f"photoelastic: error: {out}: cannot build the report "
+               f"({type(exc).__name__}: {' '.join(str(exc).split())})", file=sys.stderr)
+        return 2
+    _print(f"report: {path.resolve()}")
     return 0
 
 
 def _cmd_config(a: argparse.Namespace) -> int:
-    from photoelastic.pipeline.config import ConfigError, config_to_dict, load_config, reference
+    from photoelastic.pipeline.config import ConfigError, config_to_dict, load_config
+    from photoelastic.pipeline.config_doc import reference
     if a.check:
         from photoelastic.pipeline.runner import check_runnable
         try:
@@ -234,9 +286,9 @@ def _cmd_config(a: argparse.Namespace) -> int:
             _print_error(exc)
             return 2
         from photoelastic.output.sinks import dumps_json
-        print(dumps_json(config_to_dict(cfg)))
+        _print(dumps_json(config_to_dict(cfg)))
         return 0
-    print(reference())
+    _print(reference())
     return 0
 
 
@@ -254,20 +306,20 @@ def _cmd_radius(a: argparse.Namespace) -> int:
     except (ConfigError, FrameError, ValueError) as exc:
         _print_error(exc)
         return 2
-    print(f"{refs[0].name}: radius bands tried (score = quality-weighted share of the image "
+    _print(f"{refs[0].name}: radius bands tried (score = quality-weighted share of the image "
           f"the band's disks cover)")
-    print("   band px      disks  counted  score")
+    _print("   band px      disks  counted  score")
     for b in est["bands"]:
         mark = " <- best" if est["band"] == (b["lo"], b["hi"]) else ""
-        print(f"  {b['lo']:6.1f}-{b['hi']:<6.1f} {b['found']:6d} {b['counted']:8d}  "
+        _print(f"  {b['lo']:6.1f}-{b['hi']:<6.1f} {b['found']:6d} {b['counted']:8d}  "
               f"{b['score']:.3f}{mark}")
     if est["radius_min"] is None:
-        print("no disks found: give detect.radius_min and radius_max by hand")
+        _print("no disks found: give detect.radius_min and radius_max by hand")
         return 1
-    print(f"estimate: {est['n']} disks, median radius {est['median']:.1f} px")
-    print("[detect]")
-    print(f"radius_min = {est['radius_min']:.1f}")
-    print(f"radius_max = {est['radius_max']:.1f}")
+    _print(f"estimate: {est['n']} disks, median radius {est['median']:.1f} px")
+    _print("[detect]")
+    _print(f"radius_min = {est['radius_min']:.1f}")
+    _print(f"radius_max = {est['radius_max']:.1f}")
     return 0
 
 

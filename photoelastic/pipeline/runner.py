@@ -17,22 +17,42 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
 
 from photoelastic import __version__, schema
 from photoelastic.data import FrameData
+from photoelastic.io.decode import FrameError, read_image
 from photoelastic.io.listing import list_frames
 from photoelastic.output.report import build_report
-from photoelastic.output.sinks import FolderSink, listed_output, read_table
+from photoelastic.output.sinks import (
+    FolderSink,
+    file_digest,
+    listed_output,
+    read_table,
+    remove_path,
+    spreadsheet_safe,
+)
 from photoelastic.pipeline.config import Config, ConfigError, config_to_dict
-from photoelastic.pipeline.frame import FrameNameFilter, FrameResult, process_frame, summary_row
+from photoelastic.pipeline.executors import (
+    check_reachable,
+    check_scheduler,
+    dask_executor,
+    run_pool,
+    single_threaded_env,
+)
+from photoelastic.pipeline.frame import (
+    STAGING_DIR,
+    STATUS_SUSPECT,
+    FrameResult,
+    process_frame,
+    summary_row,
+)
 from photoelastic.pipeline.graph import expand_outputs
 from photoelastic.pipeline.keys import frame_key
+from photoelastic.pipeline.lock import output_lock
 from photoelastic.pipeline.radius import radius_range, resolve_radius
 from photoelastic.pipeline.stages import next_track_id
 from photoelastic.score.aggregate import aggregate_rows
@@ -40,9 +60,6 @@ from photoelastic.score.aggregate import aggregate_rows
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, int, dict], None]
-
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
 
 
 @dataclasses.dataclass
@@ -54,6 +71,7 @@ class RunResult:
     n_skipped: int
     seconds: float
     out_dir: Path
+    report: Path | None = None    # report.html when it was built
 
     @property
     def exit_code(self) -> int:
@@ -85,77 +103,47 @@ def machine() -> dict:
             "python_implementation": platform.python_implementation()}
 
 
-def _log_setup() -> tuple[int, str | None]:
-    """The parent's root log level and format, for workers (a spawned process starts with
-    no handlers, so its frame warnings would be lost)."""
-    root = logging.getLogger()
-    fmt = next((h.formatter._fmt for h in root.handlers if h.formatter is not None), None)
-    return root.getEffectiveLevel(), fmt
-
-
-def _watch_parent(ppid: int) -> None:
-    # a worker whose run was killed (SIGTERM, SIGKILL) must not live on holding memory
-    while True:
-        time.sleep(1.0)
-        if os.getppid() != ppid:
-            os._exit(1)
-
-
-def _worker_init(log_setup: tuple[int, str | None] | None = None,
-                 ppid: int | None = None) -> None:
-    import cv2
-    cv2.setNumThreads(1)
-    for var in _THREAD_VARS:
-        os.environ[var] = "1"
-    if log_setup is not None and not logging.getLogger().handlers:
-        level, fmt = log_setup
-        if fmt:
-            logging.basicConfig(level=level, stream=sys.stderr, format=fmt)
-        else:
-            logging.basicConfig(level=level, stream=sys.stderr)
-        for h in logging.getLogger().handlers:
-            h.addFilter(FrameNameFilter())
-    if ppid is not None and ppid != os.getpid():
-        import threading
-        threading.Thread(target=_watch_parent, args=(ppid,), daemon=True).start()
-
-
-def _work(ref, cfg: Config, out_dir: str, key: str,
-          log_setup: tuple[int, str | None] | None = None) -> FrameResult:
-    _worker_init(log_setup)
-    return process_frame(ref, cfg, out_dir, key=key)
-
-
-@contextlib.contextmanager
-def _single_threaded_env() -> Iterator[None]:
-    """Children inherit one-thread BLAS/OpenMP settings (set before they import numpy)."""
-    old = {v: os.environ.get(v) for v in _THREAD_VARS}
-    os.environ.update({v: "1" for v in _THREAD_VARS})
-    try:
-        yield
-    finally:
-        for v, val in old.items():
-            if val is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = val
+def _intact(folder: Path, info: dict) -> bool:
+    """Whether every file frame.json lists is there, a plain file of its recorded size and
+    hash (a file replaced, truncated or edited after the run makes the frame stale)."""
+    files = info.get("files")
+    outputs = info.get("outputs")
+    if not isinstance(files, dict) or not isinstance(outputs, list):
+        return False
+    for name in outputs:
+        rec = files.get(name)
+        if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
+            return False         # a tampered record must not point the check out of OUT
+        path = folder / name
+        if not isinstance(rec, dict) or path.is_symlink() or not path.is_file():
+            return False
+        try:
+            if path.stat().st_size != rec.get("size") or file_digest(path) != rec.get("blake2b"):
+                return False
+        except OSError:
+            return False
+    return True
 
 
 def _current(out_dir: Path, ref, key: str, requested: tuple[str, ...]) -> dict | None:
     """The stored summary row when the frame's outputs are current, else None."""
-    path = out_dir / ref.name / schema.FRAME_FILE
+    folder = out_dir / ref.name
+    if folder.is_symlink():      # never read (or later write) through a link out of OUT
+        return None
     try:
-        info = json.loads(path.read_text(encoding="utf-8"))
+        info = json.loads((folder / schema.FRAME_FILE).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    if info.get("key") != key or info.get("status") != schema.STATUS_OK:
+    if not isinstance(info, dict) or info.get("key") != key \
+            or info.get("status") not in (schema.STATUS_OK, STATUS_SUSPECT):
         return None
     if not set(requested) <= set(info.get("requested", [])):
         return None
-    for name in info.get("outputs", []):
-        if not (out_dir / ref.name / name).is_file():
-            return None
-    return info.get("summary")
+    if not _intact(folder, info):
+        log.info("%s: outputs changed since they were written; redone", ref.name)
+        return None
+    summary = info.get("summary")
+    return summary if isinstance(summary, dict) else None
 
 
 #: a gap_tol above this (mean diameters) was likely set for the fixed tolerance of old
@@ -179,11 +167,24 @@ def check_runnable(cfg: Config) -> None:
                     "the reach beyond the frame's measured touching gap, not from 0; a "
                     "gap_tol raised to make up for short radii is no longer needed (the "
                     "default 0.03 suffices; docs/contacts.md)", cfg.contacts.gap_tol)
-    if cfg.photo.reference and not Path(cfg.photo.reference).exists():
-        raise ConfigError(f"photo.reference: {cfg.photo.reference}: no such file or folder")
+    if cfg.photo.reference:
+        _check_reference(Path(cfg.photo.reference), cfg.input.max_pixels)
     if cfg.walls.mode == "config" and all(v is None for v in (
             cfg.walls.left, cfg.walls.right, cfg.walls.top, cfg.walls.bottom)):
         raise ConfigError("walls.mode: 'config' needs at least one of walls.left/right/top/bottom")
+
+
+def _check_reference(path: Path, max_pixels: int) -> None:
+    """photo.reference must be one readable image (a folder took its first frame)."""
+    if not path.exists():
+        raise ConfigError(f"photo.reference: {path}: no such file")
+    if path.is_dir():
+        raise ConfigError(f"photo.reference: {path} is a folder: give the unloaded frame's "
+                          f"image file")
+    try:
+        read_image(path, max_pixels=max_pixels)
+    except FrameError as exc:
+        raise ConfigError(f"photo.reference: {exc}") from None
 
 
 def _previous_radius(out: Path) -> dict | None:
@@ -211,52 +212,16 @@ def _stored_disks(out: Path, ref) -> pd.DataFrame | None:
 
 
 def _remove_stale_parts(out: Path) -> None:
-    """Temporary files a killed run left behind (never under a final name)."""
+    """Temporary files and staged frames a killed run left behind (never under a final
+    name); called under the output lock, so no other run's are among them."""
     for part in list(out.glob(".*.part")) + list(out.glob("*/.*.part")):
         try:
             part.unlink()
         except OSError:
             pass
-
-
-def _executor(jobs: int, scheduler: str | None):
-    """(submit, iterate-completed futures, close) for the chosen backend."""
-    if scheduler:
-        # importing distributed applies its own logging config ("distributed": INFO) over
-        # the level the caller gave it (the CLI's -q printed ~24 cluster INFO lines)
-        dlog = logging.getLogger("distributed")
-        before = dlog.level
-        try:
-            from dask.distributed import Client, LocalCluster
-            from dask.distributed import as_completed as dask_completed
-        except ImportError as exc:
-            raise ValueError("--scheduler needs dask.distributed "
-                             "(pip install 'photoelastic[dask]')") from exc
-        finally:
-            if before != logging.NOTSET:
-                dlog.setLevel(before)
-        if scheduler.startswith("local"):
-            n = int(scheduler.split(":", 1)[1]) if ":" in scheduler else jobs
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", host="127.0.0.1")
-            client = Client(cluster)
-        else:
-            cluster = None
-            client = Client(scheduler)
-
-        def close() -> None:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-
-        return (lambda *a: client.submit(_work, *a, _log_setup(), pure=False),
-                dask_completed, close)
-    if jobs > 1:
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
-                                   initializer=_worker_init, initargs=(_log_setup(), os.getpid()))
-        return (lambda *a: pool.submit(_work, *a), as_completed,
-                lambda: pool.shutdown(wait=True, cancel_futures=True))
-    raise AssertionError("no parallel backend requested")  # pragma: no cover
+    with contextlib.suppress(OSError):
+        if os.path.lexists(out / STAGING_DIR):
+            remove_path(out / STAGING_DIR)
 
 
 def _score_summary(rows: list[dict]) -> dict | None:
@@ -270,21 +235,47 @@ def _score_summary(rows: list[dict]) -> dict | None:
 
 def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = False,
         scheduler: str | None = None, progress: Progress | None = None,
-        command: list[str] | None = None, write_report: bool = True) -> RunResult:
+        command: list[str] | None = None, write_report: bool = True,
+        dashboard: bool = False, force_jobs: bool = False) -> RunResult:
     """Run the pipeline over every frame of ``inputs`` and write the run's records.
 
     Raises ``FrameError``/``ValueError`` before any work when an input matches nothing
-    or an option is unusable; a frame that fails later is recorded, not raised.
+    or an option is unusable (``--scheduler`` checked and, if remote, reached within a
+    few seconds), and :class:`~photoelastic.pipeline.lock.OutputLocked` when another run
+    holds ``out_dir``; a frame that fails later is recorded, not raised. ``run.jobs`` is
+    capped at the machine's cores unless ``force_jobs``; ``dashboard``: a local dask
+    cluster's dashboard, on 127.0.0.1 (off by default).
     """
     check_runnable(cfg)
+    if scheduler is not None:
+        kind, where = check_scheduler(scheduler)
+        if kind == "remote":
+            check_reachable(str(where))
+    cores = os.cpu_count() or 1
+    if cfg.run.jobs > cores and not force_jobs:
+        # more workers than cores only costs memory and time (12 on 2 cores: 8x slower)
+        log.warning("run.jobs = %d is above this machine's %d cores: %d used (--force-jobs "
+                    "to use %d)", cfg.run.jobs, cores, cores, cfg.run.jobs)
+        cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, jobs=cores))
     t_start = time.perf_counter()
     started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     out = Path(out_dir)
     refs = list_frames(inputs, layout=cfg.input.layout, particle_token=cfg.input.particle_token,
                        fringe_token=cfg.input.fringe_token)
+    out.mkdir(parents=True, exist_ok=True)
+    with output_lock(out) as owner:
+        return _run_locked(inputs, refs, cfg, out, force=force, scheduler=scheduler,
+                           progress=progress, command=command, write_report=write_report,
+                           t_start=t_start, started=started, dashboard=dashboard, owner=owner)
+
+
+def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force: bool,
+                scheduler: str | None, progress: Progress | None, command: list[str] | None,
+                write_report: bool, t_start: float, started: str,
+                dashboard: bool, owner: dict) -> RunResult:
+    """:func:`run` once the output folder's lock is held."""
     cfg, radius_source = resolve_radius(cfg, refs,
                                         previous=None if force else _previous_radius(out))
-    out.mkdir(parents=True, exist_ok=True)
     _remove_stale_parts(out)
     requested = expand_outputs(cfg.output.outputs)
     total = len(refs)
@@ -335,7 +326,8 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
                 if cfg.run.series and prior is None and ref is not refs[0]:
                     log.warning("run.series: track ids restart at %s (no disks of an earlier "
                                 "frame to link to)", ref.name)
-                res = process_frame(ref, cfg, out, prior=prior, key=todo[ref.index])
+                res = process_frame(ref, cfg, out, prior=prior, key=todo[ref.index],
+                                    owner=owner)
                 if cfg.run.series and res.data is not None:
                     prior = res.data   # a failed frame is bridged: its successor links past it
                     next_track = max(next_track, int(prior.next_track or 0))
@@ -343,26 +335,29 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
         else:
             # workers start on the first submit (pool) or with the cluster (dask): they must
             # inherit one-thread BLAS/OpenMP settings, which are read when numpy loads
-            with _single_threaded_env():
-                submit, completed, close = _executor(cfg.run.jobs, scheduler)
-                try:
-                    futs = {}
-                    for ref, key in pending:
-                        futs[submit(ref, cfg, str(out), key)] = ref
-                    for fut in completed(list(futs)):
-                        ref = futs[fut]
-                        try:
-                            res = fut.result()
-                        except Exception as exc:
-                            # process_frame never raises for a bad frame: this is the worker
-                            # (killed, out of memory, a lost dask worker); its frame fails alone
-                            msg = " ".join(str(exc).split()) or type(exc).__name__
-                            log.warning("frame %s failed: worker: %s", ref.name, msg)
-                            res = FrameResult(row=summary_row(ref, None, schema.STATUS_FAILED,
-                                                              f"worker: {msg}", 0.0))
-                        finish(ref, res)
-                finally:
-                    close()
+            with single_threaded_env():
+                if scheduler is None:
+                    run_pool(pending, cfg, str(out), cfg.run.jobs, finish, owner)
+                else:
+                    submit, completed, close = dask_executor(*check_scheduler(scheduler),
+                                                             cfg.run.jobs, dashboard=dashboard)
+                    try:
+                        futs = {submit(ref, cfg, str(out), key, owner): ref
+                                for ref, key in pending}
+                        for fut in completed(list(futs)):
+                            ref = futs[fut]
+                            try:
+                                res = fut.result()
+                            except Exception as exc:
+                                # process_frame never raises for a bad frame: this is the
+                                # worker (a lost dask worker, KilledWorker); it fails alone
+                                msg = " ".join(str(exc).split()) or type(exc).__name__
+                                log.warning("frame %s failed: worker: %s", ref.name, msg)
+                                res = FrameResult(row=summary_row(
+                                    ref, None, schema.STATUS_FAILED, f"worker: {msg}", 0.0))
+                            finish(ref, res)
+                    finally:
+                        close()
     except KeyboardInterrupt:
         # Ctrl-C (or SIGTERM, which the CLI turns into it): the finished frames keep their
         # records; the rest are listed as not run, and a rerun resumes
@@ -378,7 +373,9 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
     # before n_disks): the summary row's own keys, then the rest as they appear
     first = ("frame", "path", "page", "status", "error", "seconds", "resumed")
     cols = list(dict.fromkeys(list(first) + [k for r in ordered for k in r]))
-    sink.table(schema.SUMMARY_FILE, pd.DataFrame(ordered, columns=cols))
+    # the paths and errors hold the user's file names: a spreadsheet must not run them
+    sink.table(schema.SUMMARY_FILE, spreadsheet_safe(pd.DataFrame(ordered, columns=cols),
+                                                     ("path", "error")))
     record = {
         "photoelastic": __version__, "command": command, "inputs": [str(i) for i in inputs],
         "started": started, "seconds": round(seconds, 4), "frames": total,
@@ -391,13 +388,16 @@ def run(inputs: list[str], cfg: Config, out_dir: str | Path, *, force: bool = Fa
         "score_summary": _score_summary(ordered),
     }
     sink.json(schema.RUN_FILE, record)
+    with contextlib.suppress(OSError):      # empty once every frame is in place
+        (out / STAGING_DIR).rmdir()
+    report = None
     if write_report:
         try:
-            build_report(out)
+            report = build_report(out)
         except Exception as exc:  # the tables are the results; a report failure must not lose them
             log.error("report.html could not be built: %s", exc)
     if interrupted:
         raise KeyboardInterrupt
     return RunResult(rows=ordered, n_failed=n_failed, n_skipped=n_skipped, seconds=seconds,
-                     out_dir=out)
+                     out_dir=out, report=report)
 
