@@ -26,7 +26,6 @@ from photoelastic import __version__, schema
 from photoelastic.data import FrameData
 from photoelastic.io.decode import FrameError, read_image
 from photoelastic.io.listing import list_frames
-from photoelastic.output.report import build_report
 from photoelastic.output.sinks import (
     FolderSink,
     file_digest,
@@ -82,6 +81,13 @@ class RunResult:
         # the rows are the summary table: a run of 3000 frames must not print them all
         return (f"RunResult({len(self.rows)} frames, {self.n_failed} failed, {self.n_skipped} "
                 f"resumed, {self.seconds:.2f} s, out_dir={str(self.out_dir)!r})")
+
+
+def build_report(out: Path) -> Path:
+    """``output.report.build_report``, imported when a report is built: its plots load
+    matplotlib (~0.4 s), which the run's worker processes never need."""
+    from photoelastic.output.report import build_report as build
+    return build(out)
 
 
 def versions() -> dict:
