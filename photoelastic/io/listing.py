@@ -55,9 +55,17 @@ def _expand(item: os.PathLike | str) -> list[Path]:
         raise _fail(text, f"cannot access ({exc.strerror or exc})") from None
     if is_dir:
         try:
-            found = [p for p in path.iterdir() if p.is_file() and _looks_like_image(p)]
+            files = [p for p in path.iterdir() if p.is_file()]
+            found = [p for p in files if _looks_like_image(p)]
         except OSError as exc:  # an unreadable folder, or entries it cannot stat
             raise _fail(path, f"cannot read the folder ({exc.strerror or exc})") from None
+        hidden = sorted(p.name for p in files if p.name.startswith(".")
+                        and p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith("._"))
+        if hidden:
+            # skipped like any hidden file, but said: "..png" is a frame someone meant
+            log.warning("%s: %d hidden image file(s) skipped (%s%s); list one explicitly or "
+                        "rename it without the leading dot to read it", path, len(hidden),
+                        ", ".join(hidden[:3]), ", ..." if len(hidden) > 3 else "")
         if not found:
             raise _fail(path, "folder contains no image files")
         return found

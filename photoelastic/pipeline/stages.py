@@ -101,6 +101,10 @@ def next_track_id(disks: pd.DataFrame, prior: pd.DataFrame | None, nxt: int | No
     return max(used)
 
 
+#: below this radius (px) the detector's 'auto' polarity is unreliable (_stage_detect)
+SMALL_DISKS = 6.0
+
+
 def _stage_detect(st: _Ctx) -> None:
     prior = st.prior.disks if st.prior is not None else None
     nxt = st.prior.next_track if st.prior is not None else None
@@ -109,6 +113,12 @@ def _stage_detect(st: _Ctx) -> None:
     if rr is None:
         st.data.disks = detect.empty_disks()
     else:
+        if rr[0] < SMALL_DISKS and st.cfg.detect.polarity == "auto":
+            log.warning("detect: disks of radius %.1f px: below %.0f px the 'auto' polarity can "
+                        "take the gaps of a touching packing for disks of the other sign (ideal "
+                        "touching disks of r 3-5 px: 65-69 %% of the circles real, 100 %% with "
+                        "the polarity given); set detect.polarity, or image the disks larger",
+                        rr[0], SMALL_DISKS)
         st.data.disks = detect.disks(
             image, radius_range=rr, refine=st.cfg.detect.refine,
             polarity=st.cfg.detect.polarity,

@@ -950,3 +950,21 @@ def test_a_non_image_input_is_named_without_its_bytes(tmp_path):
     with pytest.raises(FrameError) as info:
         read_image(link)
     assert "SECRET" not in str(info.value) and "not a PNG, JPEG or TIFF" in str(info.value)
+
+
+def test_hidden_images_of_a_folder_are_skipped_and_said(tmp_path, caplog):
+    # "..png" and ".a.png" are hidden files (skipped as such) but plainly images someone put
+    # there: the listing says so; macOS "._x.png" resource forks are skipped without a word
+    import logging
+
+    img = np.zeros((8, 8), np.uint8)
+    for name in ("a.png", "..png", ".b.png", "._a.png"):
+        cv2.imwrite(str(tmp_path / name), img)
+    with caplog.at_level(logging.WARNING, logger="photoelastic.io.listing"):
+        refs = list_frames([tmp_path])
+    assert [r.path.name for r in refs] == ["a.png"]
+    msg = " ".join(r.getMessage() for r in caplog.records)
+    assert "2 hidden image file(s) skipped" in msg and "..png" in msg and ".b.png" in msg
+    assert "._a.png" not in msg
+    # listed explicitly, a hidden file is a frame like any other
+    assert [r.path.name for r in list_frames([tmp_path / "..png"])] == ["..png"]

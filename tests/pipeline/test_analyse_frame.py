@@ -154,3 +154,25 @@ def test_a_failed_stage_keeps_what_ran_before_it(scene, tmp_path, monkeypatch):
     assert schema.DISKS_FILE in info["outputs"] and schema.FABRIC_FILE not in info["outputs"]
     assert (tmp_path / refs[0].name / schema.CONTACTS_FILE).is_file()
     assert not (tmp_path / refs[0].name / schema.FABRIC_FILE).exists()
+
+
+def test_small_disks_with_auto_polarity_warn(tmp_path, caplog):
+    # below 6 px the 'auto' polarity takes gaps of a touching packing for dark disks (ideal
+    # touching disks of r 4 px: 570 circles for 400 disks): the detect stage says so, and
+    # not when the polarity is given
+    import logging
+
+    from synthetic_images.ideal import render, touching_packing
+    shape = (120, 160)
+    xs, ys, rs = touching_packing(200, (4.0, 4.8), shape, rng=1, gap=(0.0, 0.3))
+    img = render(xs, ys, rs, shape, noise=0.02)
+    import cv2
+    cv2.imwrite(str(tmp_path / "small.png"), np.clip(img * 255, 0, 255).astype(np.uint8))
+    frame = pe.load_frame(pe.list_frames([tmp_path / "small.png"])[0])
+    for pol, warned in (("auto", True), ("bright", False)):
+        cfg = pe.Config()
+        cfg.detect.radius_min, cfg.detect.radius_max, cfg.detect.polarity = 3.6, 5.2, pol
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="photoelastic.pipeline.stages"):
+            pe.analyse_frame(frame, cfg, outputs=("disks",))
+        assert any("polarity" in r.getMessage() for r in caplog.records) == warned
