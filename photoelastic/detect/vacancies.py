@@ -168,26 +168,50 @@ def fill_vacancies(b, fit, refit, *, rmin, rmax, sigma_n, rounds=1):
     the frame, the radius in the range (+-10 %), the inner disc lit (a circle in the lit
     sliver of a disk behind an occluder or the frame's edge is not one).
     """
-    lit = None
+    lit, seeds, added = None, np.zeros((0, 3)), True
     for _ in range(rounds):
         n0 = len(fit)
-        fit, lit = _fill_round(b, fit, refit, rmin=rmin, rmax=rmax, sigma_n=sigma_n)
-        if len(fit) == n0:
+        fit, lit, seeds = _fill_round(b, fit, refit, rmin=rmin, rmax=rmax, sigma_n=sigma_n)
+        added = len(fit) > n0
+        if not added:
             break
+    if added:       # the last round's seeds are those of the disks before it
+        seeds, _ = vacancy_seeds(b, fit, rmin=rmin, rmax=rmax, sigma_n=sigma_n)
+    _warn_unfilled(seeds, fit, rmin=rmin, shape=b.shape)
     return fit, lit
+
+
+def _warn_unfilled(seeds, fit, *, rmin, shape):
+    """Warn about the disk-sized lit areas no disk covers after the rounds: material the
+    detector could not fit (two disks overlapping in the image, a disk it missed)."""
+    # a whole disk's room: a core of 0.9 rmin inside the frame (a lit strip along the
+    # frame's edge is no disk), its centre in no detected circle
+    c = 0.9 * rmin
+    H, W = shape
+    big = seeds[(seeds[:, 2] >= c + 1.0) & (seeds[:, 0] >= c) & (seeds[:, 1] >= c)
+                & (seeds[:, 0] <= W - 1 - c) & (seeds[:, 1] <= H - 1 - c)]
+    if len(big) and len(fit):
+        d, k = cKDTree(fit[:, :2]).query(big[:, :2])
+        big = big[d > fit[k, 2]]
+    if len(big):
+        big = big[_thin(big[:, :2], rmin)]
+        log.warning("detect: %d lit disk-sized area(s) no detected disk covers (e.g. at (%.0f, "
+                    "%.0f)): a disk missed, or disks overlapping in the image (rigid disks do "
+                    "not; only one of an overlapping pair is kept)", len(big), big[0, 0],
+                    big[0, 1])
 
 
 def _fill_round(b, fit, refit, *, rmin, rmax, sigma_n):
     seeds, lit = vacancy_seeds(b, fit, rmin=rmin, rmax=rmax, sigma_n=sigma_n)
     if not len(seeds) or lit is None:
-        return fit, lit
+        return fit, lit, seeds
     near = np.isfinite(cKDTree(seeds[:, :2]).query(fit[:, :2],
                                                    distance_upper_bound=3.0 * rmax)[0])
     ctx = fit[near]
     redo = refit(np.r_[np.c_[ctx[:, :3], np.full(len(ctx), np.inf)],
                        np.c_[seeds, np.zeros(len(seeds))]])
     if not len(redo):
-        return fit, lit
+        return fit, lit, seeds
     d, _ = cKDTree(fit[:, :2]).query(redo[:, :2])
     new = redo[d > 0.5 * np.minimum(redo[:, 2], rmin)]
     H, W = b.shape
@@ -196,10 +220,11 @@ def _fill_round(b, fit, refit, *, rmin, rmax, sigma_n):
     new = new[inside & (new[:, 2] >= lo) & (new[:, 2] <= hi)]
     new = new[lit_fraction(lit, new) >= MIN_LIT]
     if not len(new):
-        return fit, lit
+        return fit, lit, seeds
     both = np.r_[fit, new]
     bonus = np.r_[np.ones(len(fit)), np.zeros(len(new))]
     out = _suppress(both[_best_first(both, rmin, rmax, bonus)], overlap=0.4)
     log.info("%d disks found in lit areas no disk covered (%d seeds)", len(out) - len(fit),
              len(seeds))
-    return out, lit
+    return out, lit, seeds
+

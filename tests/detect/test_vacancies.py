@@ -106,3 +106,27 @@ def test_a_fifth_of_the_disks_missed_is_still_seeded():
                             sigma_n=sigma, rounds=3)
     d, _ = cKDTree(out[:, :2]).query(np.c_[xs[gone], ys[gone]])
     assert (d < 0.5).all(), d
+
+
+def test_lit_disk_sized_areas_left_uncovered_are_said(caplog):
+    # two disks drawn overlapping by 8 px (rigid disks cannot): one is kept, and the lit
+    # area of the other, no circle covering it, is a warning; a clean frame has none
+    import logging
+
+    from photoelastic import detect
+    shape = (200, 400)
+    xs, ys = np.array([60.0, 92.0, 200.0, 320.0]), np.full(4, 100.0)
+    rs = np.array([20.0, 20.0, 25.0, 20.0])
+    with caplog.at_level(logging.WARNING, logger="photoelastic.detect.vacancies"):
+        d = detect.disks(render(xs, ys, rs, shape, noise=0.02), radius_range=(12, 28))
+    assert len(d) == 3
+    msg = [r.getMessage() for r in caplog.records if "disk-sized" in r.getMessage()]
+    # the area left is the lost disk's (centre x 60, its left part beyond the kept one's rim)
+    assert len(msg) == 1 and ("at (5" in msg[0] or "at (6" in msg[0]), msg
+    caplog.clear()
+    keep = [0, 2, 3]
+    with caplog.at_level(logging.WARNING, logger="photoelastic.detect.vacancies"):
+        d = detect.disks(render(xs[keep], ys[keep], rs[keep], shape, noise=0.02),
+                         radius_range=(12, 28))
+    assert len(d) == 3
+    assert not [r for r in caplog.records if "disk-sized" in r.getMessage()]
