@@ -32,6 +32,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("inputs", nargs="+", metavar="INPUT", help="image files, folders or globs")
     r.add_argument("-o", "--out", required=True, help="output folder")
     r.add_argument("--config", help="TOML config file (see `photoelastic config`)")
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="set one config key over the file (repeatable; a TOML value or a word: "
+                        "--set detect.radius_min=14 --set input.layout=channels)")
     r.add_argument("--jobs", type=int, help="worker processes (overrides run.jobs)")
     r.add_argument("--outputs", help="comma-separated outputs: all or disks,contacts,fabric,"
                    "curves,chains,forces,score,overlay (overrides output.outputs)")
@@ -55,6 +58,11 @@ def _parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("config", help="print the config reference, or check a config file")
     c.add_argument("--check", metavar="FILE", help="validate FILE and print the resolved config")
+    c.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="with --check: set one key over FILE first (repeatable)")
+    c.add_argument("--template", nargs="?", const="-", metavar="FILE",
+                   help="write a commented TOML config with every key and its default to FILE "
+                        "(or print it)")
 
     rad = sub.add_parser("radius", help="estimate the disk radius range of a frame")
     rad.add_argument("input", metavar="INPUT", help="an image file (or a folder: its first frame)")
@@ -188,7 +196,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
     from photoelastic.pipeline.runner import run
 
     try:
-        cfg = load_config(a.config)
+        cfg = load_config(a.config, overrides=a.set)
         if a.jobs is not None:
             if a.jobs < 1:
                 raise ConfigError(f"--jobs: {a.jobs} is below the minimum 1")
@@ -276,11 +284,31 @@ def _cmd_report(a: argparse.Namespace) -> int:
 
 def _cmd_config(a: argparse.Namespace) -> int:
     from photoelastic.pipeline.config import ConfigError, config_to_dict, load_config
-    from photoelastic.pipeline.config_doc import reference
+    from photoelastic.pipeline.config_doc import reference, template
+    if a.template is not None:
+        if a.template == "-":
+            _print(template())
+            return 0
+        dest = Path(a.template)
+        if dest.exists():
+            _print(f"photoelastic: error: --template: {dest} exists (not overwritten)",
+                   file=sys.stderr)
+            return 2
+        try:
+            dest.write_text(template() + "\n", encoding="utf-8")
+        except OSError as exc:
+            _print(f"photoelastic: error: --template: {dest}: {exc.strerror or exc}",
+                   file=sys.stderr)
+            return 2
+        _print(f"wrote {dest}")
+        return 0
+    if a.set and not a.check:
+        _print("photoelastic: error: config --set needs --check FILE", file=sys.stderr)
+        return 2
     if a.check:
         from photoelastic.pipeline.runner import check_runnable
         try:
-            cfg = load_config(a.check)
+            cfg = load_config(a.check, overrides=a.set)
             check_runnable(cfg)     # what `run` would refuse, refused here too
         except ConfigError as exc:
             _print_error(exc)

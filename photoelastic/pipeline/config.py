@@ -15,6 +15,7 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Union, cast, get_args, get_origin, get_type_hints
@@ -539,21 +540,48 @@ def config_from_dict(data: dict, *, source: str = "config") -> Config:
                           ) from None
 
 
-def load_config(path: str | Path | None) -> Config:
-    """Read and validate a TOML config file; ``None`` gives the defaults."""
+def load_config(path: str | Path | None, *, overrides: Sequence[str] = ()) -> Config:
+    """Read and validate a TOML config file (``None``: the defaults), with ``overrides``
+    ("section.key=value", the value a TOML literal or a bare word; the CLI's ``--set``)
+    applied before validation, so they are checked like the file."""
     if path is None:
-        return Config()
-    path = Path(path)
+        data: dict = {}
+        source = "--set" if overrides else "config"
+    else:
+        data = _read_toml(Path(path))
+        source = f"{path} with --set" if overrides else str(path)
+    for item in overrides:
+        sec, key, value = _override(item)
+        if not isinstance(data.setdefault(sec, {}), dict):
+            raise ConfigError(f"--set {item!r}: [{sec}] is not a section of keys")
+        data[sec][key] = value
+    return config_from_dict(data, source=source)
+
+
+def _override(item: str) -> tuple[str, str, Any]:
+    """("section", "key", value) of a "section.key=value" override."""
+    name, eq, text = item.partition("=")
+    parts = name.strip().split(".")
+    if not eq or len(parts) != 2 or not all(parts):
+        raise ConfigError(f"--set {item!r}: expected section.key=value (e.g. "
+                          f"detect.radius_min=14); [[loads]] are set in a config file")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()      # a bare word: a string (input.layout=channels)
+    return parts[0], parts[1], value
+
+
+def _read_toml(path: Path) -> dict:
     try:
         if path.stat().st_size > MAX_CONFIG_BYTES:
             raise ConfigError(f"{path}: {path.stat().st_size} bytes, larger than a config can "
                               f"be ({MAX_CONFIG_BYTES})")
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-    return config_from_dict(data, source=str(path))
 
 
 def config_to_dict(cfg: Config) -> dict:

@@ -53,3 +53,38 @@ def reference() -> str:
 
     walk(Config, "")
     return "\n".join(rows)
+
+
+def template() -> str:
+    """A commented TOML config: every section and key, its meaning as a comment and its
+    default as a commented-out line (uncomment to change it), ``[[loads]]`` as an example."""
+    import textwrap
+    out = ["# photoelastic config (photoelastic config --template): every key with its default.",
+           "# Uncomment a line to change it; the reference is docs/config.md.", ""]
+
+    def keys(cls: type) -> list[str]:
+        hints = get_type_hints(cls)
+        lines = []
+        for f in dataclasses.fields(cls):
+            tp = hints[f.name]
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                default = None
+            doc = f.metadata.get("doc", "")
+            lines += ["# " + t for t in textwrap.wrap(f"{doc} ({_type_name(tp)})", 94)]
+            lines.append(f"# {f.name} = {_toml_literal(default)}" if default is not None
+                         else f"# {f.name} =    (unset)")
+        return lines
+
+    hints = get_type_hints(Config)
+    for f in dataclasses.fields(Config):
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            out += [f"[{f.name}]"] + keys(cast(type, tp)) + [""]
+        elif get_origin(tp) is list and dataclasses.is_dataclass(get_args(tp)[0]):
+            out += [f"# [[{f.name}]]    (one table per entry)"]
+            out += keys(get_args(tp)[0]) + [""]
+    return "\n".join(out)

@@ -238,9 +238,14 @@ def dask_executor(kind: str, where: int | str, jobs: int, *, dashboard: bool = F
         quiet = {"distributed.scheduler.http.routes": ["distributed.http.health"],
                  "distributed.worker.http.routes": ["distributed.http.health"]}
         with dask.config.set({} if dashboard else quiet):
+            # the scheduler's HTTP server (its /health for the nannies) runs without the
+            # dashboard too, by default on port 8787: on a free localhost port instead, so
+            # two runs on one machine do not collide
             cluster = LocalCluster(n_workers=int(where) or jobs, threads_per_worker=1,
                                    processes=True, host="127.0.0.1",
-                                   dashboard_address="127.0.0.1:0" if dashboard else None)
+                                   dashboard_address="127.0.0.1:0" if dashboard else None,
+                                   scheduler_kwargs=None if dashboard else {
+                                       "dashboard": False, "dashboard_address": "127.0.0.1:0"})
         if dashboard:
             log.info("dask dashboard (this machine only): %s", cluster.dashboard_link)
         client = Client(cluster)

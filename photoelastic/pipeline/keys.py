@@ -45,6 +45,16 @@ def _config_for_key(cfg: Config) -> dict:
     return d
 
 
+def config_key(cfg: Config) -> str:
+    """Hash of the config as it shapes a frame's results (no inputs, no version): the key
+    run.json records, so a run into a folder of another config's results is refused. The
+    reference frame counts as an input here (a new one makes the frames stale, as a new
+    image does), not as another config."""
+    d = _config_for_key(cfg)
+    d["photo"].pop("reference", None)
+    return hashlib.blake2b(dumps_json(d).encode(), digest_size=16).hexdigest()
+
+
 def _hash_inputs(h, ref) -> None:
     for p in (ref.path, getattr(ref, "pair", None)):
         if p is None:

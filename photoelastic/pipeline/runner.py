@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as _dt
+import importlib.util
 import json
 import logging
 import os
@@ -50,7 +51,7 @@ from photoelastic.pipeline.frame import (
     summary_row,
 )
 from photoelastic.pipeline.graph import expand_outputs
-from photoelastic.pipeline.keys import frame_key
+from photoelastic.pipeline.keys import config_key, frame_key
 from photoelastic.pipeline.lock import output_lock
 from photoelastic.pipeline.radius import radius_range, resolve_radius
 from photoelastic.pipeline.stages import next_track_id
@@ -175,9 +176,25 @@ def check_runnable(cfg: Config) -> None:
                     "default 0.03 suffices; docs/contacts.md)", cfg.contacts.gap_tol)
     if cfg.photo.reference:
         _check_reference(Path(cfg.photo.reference), cfg.input.max_pixels)
+    if cfg.output.table_format == "parquet" and importlib.util.find_spec("pyarrow") is None:
+        # checked here, not when the first frame writes its tables (then every frame failed)
+        raise ConfigError("output.table_format: 'parquet' needs pyarrow (pip install "
+                          "'photoelastic[parquet]'), or use 'csv'")
     if cfg.walls.mode == "config" and all(v is None for v in (
             cfg.walls.left, cfg.walls.right, cfg.walls.top, cfg.walls.bottom)):
         raise ConfigError("walls.mode: 'config' needs at least one of walls.left/right/top/bottom")
+
+
+def _refuse_other_config(out: Path, key: str) -> None:
+    """A folder holding the results of another config is not overwritten without --force
+    (its run.json's config_key; a folder of an older version without one is not refused)."""
+    try:
+        prev = json.loads((out / schema.RUN_FILE).read_text(encoding="utf-8")).get("config_key")
+    except (OSError, ValueError, AttributeError):
+        return
+    if isinstance(prev, str) and prev != key:
+        raise ConfigError(f"{out} holds the results of another config (its run.json): give a "
+                          f"new output folder, or --force to replace them")
 
 
 def _check_reference(path: Path, max_pixels: int) -> None:
@@ -282,6 +299,9 @@ def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force:
     """:func:`run` once the output folder's lock is held."""
     cfg, radius_source = resolve_radius(cfg, refs,
                                         previous=None if force else _previous_radius(out))
+    ckey = config_key(cfg)
+    if not force:
+        _refuse_other_config(out, ckey)
     _remove_stale_parts(out)
     requested = expand_outputs(cfg.output.outputs)
     total = len(refs)
@@ -387,7 +407,7 @@ def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force:
         "started": started, "seconds": round(seconds, 4), "frames": total,
         "failed": n_failed, "resumed": n_skipped, "interrupted": interrupted,
         "scheduler": scheduler, "jobs": cfg.run.jobs,
-        "config": config_to_dict(cfg), "radius_auto": radius_source,
+        "config": config_to_dict(cfg), "config_key": ckey, "radius_auto": radius_source,
         "versions": versions(), "machine": machine(),
         "frame_status": [{"frame": r.get("frame"), "status": r.get("status"),
                           "error": r.get("error") or None} for r in ordered],

@@ -100,3 +100,69 @@ def test_every_mistake_of_a_config_file_is_named_at_once(tmp_path, capsys):
     assert len(lines) == 3 and all(ln.startswith(f"photoelastic: error: {cfg}: ") for ln in lines)
     assert ["input.layout" in lines[0], "detect.radius:" in lines[1],
             "detect.radius_max" in lines[2]] == [True] * 3
+
+
+def test_set_overrides_the_file_and_is_checked_like_it(tmp_path, capsys):
+    import json
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[detect]\nradius_min = 10\nradius_max = 20\n")
+    assert main(["config", "--check", str(cfg), "--set", "detect.radius_min=14",
+                 "--set", "input.layout=channels", "--set", "run.roi=[0, 0, 50, 60]"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["detect"]["radius_min"] == 14 and got["detect"]["radius_max"] == 20
+    assert got["input"]["layout"] == "channels" and got["run"]["roi"] == [0, 0, 50, 60]
+    # the same messages as the file's, saying the key came with --set
+    for item, needle in (("detect.radius_mn=3", "detect.radius_mn: unknown key"),
+                         ("detect.radius_min=-3", "below the minimum"),
+                         ("detect.radius_min=abc", "detect.radius_min"),
+                         ("detect", "expected section.key=value")):
+        assert main(["config", "--check", str(cfg), "--set", item]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and "--set" in err and len(err.strip().splitlines()) == 1, err
+    # run takes it too, before any work
+    out = tmp_path / "out"
+    assert main(["run", str(tmp_path), "-o", str(out), "--config", str(cfg),
+                 "--set", "detect.radius_max=1"]) == 2
+    assert "radius" in capsys.readouterr().err and not out.exists()
+
+
+def test_config_template_is_a_commented_config_of_every_key(tmp_path, capsys):
+    import tomllib
+
+    from photoelastic.pipeline.config import Config, config_to_dict, load_config
+    dest = tmp_path / "rig.toml"
+    assert main(["config", "--template", str(dest)]) == 0
+    text = dest.read_text()
+    # every key is in it (commented out), and as written it is the defaults
+    for section, keys in config_to_dict(Config()).items():
+        if isinstance(keys, dict):
+            assert f"[{section}]" in text
+            for key in keys:
+                assert f"# {key} =" in text, (section, key)
+    assert tomllib.loads(text) == {s: {} for s, v in config_to_dict(Config()).items()
+                                   if isinstance(v, dict)}
+    assert config_to_dict(load_config(dest)) == config_to_dict(Config())
+    # an uncommented default line is a valid config line
+    first = next(line for line in text.splitlines() if line.startswith("# radius_max ="))
+    assert "unset" in first
+    line = next(line for line in text.splitlines() if line.startswith("# min_quality ="))
+    dest2 = tmp_path / "two.toml"
+    dest2.write_text(f"[detect]\n{line[2:]}\n")
+    assert load_config(dest2).detect.min_quality == Config().detect.min_quality
+    # never overwrites; without a file it prints
+    assert main(["config", "--template", str(dest)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert main(["config", "--template"]) == 0
+    assert "[detect]" in capsys.readouterr().out
+
+
+def test_parquet_without_pyarrow_is_refused_at_check(tmp_path, capsys, monkeypatch):
+    import importlib.util
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "pyarrow" else real(name, *a))
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[detect]\nradius_min = 10\nradius_max = 20\n[output]\n"
+                   "table_format = \"parquet\"\n")
+    assert main(["config", "--check", str(cfg)]) == 2
+    assert "pyarrow" in capsys.readouterr().err

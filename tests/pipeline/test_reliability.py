@@ -360,6 +360,20 @@ def test_a_local_cluster_listens_on_localhost_only_without_the_dashboard():
         close()
 
 
+def test_two_local_clusters_at_once_do_not_collide():
+    # the scheduler's HTTP server took port 8787 even without the dashboard: a second run on
+    # the machine got "Port 8787 is already in use" (a warning, an error under pytest; CI met
+    # it with another test run beside it)
+    from photoelastic.pipeline.executors import dask_executor
+    pytest.importorskip("dask.distributed")
+    first = dask_executor("local", 1, 1)
+    try:
+        second = dask_executor("local", 1, 1)
+        second[2]()
+    finally:
+        first[2]()
+
+
 def test_jobs_above_the_cores_are_capped_unless_forced(scene_dir, tmp_path, caplog):
     out = tmp_path / "out"
     cfg = _cfg(scene_dir, outputs=("disks",))

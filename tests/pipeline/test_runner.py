@@ -19,7 +19,7 @@ import pytest
 
 from photoelastic import contacts as contacts_pkg
 from photoelastic import schema
-from photoelastic.pipeline.config import load_config
+from photoelastic.pipeline.config import ConfigError, load_config
 from photoelastic.pipeline.runner import run
 from synthetic_images import scenes
 from synthetic_images.render import RenderOptions
@@ -107,11 +107,16 @@ def test_resume_skips_current_frames_and_redoes_changed_ones(scene_dir, tmp_path
     assert first.n_skipped == 0
     again = run([str(scene_dir)], cfg, out, write_report=False)
     assert again.n_skipped == 3 and again.exit_code == 0
-    cfg.chains.cone_deg = 30.0  # a science option changed: every frame is redone
-    changed = run([str(scene_dir)], cfg, out, write_report=False)
-    assert changed.n_skipped == 0
+    cfg.chains.cone_deg = 30.0  # a science option changed: the folder is another config's
+    before = (out / schema.RUN_FILE).read_bytes()
+    with pytest.raises(ConfigError, match="another config.*--force"):
+        run([str(scene_dir)], cfg, out, write_report=False)
+    assert (out / schema.RUN_FILE).read_bytes() == before     # nothing touched
     forced = run([str(scene_dir)], cfg, out, force=True, write_report=False)
     assert forced.n_skipped == 0
+    # the forced run's config is the folder's now: the same config resumes, jobs do not count
+    cfg.run.jobs = 2
+    assert run([str(scene_dir)], cfg, out, write_report=False).n_skipped == 3
 
 
 def test_disks_and_contacts_only_skip_the_rest_with_reasons(scene_dir, tmp_path):
@@ -343,8 +348,9 @@ def test_series_resume_never_reuses_a_departed_disks_track_id(tmp_path, monkeypa
 
 def test_frame_interrupted_under_another_config_leaves_the_old_frame_whole(scene_dir, tmp_path,
                                                                          monkeypatch):
-    # config A finishes; a run with config B is killed after B's disks.csv was written: B's
-    # files stay in its staging folder, so A's frame folder is whole and A's rerun resumes it
+    # config A finishes; a run with config B (forced: the folder holds A's results) is
+    # killed after B's disks.csv was written: B's files stay in its staging folder, so A's
+    # frame folder is whole, still A's (its key), and A's rerun resumes it
     cfg_a = _cfg(scene_dir)
     out = tmp_path / "out"
     run([str(scene_dir)], cfg_a, out, write_report=False)
@@ -357,11 +363,16 @@ def test_frame_interrupted_under_another_config_leaves_the_old_frame_whole(scene
     with monkeypatch.context() as m:
         m.setattr(contacts_pkg, "find_contacts", killed)
         with pytest.raises(KeyboardInterrupt):
-            run([str(scene_dir)], cfg_b, out, write_report=False)
+            run([str(scene_dir)], cfg_b, out, force=True, write_report=False)
     first = _frames(scene_dir)[0].stem
     staged = list((out / ".photoelastic-tmp").glob(f"{first}.*/{schema.DISKS_FILE}"))
     assert len(staged) == 1 and not pd.read_csv(staged[0]).equals(clean[first])  # B's
     pd.testing.assert_frame_equal(pd.read_csv(out / first / schema.DISKS_FILE), clean[first])
+    # run.json records B's config now (the forced run), so A's rerun is refused without
+    # --force; the run's record of B's config removed, A's frames resume as A's
+    with pytest.raises(ConfigError, match="another config"):
+        run([str(scene_dir)], cfg_a, out, write_report=False)
+    (out / schema.RUN_FILE).unlink()
     res = run([str(scene_dir)], cfg_a, out, write_report=False)
     assert res.n_skipped == 3 and not (out / ".photoelastic-tmp").exists()
     pd.testing.assert_frame_equal(pd.read_csv(out / first / schema.DISKS_FILE), clean[first])
