@@ -20,17 +20,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Union, cast, get_args, get_origin, get_type_hints
 
+from photoelastic.pipeline import config_checked
+from photoelastic.pipeline.config_checked import MAX_LIST, ConfigError, _Checked
 from photoelastic.score.matching import width_key
 
-#: caps on a config file's size, on any list in it ([[loads]] included) and on any string: a
-#: config of 250,000 loads took 52 s to check and never finished a frame
+#: caps on a config file's size and on any string in it (on lists: config_checked.MAX_LIST):
+#: a config of 250,000 loads took 52 s to check and never finished a frame
 MAX_CONFIG_BYTES = 1_000_000
-MAX_LIST = 1000
 MAX_STRING = 4096
-
-
-class ConfigError(ValueError):
-    """A configuration key, type or value the user must fix (message names the key)."""
 
 
 def opt(default: Any = dataclasses.MISSING, doc: str = "", *, lo: float | None = None,
@@ -50,7 +47,7 @@ Channel = Literal["grey", "red", "green", "blue", "chroma", "colourdev", "backli
 
 
 @dataclass
-class InputOptions:
+class InputOptions(_Checked):
     layout: Literal["single", "channels", "paired"] = opt(
         "single", "how the particle and fringe signals are stored: one grey image with both; "
         "two channels of one colour image; or paired files")
@@ -73,7 +70,7 @@ class InputOptions:
 
 
 @dataclass
-class DetectOptions:
+class DetectOptions(_Checked):
     radius_min: float | None = opt(None, "smallest disk radius, px (or set radius_mm)", lo=2.0)
     radius_max: float | None = opt(None, "largest disk radius, px (or set radius_mm)", lo=2.0)
     radius_mm: list[float] | None = opt(None,
@@ -109,7 +106,7 @@ class DetectOptions:
 
 
 @dataclass
-class WallOptions:
+class WallOptions(_Checked):
     mode: Literal["none", "config", "detect"] = opt(
         "none", "walls: none; the lines given here; or found in the image")
     left: float | None = opt(None, "x of the left wall's inner face, px")
@@ -119,7 +116,7 @@ class WallOptions:
 
 
 @dataclass
-class ContactOptions:
+class ContactOptions(_Checked):
     gap_tol: float = opt(0.03, "least reach of the contact candidates beyond the touching gap, "
                          "in mean disk diameters (from a zero gap with calibrate_gap = false)",
                          lo=0.0, hi=0.5)
@@ -166,7 +163,7 @@ class ContactOptions:
 
 
 @dataclass
-class FabricOptions:
+class FabricOptions(_Checked):
     loop_centre: Literal["vertex", "centroid"] = opt(
         "vertex", "loop centre: mean of the loop's contact points, or polygon area centroid")
     degenerate_tol: float = opt(1e-3, "|P| below this fraction of the grain's quadron area "
@@ -182,7 +179,7 @@ class FabricOptions:
 
 
 @dataclass
-class LoadSpec:
+class LoadSpec(_Checked):
     x: float | None = opt(None, "load point x, px (a point load; x0..y1 instead for a line load)")
     y: float | None = opt(None, "load point y, px")
     x0: float | None = opt(None, "line load (a bar, an intruder's face): the pressing edge's "
@@ -203,7 +200,7 @@ class LoadSpec:
 
 
 @dataclass
-class TraceOptions:
+class TraceOptions(_Checked):
     field: Literal["grain", "smooth"] = opt("grain", "trace through per-grain P or the smoothed "
                                             "field")
     elliptic: Literal["stop", "straight"] = opt(
@@ -215,7 +212,7 @@ class TraceOptions:
 
 
 @dataclass
-class PhotoOptions:
+class PhotoOptions(_Checked):
     stencil: Literal["central4", "sobel"] = opt("central4", "G^2 stencil")
     rim: float = opt(0.1, "fraction of the radius excluded at the disk rim for disk G^2",
                      lo=0.0, hi=0.9)
@@ -234,7 +231,7 @@ class PhotoOptions:
 
 
 @dataclass
-class ChainOptions:
+class ChainOptions(_Checked):
     method: Literal["network", "ridge"] = opt("network", "strong network + Peters rules, or "
                                               "image ridges")
     k: float = opt(0.0, "strong-network threshold: G^2 > mean + k std", lo=-3.0, hi=10.0)
@@ -270,7 +267,7 @@ class ChainOptions:
 
 
 @dataclass
-class ForceOptions:
+class ForceOptions(_Checked):
     cap: float = opt(1.5, "contact half-width capping the Flamant 1/rho singularity of the "
                      "force model, px", lo=0.0)
     mu: float = opt(1.0, "Coulomb bound of the fitted tangential forces: abs(ft) <= mu fn",
@@ -287,7 +284,7 @@ class ForceOptions:
 
 
 @dataclass
-class ScoreOptions:
+class ScoreOptions(_Checked):
     widths: list[float] = opt(factory=lambda: [0.5, 1.0], doc="buffer widths, disk diameters")
     n_walks: int = opt(50, "random walks averaged for the random-walk null", lo=1)
     rng: int = opt(0, "seed of the null predictors", lo=0)
@@ -300,7 +297,7 @@ DEFAULT_OUTPUTS: tuple[str, ...] = ("disks", "contacts", "fabric", "curves", "ch
 
 
 @dataclass
-class OutputOptions:
+class OutputOptions(_Checked):
     outputs: list[str] = opt(factory=lambda: list(DEFAULT_OUTPUTS), doc="what to write: a list "
                              "of disks, contacts, fabric, curves, chains, forces, score, "
                              "overlay, or all; forces (~50 ms per disk) only when asked for")
@@ -311,7 +308,7 @@ class OutputOptions:
 
 
 @dataclass
-class RunOptions:
+class RunOptions(_Checked):
     jobs: int = opt(1, "worker processes", lo=1, hi=1024)
     roi: list[float] | None = opt(None, "[x0, y0, x1, y1] region of interest, px")
     series: bool = opt(False, "time series: frames run in order, each seeded by the previous "
@@ -321,7 +318,10 @@ class RunOptions:
 
 
 @dataclass
-class Config:
+class Config(_Checked):
+    """Every option of a run, one options object per section (docs/config.md); values set
+    from Python are checked as the TOML loader checks a file's."""
+
     input: InputOptions = field(default_factory=InputOptions)
     detect: DetectOptions = field(default_factory=DetectOptions)
     walls: WallOptions = field(default_factory=WallOptions)
@@ -592,3 +592,7 @@ def config_to_dict(cfg: Config) -> dict:
 __all__ = [n for n in dir() if n[0].isupper() or n in {
     "load_config", "config_from_dict", "config_to_dict", "opt"}]
 del typing
+
+
+# options set from Python are checked by the loader's own coercion (config_checked)
+config_checked.COERCE = _coerce

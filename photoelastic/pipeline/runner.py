@@ -297,11 +297,12 @@ def _run_locked(inputs: list[str], refs: list, cfg: Config, out: Path, *, force:
                 write_report: bool, t_start: float, started: str,
                 dashboard: bool, owner: dict) -> RunResult:
     """:func:`run` once the output folder's lock is held."""
-    cfg, radius_source = resolve_radius(cfg, refs,
-                                        previous=None if force else _previous_radius(out))
+    # the config as given (an estimated radius range follows the frames, not the config)
     ckey = config_key(cfg)
     if not force:
         _refuse_other_config(out, ckey)
+    cfg, radius_source = resolve_radius(cfg, refs,
+                                        previous=None if force else _previous_radius(out))
     _remove_stale_parts(out)
     requested = expand_outputs(cfg.output.outputs)
     total = len(refs)

@@ -109,3 +109,38 @@ def test_reference_defaults_are_toml_that_gives_the_defaults():
         assert tomllib.loads(f"v = {lit}")["v"] == want, key
         n += 1
     assert n > 50
+
+
+@pytest.mark.parametrize("section, key, value", [
+    ("photo", "f_sigma", -5), ("detect", "radius_min", "45"), ("input", "layout", "tripple"),
+    ("contacts", "gap_dip", 2.0), ("run", "jobs", 1.5), ("output", "outputs", ["disks", 3]),
+])
+def test_options_set_from_python_are_checked_with_the_loaders_message(tmp_path, section, key,
+                                                                      value):
+    # a config built in Python was not checked: f_sigma = -5 failed the frame later and
+    # radius_min = "45" ran. The message is the loader's for the same value in a file
+    from photoelastic.pipeline.config import Config, ConfigError, config_from_dict
+    cfg = Config()
+    before = getattr(getattr(cfg, section), key)
+    with pytest.raises(ConfigError) as set_err:
+        setattr(getattr(cfg, section), key, value)
+    with pytest.raises(ConfigError) as file_err:
+        config_from_dict({section: {key: value}})
+    assert str(set_err.value) in str(file_err.value)
+    assert getattr(getattr(cfg, section), key) == before        # nothing half-set
+
+
+def test_options_built_in_python_take_tuples_and_option_objects():
+    from photoelastic.pipeline.config import Config, ConfigError, DetectOptions, LoadSpec
+    cfg = Config(detect=DetectOptions(radius_min=10, radius_max=20))
+    assert cfg.detect.radius_min == 10.0 and isinstance(cfg.detect.radius_min, float)
+    cfg.run.roi = (0, 0, 50, 60)
+    assert cfg.run.roi == [0.0, 0.0, 50.0, 60.0]
+    cfg.output.outputs = ("disks", "contacts")
+    assert cfg.output.outputs == ["disks", "contacts"]
+    cfg.loads = [LoadSpec(x=1.0, y=2.0, fx=0.0, fy=1.0)]
+    assert len(cfg.loads) == 1
+    with pytest.raises(ConfigError, match="detect.radius_max"):
+        DetectOptions(radius_max="big")
+    with pytest.raises(ConfigError, match="detect"):
+        cfg.detect = {"radius_min": "x"}

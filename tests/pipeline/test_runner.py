@@ -254,8 +254,10 @@ def test_frame_warnings_are_in_frame_json_and_name_the_frame_on_the_console(scen
     import logging
 
     from photoelastic.pipeline.frame import FrameNameFilter
-    cfg = _cfg(scene_dir, contacts={"gap_tol": -0.5, "calibrate_gap": False},
-               output={"outputs": ["contacts"]})
+    # what is tested is where a stage's warning goes; to raise one, a fixed tolerance of
+    # -0.5 d leaves no candidate at all (below what a config accepts: set past the check)
+    cfg = _cfg(scene_dir, contacts={"calibrate_gap": False}, output={"outputs": ["contacts"]})
+    object.__setattr__(cfg.contacts, "gap_tol", -0.5)
     from photoelastic.output.report import build_report
     buf = io.StringIO()
     h = logging.StreamHandler(buf)
