@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from photoelastic import schema
+
+log = logging.getLogger(__name__)
+
+#: a new disk with a departed one within this many times the reach is a disk that moved too
+#: far to be linked (said, so the user can raise the reach), not a new disk
+JUMP = 3.0
 
 
 def link(prev: pd.DataFrame, cur: pd.DataFrame, *, max_displacement: float = 0.5,
@@ -58,5 +66,25 @@ def link(prev: pd.DataFrame, cur: pd.DataFrame, *, max_displacement: float = 0.5
             ok = m[ia, ib] < big
             out[ub[ib[ok]]] = prev_tracks[ua[ia[ok]]]
     new = out < 0
+    if len(prev) and new.any():
+        _warn_jumps(prev, cur, out, new, max_displacement)
     out[new] = np.arange(next_id, next_id + int(new.sum()))
     return out
+
+
+def _warn_jumps(prev, cur, out, new, max_displacement):
+    """Warn when a disk left without a link has a new disk within JUMP x the reach: it
+    most likely moved more than ``max_displacement`` and got a new track id."""
+    gone = ~np.isin(prev[schema.TRACK].to_numpy(dtype=int), out[~new])
+    if not gone.any():
+        return
+    pp = prev[[schema.X, schema.Y]].to_numpy(float)[gone]
+    reach = max_displacement * prev[schema.R].to_numpy(float)[gone]
+    d, k = cKDTree(pp).query(cur[[schema.X, schema.Y]].to_numpy(float)[new])
+    jump = d <= JUMP * reach[np.minimum(k, len(reach) - 1)]
+    if jump.any():
+        r = prev[schema.R].to_numpy(float)[gone][k[jump]]
+        log.warning("tracking: %d disk(s) moved %.1f-%.1f radii since the previous frame, more "
+                    "than run.max_displacement = %g: they get new track ids (raise "
+                    "run.max_displacement to follow them)", int(jump.sum()),
+                    float((d[jump] / r).min()), float((d[jump] / r).max()), max_displacement)

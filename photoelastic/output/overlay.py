@@ -76,7 +76,7 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
                  fabric: pd.DataFrame | None = None, loads: pd.DataFrame | None = None,
                  curves: pd.DataFrame | None = None, chains: pd.DataFrame | None = None,
                  walls: list | None = None, max_side: int = 1600,
-                 px_per_mm: float | None = None, background: str = "mix",
+                 px_per_mm: float | None = None, background: str = "fringe",
                  forces: pd.DataFrame | None = None) -> np.ndarray:
     """Render the overlay; returns an (H', W', 3) uint8 RGB image. ``background``: the
     picture under the drawing, ``"mix"`` (mean of particle and fringe signals),

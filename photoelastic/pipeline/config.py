@@ -303,8 +303,8 @@ class OutputOptions(_Checked):
                              "overlay, or all; forces (~50 ms per disk) only when asked for")
     table_format: Literal["csv", "parquet"] = opt("csv", "table format (parquet needs pyarrow)")
     overlay_background: Literal["mix", "particle", "fringe"] = opt(
-        "mix", "picture under the overlay: the mean of the particle and fringe signals, or "
-        "one of them (fringe: check the chains against the fringes)")
+        "fringe", "picture under the overlay: the fringe signal (the chains checked against "
+        "the fringes), the particle signal, or their mean (mix)")
 
 
 @dataclass

@@ -100,3 +100,22 @@ def test_links_minimise_the_summed_displacement_not_another_cost():
     cur = _disks(np.array([[0.0, 0.0], [2.2, 0.0]]))
     got = link(prev, cur, max_displacement=0.5)
     assert got.tolist() == [1, 0]
+
+
+def test_a_disk_that_jumps_beyond_the_reach_is_said(caplog):
+    # a disk moving 1.2 r with a reach of 0.5 r gets a new track id, as before, and a warning
+    # naming the reach; a disk that leaves while another appears far away is not a jump
+    import logging
+    xy = np.array([[0.0, 0.0], [100.0, 0.0], [200.0, 0.0]])
+    prev = _disks(xy, track=[0, 1, 2])
+    with caplog.at_level(logging.WARNING, logger="photoelastic.detect.tracking"):
+        got = link(prev, _disks(xy + [[12.0, 0.0], [0.0, 0.0], [0.0, 0.0]]),
+                   max_displacement=0.5)
+    assert got[0] == 3 and list(got[1:]) == [1, 2]
+    msg = " ".join(r.getMessage() for r in caplog.records)
+    assert "1 disk(s) moved 1.2-1.2 radii" in msg and "run.max_displacement" in msg
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="photoelastic.detect.tracking"):
+        link(prev, _disks(np.array([[100.0, 0.0], [200.0, 0.0], [400.0, 0.0]])),
+             max_displacement=0.5)
+    assert not caplog.records

@@ -190,10 +190,10 @@ def test_overlay_stage_passes_the_pixel_scale(monkeypatch):
     frame = type("F", (), {"particle": img, "fringe": img})()
     data = pe.analyse_frame(frame, cfg, outputs=("overlay",))
     assert data.overlay == "img" and seen["px_per_mm"] == 10.0
-    assert seen["background"] == "mix"
-    cfg.output.overlay_background = "fringe"
+    assert seen["background"] == "fringe"      # the default: chains against the fringes
+    cfg.output.overlay_background = "mix"
     pe.analyse_frame(frame, cfg, outputs=("overlay",))
-    assert seen["background"] == "fringe"
+    assert seen["background"] == "mix"
 
 
 def test_overlay_background_is_the_chosen_signal():
