@@ -197,6 +197,9 @@ class LoadSpec(_Checked):
     split: Literal["photo", "equal"] = opt(
         "photo", "a line load's total among the pressed disks: by their photoelastic force "
         "(calibrated force, else r sqrt(G^2)), or equally")
+    frames: list[str] | None = opt(None, "the frames this load acts on: frame names or glob "
+                                   "patterns of them (a moving indenter: one entry per frame, "
+                                   "frames = [\"frame_150\"]); unset: every frame")
 
 
 @dataclass

@@ -10,6 +10,7 @@ skipped with the reason, and a stage that fails raises :class:`StageError` namin
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import functools
 import logging
 import time
@@ -294,12 +295,33 @@ def _network_contacts(st: _Ctx) -> pd.DataFrame:
     return valid_contacts(st.data.contacts)
 
 
+def frame_loads(loads: list, name: str | None) -> list[tuple[int, dict]]:
+    """The ``[[loads]]`` entries acting on the frame ``name`` (index, options without
+    ``frames``): those without ``frames``, and those one of whose patterns matches it."""
+    out = []
+    for k, ld in enumerate(loads):
+        d = dataclasses.asdict(ld)
+        pats = d.pop("frames", None)
+        if pats is None or (name is not None and any(fnmatch.fnmatchcase(name, p)
+                                                     for p in pats)):
+            out.append((k, d))
+    return out
+
+
 def _stage_loads(st: _Ctx) -> None:
     if not st.cfg.loads:
         raise Skip("no load point in the config ([[loads]])")
-    st.data.loads = theory.resolve_loads([dataclasses.asdict(ld) for ld in st.cfg.loads],
-                                         st.data.disks, _network_contacts(st),
-                                         walls=st.data.walls)
+    name = getattr(st.frame, "name", None)
+    acting = frame_loads(st.cfg.loads, name)
+    if not acting:
+        raise Skip(f"no [[loads]] entry acts on frame {name} (their frames keys)")
+    loads = theory.resolve_loads([d for _, d in acting], st.data.disks,
+                                 _network_contacts(st), walls=st.data.walls)
+    if loads is not None and len(loads):
+        # source: the entry's index in the config's [[loads]], not among those acting here
+        index = np.array([k for k, _ in acting])
+        loads[schema.SOURCE] = index[loads[schema.SOURCE].to_numpy(dtype=int)]
+    st.data.loads = loads
     if st.data.loads is None or not len(st.data.loads):
         raise Skip("no load point lies on a detected grain")
 

@@ -176,3 +176,25 @@ def test_small_disks_with_auto_polarity_warn(tmp_path, caplog):
         with caplog.at_level(logging.WARNING, logger="photoelastic.pipeline.stages"):
             pe.analyse_frame(frame, cfg, outputs=("disks",))
         assert any("polarity" in r.getMessage() for r in caplog.records) == warned
+
+
+def test_loads_act_on_the_frames_their_frames_key_names(scene):
+    # a moving indenter: one [[loads]] entry per frame (frames = names or glob patterns);
+    # an entry without frames acts on every frame; source is the entry's index in the config
+    from photoelastic.pipeline.config import LoadSpec
+    folder, cfg, refs = scene
+    assert refs[0].name[-1] != refs[1].name[-1]     # the patterns below tell them apart
+    disks = [pe.analyse_frame(_load(r, cfg), cfg, outputs=("disks",)).disks for r in refs]
+    a, b = (d.iloc[len(d) // 2] for d in disks)
+    cfg = dataclasses.replace(cfg)
+    cfg.loads = [LoadSpec(x=float(a.x), y=float(a.y), fx=0.0, fy=1.0, frames=[refs[0].name]),
+                 LoadSpec(x=float(b.x), y=float(b.y), fx=1.0, fy=0.0,
+                          frames=["*" + refs[1].name[-1]])]
+    got = [pe.analyse_frame(_load(r, cfg), cfg, outputs=("disks", "contacts", "fabric",
+                                                         "curves")).loads for r in refs]
+    assert list(got[0][schema.SOURCE]) == [0] and list(got[1][schema.SOURCE]) == [1]
+    assert got[0][schema.FX].iloc[0] == 0.0 and got[1][schema.FX].iloc[0] == 1.0
+    cfg.loads = [LoadSpec(x=float(a.x), y=float(a.y), fx=0.0, fy=1.0, frames=["nothing*"])]
+    data = pe.analyse_frame(_load(refs[0], cfg), cfg, outputs=("disks", "contacts", "fabric",
+                                                              "curves"))
+    assert "no [[loads]] entry acts on frame" in data.skipped["loads"]
