@@ -56,6 +56,10 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="rebuild report.html from an output folder")
     rep.add_argument("out", help="output folder of a previous run")
 
+    ex = sub.add_parser("export", help="write a finished run's disks and contacts in PeGS "
+                        "conventions (1-based, PeGS edge codes)")
+    ex.add_argument("out", help="output folder of a previous run")
+    ex.add_argument("--to", help="folder for the files (default OUT/pegs)")
     c = sub.add_parser("config", help="print the config reference, or check a config file")
     c.add_argument("--check", metavar="FILE", help="validate FILE and print the resolved config")
     c.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
@@ -282,6 +286,23 @@ def _cmd_report(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(a: argparse.Namespace) -> int:
+    from photoelastic.output.export import export_pegs
+    if not (Path(a.out) / "summary.csv").is_file():
+        _print(f"photoelastic: error: {a.out}: not an output folder of a run (no summary.csv)",
+               file=sys.stderr)
+        return 2
+    try:
+        files = export_pegs(a.out, a.to)
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        _print(f"photoelastic: error: export: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    _print(f"{len(files) // 2} frame(s) written as PeGS text files to "
+           f"{Path(a.to) if a.to else Path(a.out) / 'pegs'}")
+    return 0
+
+
 def _cmd_config(a: argparse.Namespace) -> int:
     from photoelastic.pipeline.config import ConfigError, config_to_dict, load_config
     from photoelastic.pipeline.config_doc import reference, template
@@ -361,7 +382,8 @@ def main(argv: list[str] | None = None) -> int:
         a = parser.parse_args(argv)
     _setup_logging(getattr(a, "quiet", False), getattr(a, "verbose", False))
     handlers = {"run": _cmd_run, "synth": _cmd_synth, "report": _cmd_report,
-                "config": _cmd_config, "radius": _cmd_radius, "calibrate": _cmd_calibrate}
+                "config": _cmd_config, "export": _cmd_export, "radius": _cmd_radius,
+                "calibrate": _cmd_calibrate}
     try:
         return handlers[a.command](a)
     except BrokenPipeError:

@@ -220,6 +220,11 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         info["rim"] = data.rim.to_dict()
     if data is not None and data.contact_gap is not None:
         info["contact_gap"] = data.contact_gap.to_dict()
+    if data is not None and data.walls:
+        # the walls as found or given: a point on the inner face and the inward normal, px
+        info["walls"] = [{"id": int(w.id), "name": w.name, "x0": float(w.x0),
+                          "y0": float(w.y0), "nx": float(w.nx), "ny": float(w.ny)}
+                         for w in data.walls]
     if data is not None and data.load_traces is not None:
         info["loads"] = data.load_traces
     if data is not None and data.loads is not None and len(data.loads):

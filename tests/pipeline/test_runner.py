@@ -600,3 +600,15 @@ def test_roi_run_matches_the_full_run_inside_the_roi(scene_dir, tmp_path):
         k = int(np.argmin(d))
         assert d.iloc[k] < 0.05 and abs(part[schema.R].iloc[k] - row[schema.R]) < 0.05
         assert part[schema.G2].iloc[k] == pytest.approx(row[schema.G2], rel=0.03)
+
+
+def test_frame_json_records_the_walls_used(scene_dir, tmp_path):
+    # the walls were drawn on the overlay but written nowhere
+    cfg = _cfg(scene_dir, walls={"mode": "config", "left": 3.0, "bottom": 250.0},
+               output={"outputs": ["disks", "contacts"]})
+    run([str(_frames(scene_dir)[0])], cfg, tmp_path / "out", write_report=False)
+    info = json.loads((tmp_path / "out" / _frames(scene_dir)[0].stem / schema.FRAME_FILE)
+                      .read_text())
+    walls = {w["name"]: w for w in info["walls"]}
+    assert walls["left"]["id"] == -1 and walls["left"]["x0"] == 3.0 and walls["left"]["nx"] == 1.0
+    assert walls["bottom"]["id"] == -4 and walls["bottom"]["y0"] == 250.0
