@@ -60,6 +60,9 @@ class FrameData:
         The overlay picture, RGB.
     next_track : int or None
         In a time series, the first track id not yet used (new tracks start there).
+    lost : DataFrame or None
+        In a time series, the previous frame's disks this frame did not link (x, y, r,
+        track): the next frame may still link them (a disk missed for one frame keeps its id).
     timings : dict
         Seconds per stage run.
     skipped : dict
@@ -91,6 +94,7 @@ class FrameData:
     score: Score | None = None
     overlay: np.ndarray | None = None
     next_track: int | None = None
+    lost: pd.DataFrame | None = None
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
     skipped: dict[str, str] = dataclasses.field(default_factory=dict)
     warnings: list[str] = dataclasses.field(default_factory=list)

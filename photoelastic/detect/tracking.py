@@ -88,3 +88,24 @@ def _warn_jumps(prev, cur, out, new, max_displacement):
                     "than run.max_displacement = %g: they get new track ids (raise "
                     "run.max_displacement to follow them)", int(jump.sum()),
                     float((d[jump] / r).min()), float((d[jump] / r).max()), max_displacement)
+
+
+def link_series(prev: pd.DataFrame, lost: pd.DataFrame | None, cur: pd.DataFrame, *,
+                max_displacement: float = 0.5, next_id: int | None = None
+                ) -> tuple[np.ndarray, pd.DataFrame]:
+    """Track ids for ``cur`` (:func:`link`) from the previous frame's disks and the disks
+    ``lost`` the frame before it (missed in the previous frame: bridged over one frame),
+    and the disks of ``prev`` that ``cur`` does not link (the next frame's ``lost``).
+
+    ``prev`` and ``lost``: columns x, y, r, track; the reach is ``max_displacement`` radii
+    for both (a bridged disk moved over two frames).
+    """
+    both = prev
+    if lost is not None and len(lost):
+        keep = lost[~lost[schema.TRACK].isin(prev[schema.TRACK])]
+        both = pd.concat([prev[[schema.X, schema.Y, schema.R, schema.TRACK]],
+                          keep[[schema.X, schema.Y, schema.R, schema.TRACK]]],
+                         ignore_index=True)
+    tracks = link(both, cur, max_displacement=max_displacement, next_id=next_id)
+    gone = prev[~prev[schema.TRACK].isin(tracks)][[schema.X, schema.Y, schema.R, schema.TRACK]]
+    return tracks, gone.reset_index(drop=True)

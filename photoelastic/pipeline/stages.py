@@ -136,8 +136,10 @@ def _stage_detect(st: _Ctx) -> None:
         # new tracks start above every id the series used (next_track rides from frame to
         # frame), so a disk that appears never takes a departed disk's id
         linked = prior if schema.TRACK in prior else prior.assign(**{schema.TRACK: 0})
-        st.data.disks[schema.TRACK] = detect.link(linked, st.data.disks, next_id=nxt,
-                                                  max_displacement=st.cfg.run.max_displacement)
+        # a disk the previous frame missed (st.prior.lost) is linked over it
+        st.data.disks[schema.TRACK], st.data.lost = detect.link_series(
+            linked, st.prior.lost if st.prior is not None else None, st.data.disks,
+            next_id=nxt, max_displacement=st.cfg.run.max_displacement)
     else:
         st.data.disks[schema.TRACK] = st.data.disks[schema.ID].to_numpy()
     st.data.next_track = next_track_id(st.data.disks, prior, nxt)
