@@ -51,6 +51,7 @@ import tifffile
 
 from photoelastic import schema
 from photoelastic.io.native import native_messages
+from photoelastic.io.video import is_video, read_video_frame, video_frame_count
 
 log = logging.getLogger(__name__)
 
@@ -224,6 +225,8 @@ def _tiff_log_errors(path: Path, caught: list[logging.LogRecord], tif: tifffile.
 
 
 def _sniff(head: bytes) -> str | None:
+    if is_video(head):
+        return "video"
     if head.startswith(_PNG_MAGIC):
         return "png"
     if head.startswith(_JPEG_MAGIC):
@@ -257,7 +260,7 @@ def _format_of(path: Path, head: bytes) -> str:
         # what kind of file, never its bytes: a link to a private file must not leak
         # them into summary.csv, run.json and the report
         kind = "text" if all(32 <= b < 127 or b in b"\t\r\n" for b in head) else "binary"
-        raise _fail(path, f"not a PNG, JPEG or TIFF image ({kind} content)")
+        raise _fail(path, f"not a PNG, JPEG or TIFF image or a video ({kind} content)")
     return fmt
 
 
@@ -494,12 +497,12 @@ def _tiff_page_cv2(path: Path, page: int, photometric: int, said: list[str]) -> 
 
 
 def _file_head(path: Path) -> bytes:
-    """The first 8 bytes of an image file; FrameError naming a folder, a missing or an
-    unreadable file."""
+    """The first 12 bytes of an image file (a video's container needs 12); FrameError
+    naming a folder, a missing or an unreadable file."""
     if _is_dir(path):
         raise _fail(path, "is a folder, not an image file")
     try:
-        return _head(path, 8)
+        return _head(path, 12)
     except FileNotFoundError:
         raise _fail(path, "no such file") from None
     except OSError as exc:
@@ -512,7 +515,9 @@ def _read(path: Path, page: int | None, max_pixels: int = MAX_PIXELS
     path = Path(path)
     head = _file_head(path)
     fmt = _format_of(path, head)
-    if fmt == "tiff":
+    if fmt == "video":
+        img, info = read_video_frame(path, page, max_pixels, _fail)
+    elif fmt == "tiff":
         with _tifffile_log(path) as caught, _open_tiff(path) as tif:
             img, info = _tiff_page_array(path, tif, 0 if page is None else int(page), caught,
                                          max_pixels)
@@ -556,7 +561,8 @@ def read_image(path: os.PathLike | str, *, page: int | None = None,
 
 
 def count_pages(path: os.PathLike | str) -> int:
-    """Number of pages (IFDs) of a TIFF; 1 for PNG and JPEG (which are not decoded).
+    """Number of pages (IFDs) of a TIFF, frames of a video; 1 for PNG and JPEG (which are
+    not decoded).
 
     Raises
     ------
@@ -567,7 +573,10 @@ def count_pages(path: os.PathLike | str) -> int:
     """
     path = Path(path)
     head = _file_head(path)
-    if _format_of(path, head) != "tiff":
+    fmt = _format_of(path, head)
+    if fmt == "video":
+        return video_frame_count(path, _fail)
+    if fmt != "tiff":
         return 1
     with _tifffile_log(path) as caught, _open_tiff(path) as tif:
         return _tiff_page_count(path, tif, caught)

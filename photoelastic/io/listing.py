@@ -24,6 +24,7 @@ from photoelastic.io.decode import (
     natural_key,
 )
 from photoelastic.io.frames import Frame, FrameRef, load_frame
+from photoelastic.io.video import VIDEO_SUFFIXES
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +34,7 @@ def _looks_like_image(path: Path) -> bool:
     image is listed and fails in its own frame instead of being skipped silently)."""
     if path.name.startswith("."):  # hidden files, macOS "._x.jpg" resource forks
         return False
-    if path.suffix.lower() in IMAGE_SUFFIXES:
+    if path.suffix.lower() in IMAGE_SUFFIXES or path.suffix.lower() in VIDEO_SUFFIXES:
         return True
     try:
         return _sniff(_head(path, 8)) is not None
