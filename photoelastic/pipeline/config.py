@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Literal, Union, cast, get_args, get_origin, get_type_hints
 
 from photoelastic.pipeline import config_checked
-from photoelastic.pipeline.config_checked import MAX_LIST, ConfigError, _Checked
+from photoelastic.pipeline.config_checked import MAX_LIST, ConfigError, _Checked, _override
 from photoelastic.score.matching import width_key
 
 #: caps on a config file's size and on any string in it (on lists: config_checked.MAX_LIST):
@@ -559,20 +559,6 @@ def load_config(path: str | Path | None, *, overrides: Sequence[str] = ()) -> Co
             raise ConfigError(f"--set {item!r}: [{sec}] is not a section of keys")
         data[sec][key] = value
     return config_from_dict(data, source=source)
-
-
-def _override(item: str) -> tuple[str, str, Any]:
-    """("section", "key", value) of a "section.key=value" override."""
-    name, eq, text = item.partition("=")
-    parts = name.strip().split(".")
-    if not eq or len(parts) != 2 or not all(parts):
-        raise ConfigError(f"--set {item!r}: expected section.key=value (e.g. "
-                          f"detect.radius_min=14); [[loads]] are set in a config file")
-    try:
-        value = tomllib.loads(f"v = {text.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = text.strip()      # a bare word: a string (input.layout=channels)
-    return parts[0], parts[1], value
 
 
 def _read_toml(path: Path) -> dict:

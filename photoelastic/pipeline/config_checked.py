@@ -1,4 +1,5 @@
-"""Config options checked when set from Python, with the TOML loader's messages.
+"""Config values set from outside a file: options checked when set from Python, with the TOML
+loader's messages, and the command line's ``--set section.key=value`` overrides.
 
 A config built or changed in Python was not checked (``photo.f_sigma = -5`` failed the
 frame later, ``detect.radius_min = "45"`` ran): every options class of
@@ -10,6 +11,7 @@ built on this one, so this module cannot import it).
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 import types
 from collections.abc import Callable
 from typing import Any, Union, cast, get_args, get_origin, get_type_hints
@@ -71,3 +73,17 @@ def _coerce_set(value: Any, tp: Any, key: str, meta: dict) -> Any:
         value = list(value)
     assert COERCE is not None      # pipeline.config sets it when it is imported
     return COERCE(value, tp, key, meta)
+
+
+def _override(item: str) -> tuple[str, str, Any]:
+    """("section", "key", value) of a "section.key=value" override."""
+    name, eq, text = item.partition("=")
+    parts = name.strip().split(".")
+    if not eq or len(parts) != 2 or not all(parts):
+        raise ConfigError(f"--set {item!r}: expected section.key=value (e.g. "
+                          f"detect.radius_min=14); [[loads]] are set in a config file")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()      # a bare word: a string (input.layout=channels)
+    return parts[0], parts[1], value
