@@ -13,7 +13,8 @@ Cases, each repeated ``--repeats`` times on a small synthetic time series:
   then a rerun with the same config. Counted: frames not identical to a clean run (every
   listed file's size and hash), half-written files, leftover staging folders, reruns that
   did not take over the dead run's lock.
-* ``kill-other``: as ``kill``, but the rerun uses config B: every frame must end up B's.
+* ``kill-other``: as ``kill``, but the rerun uses config B (with ``--force``: a folder holding
+  another config's results is not overwritten without it): every frame must end up B's.
 
 Prints one line per case with the counts; exit code 1 when any count that must be 0 is not.
 """
@@ -41,9 +42,9 @@ from synthetic_images import scenes  # noqa: E402
 from synthetic_images.render import RenderOptions  # noqa: E402
 
 
-def _cmd(inp: Path, out: Path, cfg: Path, jobs: int = 1) -> list[str]:
+def _cmd(inp: Path, out: Path, cfg: Path, jobs: int = 1, force: bool = False) -> list[str]:
     return [sys.executable, "-m", "photoelastic", "run", str(inp), "-o", str(out), "--config",
-            str(cfg), "--no-report", "-q", "--jobs", str(jobs)]
+            str(cfg), "--no-report", "-q", "--jobs", str(jobs)] + (["--force"] if force else [])
 
 
 def _files(out: Path) -> dict[str, dict]:
@@ -159,8 +160,10 @@ def main(argv: list[str] | None = None) -> int:
                 time.sleep(1.5)     # orphaned pool workers notice their parent is gone
             half += _half_written(out)
             cfg, tag = (cfg_a, "A") if case == "kill" else (cfg_b, "B")
-            r = subprocess.run(_cmd(inp, out, cfg), stdout=subprocess.DEVNULL,
-                               stderr=subprocess.PIPE, text=True)
+            # another config into a folder of A's results is refused without --force (when
+            # A finished before the kill): replacing them is asked for
+            r = subprocess.run(_cmd(inp, out, cfg, force=case == "kill-other"),
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
             if r.returncode != 0:
                 no_takeover += 1
             differ += _not_clean(out, clean[tag], a.frames)
