@@ -61,8 +61,9 @@ class FrameData:
     next_track : int or None
         In a time series, the first track id not yet used (new tracks start there).
     lost : DataFrame or None
-        In a time series, the previous frame's disks this frame did not link (x, y, r,
-        track): the next frame may still link them (a disk missed for one frame keeps its id).
+        In a time series, the disks of earlier frames this frame did not link (x, y, r,
+        track, age: frames since last seen, <= ``detect.tracking.MEMORY``): the next frame may
+        still link them (a disk missed for a few frames keeps its id).
     timings : dict
         Seconds per stage run.
     skipped : dict

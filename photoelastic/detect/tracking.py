@@ -90,22 +90,37 @@ def _warn_jumps(prev, cur, out, new, max_displacement):
                     float((d[jump] / r).min()), float((d[jump] / r).max()), max_displacement)
 
 
+#: frames a disk may be missed and still keep its id (link_series)
+MEMORY = 3
+
+
 def link_series(prev: pd.DataFrame, lost: pd.DataFrame | None, cur: pd.DataFrame, *,
                 max_displacement: float = 0.5, next_id: int | None = None
                 ) -> tuple[np.ndarray, pd.DataFrame]:
     """Track ids for ``cur`` (:func:`link`) from the previous frame's disks and the disks
-    ``lost`` the frame before it (missed in the previous frame: bridged over one frame),
-    and the disks of ``prev`` that ``cur`` does not link (the next frame's ``lost``).
+    ``lost`` before it (missed in up to ``MEMORY`` frames: bridged), and the disks not linked
+    (the next frame's ``lost``, with their ``age``, the frames since they were last seen).
 
-    ``prev`` and ``lost``: columns x, y, r, track; the reach is ``max_displacement`` radii
-    for both (a bridged disk moved over two frames).
+    ``prev`` and ``lost``: columns x, y, r, track (lost also age); the reach is
+    ``max_displacement`` radii for all (a bridged disk is sought where it was last seen). A
+    new track of a disk not cut by the frame's border (``cur``'s border column) is a warning.
     """
-    both = prev
+    cols = [schema.X, schema.Y, schema.R, schema.TRACK]
+    both = prev[cols]
     if lost is not None and len(lost):
         keep = lost[~lost[schema.TRACK].isin(prev[schema.TRACK])]
-        both = pd.concat([prev[[schema.X, schema.Y, schema.R, schema.TRACK]],
-                          keep[[schema.X, schema.Y, schema.R, schema.TRACK]]],
-                         ignore_index=True)
+        both = pd.concat([both, keep[cols]], ignore_index=True)
     tracks = link(both, cur, max_displacement=max_displacement, next_id=next_id)
-    gone = prev[~prev[schema.TRACK].isin(tracks)][[schema.X, schema.Y, schema.R, schema.TRACK]]
+    gone = prev[~prev[schema.TRACK].isin(tracks)][cols].assign(age=1)
+    if lost is not None and len(lost):
+        old = lost[~lost[schema.TRACK].isin(tracks) & ~lost[schema.TRACK].isin(prev[schema.TRACK])]
+        old = old[cols + ["age"]].assign(age=old["age"] + 1)
+        gone = pd.concat([gone, old[old["age"] <= MEMORY]], ignore_index=True)
+    seen = set(both[schema.TRACK].tolist())
+    fresh = np.array([t not in seen for t in tracks], dtype=bool)
+    inner = ~cur[schema.BORDER].to_numpy(bool) if schema.BORDER in cur else np.ones(len(cur), bool)
+    if (fresh & inner).any():
+        log.warning("tracking: %d new track(s) away from the frame's border (a disk missed for "
+                    "more than %d frames, or found for the first time)", int((fresh & inner).sum()),
+                    MEMORY)
     return tracks, gone.reset_index(drop=True)

@@ -86,10 +86,13 @@ class Frame:
 
 
 def _facts(img: np.ndarray, info: dict) -> dict:
-    return {"format": info["format"], "dtype": str(img.dtype), "bit_depth": info["bit_depth"],
-            "shape": [int(s) for s in img.shape],
-            "channels": 1 if img.ndim == 2 else int(img.shape[2]),
-            "decoder_warnings": list(info.get("decoder_warnings", []))}
+    out = {"format": info["format"], "dtype": str(img.dtype), "bit_depth": info["bit_depth"],
+           "shape": [int(s) for s in img.shape],
+           "channels": 1 if img.ndim == 2 else int(img.shape[2]),
+           "decoder_warnings": list(info.get("decoder_warnings", []))}
+    if info.get("time") is not None:
+        out["time"] = float(info["time"])      # a video frame's time, s
+    return out
 
 
 def _check_options(layout: str, particle_channel: str, fringe_channel: str,

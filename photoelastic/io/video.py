@@ -59,10 +59,13 @@ def read_video_frame(path: Path, page: int | None, max_pixels: int, fail
             raise fail(path, f"frame {k} out of range (the video has {n} frames)")
         if k:
             cap.set(cv2.CAP_PROP_POS_FRAMES, k)
+        fps = float(cap.get(cv2.CAP_PROP_FPS))
         ok, img = cap.read()
         if not ok or img is None:
             raise fail(path, f"video frame {k} could not be decoded")
     finally:
         cap.release()
     img = img[:, :, ::-1].copy() if img.ndim == 3 else img
-    return img, {"format": "video", "bit_depth": 8, "frames": n}
+    # the frame's time from the container's rate (frame.json "time"; read_results' time)
+    time = k / fps if fps > 0 else None
+    return img, {"format": "video", "bit_depth": 8, "frames": n, "time": time}

@@ -59,6 +59,8 @@ def _parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("export", help="write a finished run's disks and contacts in PeGS "
                         "conventions (1-based, PeGS edge codes)")
     ex.add_argument("out", help="output folder of a previous run")
+    ex.add_argument("--pegs", action="store_true", help="PeGS2's layout (the one format "
+                    "written: the flag says so)")
     ex.add_argument("--to", help="folder for the files (default OUT/pegs)")
     c = sub.add_parser("config", help="print the config reference, or check a config file")
     c.add_argument("--check", metavar="FILE", help="validate FILE and print the resolved config")
@@ -298,7 +300,7 @@ def _cmd_export(a: argparse.Namespace) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         _print(f"photoelastic: error: export: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
-    _print(f"{len(files) // 2} frame(s) written as PeGS text files to "
+    _print(f"{len(files) // 3} frame(s) written as PeGS text files to "
            f"{Path(a.to) if a.to else Path(a.out) / 'pegs'}")
     return 0
 

@@ -67,6 +67,9 @@ class InputOptions(_Checked):
                                   "and newtons)", lo=1e-6)
     max_pixels: int = opt(200_000_000, "largest image read, pixels (width x height): a larger "
                           "frame fails before decoding (a small file can claim gigabytes)", lo=1)
+    loads_file: str | None = opt(None, "CSV of per-frame loads (a moving indenter): a column "
+                                 "frame (a name or glob), then the [[loads]] keys (x, y, fx, fy; "
+                                 "or x0, y0, x1, y1, f); rows added to [[loads]]")
 
 
 @dataclass

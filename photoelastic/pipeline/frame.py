@@ -214,6 +214,8 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         "skipped": data.skipped if data is not None else {},
         "warnings": collect.messages, "summary": row, "files": dict(sink.files),
     }
+    if frame is not None and frame.meta.get("time") is not None:
+        info["time"] = float(frame.meta["time"])    # a video frame's time, s
     if data is not None and data.calibration:
         info["calibration"] = [c.to_dict() for c in data.calibration]
     if data is not None and data.rim is not None:

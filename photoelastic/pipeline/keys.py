@@ -33,6 +33,9 @@ def _config_for_key(cfg: Config) -> dict:
     if cfg.photo.reference:
         # by content, not by name: a reference frame changed in place changes every result
         d["photo"]["reference"] = content_hash(cfg.photo.reference)
+    if cfg.input.loads_file:
+        # by content, like the reference frame: the table edited in place changes the loads
+        d["input"]["loads_file"] = content_hash(cfg.input.loads_file)
     d.pop("run", None)           # jobs and scheduling never change a frame's result
     d["input"].pop("max_pixels", None)    # a limit: a frame it refuses fails, never current
     d.get("output", {}).pop("outputs", None)  # outputs are checked separately
@@ -48,10 +51,11 @@ def _config_for_key(cfg: Config) -> dict:
 def config_key(cfg: Config) -> str:
     """Hash of the config as it shapes a frame's results (no inputs, no version): the key
     run.json records, so a run into a folder of another config's results is refused. The
-    reference frame counts as an input here (a new one makes the frames stale, as a new
-    image does), not as another config."""
+    reference frame and the loads table count as inputs here (a new one makes the frames
+    stale, as a new image does), not as another config."""
     d = _config_for_key(cfg)
     d["photo"].pop("reference", None)
+    d["input"].pop("loads_file", None)      # the loads table too: a new one restales frames
     return hashlib.blake2b(dumps_json(d).encode(), digest_size=16).hexdigest()
 
 

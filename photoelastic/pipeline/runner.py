@@ -52,6 +52,7 @@ from photoelastic.pipeline.frame import (
 )
 from photoelastic.pipeline.graph import expand_outputs
 from photoelastic.pipeline.keys import config_key, frame_key
+from photoelastic.pipeline.loads_file import file_loads
 from photoelastic.pipeline.lock import output_lock
 from photoelastic.pipeline.radius import radius_range, resolve_radius
 from photoelastic.pipeline.stages import next_track_id
@@ -176,6 +177,7 @@ def check_runnable(cfg: Config) -> None:
                     "default 0.03 suffices; docs/contacts.md)", cfg.contacts.gap_tol)
     if cfg.photo.reference:
         _check_reference(Path(cfg.photo.reference), cfg.input.max_pixels)
+    file_loads(cfg.input.loads_file)     # the loads table read and checked before any work
     if cfg.output.table_format == "parquet" and importlib.util.find_spec("pyarrow") is None:
         # checked here, not when the first frame writes its tables (then every frame failed)
         raise ConfigError("output.table_format: 'parquet' needs pyarrow (pip install "

@@ -25,6 +25,7 @@ from photoelastic.io.frames import Frame, load_frame
 from photoelastic.io.listing import list_frames
 from photoelastic.pipeline.config import Config
 from photoelastic.pipeline.graph import ALL_OUTPUTS, SOFT_DEPS, STAGES, expand_outputs, plan
+from photoelastic.pipeline.loads_file import file_loads
 from photoelastic.pipeline.radius import detection_image, radius_range
 from photoelastic.theory import closure
 
@@ -311,10 +312,11 @@ def frame_loads(loads: list, name: str | None) -> list[tuple[int, dict]]:
 
 
 def _stage_loads(st: _Ctx) -> None:
-    if not st.cfg.loads:
+    entries = list(st.cfg.loads) + file_loads(st.cfg.input.loads_file)
+    if not entries:
         raise Skip("no load point in the config ([[loads]])")
     name = getattr(st.frame, "name", None)
-    acting = frame_loads(st.cfg.loads, name)
+    acting = frame_loads(entries, name)
     if not acting:
         raise Skip(f"no [[loads]] entry acts on frame {name} (their frames keys)")
     loads = theory.resolve_loads([d for _, d in acting], st.data.disks,

@@ -59,13 +59,13 @@ def test_a_new_disk_never_takes_a_departed_disks_id():
 def test_series_tracks_through_the_detect_stage(monkeypatch):
     # frame 0 holds disks at x = 0, 100, 200; the one at 200 leaves in frame 1; a disk at
     # 400 appears in frame 2 and must not get the departed disk's id 2 (it did); a disk
-    # missed for one frame (an empty frame) keeps its id; after two empty frames the ids go
-    # on from the series' (they restarted at 0)
+    # missed for one frame (an empty frame) keeps its id; after four empty frames (more than
+    # tracking.MEMORY) the ids go on from the series' (they restarted at 0)
     from photoelastic import detect
     from photoelastic.pipeline.config import Config
 
-    frames = [[0.0, 100.0, 200.0], [0.0, 100.0], [0.0, 100.0, 400.0], [], [0.0], [], [],
-              [0.0]]
+    frames = [[0.0, 100.0, 200.0], [0.0, 100.0], [0.0, 100.0, 400.0], [], [0.0], [], [], [],
+              [], [0.0]]
     out = iter(frames)
 
     def fake(image, **kw):
@@ -83,7 +83,7 @@ def test_series_tracks_through_the_detect_stage(monkeypatch):
         data = analyse_frame(frame, cfg, outputs=("disks",), prior=prior)
         tracks.append(data.disks[schema.TRACK].tolist())
         prior = data
-    assert tracks == [[0, 1, 2], [0, 1], [0, 1, 3], [], [0], [], [], [4]]
+    assert tracks == [[0, 1, 2], [0, 1], [0, 1, 3], [], [0], [], [], [], [], [4]]
 
 
 def test_reach_is_max_displacement_times_the_previous_radius():
@@ -123,19 +123,27 @@ def test_a_disk_that_jumps_beyond_the_reach_is_said(caplog):
     assert not caplog.records
 
 
-def test_a_disk_missed_for_one_frame_keeps_its_id():
+def test_a_disk_missed_for_a_few_frames_keeps_its_id(caplog):
     # frame B misses disk 1 of frame A: it is B's "lost"; in frame C it is back and takes
-    # its id again (it was given a new one before); a disk missed for two frames is not kept
-    from photoelastic.detect.tracking import link_series
+    # its id again (it was given a new one before); missed for more than MEMORY frames it is
+    # forgotten, and its return is a new track, a warning when away from the border
+    import logging
+
+    from photoelastic.detect.tracking import MEMORY, link_series
     xy = np.array([[0.0, 0.0], [100.0, 0.0], [200.0, 0.0]])
     a = _disks(xy, track=[0, 1, 2])
-    tb, lost_b = link_series(a, None, _disks(xy[[0, 2]] + 1.0), max_displacement=0.5)
-    assert list(tb) == [0, 2] and list(lost_b[schema.TRACK]) == [1]
-    b = _disks(xy[[0, 2]] + 1.0, track=tb)
-    tc, lost_c = link_series(b, lost_b, _disks(xy + 2.0), max_displacement=0.5, next_id=3)
+    tb, lost = link_series(a, None, _disks(xy[[0, 2]] + 1.0), max_displacement=0.5)
+    assert list(tb) == [0, 2] and list(lost[schema.TRACK]) == [1]
+    tc, lost_c = link_series(_disks(xy[[0, 2]] + 1.0, track=tb), lost, _disks(xy + 2.0),
+                             max_displacement=0.5, next_id=3)
     assert list(tc) == [0, 1, 2] and len(lost_c) == 0
-    # missed in B and in C: gone from D's memory, so a disk there in D is new
-    c = _disks(xy[[0, 2]] + 2.0, track=[0, 2])
-    _, lost_c2 = link_series(c, None, _disks(xy[[0, 2]] + 2.0), max_displacement=0.5)
-    td, _ = link_series(c, lost_c2, _disks(xy + 3.0), max_displacement=0.5, next_id=3)
-    assert list(td) == [0, 3, 2]
+    for missed, expect in ((MEMORY, 1), (MEMORY + 1, 3)):
+        prev, lost = a, None
+        for _ in range(missed):
+            t, lost = link_series(prev, lost, _disks(xy[[0, 2]]), max_displacement=0.5)
+            prev = _disks(xy[[0, 2]], track=t)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="photoelastic.detect.tracking"):
+            back, _ = link_series(prev, lost, _disks(xy), max_displacement=0.5, next_id=3)
+        assert list(back) == [0, expect, 2], (missed, back)
+        assert any("new track" in r.getMessage() for r in caplog.records) == (expect == 3)

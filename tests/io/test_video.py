@@ -52,3 +52,8 @@ def test_a_video_runs_through_the_pipeline(tmp_path):
     cfg.output.outputs = ["disks"]
     res = run([str(tmp_path / "run.avi")], cfg, tmp_path / "out", write_report=False)
     assert res.exit_code == 0 and [r["status"] for r in res.rows] == ["ok"] * 3
+    # frames named by index, timed by the container's rate (5 fps): read_results' time
+    from photoelastic.output.results import read_results
+    got = read_results(tmp_path / "out", tables=("disks",)).frames
+    assert got["frame"].tolist() == ["run_p0000", "run_p0001", "run_p0002"]
+    np.testing.assert_allclose(got["time"], [0.0, 0.2, 0.4])

@@ -198,3 +198,29 @@ def test_loads_act_on_the_frames_their_frames_key_names(scene):
     data = pe.analyse_frame(_load(refs[0], cfg), cfg, outputs=("disks", "contacts", "fabric",
                                                               "curves"))
     assert "no [[loads]] entry acts on frame" in data.skipped["loads"]
+
+
+def test_loads_from_a_csv_act_on_their_frames(scene, tmp_path):
+    # input.loads_file: a moving indenter in one table (frame, then the [[loads]] keys)
+    from photoelastic.pipeline.config import ConfigError
+    from photoelastic.pipeline.runner import check_runnable
+    folder, cfg, refs = scene
+    disks = [pe.analyse_frame(_load(r, cfg), cfg, outputs=("disks",)).disks for r in refs]
+    a, b = (d.iloc[len(d) // 2] for d in disks)
+    table = tmp_path / "loads.csv"
+    table.write_text(f"frame,x,y,fx,fy,f\n{refs[0].name},{a.x},{a.y},0,1,\n"
+                     f"{refs[1].name},{b.x},{b.y},1,0,\n")
+    cfg = dataclasses.replace(cfg, loads=[])
+    cfg.input.loads_file = str(table)
+    check_runnable(cfg)
+    outs = ("disks", "contacts", "fabric", "curves")
+    got = [pe.analyse_frame(_load(r, cfg), cfg, outputs=outs).loads for r in refs]
+    assert list(got[0][schema.SOURCE]) == [0] and list(got[1][schema.SOURCE]) == [1]
+    assert got[0][schema.FY].iloc[0] == 1.0 and got[1][schema.FX].iloc[0] == 1.0
+    # a bad cell is named with the file, its row and the key, before any work
+    table.write_text(f"frame,x,y,fx,fy,f\n{refs[0].name},{a.x},{a.y},0,1,-2\n")
+    with pytest.raises(ConfigError, match=r"loads.csv, row 2: .*f: -2.0 is below"):
+        check_runnable(cfg)
+    table.write_text("frame,x,y\n,1,2\n")
+    with pytest.raises(ConfigError, match="row 2: no frame"):
+        check_runnable(cfg)

@@ -34,6 +34,7 @@ SECTION_FUNCS = {
 #: keys that are not a same-named keyword, and what the stage adapter does with them
 ADAPTED = {
     "input.px_per_mm": "the pixel scale: radius_mm to px, calibration, the overlay's scale bar",
+    "input.loads_file": "rows added to [[loads]] (pipeline.loads_file.file_loads)",
     "detect.radius_min": "with radius_max: detect.disks(radius_range=(min, max))",
     "detect.radius_max": "with radius_min: detect.disks(radius_range=(min, max))",
     "detect.radius_mm": "radius_range in mm, times input.px_per_mm",
