@@ -79,21 +79,25 @@ def resolve_radius(cfg: Config, refs, previous: dict | None = None
         log.info("detect.radius_auto: radius range %.1f-%.1f px of the earlier run reused",
                  rmin, rmax)
     else:
-        est, ref, tried = None, None, refs[:RADIUS_TRIES]
-        for ref in tried:  # a bad file is also named by its own frame later
+        est, ref, tried, read = None, None, refs[:RADIUS_TRIES], 0
+        for ref in tried:  # a bad file, or one without disks, is also named by its frame later
             try:
-                est = estimate_radius(ref, cfg)
-                break
+                got = estimate_radius(ref, cfg)
             except FrameError as exc:
                 log.warning("detect.radius_auto: %s", exc)
+                continue
+            read += 1
+            if got["radius_min"] is not None:
+                est = got
+                break
+            log.warning("detect.radius_auto: no disks found in %s; trying the next frame",
+                        ref.name)
         if est is None:
             names = ", ".join(r.name for r in tried)
-            raise ValueError(f"detect.radius_auto: no frame could be read to estimate the "
-                             f"radius from ({names}); set detect.radius_min and radius_max")
+            what = "no disks found in" if read else "no frame could be read of"
+            raise ValueError(f"detect.radius_auto: {what} the frames tried ({names}) to "
+                             f"estimate the radius from; set detect.radius_min and radius_max")
         assert ref is not None     # est was found on one of the tried frames
-        if est["radius_min"] is None:
-            raise ValueError(f"detect.radius_auto: no disks found in {ref.name} to estimate "
-                             f"the radius from; set detect.radius_min and radius_max")
         # on the console: a range the user did not give decides every detection of the run
         log.warning("no radius range given (detect.radius_min/max): %.1f-%.1f px estimated on "
                     "%s (%d disks, median %.1f px) and used for every frame",

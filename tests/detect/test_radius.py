@@ -218,3 +218,19 @@ def test_real_brightfield_box_estimate_holds_its_disks(real_dir):
     # that figure: the 5 lost are fringed large disks, see the comment above)
     ti, _ = match_disks(by_est, by_cfg[schema.X], by_cfg[schema.Y], by_cfg[schema.R])
     assert len(ti) >= 0.85 * len(by_cfg)
+
+
+def test_radius_auto_tries_the_next_frame_when_the_first_has_no_disks(tmp_path):
+    # an unusable first frame (blank) lost the whole run (exit 2); the estimate now comes
+    # from the next frame, and the blank frame runs, with no disk
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    cv2.imwrite(str(frames / "a_blank.png"), np.zeros((200, 200), np.uint8))
+    _write_scene(frames, "b_disks", seed=2)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[detect]\nradius_auto = true\n[output]\noutputs = ["disks"]\n')
+    out = tmp_path / "out"
+    assert main(["run", str(frames), "-o", str(out), "--config", str(cfg), "-q",
+                 "--no-report"]) == 0
+    rec = json.loads((out / schema.RUN_FILE).read_text())["radius_auto"]
+    assert rec["frame"].endswith("b_disks.png")
