@@ -21,8 +21,10 @@ def fill_disks(canvas: np.ndarray, x, y, r, values=1, *, scale: float = 16.0) ->
         Canvas units per px times 16: the disks are drawn with 4 fractional bits, so
         centres and radii keep 1/16 px (16: the canvas is the image's pixel grid).
     """
-    vals = np.broadcast_to(np.asarray(values), (len(x),))
-    for xi, yi, ri, v in zip(x, y, r, vals):
-        cv2.circle(canvas, (int(round(xi * scale)), int(round(yi * scale))),
-                   int(round(ri * scale)), int(v), -1, cv2.LINE_8, 4)
+    vals = np.broadcast_to(np.asarray(values), (len(x),)).tolist()
+    # rounded in one call (np.rint, like round(), takes halves to even), drawn one by one
+    ix, iy, ir = (np.rint(np.asarray(v, np.float64) * scale).astype(np.int64).tolist()
+                  for v in (x, y, r))
+    for xi, yi, ri, v in zip(ix, iy, ir, vals):
+        cv2.circle(canvas, (xi, yi), ri, int(v), -1, cv2.LINE_8, 4)
     return canvas

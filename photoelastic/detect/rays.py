@@ -54,8 +54,8 @@ def _contact_masks(circ, n_rays, gap=_CONTACT_GAP):
     ex = circ[i, 0, None] + circ[i, 2, None] * c[None]
     ey = circ[i, 1, None] + circ[i, 2, None] * s[None]
     d = np.hypot(ex - circ[j, 0, None], ey - circ[j, 1, None]) - circ[j, 2, None]
-    hit = d < gap
-    np.logical_or.at(masks, i, hit)
+    ii, kk = np.nonzero(d < gap)
+    masks[i[ii], kk] = True                   # a disk's rows OR-ed (assignment of True)
     return masks
 
 
@@ -88,7 +88,12 @@ def _neighbour_entry(circ, n_rays, reach):
     with np.errstate(invalid="ignore"):
         cos = np.sqrt(np.maximum(disc, 0.0)) / circ[j, 2, None]
     best = np.full((n, n_rays), np.inf)
-    np.minimum.at(best, i, off)
+    # the per-disk minimum over its pairs: sorted by disk, one reduceat (np.minimum.at is
+    # several times slower)
+    order = np.argsort(i, kind="stable")
+    i_s = i[order]
+    starts = np.flatnonzero(np.r_[True, i_s[1:] != i_s[:-1]])
+    best[i_s[starts]] = np.minimum.reduceat(off[order], starts, axis=0)
     hit = np.isfinite(off) & (off == best[i])
     cosg = np.ones((n, n_rays))
     ii, kk = np.nonzero(hit)
@@ -259,7 +264,10 @@ def _step_model(prof, off, r, window, entry=None, width=None):
         # The 3x3 block X'X is shared by all rays: solve by its Schur complement.
         g, cosg = entry
         wn = w / np.maximum(cosg, 0.25)
-        U = ndtr((o[None, None, :] - g[..., None]) / wn[..., None]).astype(np.float32)
+        # rays without a neighbour (g = +inf) have U = Phi(-inf) = 0: computed for the others
+        U = np.zeros(g.shape + (len(o),), np.float32)
+        near = np.isfinite(g)
+        U[near] = ndtr((o[None, :] - g[near][:, None]) / wn[near][:, None])
         Ai = np.linalg.inv(X.T @ X)
         xu = U @ X                                                     # (N, K, 3)
         v1 = y @ X                                                     # (N, K, 3)

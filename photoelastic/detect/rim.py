@@ -49,6 +49,9 @@ MIN_OFFSET = 0.1
 #: largest correction, px and fraction of the mean radius (a larger "rim" is not a rim)
 MAX_OFFSET = 4.0
 MAX_OFFSET_R = 0.15
+#: disks whose free rims make the mean profile (spread over the frame's list): 256 disks'
+#: ~2000-4000 free rays leave the fitted edge within ~0.01 px of all 500's, at half the cost
+PROFILE_DISKS = 256
 
 
 class RimFit(NamedTuple):
@@ -135,12 +138,15 @@ def mean_profile(img: np.ndarray, x, y, r, *,
     # each disk's area, grown by 1.5 px: a ray sample there belongs to that disk (or the gap
     # of a touching pair) and leaves this disk's profile
     fill_disks(lab, x, y, r + 1.5, np.arange(1, len(x) + 1))
+    # the frame's mean profile from at most PROFILE_DISKS of them, spread over the list
+    pick = np.unique(np.linspace(0, len(x) - 1, PROFILE_DISKS).round().astype(int)) \
+        if len(x) > PROFILE_DISKS else np.arange(len(x))
     t = np.linspace(0.0, 2.0 * np.pi, n_rays, endpoint=False)
     c, s = np.cos(t), np.sin(t)
     acc = np.zeros(len(e))
     cnt = 0
-    for k0 in range(0, len(x), 256):
-        k = np.arange(k0, min(k0 + 256, len(x)))
+    for k0 in range(0, len(pick), 256):
+        k = pick[k0:k0 + 256]
         rho = r[k, None, None] + e[None, None, :]
         mx = (x[k, None, None] + rho * c[None, :, None]).astype(np.float32)
         my = (y[k, None, None] + rho * s[None, :, None]).astype(np.float32)
