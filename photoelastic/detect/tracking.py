@@ -38,9 +38,14 @@ def link(prev: pd.DataFrame, cur: pd.DataFrame, *, max_displacement: float = 0.5
     a disk that has no partner. Links are one-to-one and
     minimise the total displacement among the candidate pairs.
     """
+    return _link(prev, cur, max_displacement=max_displacement, next_id=next_id)[0]
+
+
+def _link(prev, cur, *, max_displacement, next_id):
+    """:func:`link`, and which of ``cur``'s disks got a new id as a jump (said once)."""
     n = len(cur)
     if n == 0:
-        return np.zeros(0, dtype=int)
+        return np.zeros(0, dtype=int), np.zeros(0, bool)
     prev_tracks = prev[schema.TRACK].to_numpy(dtype=int) if len(prev) else np.zeros(0, int)
     seen = int(prev_tracks.max()) + 1 if len(prev_tracks) else 0
     next_id = max(seen, int(next_id)) if next_id is not None else seen
@@ -66,18 +71,20 @@ def link(prev: pd.DataFrame, cur: pd.DataFrame, *, max_displacement: float = 0.5
             ok = m[ia, ib] < big
             out[ub[ib[ok]]] = prev_tracks[ua[ia[ok]]]
     new = out < 0
+    jumped = np.zeros(n, bool)
     if len(prev) and new.any():
-        _warn_jumps(prev, cur, out, new, max_displacement)
+        jumped[np.flatnonzero(new)] = _warn_jumps(prev, cur, out, new, max_displacement)
     out[new] = np.arange(next_id, next_id + int(new.sum()))
-    return out
+    return out, jumped
 
 
 def _warn_jumps(prev, cur, out, new, max_displacement):
     """Warn when a disk left without a link has a new disk within JUMP x the reach: it
-    most likely moved more than ``max_displacement`` and got a new track id."""
+    most likely moved more than ``max_displacement`` and got a new track id. Returns which
+    of the new disks (``new``'s True entries, in order) are such jumps."""
     gone = ~np.isin(prev[schema.TRACK].to_numpy(dtype=int), out[~new])
     if not gone.any():
-        return
+        return np.zeros(int(new.sum()), bool)
     pp = prev[[schema.X, schema.Y]].to_numpy(float)[gone]
     reach = max_displacement * prev[schema.R].to_numpy(float)[gone]
     d, k = cKDTree(pp).query(cur[[schema.X, schema.Y]].to_numpy(float)[new])
@@ -88,6 +95,7 @@ def _warn_jumps(prev, cur, out, new, max_displacement):
                     "than run.max_displacement = %g: they get new track ids (raise "
                     "run.max_displacement to follow them)", int(jump.sum()),
                     float((d[jump] / r).min()), float((d[jump] / r).max()), max_displacement)
+    return jump
 
 
 #: frames a disk may be missed and still keep its id (link_series)
@@ -110,7 +118,7 @@ def link_series(prev: pd.DataFrame, lost: pd.DataFrame | None, cur: pd.DataFrame
     if lost is not None and len(lost):
         keep = lost[~lost[schema.TRACK].isin(prev[schema.TRACK])]
         both = pd.concat([both, keep[cols]], ignore_index=True)
-    tracks = link(both, cur, max_displacement=max_displacement, next_id=next_id)
+    tracks, jumped = _link(both, cur, max_displacement=max_displacement, next_id=next_id)
     gone = prev[~prev[schema.TRACK].isin(tracks)][cols].assign(age=1)
     if lost is not None and len(lost):
         old = lost[~lost[schema.TRACK].isin(tracks) & ~lost[schema.TRACK].isin(prev[schema.TRACK])]
@@ -119,6 +127,7 @@ def link_series(prev: pd.DataFrame, lost: pd.DataFrame | None, cur: pd.DataFrame
     seen = set(both[schema.TRACK].tolist())
     fresh = np.array([t not in seen for t in tracks], dtype=bool)
     inner = ~cur[schema.BORDER].to_numpy(bool) if schema.BORDER in cur else np.ones(len(cur), bool)
+    inner &= ~jumped                                  # a jump was said once already
     if (fresh & inner).any():
         log.warning("tracking: %d new track(s) away from the frame's border (a disk missed for "
                     "more than %d frames, or found for the first time)", int((fresh & inner).sum()),

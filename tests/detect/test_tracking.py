@@ -147,3 +147,27 @@ def test_a_disk_missed_for_a_few_frames_keeps_its_id(caplog):
             back, _ = link_series(prev, lost, _disks(xy), max_displacement=0.5, next_id=3)
         assert list(back) == [0, expect, 2], (missed, back)
         assert any("new track" in r.getMessage() for r in caplog.records) == (expect == 3)
+
+
+def test_a_jumped_disk_is_said_once_in_a_series(caplog):
+    # a disk that jumps 1.2 r in a series gets the jump warning and not also the "new track
+    # away from the border" one (both said the same disk before); a disk that appears far
+    # from any departed one still gets the new-track warning
+    import logging
+
+    from photoelastic.detect.tracking import link_series
+    xy = np.array([[0.0, 0.0], [100.0, 0.0], [200.0, 0.0]])
+    prev = _disks(xy, track=[0, 1, 2])
+    cur = _disks(np.array([[0.0, 0.0], [112.0, 0.0], [200.0, 0.0]]))
+    with caplog.at_level(logging.WARNING, logger="photoelastic.detect.tracking"):
+        tracks, _ = link_series(prev, None, cur, max_displacement=0.5)
+    msgs = [r.getMessage() for r in caplog.records]
+    assert list(tracks) == [0, 3, 2]
+    assert sum("moved" in m for m in msgs) == 1
+    assert not any("away from the frame" in m for m in msgs)
+    caplog.clear()
+    far = _disks(np.array([[0.0, 0.0], [100.0, 0.0], [200.0, 0.0], [400.0, 0.0]]))
+    with caplog.at_level(logging.WARNING, logger="photoelastic.detect.tracking"):
+        link_series(prev, None, far, max_displacement=0.5)
+    msgs = [r.getMessage() for r in caplog.records]
+    assert any("away from the frame" in m for m in msgs) and not any("moved" in m for m in msgs)
