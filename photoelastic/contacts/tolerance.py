@@ -18,36 +18,14 @@ import logging
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
-from scipy.spatial import cKDTree
+
+from photoelastic.detect.touching import MIN_DISKS, touching_peak
 
 log = logging.getLogger(__name__)
 
-#: fewest disks for a gap distribution worth reading (fewer: the fixed tolerance)
-MIN_DISKS = 10
-#: gaps searched for the touching peak, in mean diameters either side of 0 (a rim a few px
-#: wide on 20 px disks is ~0.1 d; a quarter diameter is no longer a touch)
-SEARCH = 0.15
-#: histogram bin and smoothing of the gap density, px (finer than the detector's errors)
-_BIN = 0.05
-_SMOOTH = 0.15
-#: the touching peak's width is floored here (px): centres and radii are never better known
-MIN_WIDTH = 0.1
 #: candidates reach this many peak widths beyond the touching gap (4 sigma of a normal peak
 #: keeps 99.99 % of the touching pairs; validation rejects the near misses it lets in)
 WIDTHS = 4.0
-#: a peak holds at least this many pairs per disk (0.1: a tenth of the disks' worth of
-#: pairs), and this many times the pairs that a
-#: flat continuum at the density just beyond it would put in the same window
-MIN_PEAK_FRACTION = 0.1
-MIN_CONTRAST = 3.0
-#: a touching peak is narrow: its width is at most this many mean diameters (the detector's
-#: errors on real rims, ~1-2 px on 40 px disks; a wider "peak" is the continuum itself)
-MAX_WIDTH = 0.05
-#: the gaps the peak's median and width are taken over reach at least this many mean
-#: diameters either side (a window of a few smoothing lengths locks onto one spike of a
-#: small frame's histogram: pegs-step09's 29 disks)
-MIN_WINDOW = 0.02
 #: a touching gap beyond this many mean diameters is worth a warning (1.2 px on 20 px disks)
 LARGE_OFFSET = 0.03
 
@@ -126,19 +104,8 @@ def calibrate_gap(x, y, r, *, margin: float = 0.03) -> GapCalibration:
     fallback = GapCalibration(0.0, float("nan"), margin * d, False, 0, "auto")
     if n < MIN_DISKS:
         return fallback
-    reach = SEARCH * d
-    # the continuum beyond the peak is read out to offset + 12 widths: 0.75 d at most
-    far = reach + 12.0 * MAX_WIDTH * d
-    pairs = cKDTree(np.column_stack([x, y])).query_pairs(2.0 * float(r.max()) + far,
-                                                         output_type="ndarray")
-    if len(pairs):
-        a, b = pairs[:, 0], pairs[:, 1]
-        g = np.hypot(x[b] - x[a], y[b] - y[a]) - r[a] - r[b]
-    else:
-        g = np.zeros(0)
-    g = g[np.abs(g) <= far]
-    found = _peak(g, reach, MAX_WIDTH * d, MIN_WINDOW * d)
-    if found is None or found[2] < max(5, MIN_PEAK_FRACTION * n):
+    found = touching_peak(x, y, r)
+    if found is None:
         log.warning("no touching peak in the gaps of neighbouring disks (%d disks): the "
                     "contact candidates are the pairs within %.2f px (%.3f diameters) of "
                     "touching; if the disks touch, check the radius range and the overlay",
@@ -156,34 +123,3 @@ def calibrate_gap(x, y, r, *, margin: float = 0.03) -> GapCalibration:
                     offset / d, abs(offset) / 2, "short" if offset > 0 else "long")
     return GapCalibration(float(offset), float(width), float(tol), True, int(n_peak), "auto")
 
-
-def _peak(g: np.ndarray, reach: float, max_width: float,
-          min_window: float) -> tuple[float, float, int] | None:
-    """(offset, width, count) of the touching peak among gaps ``g`` (px), or None."""
-    if len(g) < 5 or reach <= 0:
-        return None
-    edges = np.arange(-reach - 2.0 * _SMOOTH, reach + 2.0 * _SMOOTH + _BIN, _BIN)
-    h, _ = np.histogram(g, edges)
-    dens = gaussian_filter1d(h.astype(float), _SMOOTH / _BIN, mode="constant")
-    mid = 0.5 * (edges[1:] + edges[:-1])
-    inside = np.abs(mid) <= reach
-    k = int(np.argmax(np.where(inside, dens, -1.0)))
-    offset = float(mid[k])
-    # robust width of the peak: MAD of the gaps around it, the window following the width
-    width = max(MIN_WIDTH, 2.0 * _BIN)
-    for _ in range(5):
-        win = g[np.abs(g - offset) <= max(3.0 * width, min_window)]
-        if len(win) < 3:
-            return None
-        offset = float(np.median(win))
-        width = max(MIN_WIDTH, 1.4826 * float(np.median(np.abs(win - offset))))
-    if width > max_width or abs(offset) > reach:
-        return None
-    n_peak = int((np.abs(g - offset) <= 2.0 * width).sum())
-    # the continuum: the density of gaps between 4 and 4 + 8 widths beyond the peak (near
-    # misses; a dense packing has few, a frame without touching disks as many as in the peak)
-    lo, hi = offset + 4.0 * width, offset + 12.0 * width
-    flat = (((g > lo) & (g <= hi)).sum() + 1.0) / (hi - lo)
-    if n_peak < MIN_CONTRAST * flat * 4.0 * width:
-        return None
-    return offset, width, n_peak

@@ -276,12 +276,12 @@ def disks(image, *, radius_range, polarity="auto", refine=True, min_quality=0.3,
         frame (True runs it there, without the clipping model; docs/detection.md).
         Needs ``refine``.
     rim : bool
-        Correct the radii for an optical rim common to the frame's disks (a dark band
-        inside the edge, a bright halo outside it): the mean profile of the free rims is
-        fitted with and without exponential bands either side of the step, and where the
-        bands describe it clearly better every radius moves to their boundary, the
-        physical edge (:mod:`photoelastic.detect.rim`; docs/detection.md). Needs ``refine``;
-        not on a downscaled frame (area-averaged rims are not the optics' profile).
+        Radii to the physical edge: an optical rim common to the frame's disks fitted on
+        the mean profile of the free rims (:mod:`photoelastic.detect.rim`), then half the
+        gap touching pairs show added (:mod:`photoelastic.detect.touching`: touching disks
+        show none; False for disks held apart at one common gap). docs/detection.md.
+        Needs ``refine``; not on a downscaled frame (area-averaged rims are not the
+        optics' profile).
     rng : None, int or numpy.random.Generator
         Accepted for API uniformity; detection is deterministic and does not use it.
 

@@ -29,6 +29,7 @@ from scipy.special import log_ndtr, ndtr
 from photoelastic import schema
 from photoelastic._shared.geometry import roi_bounds
 from photoelastic._shared.masks import fill_disks
+from photoelastic.detect.touching import touch_offset
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +58,9 @@ PROFILE_DISKS = 256
 class RimFit(NamedTuple):
     """Result of :func:`rim_offset`: ``offset`` px to add to every radius (0 when not
     applied), the band model's ``sigma``, ``w_in``, ``w_out`` (px) and its residual as a
-    fraction of the plain step's (``gain``), and the number of disks averaged."""
+    fraction of the plain step's (``gain``), and the number of disks averaged; ``touch``:
+    the correction the touching pairs then add (:func:`photoelastic.detect.touching.
+    touch_offset`, px; 0 when none)."""
 
     offset: float
     sigma: float
@@ -65,6 +68,7 @@ class RimFit(NamedTuple):
     w_out: float
     gain: float
     n_disks: int
+    touch: float = 0.0
 
     def to_dict(self) -> dict:
         """JSON-ready fields (frame.json), NaN as None."""
@@ -80,12 +84,19 @@ def border_flags(x, y, r, shape) -> np.ndarray:
 
 
 def apply_rim(img: np.ndarray, x, y, r, *, rmin: float) -> tuple[np.ndarray, RimFit]:
-    """Radii moved to the physical edge by :func:`rim_offset` (never below rmin / 2)."""
+    """Radii moved to the physical edge by :func:`rim_offset`, then by the touching pairs
+    (:func:`photoelastic.detect.touching.touch_offset`), never below rmin / 2."""
     fit = rim_offset(img, x, y, r)
     if fit.offset:
         log.info("optical rim: radii moved %+.2f px to the physical edge (%d disks)",
                  fit.offset, fit.n_disks)
-    return np.maximum(np.asarray(r, float) + fit.offset, 0.5 * float(rmin)), fit
+    r1 = np.maximum(np.asarray(r, float) + fit.offset, 0.5 * float(rmin))
+    touch = touch_offset(x, y, r1, rim=fit.offset)
+    if touch:
+        log.info("touching pairs: radii moved %+.2f px (%s)", touch,
+                 "half the gap touching pairs showed" if touch > 0
+                 else "the rim correction taken back as far as touching pairs overlapped")
+    return np.maximum(r1 + touch, 0.5 * float(rmin)), fit._replace(touch=touch)
 
 
 def correct_rim(image: np.ndarray, disks: pd.DataFrame, *, rmin: float,

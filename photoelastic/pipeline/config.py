@@ -103,9 +103,10 @@ class DetectOptions(_Checked):
         "rims added, clipping modelled); auto = when the noise is >= 0.12 of the rim "
         "contrast (20 % noise: centre error 0.22 -> 0.15 px, ~2x the detection time; "
         "docs/detection.md)")
-    rim: bool = opt(True, "move the radii to the physical edge behind an optical rim common to "
-                    "the frame (a dark band inside the edge or a bright halo outside it), "
-                    "measured on the mean profile of the free rims (docs/detection.md)")
+    rim: bool = opt(True, "move the radii to the physical edge: an optical rim common to the "
+                    "frame fitted on the mean profile of the free rims, then the touching pairs' "
+                    "gap (touching disks show none; off for disks held apart at one common gap; "
+                    "docs/detection.md)")
 
 
 @dataclass

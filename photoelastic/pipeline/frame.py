@@ -305,7 +305,8 @@ def read_frame_outputs(folder: str | Path) -> FrameData:
     if isinstance(info.get("rim"), dict):
         rim = {k: float("nan") if v is None else float(v) for k, v in info["rim"].items()}
         data.rim = detect.RimFit(rim["offset"], rim["sigma"], rim["w_in"], rim["w_out"],
-                                 rim["gain"], int(rim["n_disks"]))
+                                 rim["gain"], int(rim["n_disks"]),
+                                 rim.get("touch", 0.0))  # older runs: no touching step
     if isinstance(info.get("contact_gap"), dict):
         data.contact_gap = contacts.GapCalibration.from_dict(info["contact_gap"])
     data.timings = dict(info.get("timings", {}))

@@ -42,7 +42,10 @@ def test_round_trip_touching_disks(packing, polarity, noise, centre_tol, radius_
     img = render(xs, ys, rs, SHAPE, noise=noise, rng=7)
     if polarity == "dark":
         img = 1.0 - img
-    det = detect.disks(img, radius_range=(18, 30))  # polarity auto
+    # rim=False: this scene's pairs sit 0-1 px apart (touching_packing), not touching; the
+    # touching-pair step of `rim` reads such a gap as a radius bias (docs/detection.md
+    # step 11); this test is about the edge fit
+    det = detect.disks(img, radius_range=(18, 30), rim=False)  # polarity auto
     ti, di = match(det, xs, ys, rs)
     recall, precision = len(ti) / len(xs), len(ti) / max(len(det), 1)
     # border-cut disks are included in recall; at most one miss in ~70 disks
@@ -206,7 +209,10 @@ def test_bad_arguments_name_the_problem():
 def test_downscaled_detection_maps_back_to_full_resolution(packing, roi):
     xs, ys, rs = packing
     img = render(xs, ys, rs, SHAPE, rng=6)
-    full = detect.disks(img, radius_range=(18, 30), roi=roi)
+    # rim=False: this scene's pairs sit 0-1 px apart (touching_packing), not touching; the
+    # touching-pair step of `rim` reads such a gap as a radius bias (docs/detection.md
+    # step 11); this test is about the edge fit
+    full = detect.disks(img, radius_range=(18, 30), roi=roi, rim=False)
     half = detect.disks(img, radius_range=(18, 30), roi=roi, downscale=0.5)
     # disks cut by the border (a third of these) are fitted on a short rim arc and may
     # differ by pixels between resolutions: compare the whole ones
@@ -363,7 +369,11 @@ def test_radius_bias_of_touching_disks_is_small(packing):
     # then pulls the edge inward: -0.08 px on these disks (-0.12 to -0.17 px on contact rays).
     xs, ys, rs = packing
     img = render(xs, ys, rs, SHAPE, noise=0.02, rng=7)
-    bias, _ = _radius_and_centre_errors(detect.disks(img, radius_range=(18, 30)), xs, ys, rs)
+    # rim=False: this scene's pairs sit 0-1 px apart (touching_packing), not touching; the
+    # touching-pair step of `rim` reads such a gap as a radius bias (docs/detection.md
+    # step 11); this test is about the edge fit
+    bias, _ = _radius_and_centre_errors(detect.disks(img, radius_range=(18, 30), rim=False),
+                                        xs, ys, rs)
     # isolated disks are now unbiased to < 0.01 px; a few hundredths at contacts remain.
     # Measured -0.014 px (before: -0.078 px).
     assert abs(bias) <= 0.04
@@ -377,14 +387,16 @@ def test_blur_auto_measures_the_edge_width(packing, true_blur):
     # 1.20 / 1.85 px for true 1.22 / 1.87) and removes most of it.
     xs, ys, rs = packing
     img = render(xs, ys, rs, SHAPE, noise=0.02, blur=true_blur, rng=7)
-    fixed = _radius_and_centre_errors(detect.disks(img, radius_range=(18, 30)), xs, ys, rs)
-    auto = _radius_and_centre_errors(detect.disks(img, radius_range=(18, 30), blur="auto"),
-                                     xs, ys, rs)
+    # rim=False: the scene's pairs sit 0-1 px apart, not touching (docs/detection.md step 11)
+    fixed = _radius_and_centre_errors(detect.disks(img, radius_range=(18, 30), rim=False),
+                                      xs, ys, rs)
+    auto = _radius_and_centre_errors(detect.disks(img, radius_range=(18, 30), blur="auto",
+                                                  rim=False), xs, ys, rs)
     assert abs(auto[0]) <= 0.1 and auto[1] <= 0.08, auto
     assert abs(auto[0]) < 0.5 * abs(fixed[0]) and auto[1] < 0.5 * fixed[1], (auto, fixed)
     # the true blur given explicitly works as well (-0.042 / +0.004 px measured)
     given = _radius_and_centre_errors(
-        detect.disks(img, radius_range=(18, 30), blur=true_blur), xs, ys, rs)
+        detect.disks(img, radius_range=(18, 30), blur=true_blur, rim=False), xs, ys, rs)
     assert abs(given[0]) <= 0.06 and given[1] <= 0.06, given
 
 

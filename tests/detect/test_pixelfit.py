@@ -160,8 +160,10 @@ def test_clipped_background_leaves_no_radius_bias(monkeypatch):
     def bias():
         out = []
         for img in imgs:
-            n, dx, dy, dr = _errors(detect.disks(img, radius_range=(18, 30), pixel_fit=True),
-                                    xs, ys, rs)
+            # rim=False: the scene's pairs sit 0-1 px apart, not touching (the touching-pair
+            # step would read that as a radius bias: docs/detection.md step 11)
+            n, dx, dy, dr = _errors(detect.disks(img, radius_range=(18, 30), pixel_fit=True,
+                                                 rim=False), xs, ys, rs)
             # half contrast at 20 % noise: the detector misses ~1 % (1-2 here, border disks)
             assert n >= len(xs) - 3
             out.append(dr.mean())
@@ -285,8 +287,9 @@ def test_low_noise_radius_is_unbiased(packing):
     xs, ys, rs = packing
     img = render_sum(xs, ys, rs, SHAPE) + np.random.default_rng(1).normal(
         0, 0.02, SHAPE).astype(np.float32)
-    n, dx, dy, dr = _errors(detect.disks(img, radius_range=(18, 30), pixel_fit=True),
-                            xs, ys, rs)
+    # rim=False: the pairs sit 0-1 px apart, not touching (docs/detection.md step 11)
+    n, dx, dy, dr = _errors(detect.disks(img, radius_range=(18, 30), pixel_fit=True,
+                                         rim=False), xs, ys, rs)
     assert n >= len(xs) - 1
     assert abs(dr.mean()) < 0.008, dr.mean()
     assert np.sqrt(np.mean(dx ** 2 + dy ** 2)) < 0.02
