@@ -49,6 +49,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from photoelastic.contacts.forcemodel import _basis, _Batch, _correlation, _patch_noise, _patches
+
 log = logging.getLogger(__name__)
 
 #: evidence above which a candidate counts as a contact (on each of its disks)
@@ -79,10 +81,6 @@ _N_STEP, _N_SPACING, _N_MAX = 0.25, 3.0, 12.0
 #: residual variance floor (patches have unit spread, _patches): an exactly fitted,
 #: noiseless patch gives zero evidence, not 0 / 0
 _VAR_FLOOR = 1e-12
-#: channels per OpenCV call (OpenCV 5 accepts at most 128)
-_CHANNELS = 128
-
-
 @dataclass
 class DiskFits:
     """Result of :func:`fit_disks` for D disks with up to K candidate contacts each.
@@ -116,206 +114,6 @@ class DiskFits:
     correlation: np.ndarray
     errors: np.ndarray | None = None
     misfit: np.ndarray | None = None
-
-
-def _basis(lx, ly, ang, r, cap):
-    """Sxx - syy and 2 sxy per unit normal and tangential force of each contact.
-
-    lx, ly: (D, P) pixel offsets from the centres, px; ang: (D, K) contact angles, rad
-    (NaN: padding); r: (D,) radii. Returns (D, P, 2K) float32 arrays A, B (columns
-    0..K-1 normal, K..2K-1 tangential; zero for padding).
-    """
-    d, p = lx.shape
-    k = ang.shape[1]
-    A = np.zeros((d, p, 2 * k), np.float32)
-    B = np.zeros((d, p, 2 * k), np.float32)
-    pad = ~np.isfinite(ang)
-    angs = np.where(pad, 0.0, ang)
-    for q in range(k):
-        ux = np.cos(angs[:, q])[:, None]
-        uy = np.sin(angs[:, q])[:, None]
-        dx = lx - r[:, None] * ux
-        dy = ly - r[:, None] * uy
-        rho2 = dx * dx + dy * dy + 1e-12
-        # Flamant: s = -(2/pi) (F.d) d d / (rho^3 sqrt(rho^2 + cap^2)); F = -n u + t (-uy, ux)
-        base = (-2.0 / np.pi) / (rho2 * np.sqrt(rho2 * (rho2 + cap * cap)))
-        base[pad[:, q]] = 0.0
-        dd = dx * dx - dy * dy
-        dxy = 2.0 * dx * dy
-        for col, (fx, fy) in ((q, (-ux, -uy)), (k + q, (-uy, ux))):
-            w = base * (fx * dx + fy * dy)
-            A[:, :, col] = w * dd
-            B[:, :, col] = w * dxy
-    return A, B
-
-
-def _project(th, k, mu):
-    """Clip (n, t) of every contact onto Coulomb's cone n >= 0, |t| <= mu n."""
-    n = th[:, :k]
-    t = th[:, k:]
-    inside = np.abs(t) <= mu * n
-    polar = mu * np.abs(t) <= -n
-    s = (n + mu * np.abs(t)) / (1.0 + mu * mu)
-    n2 = np.where(inside, n, np.where(polar, 0.0, s))
-    t2 = np.where(inside, t, np.where(polar, 0.0, mu * s * np.sign(t)))
-    return np.concatenate([n2, t2], axis=1)
-
-
-class _Batch:
-    """Disk patches of one size, fitted together."""
-
-    def __init__(self, y, w_in, w_fit, A, B, blur):
-        self.y, self.w_in, self.w_fit = y, w_in, w_fit   # (D, P)
-        self.A, self.B = A, B                            # (D, P, p)
-        self.side = int(round(np.sqrt(y.shape[1])))
-        self.blur = float(blur)
-        self.n = w_fit.sum(axis=1)
-
-    def _blur(self, cols):
-        """(D, P, C) -> the same blurred over each disk's S x S patch (zero outside)."""
-        if self.blur <= 0:
-            return cols
-        d, p, c = cols.shape
-        s = self.side
-        img = np.ascontiguousarray(cols.reshape(d, s, s, c).transpose(1, 2, 0, 3)
-                                   .reshape(s, s, d * c))
-        out = np.empty_like(img)
-        for a in range(0, d * c, _CHANNELS):
-            b = min(a + _CHANNELS, d * c)
-            out[:, :, a:b] = cv2.GaussianBlur(np.ascontiguousarray(img[:, :, a:b]), (0, 0),
-                                              self.blur,
-                                              borderType=cv2.BORDER_CONSTANT
-                                              ).reshape(s, s, b - a)
-        return out.reshape(s, s, d, c).transpose(2, 0, 1, 3).reshape(d, p, c)
-
-    def model(self, th, jac):
-        """Blurred sin^2 model (D, P) and, with ``jac``, its Jacobian (D, P, p)."""
-        th32 = th.astype(np.float32)[:, :, None]
-        a = np.matmul(self.A, th32)[:, :, 0]
-        b = np.matmul(self.B, th32)[:, :, 0]
-        sd = np.sqrt(a * a + b * b) + np.float32(1e-6)
-        s2 = np.sin(np.float32(np.pi) * sd) ** 2 * self.w_in
-        if not jac:
-            return self._blur(s2[:, :, None])[:, :, 0], None
-        g = np.float32(np.pi) * np.sin(np.float32(2 * np.pi) * sd) / sd * self.w_in
-        cols = np.empty(self.A.shape[:2] + (self.A.shape[2] + 1,), np.float32)
-        cols[:, :, 0] = s2
-        np.multiply((g * a)[:, :, None], self.A, out=cols[:, :, 1:])
-        cols[:, :, 1:] += (g * b)[:, :, None] * self.B
-        out = self._blur(cols)
-        return out[:, :, 0], out[:, :, 1:]
-
-    def residual(self, m):
-        """Offset and gain profiled out per disk: residuals (D, P), gain (D,), the centred
-        model mc (D, P) and its sum of squares var (D,)."""
-        w = self.w_fit
-        n = np.maximum(self.n, 1.0)
-        mm = (w * m).sum(1) / n
-        my = (w * self.y).sum(1) / n
-        mc = (m - mm[:, None]) * w
-        var = (mc * mc).sum(1)
-        cov = (mc * (self.y - my[:, None])).sum(1)
-        gain = np.where(var > 1e-12, cov / np.maximum(var, 1e-12), 0.0)
-        res = w * (my[:, None] + gain[:, None] * (m - mm[:, None]) - self.y)
-        return res, gain, mc, var
-
-    def cost(self, th):
-        m, _ = self.model(th, jac=False)
-        res = self.residual(m)[0]
-        return (res * res).sum(1)
-
-    def _normal_equations(self, J, res, gain, mc, var):
-        """Gauss-Newton Hessian (D, p, p) and gradient (D, p) of the cost (halved)."""
-        # variable projection: the Jacobian of the residual with offset and gain
-        # re-fitted is gain x (J minus its projection on 1 and m), inside the mask;
-        # the residual is orthogonal to both, so the gradient needs no projection.
-        # With the 0/1 mask W, Jc = W (J - 1 Jm^T) gives Jc^T Jc = (WJ)^T (WJ) - n Jm Jm^T,
-        # and mc and res are masked and sum to 0, so Jc^T mc = J^T mc, Jc^T res = J^T res:
-        # no centred copy of J (the strided mean and the copy were 2/3 of the time)
-        n = np.maximum(self.n, 1.0)
-        Jw = J * self.w_fit[:, :, None]
-        JwT = Jw.transpose(0, 2, 1)
-        Jm = np.matmul(self.w_fit[:, None, :], J)[:, 0, :].astype(np.float64) / n[:, None]
-        H0 = np.matmul(JwT, Jw).astype(np.float64) - n[:, None, None] * (
-            Jm[:, :, None] * Jm[:, None, :])
-        v = np.matmul(JwT, mc[:, :, None].astype(np.float32))[:, :, 0].astype(np.float64)
-        gain2 = (gain * gain)[:, None, None]
-        H = gain2 * (H0 - v[:, :, None] * v[:, None, :] / np.maximum(var, 1e-12)[:, None, None])
-        g = gain[:, None] * np.matmul(JwT, res[:, :, None].astype(np.float32))[:, :, 0]
-        return H, g
-
-    def covariance(self, th, free, s2):
-        """(D, p, p) parameter covariance s2 H^-1 on the ``free`` parameters (NaN where
-        H is singular), the Gauss-Newton estimate at the optimum ``th``."""
-        m, J = self.model(th, jac=True)
-        res, gain, mc, var = self.residual(m)
-        H, _ = self._normal_equations(J, res, gain, mc, var)
-        fm = free.astype(np.float64)
-        H = H * fm[:, :, None] * fm[:, None, :] + (1.0 - fm)[:, :, None] * np.eye(H.shape[1])
-        cov = np.full(H.shape, np.nan)
-        for q in range(len(H)):
-            try:
-                cov[q] = np.linalg.inv(H[q]) * s2[q]
-            except np.linalg.LinAlgError:
-                continue
-        cov *= fm[:, :, None] * fm[:, None, :]
-        return cov
-
-    def fit(self, th, free, *, iters, mu, k):
-        """Levenberg-Marquardt from ``th`` (D, p) on the ``free`` (D, p) parameters."""
-        th = _project(th.astype(np.float64), k, mu)
-        lam = np.full(len(th), 1e-2)
-        m, J = self.model(th, jac=True)
-        res, gain, mc, var = self.residual(m)
-        cost = (res * res).sum(1)
-        fmask = free.astype(np.float64)
-        for _ in range(iters):
-            H, g = self._normal_equations(J, res, gain, mc, var)
-            H *= fmask[:, :, None] * fmask[:, None, :]
-            g = g * fmask
-            diag = np.diagonal(H, axis1=1, axis2=2)
-            top = np.maximum(diag.max(1, keepdims=True), 1e-30)
-            reg = H + (lam[:, None] * diag + 1e-9 * top + (1.0 - fmask))[:, :, None] \
-                * np.eye(H.shape[1])
-            step = -np.linalg.solve(reg, g[:, :, None])[:, :, 0] * fmask
-            new = _project(th + step, k, mu)
-            c_new = self.cost(new)
-            ok = c_new < cost
-            th = np.where(ok[:, None], new, th)
-            lam = np.where(ok, np.maximum(lam / 3.0, 1e-7), lam * 4.0)
-            if not ok.any() and (lam > 1e6).all():
-                break
-            m, J = self.model(th, jac=True)
-            res, gain, mc, var = self.residual(m)
-            cost = (res * res).sum(1)
-        return th, cost
-
-
-def _patches(img, x, y, r, side, rim):
-    """(D, P) patch pixels, inside and fitted masks, and pixel offsets of D disks."""
-    h = side // 2
-    oy, ox = np.mgrid[-h:h + 1, -h:h + 1]
-    ic = np.rint(x).astype(np.int64)
-    ir = np.rint(y).astype(np.int64)
-    cols = ic[:, None] + ox.reshape(-1)[None, :]
-    rows = ir[:, None] + oy.reshape(-1)[None, :]
-    H, W = img.shape
-    inframe = (cols >= 0) & (cols < W) & (rows >= 0) & (rows < H)
-    vals = img[np.clip(rows, 0, H - 1), np.clip(cols, 0, W - 1)].astype(np.float32)
-    lx = (cols - x[:, None]).astype(np.float32)
-    ly = (rows - y[:, None]).astype(np.float32)
-    dist = np.hypot(lx, ly)
-    w_in = (dist <= r[:, None] - 0.5).astype(np.float32)
-    fit = (dist <= r[:, None] - rim) & inframe & np.isfinite(vals)
-    vals = np.where(fit, vals, 0.0)
-    # each patch to zero mean and unit spread over its fitted pixels: the fit is affine-
-    # invariant in exact arithmetic, and this keeps its round-off floors relative and
-    # float32 far from overflow whatever the image's scale
-    n = np.maximum(fit.sum(1), 1)
-    mean = vals.sum(1) / n
-    spread = np.sqrt((((vals - mean[:, None]) * fit) ** 2).sum(1) / n)
-    vals = np.where(fit, (vals - mean[:, None]) / np.where(spread > 0, spread, 1.0)[:, None], 0.0)
-    return vals.astype(np.float32), w_in, fit.astype(np.float32), lx, ly
 
 
 def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: float = 1.0,
@@ -397,59 +195,60 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
             # a block average is close to a Gaussian of variance (f^2 - 1) / 12 px^2
             bl = np.sqrt(blur * blur + (f * f - 1) / 12.0) / f
             cp, rm = cap / f, rim / f
-        # patch half-side per disk, rounded up to a multiple of 8 to keep the batches few
-        half = (np.ceil(np.ceil(rs[on] + 3.0 * max(bl, 0.5) + 1.0) / 8.0) * 8).astype(int)
-        for h in np.unique(half):
-            members = on[half == h]
-            side = 2 * int(h) + 1
-            per = max(1, _BATCH // (side * side * 2 * k))
+        # patch half-side per disk: the disk alone (the model is zero outside it, and the
+        # blur's zero border stands for the pixels beyond), up to half a px off-centre;
+        # pad rows of at least the blur kernel's half-width below each patch
+        half = np.ceil(rs[on] + 0.5).astype(int)
+        pad = int(np.ceil(4.0 * max(bl, 0.0))) + 1
+        # and batched by their number of contacts: a batch fits as many force slots as its
+        # disks have (the padding of a disk with fewer slots than the frame's most would
+        # cost as much as a real contact)
+        count = np.isfinite(ang[on]).sum(1)
+        for h, kc in sorted(set(zip(half.tolist(), count.tolist()))):
+            members = on[(half == h) & (count == kc)]
+            shape = (2 * int(h) + 1 + pad, 2 * int(h) + 1)
+            kg = max(int(kc), 1)
+            per = max(1, _BATCH // (shape[0] * shape[1] * 2 * kg))
             for s0 in range(0, len(members), per):
                 idx = members[s0:s0 + per]
-                _fit_group(im, idx, xs, ys, rs, ang, test, known, side, forces, evidence, rss,
-                           pixels, corr, blur=bl, cap=cp, mu=mu, rim=rm, restarts=restarts,
-                           iters=iters, g=g, unit=float(f), errors=errors, start=start,
-                           misfit=misfit)
+                # each disk's finite slots first, the group's kg of them
+                slots = np.argsort(~np.isfinite(ang[idx]), axis=1, kind="stable")[:, :kg]
+                out = _Outputs.empty(len(idx), kg)
+                _fit_group(im, xs[idx], ys[idx], rs[idx], _take(ang, idx, slots),
+                           _take(test, idx, slots), _take(known, idx, slots), shape, out,
+                           blur=bl, cap=cp, mu=mu, rim=rm, restarts=restarts, iters=iters, g=g,
+                           unit=float(f),
+                           start=None if start is None else _take(start, idx, slots))
+                rows = idx[:, None]
+                forces[rows, slots], evidence[rows, slots] = out.forces, out.evidence
+                errors[rows, slots] = out.errors
+                rss[idx], pixels[idx], corr[idx], misfit[idx] = (out.rss, out.pixels, out.corr,
+                                                                 out.misfit)
     return DiskFits(forces, evidence, rss, pixels, corr, errors, misfit)
 
 
-def _correlation(res, w, side):
-    """Residual correlation factor (DiskFits.correlation) of (D, P) masked residuals."""
-    d = len(res)
-    r = res.reshape(d, side, side)
-    m = w.reshape(d, side, side) > 0
-    rhos = []
-    for ax in (1, 2):
-        a = np.take(r, np.arange(side - 1), axis=ax)
-        b = np.take(r, np.arange(1, side), axis=ax)
-        both = np.take(m, np.arange(side - 1), axis=ax) & np.take(m, np.arange(1, side), axis=ax)
-        num = (a * b * both).sum((1, 2))
-        den = np.sqrt((a * a * both).sum((1, 2)) * (b * b * both).sum((1, 2)))
-        rhos.append(np.clip(np.where(den > 0, num / np.maximum(den, 1e-30), 0.0), 0.0, 0.95))
-    rx, ry = rhos
-    return (1 + rx) * (1 + ry) / ((1 - rx) * (1 - ry))
+def _take(a, idx, slots):
+    """Rows ``idx`` of a (D, K, ...) array, their columns ``slots`` (len(idx), kg)."""
+    return a[idx[:, None], slots]
 
 
-def _patch_noise(vals, w, side):
-    """(D,) pixel-noise std of (D, P) patches inside their masks ``w``: the median absolute
-    response to the 3x3 kernel [[1,-2,1],[-2,4,-2],[1,-2,1]] (std 6 s for white noise of std
-    s; it cancels locally linear signal, and fringes raise it only through the median) over
-    the pixels whose 3x3 neighbourhood is all in the mask, / (0.6745 * 6)."""
-    d = len(vals)
-    v = vals.reshape(d, side, side).astype(np.float32)
-    m = np.asarray(w).reshape(d, side, side) > 0
-    lap = (v[:, :-2, :-2] - 2 * v[:, :-2, 1:-1] + v[:, :-2, 2:]
-           - 2 * v[:, 1:-1, :-2] + 4 * v[:, 1:-1, 1:-1] - 2 * v[:, 1:-1, 2:]
-           + v[:, 2:, :-2] - 2 * v[:, 2:, 1:-1] + v[:, 2:, 2:])
-    inner = m[:, 1:-1, 1:-1].copy()
-    for dy in (0, 1, 2):
-        for dx in (0, 1, 2):
-            inner &= m[:, dy:dy + side - 2, dx:dx + side - 2]
-    out = np.full(d, np.nan)
-    for q in range(d):
-        a = np.abs(lap[q][inner[q]])
-        if a.size >= 16:
-            out[q] = float(np.median(a)) / (0.6745 * 6.0)
-    return out
+@dataclass
+class _Outputs:
+    """One batch's results (the fields of DiskFits, for its disks and slots)."""
+
+    forces: np.ndarray
+    evidence: np.ndarray
+    errors: np.ndarray
+    rss: np.ndarray
+    pixels: np.ndarray
+    corr: np.ndarray
+    misfit: np.ndarray
+
+    @classmethod
+    def empty(cls, d, k):
+        return cls(np.full((d, k, 2), np.nan), np.full((d, k), np.nan),
+                   np.full((d, k, 2), np.nan), np.full(d, np.nan), np.zeros(d),
+                   np.full(d, np.nan), np.full(d, np.nan))
 
 
 def _start_scales(r):
@@ -462,18 +261,20 @@ def _start_scales(r):
     return np.concatenate([np.broadcast_to(_SCALES, (len(r), len(_SCALES))), q], axis=1)
 
 
-def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss, pixels, corr, *,
-               blur, cap, mu, rim, restarts, iters, g, unit, errors=None, start=None,
-               misfit=None):
+def _fit_group(img, x, y, r, ang, test, known, shape, out, *, blur, cap, mu, rim, restarts,
+               iters, g, unit, start=None):
+    """Fit one batch of disks (x, y, r: (D,); ang, test, known: (D, K); start: (D, K, 2)
+    or None) on patches of ``shape``; results into ``out`` (_Outputs)."""
     k = ang.shape[1]
-    vals, w_in, w_fit, lx, ly = _patches(img, x[idx], y[idx], r[idx], side, rim)
-    A, B = _basis(lx, ly, ang[idx], r[idx], cap)
-    nd = len(idx)
-    free = np.concatenate([np.isfinite(ang[idx])] * 2, axis=1)
+    h = (shape[1] - 1) // 2
+    vals, w_in, w_fit, lx, ly = _patches(img, x, y, r, h, shape[0] - shape[1], rim)
+    A, B = _basis(lx, ly, ang, r, cap)
+    nd = len(x)
+    free = np.concatenate([np.isfinite(ang)] * 2, axis=1)
     # 1. equal loads on the known contacts, on a grid of scales (cost only)
-    kn = known[idx].astype(np.float64)
-    scales = _start_scales(r[idx])
-    batch = _Batch(vals, w_in, w_fit, A, B, blur)
+    kn = known.astype(np.float64)
+    scales = _start_scales(r)
+    batch = _Batch(vals, w_in, w_fit, A, B, blur, shape)
     c = np.full(scales.shape, np.inf)
     for j in range(scales.shape[1]):
         col = scales[:, j]
@@ -496,7 +297,7 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
     if start is not None:
         # a given start (a previous frame's forces, another estimate): kept where it ends
         # in a lower minimum than the blind one
-        st0 = np.nan_to_num(start[idx] / unit)
+        st0 = np.nan_to_num(start / unit)
         init = np.concatenate([st0[:, :, 0], st0[:, :, 1]], 1)
         t2, c2 = batch.fit(init, free, iters=iters, mu=mu, k=k)
         better = c2 < cost
@@ -508,32 +309,30 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
     ok = npx >= 4 * (n_free + 2)
     s2 = cost / np.maximum(npx - n_free - 2, 1)
     # forces in fringe-px of the working image; ``unit`` original px per working px
-    forces[idx] = np.where(free[:, :k, None] & ok[:, None, None],
-                           np.stack([th[:, :k], th[:, k:]], -1) * unit, np.nan)
-    rss[idx] = np.where(ok, cost, np.nan)
-    pixels[idx] = npx
-    if misfit is not None:
-        noise = _patch_noise(vals, w_fit, side)
-        misfit[idx] = np.where(ok & (noise > 0), s2 / np.maximum(noise, 1e-30) ** 2, np.nan)
+    out.forces[:] = np.where(free[:, :k, None] & ok[:, None, None],
+                             np.stack([th[:, :k], th[:, k:]], -1) * unit, np.nan)
+    out.rss[:] = np.where(ok, cost, np.nan)
+    out.pixels[:] = npx
+    noise = _patch_noise(vals, w_fit, shape)
+    out.misfit[:] = np.where(ok & (noise > 0), s2 / np.maximum(noise, 1e-30) ** 2, np.nan)
     m, _ = batch.model(th, jac=False)
-    f_corr = _correlation(batch.residual(m)[0], w_fit, side)
-    corr[idx] = np.where(ok, f_corr, np.nan)
-    if errors is not None:
-        var = np.diagonal(batch.covariance(th, free, s2 * f_corr), axis1=1, axis2=2)
-        se = np.sqrt(np.where(var >= 0, var, np.nan)) * unit
-        errors[idx] = np.where(free[:, :k, None] & ok[:, None, None],
-                               np.stack([se[:, :k], se[:, k:]], -1), np.nan)
+    f_corr = _correlation(batch.residual(m)[0], w_fit, shape)
+    out.corr[:] = np.where(ok, f_corr, np.nan)
+    var = np.diagonal(batch.covariance(th, free, s2 * f_corr), axis1=1, axis2=2)
+    se = np.sqrt(np.where(var >= 0, var, np.nan)) * unit
+    out.errors[:] = np.where(free[:, :k, None] & ok[:, None, None],
+                             np.stack([se[:, :k], se[:, k:]], -1), np.nan)
     # 3. each tested contact: the nested likelihood ratio. Refit with its force held at
     # zero (longer: an under-converged restricted fit would inflate the evidence), then
     # free it again from that optimum, so both costs come from the same basin
-    dq, kq = np.nonzero(test[idx] & ok[:, None])
+    dq, kq = np.nonzero(test & ok[:, None])
     if not len(dq):
         return
-    per = max(1, _BATCH // (side * side * 2 * k))
+    per = max(1, _BATCH // (shape[0] * shape[1] * 2 * k))
     for s0 in range(0, len(dq), per):
         d_, k_ = dq[s0:s0 + per], kq[s0:s0 + per]
         e = np.arange(len(d_))
-        sub = _Batch(vals[d_], w_in[d_], w_fit[d_], A[d_], B[d_], blur)
+        sub = _Batch(vals[d_], w_in[d_], w_fit[d_], A[d_], B[d_], blur, shape)
         fr = free[d_].copy()
         fr[e, k_] = False
         fr[e, k + k_] = False
@@ -542,4 +341,66 @@ def _fit_group(img, idx, x, y, r, ang, test, known, side, forces, evidence, rss,
         t0, c0 = sub.fit(init, fr, iters=2 * iters, mu=mu, k=k)
         _, c1 = sub.fit(t0, free[d_], iters=iters, mu=mu, k=k)
         den = np.maximum(s2[d_] * f_corr[d_], _VAR_FLOOR)
-        evidence[idx[d_], k_] = (c0 - np.minimum(c1, c0)) / den
+        out.evidence[d_, k_] = (c0 - np.minimum(c1, c0)) / den
+
+
+def model_residuals(image: np.ndarray, x, y, r, angles, forces, *, blur: float = 1.0,
+                    cap: float = 1.5, rim: float = FIT_RIM) -> np.ndarray:
+    """The fringe image minus the force model of each disk, on the pixels a fit uses.
+
+    Parameters
+    ----------
+    image : (H, W) fringe image (any dtype, gain and offset; either polarity).
+    x, y, r : (D,) disk centres and radii, px.
+    angles : (D, K) polar angle (rad, x right, y down) of each disk's force points,
+        NaN-padded.
+    forces : (D, K, 2) (normal, tangential) force per point, fringe-px of ``image``
+        (NaN: no force there).
+    blur, cap, rim : the model's PSF sigma, contact half-width and the px left out inside
+        each rim, px (as in :func:`fit_disks`).
+
+    Returns
+    -------
+    (H, W) float32 array in the image's intensity units: ``image - (offset + gain *
+    model)`` with offset and gain fitted per disk by least squares given the forces (the
+    fit's own profile), on each disk's pixels within ``r - rim`` of its centre; NaN
+    elsewhere (off the disks, at non-finite pixels). Every disk is modelled at the
+    image's own resolution, including those :func:`fit_disks` fits on a block-averaged
+    image (there the residual is slightly above the fit's own).
+    """
+    img = np.asarray(image, dtype=np.float32)
+    x, y, r = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, r))
+    ang = np.asarray(angles, dtype=np.float64)
+    f = np.asarray(forces, dtype=np.float64)
+    out = np.full(img.shape, np.nan, np.float32)
+    if not len(x) or ang.ndim != 2 or ang.shape[1] == 0:
+        return out
+    k = ang.shape[1]
+    ok = np.isfinite(ang) & np.isfinite(f).all(-1)
+    ang = np.where(ok, ang, np.nan)
+    th_all = np.concatenate([np.where(ok, f[..., 0], 0.0), np.where(ok, f[..., 1], 0.0)], 1)
+    half = np.ceil(r + 0.5).astype(int)
+    pad = int(np.ceil(4.0 * max(blur, 0.0))) + 1
+    H, W = img.shape
+    for h in np.unique(half):
+        members = np.flatnonzero(half == h)
+        shape = (2 * int(h) + 1 + pad, 2 * int(h) + 1)
+        per = max(1, _BATCH // (shape[0] * shape[1] * 2 * k))
+        for s0 in range(0, len(members), per):
+            idx = members[s0:s0 + per]
+            vals, w_in, w_fit, lx, ly = _patches(img, x[idx], y[idx], r[idx], int(h), pad, rim)
+            A, B = _basis(lx, ly, ang[idx], r[idx], cap)
+            batch = _Batch(vals, w_in, w_fit, A, B, blur, shape)
+            m, _ = batch.model(th_all[idx], jac=False)
+            res = -batch.residual(m)[0]        # data minus model, in patch units
+            # back to the image's units: the patches were scaled to unit spread
+            cols = np.rint(lx + x[idx, None]).astype(np.int64)    # the patches' pixels
+            rows = np.rint(ly + y[idx, None]).astype(np.int64)
+            fit = w_fit > 0
+            raw = img[np.clip(rows, 0, H - 1), np.clip(cols, 0, W - 1)]
+            n = np.maximum(fit.sum(1), 1)
+            mean = np.where(fit, raw, 0.0).sum(1) / n
+            spread = np.sqrt((np.where(fit, raw - mean[:, None], 0.0) ** 2).sum(1) / n)
+            res = res * np.where(spread > 0, spread, 1.0)[:, None]
+            out[rows[fit], cols[fit]] = res[fit].astype(np.float32)
+    return out
