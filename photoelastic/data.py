@@ -36,6 +36,9 @@ class FrameData:
         The loaded frame (particle and fringe signals), when analysed in memory.
     disks, contacts, fabric, loads, curves, chains, forces, balance : DataFrame or None
         The stage tables (columns in :mod:`photoelastic.schema`).
+    residual : (H, W) float32 array or None
+        With ``forces.residual``: each fitted disk's fringe image minus its force model
+        (``forces.residual_image``), in the fringe's intensity units; NaN off the disks.
     rim : RimFit or None
         The optical-rim correction the detect stage applied to the radii (px).
     walls : list of Wall or None
@@ -91,6 +94,7 @@ class FrameData:
     chains: pd.DataFrame | None = None
     forces: pd.DataFrame | None = None
     balance: pd.DataFrame | None = None
+    residual: np.ndarray | None = None
     closure: dict[str, Any] | None = None
     score: Score | None = None
     overlay: np.ndarray | None = None

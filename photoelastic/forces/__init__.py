@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
-from photoelastic.forces.invert import contact_forces
+from photoelastic.forces.invert import ForceFit, contact_forces, fit_contact_forces
+from photoelastic.forces.residual import residual_image, residual_picture
 
-__all__ = ["contact_forces"]
+__all__ = ["ForceFit", "contact_forces", "fit_contact_forces", "residual_image",
+           "residual_picture"]

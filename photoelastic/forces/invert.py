@@ -15,6 +15,7 @@ px_per_m (N/m over px/m) the tables are in newtons.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,24 @@ log = logging.getLogger(__name__)
 #: scene whose fits fell into wrong minima of the sin^2 model (heavy loads, many fringes)
 #: had a median of 30 % (docs/forces.md)
 BALANCE_TOL = 0.25
+
+@dataclass
+class ForceFit:
+    """What :func:`fit_contact_forces` returns.
+
+    Attributes
+    ----------
+    forces : DataFrame, one row per fitted contact (``schema.TABLES["forces"]``).
+    balance : DataFrame, one row per disk (``schema.TABLES["balance"]``).
+    loads : DataFrame, one row per load point on a disk: load, disk, x, y and its fitted
+        fn, ft, fx, fy (the force on the disk), in the forces' units. Not written out; it
+        completes each disk's model (:func:`photoelastic.forces.residual_image`).
+    """
+
+    forces: pd.DataFrame
+    balance: pd.DataFrame
+    loads: pd.DataFrame
+
 
 def _slots(disks: pd.DataFrame, contacts: pd.DataFrame, loads: pd.DataFrame | None):
     """Per disk the polar angles of its force points, and where each came from.
@@ -134,6 +153,38 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
                    mu: float = FIT_MU, rim: float = FIT_RIM, radius: float = FIT_RADIUS,
                    restarts: int = 2, iters: int = 12, to_newton: float | None = None,
                    consistency: int = 0, rng=0) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The ``forces`` and ``balance`` tables of :func:`fit_contact_forces` (same options)."""
+    fit = fit_contact_forces(fringe, disks, contacts, loads=loads, blur=blur, cap=cap, mu=mu,
+                             rim=rim, radius=radius, restarts=restarts, iters=iters,
+                             to_newton=to_newton, consistency=consistency, rng=rng)
+    return fit.forces, fit.balance
+
+
+def _load_table(loads: pd.DataFrame | None, disks: pd.DataFrame, load_f: dict) -> pd.DataFrame:
+    """The fitted force at each load point on a disk (ForceFit.loads)."""
+    cols = [S.LOAD, S.DISK, S.X, S.Y, S.FN, S.FT, S.FX, S.FY]
+    if loads is None or not load_f:
+        return pd.DataFrame({c: pd.Series(dtype=float) for c in cols})
+    rows = sorted(load_f)
+    ids = disks[S.ID].to_numpy(np.int64)
+    p = np.array([load_f[k][0] for k in rows], np.int64)
+    a = np.array([load_f[k][1] for k in rows], float)
+    fn = np.array([load_f[k][2] for k in rows], float)
+    ft = np.array([load_f[k][3] for k in rows], float)
+    u = np.column_stack([np.cos(a), np.sin(a)])
+    lr = loads.iloc[rows]
+    return pd.DataFrame({
+        S.LOAD: lr[S.LOAD].to_numpy() if S.LOAD in lr else np.asarray(rows),
+        S.DISK: ids[p], S.X: lr[S.X].to_numpy(float), S.Y: lr[S.Y].to_numpy(float),
+        S.FN: fn, S.FT: ft, S.FX: -fn * u[:, 0] - ft * u[:, 1], S.FY: -fn * u[:, 1] + ft * u[:, 0]})
+
+
+def fit_contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFrame | None,
+                       *, loads: pd.DataFrame | None = None, blur: float = 1.0,
+                       cap: float = 1.5, mu: float = FIT_MU, rim: float = FIT_RIM,
+                       radius: float = FIT_RADIUS, restarts: int = 2, iters: int = 12,
+                       to_newton: float | None = None, consistency: int = 0,
+                       rng=0) -> ForceFit:
     """Normal and tangential force of every contact, fitted to the fringes of its disks.
 
     Parameters
@@ -162,6 +213,8 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
 
     Returns
     -------
+    ForceFit with the tables ``forces``, ``balance`` and ``loads``:
+
     forces : DataFrame, one row per fitted contact (columns: ``schema.TABLES["forces"]``):
         fn (>= 0, pressing) and ft (positive along the tangent (-uy, ux) of disk i, u the
         unit vector from i's centre to the contact), their standard errors, fx, fy the
@@ -176,9 +229,11 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
         resolution, ~10-14 on block-averaged disks, whose averaging the model approximates;
         33-44 for single disks caught in a wrong minimum; reported, not a flag), and the
         number of forces.
+    loads : DataFrame, the fitted force at each load point on a disk (ForceFit.loads).
     """
     if contacts is None or not len(contacts) or not len(disks):
-        return S.empty("forces"), _balance(disks, None, None, None)
+        return ForceFit(S.empty("forces"), _balance(disks, None, None, None),
+                        _load_table(None, disks, {}))
     c = contacts
     if S.VALID in c:
         c = c[c[S.VALID].astype(bool)]
@@ -237,7 +292,7 @@ def contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.DataFra
                     int(bad.sum()), len(disks), round(100 * BALANCE_TOL),
                     int(out[S.SUSPECT].sum()))
     log.debug("contact_forces: %d contacts on %d disks", n, len(disks))
-    return out, bal
+    return ForceFit(out, bal, _load_table(loads, disks, load_f))
 
 
 def _balance(disks: pd.DataFrame, forces: pd.DataFrame | None, load_f: dict | None,

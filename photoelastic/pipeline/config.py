@@ -287,6 +287,8 @@ class ForceOptions(_Checked):
     consistency: int = opt(0, "passes that refit each disk out of balance (> 25 %) from its "
                            "neighbours' estimates of their shared contacts", lo=0, hi=10)
     rng: int = opt(0, "seed of the restarts", lo=0)
+    residual: bool = opt(False, "also write residual.png: each disk's fringe image minus its "
+                         "fitted force model (white 0, red above, blue below the model)")
 
 
 @dataclass

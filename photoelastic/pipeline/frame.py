@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from photoelastic import __version__, contacts, detect, schema
+from photoelastic import __version__, contacts, detect, forces, schema
 from photoelastic._shared.jsonsafe import jsonable
 from photoelastic.data import FrameData
 from photoelastic.io.frames import load_frame
@@ -64,6 +64,8 @@ _WRITES = {
     "chains": [("chains", schema.CHAINS_FILE, "chains")],
     "forces": [("forces", schema.FORCES_FILE, "forces"),
                ("forces", schema.BALANCE_FILE, "balance"),
+               # with forces.residual: the residual image, as a picture (_PICTURES)
+               ("forces", schema.RESIDUAL_FILE, "residual"),
                # the grains' stress and closure residual join P: fabric.csv rewritten
                ("fabric", schema.FABRIC_FILE, "fabric")],
     "score": [("score", schema.SCORE_FILE, "score")],
@@ -73,6 +75,9 @@ _WRITES = {
               ("contacts", schema.CONTACTS_FILE, "contacts")],
 }
 
+
+#: FrameData fields written as pictures of them (a float image is no PNG)
+_PICTURES = {"residual": forces.residual_picture}
 
 #: a frame whose image the decoder called damaged (corrupt JPEG scan data) but decoded: its
 #: results are written, its warnings say why; resumed like "ok", never counted as failed
@@ -171,6 +176,8 @@ def process_frame(ref, cfg: Config, out_dir: str | Path, *,
         for out, fname, attr in _WRITES.get(stage, []):
             value = getattr(d, attr)
             if out in outputs and value is not None:
+                if attr in _PICTURES:
+                    value = _PICTURES[attr](value)
                 written.append(_write(sink, fname, value))
         t_write += time.perf_counter() - t0
 

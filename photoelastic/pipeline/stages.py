@@ -373,10 +373,15 @@ def _stage_forces(st: _Ctx) -> None:
         raise Skip("no valid contact to fit a force to")
     to_n = (p.f_sigma / (st.cfg.input.px_per_mm * 1000.0)
             if p.f_sigma is not None and st.cfg.input.px_per_mm is not None else None)
-    st.data.forces, st.data.balance = forces.contact_forces(
+    fit = forces.fit_contact_forces(
         st.frame.fringe, st.data.disks, vc, loads=st.data.loads, blur=p.blur_sigma,
         cap=f.cap, mu=f.mu, rim=f.rim, radius=f.radius, restarts=f.restarts, iters=f.iters,
         to_newton=to_n, consistency=f.consistency, rng=f.rng)
+    st.data.forces, st.data.balance = fit.forces, fit.balance
+    if f.residual:
+        st.data.residual = forces.residual_image(
+            st.frame.fringe, st.data.disks, fit.forces, loads=fit.loads, blur=p.blur_sigma,
+            cap=f.cap, rim=f.rim, to_newton=to_n)
     fab = st.data.fabric
     if fab is not None and len(fab) and len(st.data.forces):
         # each grain's stress from its fitted forces (over its quadron area) and the
