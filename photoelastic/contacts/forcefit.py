@@ -119,7 +119,7 @@ class DiskFits:
 def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: float = 1.0,
               cap: float = 1.5, mu: float = FIT_MU, rim: float = FIT_RIM, restarts: int = 2,
               iters: int = 12, radius: float = FIT_RADIUS, rng=None,
-              start=None) -> DiskFits:
+              start=None, balanced: bool = False) -> DiskFits:
     """Fit the contact forces of D disks to their fringe pattern; test chosen contacts.
 
     Parameters
@@ -142,6 +142,10 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
         ceil(r / radius) (default ``FIT_RADIUS``). Smaller is faster and loses evidence:
         14 fits 20-28 px disks at half resolution, ~4.6x faster (docs/contacts.md).
     rng : seed or Generator of the restarts.
+    balanced : start the ladder of load scales from equal loads on the known contacts made
+        to balance the disk's net force (their projection on the null space of the
+        contact normals) rather than from equal loads (the forces stage; the contact
+        validation keeps equal loads, with which its thresholds were measured).
     start : (D, K, 2) starting (normal, tangential) forces, fringe-px of the image, or None:
         a disk's fit from it replaces the blind one (equal-load grid and restarts) where
         it reaches a lower cost.
@@ -217,7 +221,7 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
                 _fit_group(im, xs[idx], ys[idx], rs[idx], _take(ang, idx, slots),
                            _take(test, idx, slots), _take(known, idx, slots), shape, out,
                            blur=bl, cap=cp, mu=mu, rim=rm, restarts=restarts, iters=iters, g=g,
-                           unit=float(f),
+                           unit=float(f), balanced=balanced,
                            start=None if start is None else _take(start, idx, slots))
                 rows = idx[:, None]
                 forces[rows, slots], evidence[rows, slots] = out.forces, out.evidence
@@ -251,6 +255,22 @@ class _Outputs:
                    np.full(d, np.nan), np.full(d, np.nan))
 
 
+def _balanced_shape(ang, kn):
+    """(D, K) normal loads on the known contacts (mean 1 over them) nearest equal loads
+    that balance the disk's net force: ``kn`` projected on the null space of the contact
+    normals; equal loads where that leaves less than half of them (one or two contacts
+    not diametric) or pulls a contact."""
+    a = np.where(np.isfinite(ang), ang, 0.0)
+    u = np.stack([np.cos(a), np.sin(a)], 1) * kn[:, None, :]        # (D, 2, K)
+    m = np.matmul(u, u.transpose(0, 2, 1))                          # (D, 2, 2)
+    proj = kn - np.matmul(u.transpose(0, 2, 1),
+                          np.matmul(np.linalg.pinv(m), np.matmul(u, kn[:, :, None])))[:, :, 0]
+    n = kn.sum(1)
+    good = (proj >= -1e-9).all(1) & (proj.sum(1) >= 0.5 * n) & (n >= 2)
+    proj = np.maximum(proj, 0.0) * (n / np.maximum(proj.sum(1), 1e-12))[:, None]
+    return np.where(good[:, None], proj, kn)
+
+
 def _start_scales(r):
     """(D, S) equal-load starting scales (fringe-px) for disks of radius r (D,) working px;
     NaN where a disk's image cannot resolve that many fringes."""
@@ -262,7 +282,7 @@ def _start_scales(r):
 
 
 def _fit_group(img, x, y, r, ang, test, known, shape, out, *, blur, cap, mu, rim, restarts,
-               iters, g, unit, start=None):
+               iters, g, unit, start=None, balanced=False):
     """Fit one batch of disks (x, y, r: (D,); ang, test, known: (D, K); start: (D, K, 2)
     or None) on patches of ``shape``; results into ``out`` (_Outputs)."""
     k = ang.shape[1]
@@ -275,16 +295,20 @@ def _fit_group(img, x, y, r, ang, test, known, shape, out, *, blur, cap, mu, rim
     kn = known.astype(np.float64)
     scales = _start_scales(r)
     batch = _Batch(vals, w_in, w_fit, A, B, blur, shape)
+    # the loads' shape: equal loads, or made to balance the disk's net force (the ladder of
+    # equal loads missed uneven three-point loads on a 28 px disk by 0.29 of the largest
+    # force; on the benchmark scenes this start halved the suspect contacts, docs/forces.md)
+    sh = _balanced_shape(ang, kn) if balanced else kn
     c = np.full(scales.shape, np.inf)
     for j in range(scales.shape[1]):
         col = scales[:, j]
         on = np.isfinite(col)
         if on.any():
-            cj = batch.cost(np.concatenate([kn * np.nan_to_num(col)[:, None],
+            cj = batch.cost(np.concatenate([sh * np.nan_to_num(col)[:, None],
                                             np.zeros((nd, k))], 1))
             c[:, j] = np.where(on, cj, np.inf)
     pick = scales[np.arange(nd), c.argmin(1)]
-    best = np.concatenate([kn * pick[:, None], np.zeros((nd, k))], 1)
+    best = np.concatenate([sh * pick[:, None], np.zeros((nd, k))], 1)
     th, cost = batch.fit(best, free, iters=iters, mu=mu, k=k)
     # 2. random restarts around the best fit
     for _ in range(restarts):

@@ -113,7 +113,8 @@ def _refit_from_neighbours(fringe, xyr, ang, per, fits, kw) -> bool:
             if hit is not None and np.isfinite(fits.forces[hit[0], hit[1]]).all():
                 start[n, q] = fits.forces[hit[0], hit[1]]     # fn, ft read alike from both
     sub = fit_disks(fringe, xyr[0][bad], xyr[1][bad], xyr[2][bad], ang[bad],
-                    np.zeros(ang[bad].shape, bool), start=np.nan_to_num(start), **kw)
+                    np.zeros(ang[bad].shape, bool), start=np.nan_to_num(start), balanced=True,
+                    **kw)
     better = np.nan_to_num(sub.rss, nan=np.inf) < np.nan_to_num(fits.rss[bad], nan=np.inf)
     idx = bad[better]
     fits.forces[idx] = sub.forces[better]
@@ -242,7 +243,8 @@ def fit_contact_forces(fringe: np.ndarray, disks: pd.DataFrame, contacts: pd.Dat
     xyr = [disks[k].to_numpy(float) for k in (S.X, S.Y, S.R)]
     kw: dict[str, Any] = dict(blur=blur, cap=cap, mu=mu, rim=rim, radius=radius,
                               restarts=restarts, iters=iters, rng=rng)
-    fits = fit_disks(fringe, xyr[0], xyr[1], xyr[2], ang, np.zeros(ang.shape, bool), **kw)
+    fits = fit_disks(fringe, xyr[0], xyr[1], xyr[2], ang, np.zeros(ang.shape, bool),
+                     balanced=True, **kw)
     for _ in range(consistency):
         if not _refit_from_neighbours(fringe, xyr, ang, per, fits, kw):
             break

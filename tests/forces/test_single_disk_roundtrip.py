@@ -65,15 +65,18 @@ def _scene(case, radius, noise, seed=0):
 
 # measured 2026-12-22: a fit from the truth reaches a residual 37-60x smaller, so the search,
 # not the model, fails: the sin^2 cost of a disk with ~2.3 fringes at its centre (28 px
-# disk, 0.5 N) has basins of +-10-15 % in each force, and the equal-load ladder's best point
-# lies in another when the loads are uneven. Tried and not adopted: Levenberg-Marquardt from
-# the ladder's 2-3 lowest local minima (fixes tangential_four only, +20-35 % time), random
-# restarts around the ladder's best, a coordinate search over each force, a blurred
-# coarse-to-fine pass, a start matched to the image's gradient energy. The wrong fits balance
-# the disk (imbalance 0.01-0.10), so they are not flagged.
-WRONG_BASIN = {("three_point_uneven", 28.0): "fn off by 0.29 of the largest force",
-               ("tangential", 28.0): "fn off by 0.30 of the largest force",
-               ("tangential_four", 28.0): "fn off by 0.23 of the largest force"}
+# disk, 0.5 N) has basins of +-10-15 % in each force, and the ladder's best point lies in
+# another when the tangential forces are uneven (the ladder has none; LM from it takes the
+# wrong sign). The start from equal loads made to balance the disk (fit_disks(balanced=True),
+# the stage's) fixed three_point_uneven (fn off by 0.29 of the largest force with equal
+# loads). Tried and not adopted: Levenberg-Marquardt from the ladder's 2-3 lowest local
+# minima (fixes tangential_four only, +20-35 % time), random restarts around the ladder's
+# best, 24-48 random force- and torque-balanced perturbations of the ladder's best or of the
+# fit screened by their cost (fixed neither), a coordinate search over each force, a blurred
+# coarse-to-fine pass, a start matched to the image's gradient energy. The wrong fits
+# balance the disk (imbalance 0.01-0.10), so they are not flagged.
+WRONG_BASIN = {("tangential", 28.0): "fn off by 0.30 of the largest force",
+               ("tangential_four", 28.0): "fn off by 0.21 of the largest force"}
 
 
 def _cases():
