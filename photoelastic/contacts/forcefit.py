@@ -143,9 +143,10 @@ def fit_disks(image: np.ndarray, x, y, r, angles, test, *, known=None, blur: flo
         14 fits 20-28 px disks at half resolution, ~4.6x faster (docs/contacts.md).
     rng : seed or Generator of the restarts.
     balanced : start the ladder of load scales from equal loads on the known contacts made
-        to balance the disk's net force (their projection on the null space of the
-        contact normals) rather than from equal loads (the forces stage; the contact
-        validation keeps equal loads, with which its thresholds were measured).
+        to balance the disk in force and torque (the least change, tangential forces
+        weighted ``_FT_WEIGHT`` times, :func:`_balanced_shape`) rather than from equal
+        normal loads (the forces stage; the contact validation keeps equal loads, with
+        which its thresholds were measured).
     start : (D, K, 2) starting (normal, tangential) forces, fringe-px of the image, or None:
         a disk's fit from it replaces the blind one (equal-load grid and restarts) where
         it reaches a lower cost.
@@ -255,20 +256,36 @@ class _Outputs:
                    np.full(d, np.nan), np.full(d, np.nan))
 
 
+#: weight of the tangential forces in the balanced start's least-squares change (a change
+#: of ft costs this many times one of fn): the normals alone balance the disk where they can
+#: (uneven three-point loads), tangential forces enter where they must (two contacts not
+#: diametric: the force along their chord)
+_FT_WEIGHT = 10.0
+
+
 def _balanced_shape(ang, kn):
-    """(D, K) normal loads on the known contacts (mean 1 over them) nearest equal loads
-    that balance the disk's net force: ``kn`` projected on the null space of the contact
-    normals; equal loads where that leaves less than half of them (one or two contacts
-    not diametric) or pulls a contact."""
+    """(D, 2K) starting (fn, ft) on the known contacts (mean fn 1 over them): the least
+    change of equal normal loads (tangential changes weighted by ``_FT_WEIGHT``) that
+    balances the disk in force and torque; equal loads where that pulls a contact or the
+    disk has one known contact."""
     a = np.where(np.isfinite(ang), ang, 0.0)
-    u = np.stack([np.cos(a), np.sin(a)], 1) * kn[:, None, :]        # (D, 2, K)
-    m = np.matmul(u, u.transpose(0, 2, 1))                          # (D, 2, 2)
-    proj = kn - np.matmul(u.transpose(0, 2, 1),
-                          np.matmul(np.linalg.pinv(m), np.matmul(u, kn[:, :, None])))[:, :, 0]
+    ux, uy = np.cos(a) * kn, np.sin(a) * kn
+    w = 1.0 / _FT_WEIGHT
+    # force on the disk -fn u + ft (-uy, ux); torque ~ sum ft; columns (fn, w ft)
+    e = np.concatenate([np.stack([-ux, -uy, np.zeros_like(ux)], 1),
+                        w * np.stack([-uy, ux, kn], 1)], 2)                    # (D, 3, 2K)
+    z0 = np.concatenate([kn, np.zeros_like(kn)], 1)
+    m = np.matmul(e, e.transpose(0, 2, 1))
+    z = z0 - np.matmul(e.transpose(0, 2, 1),
+                       np.matmul(np.linalg.pinv(m), np.matmul(e, z0[:, :, None])))[:, :, 0]
+    k = kn.shape[1]
+    fn, ft = z[:, :k] * kn, z[:, k:] * w * kn
     n = kn.sum(1)
-    good = (proj >= -1e-9).all(1) & (proj.sum(1) >= 0.5 * n) & (n >= 2)
-    proj = np.maximum(proj, 0.0) * (n / np.maximum(proj.sum(1), 1e-12))[:, None]
-    return np.where(good[:, None], proj, kn)
+    # the shape only: the ladder scales it (two contacts keep their chord's direction
+    # however little of the equal loads that leaves)
+    good = (fn >= -1e-9).all(1) & (fn.sum(1) > 1e-6 * n) & (n >= 2)
+    norm = (n / np.maximum(fn.sum(1), 1e-12))[:, None]
+    return np.where(good[:, None], np.concatenate([fn * norm, ft * norm], 1), z0)
 
 
 def _start_scales(r):
@@ -295,20 +312,18 @@ def _fit_group(img, x, y, r, ang, test, known, shape, out, *, blur, cap, mu, rim
     kn = known.astype(np.float64)
     scales = _start_scales(r)
     batch = _Batch(vals, w_in, w_fit, A, B, blur, shape)
-    # the loads' shape: equal loads, or made to balance the disk's net force (the ladder of
-    # equal loads missed uneven three-point loads on a 28 px disk by 0.29 of the largest
-    # force; on the benchmark scenes this start halved the suspect contacts, docs/forces.md)
-    sh = _balanced_shape(ang, kn) if balanced else kn
+    # the loads' shape: equal loads, or made to balance the disk (the ladder of equal loads
+    # missed uneven three-point loads on a 28 px disk by 0.29 of the largest force, and two
+    # contacts off the diameter by their chord's tangential force; docs/forces.md)
+    sh = _balanced_shape(ang, kn) if balanced else np.concatenate([kn, 0.0 * kn], 1)
     c = np.full(scales.shape, np.inf)
     for j in range(scales.shape[1]):
         col = scales[:, j]
         on = np.isfinite(col)
         if on.any():
-            cj = batch.cost(np.concatenate([sh * np.nan_to_num(col)[:, None],
-                                            np.zeros((nd, k))], 1))
-            c[:, j] = np.where(on, cj, np.inf)
+            c[:, j] = np.where(on, batch.cost(sh * np.nan_to_num(col)[:, None]), np.inf)
     pick = scales[np.arange(nd), c.argmin(1)]
-    best = np.concatenate([sh * pick[:, None], np.zeros((nd, k))], 1)
+    best = sh * pick[:, None]
     th, cost = batch.fit(best, free, iters=iters, mu=mu, k=k)
     # 2. random restarts around the best fit
     for _ in range(restarts):

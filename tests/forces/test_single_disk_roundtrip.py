@@ -67,9 +67,9 @@ def _scene(case, radius, noise, seed=0):
 # not the model, fails: the sin^2 cost of a disk with ~2.3 fringes at its centre (28 px
 # disk, 0.5 N) has basins of +-10-15 % in each force, and the ladder's best point lies in
 # another when the tangential forces are uneven (the ladder has none; LM from it takes the
-# wrong sign). The start from equal loads made to balance the disk (fit_disks(balanced=True),
-# the stage's) fixed three_point_uneven (fn off by 0.29 of the largest force with equal
-# loads). Tried and not adopted: Levenberg-Marquardt from the ladder's 2-3 lowest local
+# wrong sign). The start from equal loads made to balance the disk in force and torque
+# (fit_disks(balanced=True), the stage's) fixed three_point_uneven (fn off by 0.29 of the
+# largest force with equal loads); here its normals balance already, so it changes nothing. Tried and not adopted: Levenberg-Marquardt from the ladder's 2-3 lowest local
 # minima (fixes tangential_four only, +20-35 % time), random restarts around the ladder's
 # best, 24-48 random force- and torque-balanced perturbations of the ladder's best or of the
 # fit screened by their cost (fixed neither), a coordinate search over each force, a blurred

@@ -514,3 +514,92 @@ if __name__ == "__main__":  # pragma: no cover
     import sys
 
     _report(int(sys.argv[1]) if len(sys.argv) > 1 else 80)
+
+
+# --- through the image fit ----------------------------------------------------------------
+def _own_forces(d, forces, grains):
+    """Each grain's forces as its own fit reads them (fn_i, ft_i on disk i; fn_j, ft_j on
+    disk j), as wall-like rows of ``grains`` only: the grain's stress from its own fringes."""
+    xy = d.set_index(S.ID)[[S.X, S.Y]]
+    rows = []
+    for i, j, x, y, fni, fti, fnj, ftj in forces[[S.I, S.J, S.X, S.Y, S.FN_I, S.FT_I, S.FN_J,
+                                                 S.FT_J]].itertuples(index=False):
+        u = np.array([x - xy.at[i, S.X], y - xy.at[i, S.Y]])
+        u /= np.hypot(*u)
+        t = np.array([-u[1], u[0]])
+        for g, f in ((i, -fni * u + fti * t), (j, fnj * u - ftj * t)):
+            if g in grains:
+                rows.append((g, -1 - len(rows), x, y, S.KIND_WALL, f[0], f[1]))
+    return pd.DataFrame(rows, columns=[S.I, S.J, S.X, S.Y, S.KIND, S.FX, S.FY])
+
+
+#: the fit's Coulomb bound here: the isostatic networks' forces are not Coulomb's (a
+#: two-force grain's force runs along the chord between its contacts, |ft| / fn up to ~3)
+MU_FIT = 3.0
+
+
+@cache
+def image_fit(seed: int, noise: float = 0.02):
+    """The frictional isostatic network rendered with its forces (scaled so the median force
+    on the exactly closing grains is 0.3 N, a few fringes at the renderer's f_sigma; 2 %
+    noise), its forces fitted from the image on the true geometry (Coulomb bound
+    ``MU_FIT``), and per exactly closing grain (unloaded, two contacts: closure 0 to
+    round-off) whose force the fit can represent (|ft| <= 2/3 MU_FIT |fn|, 0.1-1 N: 1/3 to
+    3 of the median; a two-force grain in tension looks as if compressed) the closure of
+    the stress its own fit gives, the null, and the stress's relative error."""
+    from photoelastic.forces import contact_forces
+    from synthetic_images import RenderOptions
+    from synthetic_images.packings.base import Packing
+    from synthetic_images.render import render
+
+    d, con, walls, loads, _, _ = isostatic(seed, True)
+    fab, stress, res, deg, n_load = measured(seed, True)
+    exact = (deg == 2) & (n_load == 0) & res[CLOSURE].notna().to_numpy()
+    grains = set(d[S.ID].to_numpy()[exact].tolist())
+    fm = np.hypot(con[S.FX], con[S.FY]).to_numpy()
+    touch = con[S.I].isin(grains).to_numpy() | con[S.J].isin(grains).to_numpy()
+    k = 0.3 / float(np.median(fm[touch]))
+    ci = con[S.I].to_numpy()
+    arm = con[[S.X, S.Y]].to_numpy() - d.set_index(S.ID).loc[ci, [S.X, S.Y]].to_numpy()
+    u = arm / np.hypot(arm[:, 0], arm[:, 1])[:, None]
+    fn_ = np.abs((con[[S.FX, S.FY]].to_numpy() * u).sum(1))
+    ft_ = np.abs(con[S.FX].to_numpy() * -u[:, 1] + con[S.FY].to_numpy() * u[:, 0])
+    fits = (ft_ <= MU_FIT * 2 / 3 * fn_) & (fm * k >= 0.1) & (fm * k <= 1.0)
+    for g in list(grains):
+        if not fits[(con[S.I].to_numpy() == g) | (con[S.J].to_numpy() == g)].all():
+            grains.discard(g)
+    exact &= d[S.ID].isin(grains).to_numpy()
+    con_n = con.assign(**{S.FX: con[S.FX] * k, S.FY: con[S.FY] * k, S.GAP: 0.0})
+    loads_n = loads.assign(**{S.FX: loads[S.FX] * k, S.FY: loads[S.FY] * k})
+    box = jammed(80, friction=False, overlap=0.002, rng=seed).box
+    pk = Packing(disks=d, contacts=con_n, walls=walls, box=box, loads=loads_n)
+    o = RenderOptions(noise=noise)
+    fringe = render(pk, o, rng=seed).fringe
+    forces, _ = contact_forces(fringe, d, con_n.assign(**{S.VALID: True}), loads=loads_n,
+                               blur=o.blur_sigma, to_newton=o.f_sigma / o.px_per_m, mu=MU_FIT)
+    fit = grain_stress(d, _own_forces(d, forces, grains), area="quadron", fabric=fab)
+    got = closure_residual(fab, fit, rng=seed, n_null=20)
+    keep = exact & got[CLOSURE].notna().to_numpy()
+    sf = fit[["sxx", "sxy", "syy"]].to_numpy()[keep]
+    st_ = stress[["sxx", "sxy", "syy"]].to_numpy()[keep] * k
+    sign = np.sign(inner(sf, st_))[:, None]      # a tensile two-force grain fits as compressed
+    err = _frob(*(sf - sign * st_).T) / _frob(*st_.T)
+    return got[CLOSURE].to_numpy()[keep], got[CLOSURE_NULL].to_numpy()[keep], err
+
+
+def test_the_closure_holds_through_the_image_fit_to_the_fitting_error():
+    # The grains on which the relation holds exactly (two-force members of the isostatic
+    # networks: closure 0 to round-off, test_two_contact_grains_close_exactly), rendered and
+    # fitted from the image: their measured closure must sit at the level of the fit's
+    # stress error, far below the null (P and s unrelated). Measured 2026-12-22 (seeds 1-2,
+    # 17 grains): stress error median 0.05-0.11 %, closure median 3-4e-4 (0.4-0.5 of the
+    # stress error: |adj P : s_fit| <= |P| |s_fit - s_true| projects the error on one
+    # direction), null median 0.45-0.49
+    c, z, err = (np.concatenate(v) for v in zip(*(image_fit(seed) for seed in SEEDS)))
+    assert len(c) >= 12
+    # the fit's stress within 2 % (single disks at 2 % noise fit within ~1 % of fn)
+    assert np.median(err) <= 0.02, np.median(err)
+    # the relation seen through the image: 100 x below the null in the median, and no
+    # grain's closure above 5 % of it
+    assert np.median(c) <= 0.01 * np.median(z), (np.median(c), np.median(z))
+    assert np.quantile(c, 0.9) <= 0.05 * np.median(z)
