@@ -69,12 +69,13 @@ def _scene(case, radius, noise, seed=0):
 # another when the tangential forces are uneven (the ladder has none; LM from it takes the
 # wrong sign). The start from equal loads made to balance the disk in force and torque
 # (fit_disks(balanced=True), the stage's) fixed three_point_uneven (fn off by 0.29 of the
-# largest force with equal loads); here its normals balance already, so it changes nothing. Tried and not adopted: Levenberg-Marquardt from the ladder's 2-3 lowest local
-# minima (fixes tangential_four only, +20-35 % time), random restarts around the ladder's
-# best, 24-48 random force- and torque-balanced perturbations of the ladder's best or of the
-# fit screened by their cost (fixed neither), a coordinate search over each force, a blurred
-# coarse-to-fine pass, a start matched to the image's gradient energy. The wrong fits
-# balance the disk (imbalance 0.01-0.10), so they are not flagged.
+# largest force with equal loads); here the normals balance already and the torque is nil,
+# so it changes nothing. Tried and not adopted: Levenberg-Marquardt from the ladder's 2-3
+# lowest local minima (fixes tangential_four only, +20-35 % time), random restarts around
+# the ladder's best, 24-48 random force- and torque-balanced perturbations of the ladder's
+# best or of the fit screened by their cost (fixed neither), a coordinate search over each
+# force, a blurred coarse-to-fine pass, a start matched to the image's gradient energy. The
+# wrong fits balance the disk (imbalance 0.01-0.10), so they are not flagged.
 WRONG_BASIN = {("tangential", 28.0): "fn off by 0.30 of the largest force",
                ("tangential_four", 28.0): "fn off by 0.21 of the largest force"}
 
