@@ -20,6 +20,8 @@ of the pulls (fn - fn_true) / fn_err, and the forces stage's time
 per disk (one core, the same run).
 
 Run: .venv/bin/python scripts/bench_forces.py [--n 200] [--limit 40] [--only 0,24] [--json out.json]
+[--dump DIR] (``--dump``: each scene's forces-stage inputs and truth pickled into DIR, for
+scripts/bench_forces_ab.py: the stage of several trees side by side on the same inputs)
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import itertools
 import json
 import logging
 import os
+import pickle
 import platform
 import sys
 import tempfile
@@ -95,6 +98,24 @@ def _score(sc, data) -> dict:
             "ms_per_disk": 1000.0 * data.timings.get("forces", np.nan) / max(len(det), 1)}
 
 
+def _dump(folder: Path, k: int, frame, cfg, data, sc) -> None:
+    """Scene k's forces-stage inputs (``contact_forces`` arguments, as the stage passes them)
+    and its truth, for scripts/bench_forces_ab.py."""
+    f, p = cfg.forces, cfg.photo
+    to_n = (p.f_sigma / (cfg.input.px_per_mm * 1000.0)
+            if p.f_sigma is not None and cfg.input.px_per_mm is not None else None)
+    vc = data.contacts[data.contacts[S.VALID].astype(bool)] if S.VALID in data.contacts \
+        else data.contacts
+    kw = dict(loads=data.loads, blur=p.blur_sigma, cap=f.cap, mu=f.mu, rim=f.rim,
+              radius=f.radius, restarts=f.restarts, iters=f.iters, to_newton=to_n,
+              consistency=f.consistency, rng=f.rng)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / f"args_{k}.pkl", "wb") as fh:
+        pickle.dump(((frame.fringe, data.disks, vc), kw), fh)
+    with open(folder / f"truth_{k}.pkl", "wb") as fh:
+        pickle.dump((sc.packing, data.disks), fh)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=200)
@@ -102,6 +123,7 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=40)
     ap.add_argument("--only", default=None, help="comma-separated scene indices to run")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--dump", type=Path, default=None)
     a = ap.parse_args(argv)
     only = None if a.only is None else {int(v) for v in a.only.split(",")}
     logging.basicConfig(level=logging.ERROR)
@@ -131,6 +153,8 @@ def main(argv=None) -> int:
             frame, cfg = bpc._read(folder)
             t0 = time.perf_counter()
             data = analyse_frame(frame, cfg, outputs=("forces",))
+            if a.dump is not None and data.forces is not None:
+                _dump(a.dump, k, frame, cfg, data, sc)
             wall = time.perf_counter() - t0
             if data.forces is None:
                 print(f"{k}: forces skipped: {data.skipped.get('forces')}")

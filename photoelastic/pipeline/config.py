@@ -298,8 +298,8 @@ class ScoreOptions(_Checked):
     rng: int = opt(0, "seed of the null predictors", lo=0)
 
 
-#: what a run writes by default: every output but the forces, whose fit costs ~50 ms per
-#: disk (a 1000-disk frame: ~50 s) where the rest takes about a second
+#: what a run writes by default: every output but the forces, whose fit costs ~15 ms of one
+#: core per disk (a 1000-disk frame: ~15 s; docs/forces.md) where the rest takes about a second
 DEFAULT_OUTPUTS: tuple[str, ...] = ("disks", "contacts", "fabric", "curves", "chains", "score",
                                     "overlay")
 
@@ -308,7 +308,7 @@ DEFAULT_OUTPUTS: tuple[str, ...] = ("disks", "contacts", "fabric", "curves", "ch
 class OutputOptions(_Checked):
     outputs: list[str] = opt(factory=lambda: list(DEFAULT_OUTPUTS), doc="what to write: a list "
                              "of disks, contacts, fabric, curves, chains, forces, score, "
-                             "overlay, or all; forces (~50 ms per disk) only when asked for")
+                             "overlay, or all; forces (~15 ms per disk) only when asked for")
     table_format: Literal["csv", "parquet"] = opt("csv", "table format (parquet needs pyarrow)")
     overlay_background: Literal["mix", "particle", "fringe"] = opt(
         "fringe", "picture under the overlay: the fringe signal (the chains checked against "

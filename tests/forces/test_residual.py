@@ -60,7 +60,7 @@ def test_a_right_fit_leaves_the_pixel_noise_on_the_fitted_pixels_only(radius):
 
 def test_a_wrong_basin_shows_in_the_residual_and_an_unfitted_disk_is_nan():
     # a known wrong basin (tests/forces/test_single_disk_roundtrip.py's xfails): balanced,
-    # unflagged, but its residual is 6 x the noise (measured 2026-12-22: std 0.12-0.13)
+    # unflagged, but its residual is 7 x the noise (measured 2026-12-22: std 0.142)
     pk, rd, o, fit, to_n = _fit("tangential", 28.0)
     res = residual_image(rd.fringe, pk.disks, fit.forces, blur=o.blur_sigma, to_newton=to_n)
     assert float(np.nanstd(res)) > 3 * NOISE
