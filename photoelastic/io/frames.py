@@ -18,7 +18,7 @@ from photoelastic.io.decode import (
     _missing_partner,
     _read,
 )
-from photoelastic.io.signals import _channel, _grey
+from photoelastic.io.signals import _channels, _grey
 
 log = logging.getLogger(__name__)
 
@@ -162,8 +162,7 @@ def load_frame(ref: FrameRef, *, layout: str = "single", particle_channel: str =
         if img.ndim != 3:
             raise _fail(ref.path, "grey image, but layout 'channels' needs a colour image "
                                   "(use layout 'single' for grey frames)")
-        particle = _channel(img, particle_channel, polarity)
-        fringe = _channel(img, fringe_channel, polarity)
+        particle, fringe = _channels(img, (particle_channel, fringe_channel), polarity)
         if crosstalk > 0:
             # np.maximum keeps NaN, so non-finite pixels stay visible to the stages
             fringe = np.maximum(fringe - np.float32(crosstalk) * particle, np.float32(0))
