@@ -45,7 +45,9 @@ def _base_image(frame, scale: float, background: str = "mix") -> np.ndarray:
     """The frame as a grey RGB picture, already downscaled (so big frames stay cheap):
     the mean of the particle and fringe signals (``"mix"``), or one of them alone."""
     def prep(a):
-        a = np.nan_to_num(np.asarray(a, dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0)
+        a = np.asarray(a, dtype=np.float32)
+        if not np.isfinite(a).all():    # (a copy of a 4K frame costs more than the scan)
+            a = np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=0.0)
         if scale < 1.0:
             h, w = a.shape
             a = cv2.resize(a, (max(1, round(w * scale)), max(1, round(h * scale))),
@@ -207,19 +209,20 @@ def _draw_glyphs(img, disks, fabric, s, lw) -> set:
     scale = np.nanmax(np.abs(vals)) if np.isfinite(vals).any() else 0.0
     if not scale > 0:
         return signs
-    for k in range(len(f)):
-        c = np.array([f[schema.X].iloc[k], f[schema.Y].iloc[k]])
-        r = f[schema.R].iloc[k] * 0.6
-        for m in range(2):
-            L = r * np.sqrt(abs(vals[k, m]) / scale)
-            if L * s < 1:
-                continue
-            e = vecs[k, :, m]
-            col = GLYPH_COLOUR if vals[k, m] > 0 else GLYPH_NEG_COLOUR
-            signs.add(1 if vals[k, m] > 0 else -1)
-            p0, p1 = _pts([c - L * e], s)[0], _pts([c + L * e], s)[0]
-            cv2.line(img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), col,
-                     max(1, lw), cv2.LINE_AA, 4)
+    # every axis's end points in one pass (the same float arithmetic as one at a time), then
+    # drawn grain by grain as before: a per-grain .iloc loop took 0.6 s on 1000 disks
+    c = f[[schema.X, schema.Y]].to_numpy(float)
+    r = f[schema.R].to_numpy(float) * 0.6
+    L = r[:, None] * np.sqrt(np.abs(vals) / scale)                   # (N, 2): per axis
+    ends = [np.concatenate([_pts(c - L[:, m, None] * vecs[:, :, m], s),
+                            _pts(c + L[:, m, None] * vecs[:, :, m], s)], axis=1).tolist()
+            for m in range(2)]
+    draw = ~(L * s < 1)
+    for k, m in zip(*np.nonzero(draw)):
+        col = GLYPH_COLOUR if vals[k, m] > 0 else GLYPH_NEG_COLOUR
+        signs.add(1 if vals[k, m] > 0 else -1)
+        x0, y0, x1, y1 = ends[m][k]
+        cv2.line(img, (x0, y0), (x1, y1), col, max(1, lw), cv2.LINE_AA, 4)
     return signs
 
 

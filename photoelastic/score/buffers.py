@@ -128,11 +128,13 @@ def _point_dist(p: np.ndarray, b: np.ndarray) -> float:
     return float(np.min(np.hypot(*(p - q).T)))
 
 
-def _covered_fractions(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.ndarray:
-    """(W,) fraction of a's arc length within each width of b (a point curve: 1 or 0)."""
+def _covered_fractions(a: np.ndarray, b: np.ndarray, widths: np.ndarray,
+                       cov: tuple | None = None) -> np.ndarray:
+    """(W,) fraction of a's arc length within each width of b (a point curve: 1 or 0);
+    ``cov``: ``_coverage(a, b, widths)`` when already computed."""
     if len(a) == 1:
         return (_point_dist(a[0], b) <= widths).astype(np.float64)
-    wi, row, lo, hi, seglen = _coverage(a, b, widths)
+    wi, row, lo, hi, seglen = cov if cov is not None else _coverage(a, b, widths)
     out = np.zeros(len(widths))
     cut = np.searchsorted(wi, np.arange(len(widths) + 1))
     for j in range(len(widths)):
@@ -149,12 +151,13 @@ def _covered_fractions(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.n
     return out
 
 
-def _covered_prefixes(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.ndarray:
+def _covered_prefixes(a: np.ndarray, b: np.ndarray, widths: np.ndarray,
+                      cov: tuple | None = None) -> np.ndarray:
     """(W,) arc length (px) along a from its start until a first leaves b's buffer of each
-    width."""
+    width; ``cov`` as in :func:`_covered_fractions`."""
     if len(a) == 1:
         return np.zeros(len(widths))
-    wi, row, lo, hi, seglen = _coverage(a, b, widths)
+    wi, row, lo, hi, seglen = cov if cov is not None else _coverage(a, b, widths)
     nseg = len(seglen)
     bounds = np.searchsorted(wi * nseg + row, np.arange(len(widths) * nseg + 1))
     out = np.zeros(len(widths))
@@ -176,10 +179,19 @@ def _covered_prefixes(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.nd
     return out
 
 
-def _buffers(p: np.ndarray, o: np.ndarray, widths: np.ndarray) -> list[dict]:
-    """:func:`buffer_scores` of two clean polylines at each width (px)."""
-    precision = _covered_fractions(p, o, widths)
-    recall = _covered_fractions(o, p, widths)
+def _pair_coverage(p: np.ndarray, o: np.ndarray, widths: np.ndarray) -> tuple:
+    """``(_coverage(p, o), _coverage(o, p))`` at the widths (None for a point curve), which
+    the buffer scores and the coherence depth of one pair both read."""
+    return (_coverage(p, o, widths) if len(p) > 1 else None,
+            _coverage(o, p, widths) if len(o) > 1 else None)
+
+
+def _buffers(p: np.ndarray, o: np.ndarray, widths: np.ndarray,
+             covs: tuple = (None, None)) -> list[dict]:
+    """:func:`buffer_scores` of two clean polylines at each width (px); ``covs`` from
+    :func:`_pair_coverage` when already computed."""
+    precision = _covered_fractions(p, o, widths, covs[0])
+    recall = _covered_fractions(o, p, widths, covs[1])
     lp, lo = float(_arclength(p)[-1]), float(_arclength(o)[-1])
     out = []
     for pr, rc in zip(precision.tolist(), recall.tolist()):
@@ -214,9 +226,12 @@ def buffer_scores(pred: Any, obs: Any, *, width: float) -> dict:
     return _buffers(p, o, np.array([float(width)]))[0]
 
 
-def _coherence(p: np.ndarray, o: np.ndarray, widths: np.ndarray) -> np.ndarray:
-    """:func:`coherence_depth` of two clean polylines at each width (px)."""
-    return np.minimum(_covered_prefixes(p, o, widths), _covered_prefixes(o, p, widths))
+def _coherence(p: np.ndarray, o: np.ndarray, widths: np.ndarray,
+               covs: tuple = (None, None)) -> np.ndarray:
+    """:func:`coherence_depth` of two clean polylines at each width (px); ``covs`` as in
+    :func:`_buffers`."""
+    return np.minimum(_covered_prefixes(p, o, widths, covs[0]),
+                      _covered_prefixes(o, p, widths, covs[1]))
 
 
 def coherence_depth(pred: Any, obs: Any, *, width: float) -> float:

@@ -11,7 +11,7 @@ from scipy.optimize import linear_sum_assignment
 
 from photoelastic import schema as S
 from photoelastic._shared.jsonsafe import jsonable
-from photoelastic.score.buffers import _buffers, _coherence
+from photoelastic.score.buffers import _buffers, _coherence, _pair_coverage
 from photoelastic.score.polylines import (
     _arclength,
     _cut,
@@ -141,15 +141,19 @@ def _tidy(a: np.ndarray) -> np.ndarray:
 
 
 def _pair_buffer(pred_xy, obs_tidy, d, widths, reach):
-    """(cut, tidy cut, {width key: buffer scores}) of a ray and a tidy chain."""
+    """(cut, tidy cut, {width key: buffer scores}, coverages) of a ray and a tidy chain
+    (the coverages serve the pair's coherence depth too)."""
     cut = pred_xy if reach is None else _cut(pred_xy, obs_tidy, reach * d)
     cut_tidy = _tidy(cut)
-    buf = _buffers(cut_tidy, obs_tidy, np.asarray(widths, float) * d)
-    return cut, cut_tidy, {width_key(w): b for w, b in zip(widths, buf)}
+    covs = _pair_coverage(cut_tidy, obs_tidy, np.asarray(widths, float) * d)
+    buf = _buffers(cut_tidy, obs_tidy, np.asarray(widths, float) * d, covs)
+    return cut, cut_tidy, {width_key(w): b for w, b in zip(widths, buf)}, covs
 
 
-def _pair_metrics(ray, chain, obs_tidy, cut, cut_tidy, buf, d, widths, step,
-                  direction_length):
+def _pair_metrics(ray, chain, obs_tidy, cut, cut_tidy, buf, covs, de, obs_steps, d, widths,
+                  step, direction_length):
+    """A matched pair's metrics; ``covs``, ``de`` (the direction error) and ``obs_steps`` (the
+    chain resampled at ``step`` d) as the matching computed them."""
     (p_xy, p_disk), (o_xy, o_disk) = ray, chain
     l_cut = float(_arclength(cut)[-1])
     out = {
@@ -160,10 +164,9 @@ def _pair_metrics(ray, chain, obs_tidy, cut, cut_tidy, buf, d, widths, step,
         "precision": {k: b["precision"] for k, b in buf.items()},
         "recall": {k: b["recall"] for k, b in buf.items()},
         "coherence_depth_d": dict(zip(map(width_key, widths), (
-            _coherence(cut_tidy, obs_tidy, np.asarray(widths, float) * d) / d).tolist())),
-        "frechet_d": _frechet(_tidy(_resample(cut_tidy, step * d)),
-                              _tidy(_resample(obs_tidy, step * d))) / d,
-        "direction_error_deg": _direction(p_xy, obs_tidy, direction_length * d),
+            _coherence(cut_tidy, obs_tidy, np.asarray(widths, float) * d, covs) / d).tolist())),
+        "frechet_d": _frechet(_tidy(_resample(cut_tidy, step * d)), obs_steps) / d,
+        "direction_error_deg": de,
         "jaccard": jaccard(_grains_within(p_xy, p_disk, l_cut), o_disk),
     }
     return out
@@ -278,16 +281,18 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
             tidy = {cid: _tidy(chains[cid][1]) for cid in cids}
             for a, rk in enumerate(rkeys):
                 for b, cid in enumerate(cids):
-                    cut, cut_tidy, buf = _pair_buffer(rays[rk][0], tidy[cid], d, widths, reach)
-                    cache[a, b] = (cut, cut_tidy, buf)
+                    cut, cut_tidy, buf, covs = _pair_buffer(rays[rk][0], tidy[cid], d, widths,
+                                                            reach)
                     mean_f1 = float(np.mean([buf[k]["f1"] for k in keys]))
                     # direction breaks ties between pairs of equal F1 (e.g. all 0)
                     de = _direction(rays[rk][0], tidy[cid], direction_length * d)
+                    cache[a, b] = (cut, cut_tidy, buf, covs, de)
                     cost[a, b] = (1.0 - mean_f1) + 1e-6 * (de / 180.0 if np.isfinite(de) else 1.0)
             ra, cb = linear_sum_assignment(cost)
             for a, b in zip(ra, cb):
                 rk, cid = rkeys[a], cids[b]
-                m = _pair_metrics(rays[rk], chains[cid][1:], tidy[cid], *cache[a, b], d, widths,
+                m = _pair_metrics(rays[rk], chains[cid][1:], tidy[cid], *cache[a, b],
+                                  _tidy(_resample(tidy[cid], frechet_step * d)), d, widths,
                                   frechet_step, direction_length)
                 pairs.append({"load": rk[0], "branch": rk[1], "chain": cid, **m})
             unmatched_rays += [list(rkeys[a]) for a in range(len(rkeys)) if a not in set(ra)]

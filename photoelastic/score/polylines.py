@@ -165,14 +165,19 @@ def _frechet(p: np.ndarray, o: np.ndarray) -> float:
     skew = np.where(ok, d[np.clip(i, 0, n - 1), j], np.inf)
     # each diagonal sits in a buffer of m + 1 whose slot 0 stays inf, so diagonal[j - 1]
     # is buffer[:-1] with no copy; three buffers take turns (the sweep allocates nothing)
-    prev2, prev, cur = (np.full(m + 1, np.inf) for _ in range(3))
-    prev[1] = d[0, 0]
-    for kk in range(1, n + m - 1):
-        out = cur[1:]
-        np.minimum(prev[1:], prev[:-1], out=out)
-        np.minimum(out, prev2[:-1], out=out)
-        np.maximum(out, skew[kk], out=out)
-        prev2, prev, cur = prev, cur, prev2
+    bufs = [np.full(m + 1, np.inf) for _ in range(3)]
+    # each buffer's views made once: per diagonal the sweep is its three ufunc calls
+    head = [b[1:] for b in bufs]
+    tail = [b[:-1] for b in bufs]
+    p2, p1, c = 0, 1, 2                 # prev2, prev, cur
+    bufs[p1][1] = d[0, 0]
+    for row in skew[1:]:
+        out = head[c]
+        np.minimum(head[p1], tail[p1], out=out)
+        np.minimum(out, tail[p2], out=out)
+        np.maximum(out, row, out=out)
+        p2, p1, c = p1, c, p2
+    prev = bufs[p1]
     return float(prev[-1])
 
 
