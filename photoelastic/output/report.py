@@ -197,6 +197,7 @@ def build_report(out_dir: str | Path) -> Path:
     agg = run.get("score_summary")
     parts.append(_scores_section(summary, agg if isinstance(agg, dict) else None))
     parts.append(_timing_section(infos))
+    parts.append(_stages_section(infos))
     plot_notes: list[str] = []
     parts.append(_plots_section(out, summary, entries, plot_notes))
     notes += plot_notes
@@ -304,11 +305,42 @@ def _timing_section(infos: dict) -> str:
     return "<h2>Time per stage</h2>" + _table(df)
 
 
+#: frame.json's reason for a stage the requested outputs do not need
+NOT_NEEDED = "not needed for the requested outputs"
+
+
+def _stages_section(infos: dict) -> str:
+    """Per frame, which stages ran (their seconds), were skipped for a reason of the frame's
+    own ("skipped": the Skipped stages table says why) or were not needed ("-")."""
+    order: dict[str, None] = {}
+    for info in infos.values():
+        for stage in list(info.get("timings") or {}) + list(info.get("skipped") or {}):
+            order.setdefault(str(stage), None)
+    if not order:
+        return ""
+    rows = []
+    for name, info in infos.items():
+        timings, skipped = info.get("timings") or {}, info.get("skipped") or {}
+        row: dict[str, str] = {"frame": name}
+        for stage in order:
+            why = skipped.get(stage)
+            if why is not None:
+                row[stage] = "-" if why == NOT_NEEDED else "skipped"
+            elif stage in timings:
+                row[stage] = f"{float(timings[stage]):.3f}"
+            else:
+                row[stage] = ""
+        rows.append(row)
+    return ("<h2>Stages run per frame</h2><p class=\"muted\">seconds of each stage that ran; "
+            "skipped: the frame did not allow it (Skipped stages says why); -: not needed for "
+            "the requested outputs</p>" + _table(pd.DataFrame(rows)))
+
+
 def _skips_section(infos: dict) -> str:
     rows = []
     for name, info in infos.items():
         for stage, why in (info.get("skipped") or {}).items():
-            if why != "not needed for the requested outputs":
+            if why != NOT_NEEDED:
                 rows.append({"frame": name, "stage": str(stage), "reason": str(why)})
     if not rows:
         return ""

@@ -23,6 +23,7 @@ from photoelastic import chains, contacts, detect, forces, output, photo, schema
 from photoelastic.data import FrameData
 from photoelastic.io.frames import Frame, load_frame
 from photoelastic.io.listing import list_frames
+from photoelastic.output.report import NOT_NEEDED
 from photoelastic.pipeline.config import Config
 from photoelastic.pipeline.graph import ALL_OUTPUTS, SOFT_DEPS, STAGES, expand_outputs, plan
 from photoelastic.pipeline.loads_file import file_loads
@@ -530,4 +531,4 @@ def _run_stages(st: _Ctx, stages: list[str], wanted: tuple[str, ...],
             on_stage("score", data)
     for stage in STAGES:
         if stage not in stages and stage not in data.skipped:
-            data.skipped[stage] = "not needed for the requested outputs"
+            data.skipped[stage] = NOT_NEEDED
