@@ -73,17 +73,27 @@ def _coverage(a: np.ndarray, b: np.ndarray, widths: np.ndarray):
         segments; only non-empty intervals are listed.
     seglen : (n_seg_a,) segment lengths of a, px.
     """
-    k, m = _candidate_pairs(a, b, float(np.max(widths)))
-    nw, npair = len(widths), len(k)
-    w = np.repeat(widths, npair)
-    wi = np.repeat(np.arange(nw), npair)
-    k, m = np.tile(k, nw), np.tile(m, nw)
-    p0 = a[:-1][k]
-    d = (a[1:] - a[:-1])[k]
+    return _coverage_many([(a, b)], widths)[0]
+
+
+def _coverage_many(pairs: list[tuple[np.ndarray, np.ndarray]], widths: np.ndarray) -> list:
+    """:func:`_coverage` of each (a, b) of ``pairs`` (each ``a`` of >= 2 points) in one
+    vectorised pass: element by element the same float operations as one pair at a time
+    (so the same values), at one call's cost (the scorer's pairs are small: a call's
+    overhead was most of its time)."""
+    nw = len(widths)
+    wmax = float(np.max(widths))
+    parts = []
+    for n, (a, b) in enumerate(pairs):
+        k, m = _candidate_pairs(a, b, wmax)
+        npair = len(k)
+        bs = b if len(b) > 1 else np.vstack([b, b])
+        k, m = np.tile(k, nw), np.tile(m, nw)
+        parts.append((np.full(nw * npair, n), np.repeat(widths, npair),
+                      np.repeat(np.arange(nw), npair), k, a[:-1][k], (a[1:] - a[:-1])[k],
+                      bs[:-1][m], bs[1:][m]))
+    pid, w, wi, k, p0, d, A, B = (np.concatenate(c) for c in zip(*parts))
     dd = np.sum(d * d, axis=-1)
-    bs = b if len(b) > 1 else np.vstack([b, b])
-    A = bs[:-1][m]
-    B = bs[1:][m]
     u = B - A
     L = np.hypot(u[..., 0], u[..., 1])
     safe = np.where(L > 0, L, 1.0)
@@ -110,10 +120,13 @@ def _coverage(a: np.ndarray, b: np.ndarray, widths: np.ndarray):
     lo = np.minimum.reduce(los)
     hi = np.maximum.reduce(his)
     keep = lo <= hi
-    wi, row, lo, hi = wi[keep], k[keep], lo[keep], hi[keep]
-    order = np.lexsort((lo, row, wi))
-    return (wi[order], row[order], lo[order], hi[order],
-            np.sqrt(np.sum(np.diff(a, axis=0) ** 2, axis=1)))
+    pid, wi, row, lo, hi = pid[keep], wi[keep], k[keep], lo[keep], hi[keep]
+    order = np.lexsort((lo, row, wi, pid))
+    pid, wi, row, lo, hi = pid[order], wi[order], row[order], lo[order], hi[order]
+    cut = np.searchsorted(pid, np.arange(len(pairs) + 1))
+    return [(wi[i:j], row[i:j], lo[i:j], hi[i:j],
+             np.sqrt(np.sum(np.diff(a, axis=0) ** 2, axis=1)))
+            for i, j, (a, _) in zip(cut[:-1], cut[1:], pairs)]
 
 
 def _point_dist(p: np.ndarray, b: np.ndarray) -> float:
@@ -182,8 +195,15 @@ def _covered_prefixes(a: np.ndarray, b: np.ndarray, widths: np.ndarray,
 def _pair_coverage(p: np.ndarray, o: np.ndarray, widths: np.ndarray) -> tuple:
     """``(_coverage(p, o), _coverage(o, p))`` at the widths (None for a point curve), which
     the buffer scores and the coherence depth of one pair both read."""
-    return (_coverage(p, o, widths) if len(p) > 1 else None,
-            _coverage(o, p, widths) if len(o) > 1 else None)
+    return _pair_coverages([(p, o)], widths)[0]
+
+
+def _pair_coverages(pairs: list[tuple[np.ndarray, np.ndarray]], widths: np.ndarray) -> list:
+    """:func:`_pair_coverage` of each (p, o) of ``pairs``, in one pass."""
+    todo = [(x, y) for p, o in pairs for x, y in ((p, o), (o, p)) if len(x) > 1]
+    done = iter(_coverage_many(todo, widths) if todo else [])
+    return [(next(done) if len(p) > 1 else None, next(done) if len(o) > 1 else None)
+            for p, o in pairs]
 
 
 def _buffers(p: np.ndarray, o: np.ndarray, widths: np.ndarray,

@@ -15,8 +15,11 @@ from photoelastic.score.matching import (
     _checked_widths,
     _compare,
     _dedup,
+    _fill_frechet,
+    _match,
     _nanmean,
     _rays,
+    _summary,
     skill,
     width_key,
 )
@@ -315,8 +318,10 @@ def score_frame(curves: pd.DataFrame | None, chains: pd.DataFrame | None,
         samples = null_rays(kind, loads, disks, contacts, diameter=d, length=lengths,
                             rng=np.random.default_rng(seed), n_walks=n_walks,
                             n_grains=n_grains)
-        results = [_compare({k: _dedup(*v) for k, v in sorted(c.items())}, *parsed,
-                            load_points=load_points, **opts) for c in samples]
+        states = [_match({k: _dedup(*v) for k, v in sorted(c.items())}, *parsed,
+                         load_points=load_points, **opts) for c in samples]
+        _fill_frechet(states)     # every sample's pairs in a few batched sweeps
+        results = [_summary(st) for st in states]
         out["nulls"][kind] = _average(results, keys)
         out["skill"][kind] = {}
         for k in keys:

@@ -11,13 +11,13 @@ from scipy.optimize import linear_sum_assignment
 
 from photoelastic import schema as S
 from photoelastic._shared.jsonsafe import jsonable
-from photoelastic.score.buffers import _buffers, _coherence, _pair_coverage
+from photoelastic.score.buffers import _buffers, _coherence, _pair_coverages
 from photoelastic.score.polylines import (
     _arclength,
     _cut,
     _direction,
     _distinct,
-    _frechet,
+    _frechet_many,
     _resample,
     jaccard,
 )
@@ -140,20 +140,24 @@ def _tidy(a: np.ndarray) -> np.ndarray:
     return a[_distinct(a)]
 
 
-def _pair_buffer(pred_xy, obs_tidy, d, widths, reach):
-    """(cut, tidy cut, {width key: buffer scores}, coverages) of a ray and a tidy chain
-    (the coverages serve the pair's coherence depth too)."""
-    cut = pred_xy if reach is None else _cut(pred_xy, obs_tidy, reach * d)
-    cut_tidy = _tidy(cut)
-    covs = _pair_coverage(cut_tidy, obs_tidy, np.asarray(widths, float) * d)
-    buf = _buffers(cut_tidy, obs_tidy, np.asarray(widths, float) * d, covs)
-    return cut, cut_tidy, {width_key(w): b for w, b in zip(widths, buf)}, covs
+def _pair_buffers(rays: list[np.ndarray], obs: list[np.ndarray], d, widths, reach) -> list:
+    """(cut, tidy cut, {width key: buffer scores}, coverages) of each ray and tidy chain of
+    ``zip(rays, obs)``, their coverages in one pass (they serve the pairs' coherence depth
+    too)."""
+    wd = np.asarray(widths, float) * d
+    cuts = [xy if reach is None else _cut(xy, o, reach * d) for xy, o in zip(rays, obs)]
+    tidy = [_tidy(c) for c in cuts]
+    covs = _pair_coverages(list(zip(tidy, obs)), wd)
+    return [(cut, ct, {width_key(w): b for w, b in zip(widths, _buffers(ct, o, wd, cv))}, cv)
+            for cut, ct, o, cv in zip(cuts, tidy, obs, covs)]
 
 
 def _pair_metrics(ray, chain, obs_tidy, cut, cut_tidy, buf, covs, de, obs_steps, d, widths,
                   step, direction_length):
-    """A matched pair's metrics; ``covs``, ``de`` (the direction error) and ``obs_steps`` (the
-    chain resampled at ``step`` d) as the matching computed them."""
+    """A matched pair's metrics, and the two curves its Frechet distance is measured on (it
+    is filled in by :func:`_fill_frechet`, many pairs at once); ``covs``, ``de`` (the
+    direction error) and ``obs_steps`` (the chain resampled at ``step`` d) as the matching
+    computed them."""
     (p_xy, p_disk), (o_xy, o_disk) = ray, chain
     l_cut = float(_arclength(cut)[-1])
     out = {
@@ -165,11 +169,20 @@ def _pair_metrics(ray, chain, obs_tidy, cut, cut_tidy, buf, covs, de, obs_steps,
         "recall": {k: b["recall"] for k, b in buf.items()},
         "coherence_depth_d": dict(zip(map(width_key, widths), (
             _coherence(cut_tidy, obs_tidy, np.asarray(widths, float) * d, covs) / d).tolist())),
-        "frechet_d": _frechet(_tidy(_resample(cut_tidy, step * d)), obs_steps) / d,
+        "frechet_d": None,
         "direction_error_deg": de,
         "jaccard": jaccard(_grains_within(p_xy, p_disk, l_cut), o_disk),
     }
-    return out
+    return out, (_tidy(_resample(cut_tidy, step * d)), obs_steps)
+
+
+def _fill_frechet(states: list[dict]) -> None:
+    """Every matched pair's ``frechet_d`` of ``states`` (:func:`_match`), in batched sweeps."""
+    jobs = [job for st in states for job in st["frechet"]]
+    for (pair, _, _, d), v in zip(jobs, _frechet_many([(p, o) for _, p, o, _ in jobs])):
+        pair["frechet_d"] = v / d
+    for st in states:
+        st["frechet"] = []
 
 
 def _nanmean(vals: Sequence[float]) -> float | None:
@@ -236,9 +249,18 @@ def compare(pred_curves: pd.DataFrame, obs_chains: pd.DataFrame, *, diameter: fl
                     load_points=load_points)
 
 
-def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list[float],
-             reach: float | None, frechet_step: float, direction_length: float,
-             load_points: Mapping | None) -> dict:
+def _compare(rays: dict, chains: dict, has_load: bool, **opts) -> dict:
+    """The frame comparison of :func:`compare` (``opts``: those of :func:`_match`)."""
+    st = _match(rays, chains, has_load, **opts)
+    _fill_frechet([st])
+    return _summary(st)
+
+
+def _match(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list[float],
+           reach: float | None, frechet_step: float, direction_length: float,
+           load_points: Mapping | None) -> dict:
+    """Pair rays with chains and score each pair but for its Frechet distance (a state for
+    :func:`_fill_frechet`, then :func:`_summary`)."""
     chains = dict(chains)  # prefixing with the load point must not leak to the caller
     # a ray of one point (the tracer found no direction) predicts nothing: scoring it
     # would credit a point at the load with the start of every chain
@@ -273,34 +295,49 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
 
     keys = [width_key(w) for w in widths]
     pairs, unmatched_rays, unmatched_chains = [], [], list(empty_chains)
+    frechet: list[tuple] = []
     for gk in sorted(groups, key=repr):
         rkeys, cids = groups[gk]
         if rkeys and cids:
             cost = np.zeros((len(rkeys), len(cids)))
             cache = {}
             tidy = {cid: _tidy(chains[cid][1]) for cid in cids}
-            for a, rk in enumerate(rkeys):
-                for b, cid in enumerate(cids):
-                    cut, cut_tidy, buf, covs = _pair_buffer(rays[rk][0], tidy[cid], d, widths,
-                                                            reach)
-                    mean_f1 = float(np.mean([buf[k]["f1"] for k in keys]))
-                    # direction breaks ties between pairs of equal F1 (e.g. all 0)
-                    de = _direction(rays[rk][0], tidy[cid], direction_length * d)
-                    cache[a, b] = (cut, cut_tidy, buf, covs, de)
-                    cost[a, b] = (1.0 - mean_f1) + 1e-6 * (de / 180.0 if np.isfinite(de) else 1.0)
+            cells = [(a, b) for a in range(len(rkeys)) for b in range(len(cids))]
+            scored = _pair_buffers([rays[rkeys[a]][0] for a, _ in cells],
+                                   [tidy[cids[b]] for _, b in cells], d, widths, reach)
+            for (a, b), (cut, cut_tidy, buf, covs) in zip(cells, scored):
+                rk, cid = rkeys[a], cids[b]
+                mean_f1 = float(np.mean([buf[k]["f1"] for k in keys]))
+                # direction breaks ties between pairs of equal F1 (e.g. all 0)
+                de = _direction(rays[rk][0], tidy[cid], direction_length * d)
+                cache[a, b] = (cut, cut_tidy, buf, covs, de)
+                cost[a, b] = (1.0 - mean_f1) + 1e-6 * (de / 180.0 if np.isfinite(de) else 1.0)
             ra, cb = linear_sum_assignment(cost)
             for a, b in zip(ra, cb):
                 rk, cid = rkeys[a], cids[b]
-                m = _pair_metrics(rays[rk], chains[cid][1:], tidy[cid], *cache[a, b],
-                                  _tidy(_resample(tidy[cid], frechet_step * d)), d, widths,
-                                  frechet_step, direction_length)
+                m, curves = _pair_metrics(rays[rk], chains[cid][1:], tidy[cid], *cache[a, b],
+                                          _tidy(_resample(tidy[cid], frechet_step * d)), d,
+                                          widths, frechet_step, direction_length)
                 pairs.append({"load": rk[0], "branch": rk[1], "chain": cid, **m})
+                # the distance in d: the sweep's px over d, as one pair at a time
+                frechet.append((pairs[-1], *curves, d))
             unmatched_rays += [list(rkeys[a]) for a in range(len(rkeys)) if a not in set(ra)]
             unmatched_chains += [cids[b] for b in range(len(cids)) if b not in set(cb)]
         else:
             unmatched_rays += [list(rk) for rk in rkeys]
             unmatched_chains += list(cids)
 
+    return {"widths": widths, "keys": keys, "n_rays": len(rays), "n_chains": len(chains),
+            "pairs": pairs, "unmatched_rays": unmatched_rays,
+            "unmatched_chains": unmatched_chains, "empty_rays": empty_rays,
+            "empty_chains": empty_chains, "frechet": frechet}
+
+
+def _summary(st: dict) -> dict:
+    """The frame values of a :func:`_match` state whose Frechet distances are filled in."""
+    assert not st["frechet"], "_fill_frechet first"
+    widths, keys, pairs = st["widths"], st["keys"], st["pairs"]
+    unmatched_rays, unmatched_chains = st["unmatched_rays"], st["unmatched_chains"]
     n_items = len(pairs) + len(unmatched_rays) + len(unmatched_chains)
 
     def item_mean(name: str, k: str | None = None) -> float | None:
@@ -314,7 +351,7 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
 
     out = {
         "widths": widths,
-        "n_rays": len(rays), "n_chains": len(chains), "n_pairs": len(pairs),
+        "n_rays": st["n_rays"], "n_chains": st["n_chains"], "n_pairs": len(pairs),
         "n_unmatched_rays": len(unmatched_rays), "n_unmatched_chains": len(unmatched_chains),
         "f1": {k: item_mean("f1", k) for k in keys},
         "precision": {k: item_mean("precision", k) for k in keys},
@@ -327,7 +364,7 @@ def _compare(rays: dict, chains: dict, has_load: bool, *, d: float, widths: list
         "pairs": pairs,
         "unmatched_rays": unmatched_rays,
         "unmatched_chains": unmatched_chains,
-        "empty_rays": empty_rays,
-        "empty_chains": empty_chains,
+        "empty_rays": st["empty_rays"],
+        "empty_chains": st["empty_chains"],
     }
     return jsonable(out)

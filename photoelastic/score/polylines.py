@@ -151,34 +151,78 @@ def frechet(pred: Any, obs: Any) -> float:
 
 def _frechet(p: np.ndarray, o: np.ndarray) -> float:
     """:func:`frechet` of clean point sequences."""
-    if len(p) < len(o):
-        p, o = o, p  # the sweep's vectors run along the shorter curve; the value is symmetric
-    n, m = len(p), len(o)
-    d = np.hypot(p[:, None, 0] - o[None, :, 0], p[:, None, 1] - o[None, :, 1])
-    # sweep the anti-diagonals k = i + j of the coupling table; a diagonal is stored
-    # by j (the shorter curve's index), so cell (i, j) needs (i-1, j) = prev[j],
-    # (i, j-1) = prev[j-1] and (i-1, j-1) = prev2[j-1], inf outside the table
-    k = np.arange(n + m - 1)[:, None]
-    j = np.arange(m)[None, :]
-    i = k - j
-    ok = (i >= 0) & (i < n)
-    skew = np.where(ok, d[np.clip(i, 0, n - 1), j], np.inf)
-    # each diagonal sits in a buffer of m + 1 whose slot 0 stays inf, so diagonal[j - 1]
-    # is buffer[:-1] with no copy; three buffers take turns (the sweep allocates nothing)
-    bufs = [np.full(m + 1, np.inf) for _ in range(3)]
-    # each buffer's views made once: per diagonal the sweep is its three ufunc calls
-    head = [b[1:] for b in bufs]
-    tail = [b[:-1] for b in bufs]
-    p2, p1, c = 0, 1, 2                 # prev2, prev, cur
-    bufs[p1][1] = d[0, 0]
-    for row in skew[1:]:
+    return _frechet_many([(p, o)])[0]
+
+
+#: :func:`_frechet_many` sweeps at most this many table cells (float64) at a time
+FRECHET_BATCH_CELLS = 1 << 20
+
+
+def _frechet_many(pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[float]:
+    """:func:`_frechet` of each (p, o) of ``pairs``, several tables in one sweep.
+
+    The pairs' anti-diagonal tables are stacked (padded with inf) and swept together: a
+    cell depends only on cells of its own table, so each value is the one a sweep of its
+    own gives (min and max are exact), at one sweep's per-diagonal cost for the batch."""
+    out = [0.0] * len(pairs)
+    sizes = [(len(p) + len(o) - 1, min(len(p), len(o))) for p, o in pairs]
+    order = sorted(range(len(pairs)), key=lambda i: sizes[i])
+    start = 0
+    while start < len(order):
+        stop = start + 1   # similar sizes together: little padding
+        while (stop < len(order) and (stop + 1 - start) * (sizes[order[stop]][0] + 1)
+               * (sizes[order[stop]][1] + 1) <= FRECHET_BATCH_CELLS):
+            stop += 1
+        batch = order[start:stop]
+        for i, v in zip(batch, _frechet_batch([pairs[i] for i in batch])):
+            out[i] = v
+        start = stop
+    return out
+
+
+def _frechet_batch(pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[float]:
+    """The sweep of :func:`_frechet_many` over one batch of tables."""
+    tables = []
+    for p, o in pairs:
+        if len(p) < len(o):
+            p, o = o, p  # the sweep's vectors run along the shorter curve; the value is symmetric
+        n, m = len(p), len(o)
+        d = np.hypot(p[:, None, 0] - o[None, :, 0], p[:, None, 1] - o[None, :, 1])
+        # sweep the anti-diagonals k = i + j of the coupling table; a diagonal is stored
+        # by j (the shorter curve's index), so cell (i, j) needs (i-1, j) = prev[j],
+        # (i, j-1) = prev[j-1] and (i-1, j-1) = prev2[j-1], inf outside the table
+        k = np.arange(n + m - 1)[:, None]
+        j = np.arange(m)[None, :]
+        i = k - j
+        tables.append(np.where((i >= 0) & (i < n), d[np.clip(i, 0, n - 1), j], np.inf))
+    K = max(t.shape[0] for t in tables)
+    M = max(t.shape[1] for t in tables)
+    skew = np.full((K, len(pairs), M), np.inf)
+    for b, t in enumerate(tables):
+        skew[:t.shape[0], b, :t.shape[1]] = t
+    # each diagonal sits in a buffer of M + 1 whose slot 0 stays inf, so diagonal[j - 1] is
+    # buffer[:-1] with no copy; three buffers take turns, their views made once
+    bufs = [np.full((len(pairs), M + 1), np.inf) for _ in range(3)]
+    head = [b[:, 1:] for b in bufs]
+    tail = [b[:, :-1] for b in bufs]
+    p2, p1, c = 0, 1, 2
+    bufs[p1][:, 1] = skew[0, :, 0]
+    # a table's value is its last cell: diagonal n + m - 2, column m - 1 (buffer slot m)
+    last: dict[int, list[int]] = {}
+    for b, t in enumerate(tables):
+        last.setdefault(t.shape[0] - 1, []).append(b)
+    res = [0.0] * len(pairs)
+    for b in last.get(0, []):
+        res[b] = float(bufs[p1][b, tables[b].shape[1]])
+    for kk in range(1, K):
         out = head[c]
         np.minimum(head[p1], tail[p1], out=out)
         np.minimum(out, tail[p2], out=out)
-        np.maximum(out, row, out=out)
+        np.maximum(out, skew[kk], out=out)
         p2, p1, c = p1, c, p2
-    prev = bufs[p1]
-    return float(prev[-1])
+        for b in last.get(kk, []):
+            res[b] = float(bufs[p1][b, tables[b].shape[1]])
+    return res
 
 
 def _initial_direction(a: np.ndarray, length: float) -> np.ndarray | None:

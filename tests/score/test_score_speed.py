@@ -56,3 +56,25 @@ def test_reused_coverages_give_the_fresh_buffer_scores_and_depths():
     assert _buffers(one, q, widths, covs) == _buffers(one, q, widths)
     np.testing.assert_array_equal(_coherence(one, q, widths, covs), _coherence(one, q, widths))
     assert math.isfinite(_direction(p, q, 4.0))
+
+
+def test_batched_frechet_sweeps_give_each_pairs_own_value(monkeypatch):
+    from photoelastic.score import polylines
+    rng = np.random.default_rng(11)
+    pairs = [(_walk(rng, n), _walk(rng, m)) for n, m in
+             [(1, 1), (1, 5), (6, 1), (3, 3), (12, 40), (40, 12), (25, 25), (7, 30), (2, 2)]]
+    want = [_frechet(p, q) for p, q in pairs]
+    assert polylines._frechet_many(pairs) == want
+    monkeypatch.setattr(polylines, "FRECHET_BATCH_CELLS", 200)   # many small batches
+    assert polylines._frechet_many(pairs) == want
+    assert polylines._frechet_many([]) == []
+
+
+def test_batched_coverage_is_each_pairs_own():
+    from photoelastic.score.buffers import _coverage, _coverage_many
+    rng = np.random.default_rng(12)
+    widths = np.array([1.5, 4.0])
+    pairs = [(_walk(rng, n), _walk(rng, m)) for n, m in [(2, 1), (9, 14), (30, 3), (5, 5)]]
+    for got, (a, b) in zip(_coverage_many(pairs, widths), pairs):
+        for x, y in zip(got, _coverage(a, b, widths)):
+            np.testing.assert_array_equal(x, y)
