@@ -3,10 +3,12 @@
 
 Usage: .venv/bin/python scripts/bench_speed.py [--parts synthetic,real,hough,batch]
        [--work DIR] [--real-frames 3] [--batch-frames 1000] [--before CHECKOUT] [--json OUT]
+       [--clock cpu|wall]
 
 One core: OMP/OPENBLAS/MKL threads 1 (set before numpy loads) and cv2.setNumThreads(1), as
-scripts/bench_runner.py. Each figure is the best of a few repeats (the machine may be shared),
-and each ratio divides by the warm ``cv2.imread`` of the same file measured in the same run.
+scripts/bench_runner.py. Each figure is the best of a few repeats in CPU seconds of the process
+(--clock wall for wall time; the machine may be shared), and each ratio divides by the warm
+``cv2.imread`` of the same file measured in the same run and clock.
 
 Parts:
   synthetic  a 3840x2160 white-light bright-field colour JPEG of 1000 disks
@@ -76,14 +78,35 @@ def machine() -> str:
             f"load average {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
 
 
+#: the clock of every per-stage figure: CPU time of this (single-threaded) process, which a
+#: shared machine's other jobs inflate far less than wall time (seen here: load average 11
+#: on 2 cores made wall times 1.5-3x noisy); --clock wall for wall time
+CLOCK = {"cpu": time.process_time, "wall": time.perf_counter}
+clock = time.process_time
+
+
 def best(fn, repeat: int) -> tuple[float, object]:
-    """Least wall time of ``repeat`` calls, and the last result."""
+    """Least time of ``repeat`` calls (:data:`clock`), and the last result."""
     t_best, res = np.inf, None
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = clock()
         res = fn()
-        t_best = min(t_best, time.perf_counter() - t)
+        t_best = min(t_best, clock() - t)
     return t_best, res
+
+
+def analyse_timed(frame, cfg, outputs) -> tuple[object, dict[str, float]]:
+    """analyse_frame and the :data:`clock` seconds of each stage that ran (from its
+    on_stage calls; a skipped stage's few microseconds go to the next one that runs)."""
+    times: dict[str, float] = {}
+    last = [clock()]
+
+    def on_stage(stage, data):
+        now = clock()
+        times[stage] = now - last[0]
+        last[0] = now
+    data = pe.analyse_frame(frame, cfg, outputs=outputs, on_stage=on_stage)
+    return data, times
 
 
 def decode_time(path: Path) -> float:
@@ -102,13 +125,14 @@ def frame_times(path: Path, cfg, *, outputs=("all",), repeat: int = 1,
     stages: dict[str, float] = {}
     ran: dict[str, bool] = {}
     for _ in range(repeat):
-        data = pe.analyse_frame(frame, cfg, outputs=outputs)
-        for k, v in data.timings.items():
+        data, times = analyse_timed(frame, cfg, outputs)
+        for k, v in times.items():
             stages[k] = min(stages.get(k, np.inf), v)
-            ran[k] = k not in data.skipped
+        ran.update({k: False for k in data.skipped
+                    if data.skipped[k] != "not needed for the requested outputs"})
     out = {"decode": dec, "load": t_load, **stages}
     out["end_to_end"] = t_load + sum(stages.values())
-    out["skipped"] = sorted(k for k, r in ran.items() if not r)
+    out["skipped"] = sorted(ran)
     out["n_disks"] = int(len(data.disks)) if data.disks is not None else 0
     out["shape"] = list(frame.fringe.shape)
     return out
@@ -186,8 +210,8 @@ def part_hough(work: Path) -> dict:
         truth = sc.packing.disks
         ours, det = np.inf, None
         for _ in range(3):
-            data = pe.analyse_frame(frame, cfg, outputs=("disks",))
-            ours, det = min(ours, data.timings["detect"]), data.disks
+            data, times = analyse_timed(frame, cfg, ("disks",))
+            ours, det = min(ours, times["detect"]), data.disks
         rr = (cfg.detect.radius_min, cfg.detect.radius_max)
         t_h, hb = best(lambda img=frame.particle, rr=rr: hough_baseline(img, rr), 3)
         mo, mh = match(det, truth), match(hb, truth)
@@ -197,6 +221,13 @@ def part_hough(work: Path) -> dict:
                             "ours_rms": mo.get("centre_rms"), "hough_rms": mh.get("centre_rms"),
                             "ours_recall": mo["recall"], "hough_recall": mh["recall"]}
     return rows
+
+
+def _cpu_s() -> float:
+    """CPU seconds (user + system) of this process and its finished descendants."""
+    import resource
+    return sum(ru.ru_utime + ru.ru_stime for ru in (
+        resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)))
 
 
 def _rss_mb() -> tuple[float, float]:
@@ -235,12 +266,18 @@ def part_batch(work: Path, n_frames: int, outputs: list[str]) -> dict:
     refs = list_frames([str(inputs)], layout=cfg.input.layout)
     one = work / "batch_single"
     process_frame(refs[0], cfg, one)      # warm: imports, calibration caches
-    singles = [best(lambda r=r: process_frame(r, cfg, one), 1)[0] for r in refs[1:11]]
+    cpu0, singles = _cpu_s(), []
+    for r in refs[1:11]:     # wall time: the runs' throughput below is wall time too
+        t = time.perf_counter()
+        process_frame(r, cfg, one)
+        singles.append(time.perf_counter() - t)
     single = float(np.median(singles))
+    single_cpu = (_cpu_s() - cpu0) / len(singles)
     res = {"frame_shape": list(shape), "frames": n_frames, "single_frame_s": single,
-           "outputs": outputs, "runs": {}}
+           "single_frame_cpu_s": single_cpu, "outputs": outputs, "runs": {}}
     print(f"  batch: {n_frames} frames of {shape[1]}x{shape[0]} px, single frame "
-          f"{single:.3f} s (median of 10, process_frame alone)", flush=True)
+          f"{single:.3f} s wall, {single_cpu:.3f} s CPU (median and mean of 10, process_frame "
+          f"alone)", flush=True)
     marks = sorted({m for m in (1, 10, 100, 250, 500, 1000, 2000, 5000, n_frames)
                     if m <= n_frames})
     for label, jobs, scheduler in (("jobs1", 1, None), ("jobs2", 2, None),
@@ -258,20 +295,29 @@ def part_batch(work: Path, n_frames: int, outputs: list[str]) -> dict:
                 if done in marks:
                     rss[done] = (round(me, 1), round(kids, 1))
         try:
+            load0, cpu0 = os.getloadavg()[0], _cpu_s()
             t = time.perf_counter()
             r = pe.run([str(inputs)], c, out, scheduler=scheduler, progress=progress,
                        write_report=False, force=True)
             wall = time.perf_counter() - t
+            cpu = _cpu_s() - cpu0
         except Exception as exc:   # dask absent or a cluster that cannot start
             res["runs"][label] = {"error": f"{type(exc).__name__}: {exc}"}
             continue
         res["runs"][label] = {"wall_s": wall, "frames_per_s": n_frames / wall,
                               "per_frame_s": wall / n_frames, "failed": r.n_failed,
                               "x_single": (wall / n_frames) / single,
+                              # CPU s per frame, run and workers: the work itself, whatever
+                              # share of the cores other processes left the run
+                              "cpu_per_frame_s": cpu / n_frames,
+                              "load_average_1min": [round(load0, 2),
+                                                    round(os.getloadavg()[0], 2)],
                               "rss_mb_parent_workers": rss, "peak_rss_mb": peak[0]}
         print(f"  batch {label}: {wall:.1f} s, {n_frames / wall:.2f} frames/s, per frame "
-              f"{wall / n_frames:.3f} s = {wall / n_frames / single:.2f}x single; RSS (parent, "
-              f"workers) MB at frames {rss}", flush=True)
+              f"{wall / n_frames:.3f} s = {wall / n_frames / single:.2f}x single, CPU "
+              f"{cpu / n_frames:.3f} s per frame (single {single_cpu:.3f}); RSS (parent, "
+              f"workers) MB at frames {rss}; load average {load0:.1f} -> "
+              f"{os.getloadavg()[0]:.1f}", flush=True)
         shutil.rmtree(out, ignore_errors=True)
     j1 = res["runs"].get("jobs1", {}).get("wall_s")
     for label in ("jobs2", "dask2"):
@@ -299,7 +345,7 @@ def _ratio_table(cols: dict[str, dict]) -> str:
 
 
 def report(res: dict, before: dict | None) -> None:
-    print(f"\nmachine: {res['machine']}")
+    print(f"\nmachine: {res['machine']}\nclock: {res['clock']} (seconds of every stage)")
     if "synthetic" in res:
         s = res["synthetic"]
         f = s["frame"]
@@ -356,14 +402,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch-outputs", default="disks,contacts,fabric,curves,chains,overlay")
     ap.add_argument("--before", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--clock", choices=tuple(CLOCK), default="cpu")
     a = ap.parse_args(argv)
+    global clock
+    clock = CLOCK[a.clock]
     cv2.setNumThreads(1)
     # the frames' own warnings (a small synthetic frame has some) are not the benchmark's
     logging.basicConfig(level=logging.ERROR)
     work = a.work or Path(tempfile.mkdtemp(prefix="pe-bench-speed-"))
     work.mkdir(parents=True, exist_ok=True)
     parts = a.parts.split(",")
-    res: dict = {"machine": machine(), "package": pe.__file__}
+    res: dict = {"machine": machine(), "package": pe.__file__, "clock": a.clock}
     print(f"machine: {res['machine']}\npackage: {res['package']}", flush=True)
     before = None
     if a.before is not None:
@@ -373,7 +422,8 @@ def main(argv: list[str] | None = None) -> int:
         child = work / "before.json"
         env = {**os.environ, "PYTHONPATH": str(a.before.resolve())}
         subprocess.run([sys.executable, __file__, "--parts", ",".join(keep), "--work",
-                        str(work), "--real-frames", str(a.real_frames), "--json", str(child)],
+                        str(work), "--real-frames", str(a.real_frames), "--json", str(child),
+                        "--clock", a.clock],
                        env=env, check=True, stdout=subprocess.DEVNULL)
         before = json.loads(child.read_text())
         print(f"before: {before['package']}", flush=True)

@@ -236,7 +236,11 @@ def dask_executor(kind: str, where: int | str, jobs: int, *, dashboard: bool = F
         # without the dashboard its info pages (workers, logs, call stacks) go too;
         # /health stays for the nannies
         quiet = {"distributed.scheduler.http.routes": ["distributed.http.health"],
-                 "distributed.worker.http.routes": ["distributed.http.health"]}
+                 "distributed.worker.http.routes": ["distributed.http.health"],
+                 # the workers' statistical profiler (for the dashboard) samples every 10 ms
+                 # and keeps what it saw: over 120 small frames it grew the two workers by
+                 # 47 MB and cost 20 % more CPU per frame (docs/speed.md)
+                 "distributed.worker.profile.enabled": False}
         with dask.config.set({} if dashboard else quiet):
             # the scheduler's HTTP server (its /health for the nannies) runs without the
             # dashboard too, by default on port 8787: on a free localhost port instead, so
