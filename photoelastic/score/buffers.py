@@ -73,17 +73,27 @@ def _coverage(a: np.ndarray, b: np.ndarray, widths: np.ndarray):
         segments; only non-empty intervals are listed.
     seglen : (n_seg_a,) segment lengths of a, px.
     """
-    k, m = _candidate_pairs(a, b, float(np.max(widths)))
-    nw, npair = len(widths), len(k)
-    w = np.repeat(widths, npair)
-    wi = np.repeat(np.arange(nw), npair)
-    k, m = np.tile(k, nw), np.tile(m, nw)
-    p0 = a[:-1][k]
-    d = (a[1:] - a[:-1])[k]
+    return _coverage_many([(a, b)], widths)[0]
+
+
+def _coverage_many(pairs: list[tuple[np.ndarray, np.ndarray]], widths: np.ndarray) -> list:
+    """:func:`_coverage` of each (a, b) of ``pairs`` (each ``a`` of >= 2 points) in one
+    vectorised pass: element by element the same float operations as one pair at a time
+    (so the same values), at one call's cost (the scorer's pairs are small: a call's
+    overhead was most of its time)."""
+    nw = len(widths)
+    wmax = float(np.max(widths))
+    parts = []
+    for n, (a, b) in enumerate(pairs):
+        k, m = _candidate_pairs(a, b, wmax)
+        npair = len(k)
+        bs = b if len(b) > 1 else np.vstack([b, b])
+        k, m = np.tile(k, nw), np.tile(m, nw)
+        parts.append((np.full(nw * npair, n), np.repeat(widths, npair),
+                      np.repeat(np.arange(nw), npair), k, a[:-1][k], (a[1:] - a[:-1])[k],
+                      bs[:-1][m], bs[1:][m]))
+    pid, w, wi, k, p0, d, A, B = (np.concatenate(c) for c in zip(*parts))
     dd = np.sum(d * d, axis=-1)
-    bs = b if len(b) > 1 else np.vstack([b, b])
-    A = bs[:-1][m]
-    B = bs[1:][m]
     u = B - A
     L = np.hypot(u[..., 0], u[..., 1])
     safe = np.where(L > 0, L, 1.0)
@@ -110,10 +120,13 @@ def _coverage(a: np.ndarray, b: np.ndarray, widths: np.ndarray):
     lo = np.minimum.reduce(los)
     hi = np.maximum.reduce(his)
     keep = lo <= hi
-    wi, row, lo, hi = wi[keep], k[keep], lo[keep], hi[keep]
-    order = np.lexsort((lo, row, wi))
-    return (wi[order], row[order], lo[order], hi[order],
-            np.sqrt(np.sum(np.diff(a, axis=0) ** 2, axis=1)))
+    pid, wi, row, lo, hi = pid[keep], wi[keep], k[keep], lo[keep], hi[keep]
+    order = np.lexsort((lo, row, wi, pid))
+    pid, wi, row, lo, hi = pid[order], wi[order], row[order], lo[order], hi[order]
+    cut = np.searchsorted(pid, np.arange(len(pairs) + 1))
+    return [(wi[i:j], row[i:j], lo[i:j], hi[i:j],
+             np.sqrt(np.sum(np.diff(a, axis=0) ** 2, axis=1)))
+            for i, j, (a, _) in zip(cut[:-1], cut[1:], pairs)]
 
 
 def _point_dist(p: np.ndarray, b: np.ndarray) -> float:
@@ -128,11 +141,13 @@ def _point_dist(p: np.ndarray, b: np.ndarray) -> float:
     return float(np.min(np.hypot(*(p - q).T)))
 
 
-def _covered_fractions(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.ndarray:
-    """(W,) fraction of a's arc length within each width of b (a point curve: 1 or 0)."""
+def _covered_fractions(a: np.ndarray, b: np.ndarray, widths: np.ndarray,
+                       cov: tuple | None = None) -> np.ndarray:
+    """(W,) fraction of a's arc length within each width of b (a point curve: 1 or 0);
+    ``cov``: ``_coverage(a, b, widths)`` when already computed."""
     if len(a) == 1:
         return (_point_dist(a[0], b) <= widths).astype(np.float64)
-    wi, row, lo, hi, seglen = _coverage(a, b, widths)
+    wi, row, lo, hi, seglen = cov if cov is not None else _coverage(a, b, widths)
     out = np.zeros(len(widths))
     cut = np.searchsorted(wi, np.arange(len(widths) + 1))
     for j in range(len(widths)):
@@ -149,12 +164,13 @@ def _covered_fractions(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.n
     return out
 
 
-def _covered_prefixes(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.ndarray:
+def _covered_prefixes(a: np.ndarray, b: np.ndarray, widths: np.ndarray,
+                      cov: tuple | None = None) -> np.ndarray:
     """(W,) arc length (px) along a from its start until a first leaves b's buffer of each
-    width."""
+    width; ``cov`` as in :func:`_covered_fractions`."""
     if len(a) == 1:
         return np.zeros(len(widths))
-    wi, row, lo, hi, seglen = _coverage(a, b, widths)
+    wi, row, lo, hi, seglen = cov if cov is not None else _coverage(a, b, widths)
     nseg = len(seglen)
     bounds = np.searchsorted(wi * nseg + row, np.arange(len(widths) * nseg + 1))
     out = np.zeros(len(widths))
@@ -176,10 +192,26 @@ def _covered_prefixes(a: np.ndarray, b: np.ndarray, widths: np.ndarray) -> np.nd
     return out
 
 
-def _buffers(p: np.ndarray, o: np.ndarray, widths: np.ndarray) -> list[dict]:
-    """:func:`buffer_scores` of two clean polylines at each width (px)."""
-    precision = _covered_fractions(p, o, widths)
-    recall = _covered_fractions(o, p, widths)
+def _pair_coverage(p: np.ndarray, o: np.ndarray, widths: np.ndarray) -> tuple:
+    """``(_coverage(p, o), _coverage(o, p))`` at the widths (None for a point curve), which
+    the buffer scores and the coherence depth of one pair both read."""
+    return _pair_coverages([(p, o)], widths)[0]
+
+
+def _pair_coverages(pairs: list[tuple[np.ndarray, np.ndarray]], widths: np.ndarray) -> list:
+    """:func:`_pair_coverage` of each (p, o) of ``pairs``, in one pass."""
+    todo = [(x, y) for p, o in pairs for x, y in ((p, o), (o, p)) if len(x) > 1]
+    done = iter(_coverage_many(todo, widths) if todo else [])
+    return [(next(done) if len(p) > 1 else None, next(done) if len(o) > 1 else None)
+            for p, o in pairs]
+
+
+def _buffers(p: np.ndarray, o: np.ndarray, widths: np.ndarray,
+             covs: tuple = (None, None)) -> list[dict]:
+    """:func:`buffer_scores` of two clean polylines at each width (px); ``covs`` from
+    :func:`_pair_coverage` when already computed."""
+    precision = _covered_fractions(p, o, widths, covs[0])
+    recall = _covered_fractions(o, p, widths, covs[1])
     lp, lo = float(_arclength(p)[-1]), float(_arclength(o)[-1])
     out = []
     for pr, rc in zip(precision.tolist(), recall.tolist()):
@@ -214,9 +246,12 @@ def buffer_scores(pred: Any, obs: Any, *, width: float) -> dict:
     return _buffers(p, o, np.array([float(width)]))[0]
 
 
-def _coherence(p: np.ndarray, o: np.ndarray, widths: np.ndarray) -> np.ndarray:
-    """:func:`coherence_depth` of two clean polylines at each width (px)."""
-    return np.minimum(_covered_prefixes(p, o, widths), _covered_prefixes(o, p, widths))
+def _coherence(p: np.ndarray, o: np.ndarray, widths: np.ndarray,
+               covs: tuple = (None, None)) -> np.ndarray:
+    """:func:`coherence_depth` of two clean polylines at each width (px); ``covs`` as in
+    :func:`_buffers`."""
+    return np.minimum(_covered_prefixes(p, o, widths, covs[0]),
+                      _covered_prefixes(o, p, widths, covs[1]))
 
 
 def coherence_depth(pred: Any, obs: Any, *, width: float) -> float:
