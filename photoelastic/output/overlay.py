@@ -16,6 +16,7 @@ import numpy.typing as npt
 import pandas as pd
 
 from photoelastic import schema
+from photoelastic.forces import residual_picture
 
 # RGB colours; looked up with regime labels read from the fabric table (or None when a
 # disk has none), hence the loose key type
@@ -39,6 +40,10 @@ GLYPH_NEG_COLOUR = (255, 120, 120)    # ... and of its negative one (thin; chain
 
 
 BACKGROUNDS = ("mix", "particle", "fringe")
+
+
+#: opacity of the residual picture over the fitted disks
+RESIDUAL_ALPHA = 0.6
 
 
 def _base_image(frame, scale: float, background: str = "mix") -> np.ndarray:
@@ -79,16 +84,28 @@ def draw_overlay(frame, *, disks: pd.DataFrame | None = None, contacts: pd.DataF
                  curves: pd.DataFrame | None = None, chains: pd.DataFrame | None = None,
                  walls: list | None = None, max_side: int = 1600,
                  px_per_mm: float | None = None, background: str = "fringe",
-                 forces: pd.DataFrame | None = None) -> np.ndarray:
+                 forces: pd.DataFrame | None = None,
+                 residual: np.ndarray | None = None) -> np.ndarray:
     """Render the overlay; returns an (H', W', 3) uint8 RGB image. ``background``: the
     picture under the drawing, ``"mix"`` (mean of particle and fringe signals),
     ``"particle"`` or ``"fringe"`` (to check chains against the fringes themselves).
     ``forces`` (the forces stage's table): each contact's force as a segment through its
-    contact point along (fx, fy), a mean disk radius long at the frame's largest force."""
+    contact point along (fx, fy), a mean disk radius long at the frame's largest force.
+    ``residual`` ((H, W) float, NaN off the fitted disks; ``forces.residual_image``): its
+    picture (``forces.residual_picture``) blended over the fitted disks, so a disk whose
+    forces do not explain its fringes shows red and blue."""
     h, w = np.asarray(frame.fringe).shape[:2]
     s = min(1.0, max_side / max(h, w, 1))
     img = np.ascontiguousarray(_base_image(frame, s, background))
     H, W = img.shape[:2]
+    if residual is not None and np.shape(residual) == (h, w):
+        pic = residual_picture(residual)
+        on = np.isfinite(residual).astype(np.uint8)
+        if (H, W) != (h, w):
+            pic = cv2.resize(pic, (W, H), interpolation=cv2.INTER_AREA)
+            on = cv2.resize(on, (W, H), interpolation=cv2.INTER_NEAREST)
+        on = on.astype(bool)
+        img[on] = (RESIDUAL_ALPHA * pic[on] + (1.0 - RESIDUAL_ALPHA) * img[on]).astype(np.uint8)
     lw = max(1, round(max(H, W) / 800))
     sh = 4  # 4 fractional bits -> coordinates * 16
 

@@ -414,7 +414,7 @@ def _stage_overlay(st: _Ctx) -> None:
                                     loads=d.loads, curves=d.curves, chains=d.chains,
                                     walls=d.walls, px_per_mm=st.cfg.input.px_per_mm,
                                     background=st.cfg.output.overlay_background,
-                                    forces=d.forces)
+                                    forces=d.forces, residual=d.residual)
 
 
 _RUNNERS = {

@@ -57,3 +57,30 @@ def test_only_what_is_drawn_is_listed(monkeypatch):
 def test_scale_bar_lengths_are_1_2_5(target, want):
     # the old bar rounded down to a power of ten: a "1 mm" bar 10 px long on a wide frame
     assert ov._round_length(target) == pytest.approx(want)
+
+
+@pytest.mark.parametrize("max_side", [1600, 200])
+def test_residual_is_blended_over_the_fitted_disks_only(max_side):
+    # forces.residual: the residual picture (red above the model, blue below) over the
+    # fitted disks; elsewhere (NaN) the overlay is the same as without it
+    fr = _frame()
+    res = np.full((400, 500), np.nan, np.float32)
+    res[80:120, 80:120] = 0.5                                  # data above the model
+    res[80:120, 300:340] = -0.5                                # below
+    res[200:210, 200:210] = 0.0                                # explained: white
+    plain = ov.draw_overlay(fr, max_side=max_side)
+    with_res = ov.draw_overlay(fr, residual=res, max_side=max_side)
+    k = plain.shape[0] / 400
+    a, b = with_res.astype(int), plain.astype(int)
+    assert (b[..., 0] == b[..., 2]).all()                     # the background is grey
+    i, j = int(100 * k), int(100 * k)
+    assert a[i, j, 0] - a[i, j, 2] > 20                        # reddish
+    i, j = int(100 * k), int(320 * k)
+    assert a[i, j, 2] - a[i, j, 0] > 20                        # bluish
+    i, j = int(205 * k), int(205 * k)
+    assert a[i, j, 0] == a[i, j, 2] and a[i, j, 0] >= b[i, j, 0]   # white: lighter, grey
+    far = np.zeros(plain.shape[:2], bool)
+    far[int(300 * k):, :] = True                               # no residual there
+    assert (with_res[far] == plain[far]).all()
+    # a residual of another shape (not this frame's) is not drawn
+    assert (ov.draw_overlay(fr, residual=res[:10], max_side=max_side) == plain).all()
