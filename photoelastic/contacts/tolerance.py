@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from photoelastic.detect.touching import MIN_DISKS, touching_peak
+from photoelastic.detect.touching import MIN_DISKS, touching_peak, usable_disks
 
 log = logging.getLogger(__name__)
 
@@ -68,13 +68,6 @@ class GapCalibration:
                    str(d["mode"]))
 
 
-def _usable(x, y, r):
-    """The disks with a finite centre and a positive radius (as find_contacts uses them)."""
-    x, y, r = (np.asarray(v, float) for v in (x, y, r))
-    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(r) & (r > 0)
-    return x[ok], y[ok], r[ok]
-
-
 def fixed_gap(r: np.ndarray, gap_tol: float) -> GapCalibration:
     """The fixed tolerance: ``gap_tol`` mean diameters from a zero gap."""
     r = np.asarray(r, float)
@@ -98,7 +91,7 @@ def calibrate_gap(x, y, r, *, margin: float = 0.03) -> GapCalibration:
     ``margin * d`` (d the mean diameter). A frame of at least ``MIN_DISKS`` disks without a
     peak logs a warning.
     """
-    x, y, r = _usable(x, y, r)
+    x, y, r = usable_disks(x, y, r)
     n = len(x)
     d = 2.0 * float(np.mean(r)) if n else 0.0
     fallback = GapCalibration(0.0, float("nan"), margin * d, False, 0, "auto")

@@ -40,9 +40,8 @@ MIN_WINDOW = 0.02
 #: fewest disks for a gap distribution worth reading
 MIN_DISKS = 10
 #: radius corrections below this (px) are within the peak's own resolution: not applied
+#: (the largest is SEARCH / 2 diameters = 0.15 r, the peak's search window)
 MIN_TOUCH = 0.1
-#: the largest radius correction, as a fraction of the mean radius (as the rim correction)
-MAX_TOUCH_R = 0.15
 
 
 class TouchingPeak(NamedTuple):
@@ -54,8 +53,8 @@ class TouchingPeak(NamedTuple):
     n_peak: int
 
 
-def _usable(x, y, r):
-    """The disks with a finite centre and a positive radius."""
+def usable_disks(x, y, r):
+    """(x, y, r) of the disks with a finite centre and a positive radius."""
     x, y, r = (np.asarray(v, float) for v in (x, y, r))
     ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(r) & (r > 0)
     return x[ok], y[ok], r[ok]
@@ -74,7 +73,7 @@ def touching_peak(x, y, r) -> TouchingPeak | None:
     within ``SEARCH`` mean diameters of 0 holds ``MIN_PEAK_FRACTION`` pairs per disk (and at
     least 5) at ``MIN_CONTRAST`` times the density of the near misses beyond it.
     """
-    x, y, r = _usable(x, y, r)
+    x, y, r = usable_disks(x, y, r)
     n = len(x)
     if n < MIN_DISKS:
         return None
@@ -103,8 +102,8 @@ def touch_offset(x, y, r, *, rim: float = 0.0) -> float:
     (radii too long, or disks that overlap in projection: an oblique view, disks thick
     against their spacing), except where the rim correction (``rim``, px, already in ``r``)
     moved the radii outward: then as much of it is taken back as the overlap shows.
-    Corrections below ``MIN_TOUCH`` px are 0; they are capped at ``MAX_TOUCH_R`` of the
-    mean radius.
+    Corrections below ``MIN_TOUCH`` px are 0; the peak's search window bounds them at 0.15
+    mean radii.
 
     Parameters
     ----------
@@ -120,10 +119,7 @@ def touch_offset(x, y, r, *, rim: float = 0.0) -> float:
         shift = -min(rim, -0.5 * peak.offset)
     else:
         return 0.0
-    _, _, ru = _usable(x, y, r)
-    cap = MAX_TOUCH_R * float(np.mean(ru))
-    shift = float(np.clip(shift, -cap, cap))
-    return shift if abs(shift) >= MIN_TOUCH else 0.0
+    return float(shift) if abs(shift) >= MIN_TOUCH else 0.0
 
 
 def _peak(g: np.ndarray, reach: float, max_width: float,

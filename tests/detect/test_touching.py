@@ -59,14 +59,14 @@ def test_no_touching_pairs_no_correction():
     assert touching_peak(x, y, r) is None and touch_offset(x, y, r) == 0.0
 
 
-def test_small_and_large_corrections():
+def test_small_and_out_of_reach_corrections():
     x, y, r = _lattice()
     # below MIN_TOUCH (0.1 px): within the peak's resolution, not applied
     assert touch_offset(x, y, r - 0.04) == 0.0
-    # capped at MAX_TOUCH_R of the mean radius (a "gap" of 8 px on r 20 is 4 px per radius,
-    # above the 3 px cap), and the search reaches 0.15 d = 6 px of gap only
-    assert touch_offset(x, y, r - 2.5) == pytest.approx(min(2.5, touching.MAX_TOUCH_R * 20),
-                                                        abs=0.03)
+    # the peak is sought within 0.15 d = 6 px of gap on r 20: radii 2.5 px short (5 px gap)
+    # are measured, 4 px short (8 px gap) are beyond the search: no peak, no correction
+    assert touch_offset(x, y, r - 2.5) == pytest.approx(2.5, abs=0.03)
+    assert touching_peak(x, y, r - 4.0) is None and touch_offset(x, y, r - 4.0) == 0.0
 
 
 def test_too_few_disks():
@@ -98,8 +98,9 @@ def test_halo_rung_radii_within_the_target(monkeypatch):
     assert bias(1) < -0.3                              # the test can fail without the step
 
 
-def test_detect_disks_and_correct_rim_agree_on_the_touching_step():
-    # the pipeline's correct_rim and detect.disks(rim=True) apply the same two steps
+def test_correct_rim_applies_and_records_the_touching_step():
+    # the pipeline's correct_rim (detect.disks(rim=True) runs the same apply_rim): a frame
+    # without a rim to fit (a blank image), radii 0.5 px short: the touching step alone
     x, y, r = _lattice(rows=8, cols=8)
     d = pd.DataFrame({schema.X: x, schema.Y: y, schema.R: r - 0.5,
                       schema.BORDER: np.zeros(len(x), bool)})
